@@ -1,0 +1,21 @@
+"""Errors raised on bad input; each message names the problem."""
+
+
+class FnlpError(ValueError):
+    """Base class of every error this package raises on bad input."""
+
+
+class MalformedGraphError(FnlpError):
+    """The factor graph or its values cannot form a Factored-NLP."""
+
+
+class UnknownMethodError(FnlpError):
+    """`find_conflicts` was asked for a method no one registered."""
+
+
+class JacobianShapeError(FnlpError):
+    """A custom factor returned an error or Jacobian of the wrong shape."""
+
+
+class FileFormatError(FnlpError):
+    """A saved Factored-NLP (or dataset file) is corrupt or of another format version."""

@@ -1,0 +1,50 @@
+"""Several minimal conflicts with Reiter's hitting-set tree over any single-conflict reducer."""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable, Sequence
+
+from gtsam_fnlp.conflicts import ConflictStats
+from gtsam_fnlp.oracle import FeasibilityOracle
+
+Reducer = Callable[[FeasibilityOracle, Sequence[int]], frozenset[int]]
+
+
+def enumerate_conflicts(
+    oracle: FeasibilityOracle,
+    candidates: Sequence[int],
+    reduce: Reducer,
+    max_conflicts: int = 1,
+) -> list[tuple[frozenset[int], ConflictStats]]:
+    """Up to `max_conflicts` distinct minimal conflicts within G[candidates].
+
+    Breadth-first over sets R of removed variables: G[X∖R] is either hit by a conflict
+    already found (reuse it, no solve), feasible (a leaf), or reduced to a new conflict,
+    which cannot contain a found one because it misses a variable of each. Each node's
+    children remove one more variable of its conflict. Returns each conflict with the
+    solves spent since the previous one.
+    """
+    order = list(candidates)
+    found: list[tuple[frozenset[int], ConflictStats]] = []
+    queue: deque[frozenset[int]] = deque([frozenset()])
+    visited: set[frozenset[int]] = set()
+    last = oracle.stats()
+    while queue and len(found) < max_conflicts:
+        removed = queue.popleft()
+        if removed in visited:
+            continue
+        visited.add(removed)
+        hit = next((c for c, _ in found if not (c & removed)), None)
+        if hit is None:
+            rest = [k for k in order if k not in removed]
+            if oracle.is_feasible(rest):
+                continue
+            hit = reduce(oracle, rest)
+            now = oracle.stats()
+            found.append((hit, ConflictStats(now.solves - last.solves, now.seconds - last.seconds)))
+            last = now
+        for v in order:
+            if v in hit:
+                queue.append(removed | {v})
+    return found

@@ -1,0 +1,215 @@
+"""The Factored-NLP: typed variables and constraints over a `gtsam.NonlinearFactorGraph`.
+
+A `FactoredNLP` is the bipartite graph of paper §III-A. It owns the GTSAM graph and the
+initial values, names every variable and constraint with a *kind* (what the GNN keys its
+message networks on), and answers structural questions (variable-induced subgraphs,
+connected components) without solving anything. Solving lives in `solver.py`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import gtsam
+import numpy as np
+
+from gtsam_fnlp.errors import MalformedGraphError
+from gtsam_fnlp.values import non_finite_keys, value_type_name
+
+if TYPE_CHECKING:
+    from gtsam_fnlp.solver import SolveResult, SolverConfig
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One variable node: a gtsam key with a kind, a feature vector z⁰ and a readable name."""
+
+    key: int
+    kind: str
+    features: np.ndarray
+    name: str
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """One constraint node: factor `index` in the graph, its kind and the ordered keys it reads."""
+
+    index: int
+    kind: str
+    keys: tuple[int, ...]
+    name: str
+    tolerance: float | None = None  # None: the solver config's residual tolerance
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def is_unary(self) -> bool:
+        return len(self.keys) == 1
+
+
+class FactoredNLP:
+    """A feasibility problem: find values satisfying every constraint of a factor graph."""
+
+    def __init__(
+        self,
+        graph: gtsam.NonlinearFactorGraph,
+        values: gtsam.Values,
+        variables: Sequence[Variable],
+        constraints: Sequence[Constraint],
+        config: SolverConfig | None = None,
+        meta: Mapping[str, Any] | None = None,
+    ) -> None:
+        from gtsam_fnlp.solver import SolverConfig
+
+        self.graph = graph
+        self.values = values
+        self.variables: dict[int, Variable] = {v.key: v for v in variables}
+        self.constraints: list[Constraint] = list(constraints)
+        self.config = config if config is not None else SolverConfig()
+        self.meta: dict[str, Any] = dict(meta or {})
+        self._validate()
+        self._constraints_of: dict[int, list[int]] = {k: [] for k in self.variables}
+        for c in self.constraints:
+            for k in c.keys:
+                self._constraints_of[k].append(c.index)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_gtsam(
+        cls,
+        graph: gtsam.NonlinearFactorGraph,
+        values: gtsam.Values,
+        variable_kinds: Mapping[int, str] | None = None,
+        constraint_kinds: Mapping[int, str] | Sequence[str] | None = None,
+        *,
+        variable_features: Mapping[int, np.ndarray] | None = None,
+        variable_names: Mapping[int, str] | None = None,
+        constraint_names: Mapping[int, str] | None = None,
+        config: SolverConfig | None = None,
+    ) -> FactoredNLP:
+        """Wrap any GTSAM graph. Kinds default to the value's type / the factor's class name."""
+        if not isinstance(graph, gtsam.NonlinearFactorGraph):
+            raise MalformedGraphError(f"expected a gtsam.NonlinearFactorGraph, got {type(graph).__name__}")
+        if not isinstance(values, gtsam.Values):
+            raise MalformedGraphError(f"expected gtsam.Values, got {type(values).__name__}")
+        variable_kinds = dict(variable_kinds or {})
+        variable_features = dict(variable_features or {})
+        variable_names = dict(variable_names or {})
+        constraint_names = dict(constraint_names or {})
+        if constraint_kinds is not None and not isinstance(constraint_kinds, Mapping):
+            constraint_kinds = dict(enumerate(constraint_kinds))
+        constraint_kinds = dict(constraint_kinds or {})
+
+        constraints = []
+        for i in range(graph.size()):
+            factor = graph.at(i)
+            if factor is None:
+                raise MalformedGraphError(f"factor slot {i} of the graph is empty")
+            keys = tuple(int(k) for k in factor.keys())
+            kind = constraint_kinds.get(i, type(factor).__name__)
+            constraints.append(Constraint(i, kind, keys, constraint_names.get(i, f"{kind}#{i}")))
+        variables = []
+        for key in (int(k) for k in values.keys()):
+            kind = variable_kinds.get(key) or value_type_name(values, key)
+            variables.append(
+                Variable(
+                    key,
+                    kind,
+                    np.asarray(variable_features.get(key, np.zeros(0)), dtype=np.float64),
+                    variable_names.get(key, gtsam.DefaultKeyFormatter(key)),
+                )
+            )
+        return cls(graph, values, variables, constraints, config=config)
+
+    def _validate(self) -> None:
+        if self.graph.size() != len(self.constraints):
+            raise MalformedGraphError(
+                f"{len(self.constraints)} constraints described for a graph of {self.graph.size()} factors"
+            )
+        for pos, c in enumerate(self.constraints):
+            if c.index != pos:
+                raise MalformedGraphError(f"constraint {c.name!r} has index {c.index}, expected {pos}")
+            missing = [k for k in c.keys if k not in self.variables]
+            if missing:
+                names = ", ".join(gtsam.DefaultKeyFormatter(k) for k in missing)
+                raise MalformedGraphError(f"factor {c.index} ({c.kind}) reads key(s) {names} that have no value")
+        bad = non_finite_keys(self.values)
+        if bad:
+            names = ", ".join(self.variables[k].name if k in self.variables else str(k) for k in bad)
+            raise MalformedGraphError(f"initial values contain NaN or inf at: {names}")
+
+    # ------------------------------------------------------------------ structure
+    @property
+    def keys(self) -> list[int]:
+        """All variable keys, in insertion order (the order extractors split on)."""
+        return list(self.variables)
+
+    def __len__(self) -> int:
+        return len(self.variables)
+
+    def __repr__(self) -> str:
+        return f"FactoredNLP({len(self.variables)} variables, {len(self.constraints)} constraints)"
+
+    def constraints_of(self, key: int) -> list[int]:
+        """Indices of the constraints that read variable `key`."""
+        return self._constraints_of[key]
+
+    def induced_constraints(self, variables: Iterable[int] | None = None) -> list[int]:
+        """Constraints of G[X']: those whose every variable is in X' (paper §III-A)."""
+        if variables is None:
+            return [c.index for c in self.constraints]
+        chosen = set(variables)
+        seen: set[int] = set()
+        out = []
+        for k in chosen:
+            for ci in self._constraints_of.get(k, ()):
+                if ci not in seen:
+                    seen.add(ci)
+                    if all(kk in chosen for kk in self.constraints[ci].keys):
+                        out.append(ci)
+        out.sort()
+        return out
+
+    def connected_components(self, variables: Iterable[int] | None = None) -> list[frozenset[int]]:
+        """Connected components of G[X'], each a set of variable keys, ordered by first key."""
+        chosen = self.keys if variables is None else [k for k in self.keys if k in set(variables)]
+        chosen_set = set(chosen)
+        parent = {k: k for k in chosen}
+
+        def find(k: int) -> int:
+            while parent[k] != k:
+                parent[k] = parent[parent[k]]
+                k = parent[k]
+            return k
+
+        for ci in self.induced_constraints(chosen_set):
+            keys = self.constraints[ci].keys
+            root = find(keys[0])
+            for k in keys[1:]:
+                other = find(k)
+                if other != root:
+                    parent[other] = root
+        groups: dict[int, list[int]] = {}
+        for k in chosen:
+            groups.setdefault(find(k), []).append(k)
+        return [frozenset(g) for g in groups.values()]
+
+    def describe(self, variables: Iterable[int]) -> str:
+        """A short human-readable listing of variables and their induced constraints."""
+        keys = [k for k in self.keys if k in set(variables)]
+        vs = ", ".join(self.variables[k].name for k in keys)
+        cs = ", ".join(self.constraints[i].name for i in self.induced_constraints(keys))
+        return f"variables: {vs}\nconstraints: {cs}"
+
+    # ------------------------------------------------------------------ solving
+    def solve(self, variables: Iterable[int] | None = None, config: SolverConfig | None = None) -> SolveResult:
+        """Run the feasibility oracle on G[X'] (None = the whole graph)."""
+        from gtsam_fnlp.solver import solve
+
+        return solve(self, variables, config or self.config)
+
+    def is_feasible(self, variables: Iterable[int] | None = None) -> bool:
+        """True iff the oracle finds values satisfying every constraint of G[X']."""
+        return self.solve(variables).feasible

@@ -1,0 +1,105 @@
+"""`find_conflicts` and the registry through which extractors above the core plug in.
+
+Built-in methods: "deletion" and "quickxplain". Packages above the core (the GNN's "gnn",
+manipulation's "expert") register theirs with `register_method` or, so that they load on
+first use, through the entry-point group ``gtsam_fnlp.methods``. The core never imports them.
+"""
+
+from __future__ import annotations
+
+import time
+from importlib.metadata import entry_points
+from typing import TYPE_CHECKING, Any, Protocol
+
+from gtsam_fnlp.conflicts import Conflict, ConflictList, ConflictStats
+from gtsam_fnlp.errors import UnknownMethodError
+from gtsam_fnlp.extract import deletion_filter, enumerate_conflicts, quickxplain
+from gtsam_fnlp.extract.enumerate import Reducer
+from gtsam_fnlp.oracle import FeasibilityOracle
+
+if TYPE_CHECKING:
+    from gtsam_fnlp.nlp import FactoredNLP
+
+ENTRY_POINT_GROUP = "gtsam_fnlp.methods"
+
+
+class Extractor(Protocol):
+    """A conflict extraction method: each conflict of `nlp` found through `oracle`, with its cost."""
+
+    def __call__(
+        self, nlp: FactoredNLP, oracle: FeasibilityOracle, max_conflicts: int, **options: Any
+    ) -> list[tuple[frozenset[int], ConflictStats]]: ...
+
+
+_METHODS: dict[str, Extractor] = {}
+
+
+def register_method(name: str, extractor: Extractor) -> None:
+    """Make `find_conflicts(nlp, method=name)` call `extractor`."""
+    _METHODS[name] = extractor
+
+
+def reducer_method(reduce: Reducer) -> Extractor:
+    """An extractor that enumerates conflicts of the whole graph with a single-conflict reducer."""
+
+    def extractor(
+        nlp: FactoredNLP, oracle: FeasibilityOracle, max_conflicts: int, **options: Any
+    ) -> list[tuple[frozenset[int], ConflictStats]]:
+        if options:
+            raise TypeError(f"unexpected option(s): {', '.join(sorted(options))}")
+        return enumerate_conflicts(oracle, nlp.keys, reduce, max_conflicts)
+
+    return extractor
+
+
+REDUCERS: dict[str, Reducer] = {"deletion": deletion_filter, "quickxplain": quickxplain}
+for _name, _reduce in REDUCERS.items():
+    register_method(_name, reducer_method(_reduce))
+
+
+def _entry_points() -> dict[str, Any]:
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def get_method(name: str) -> Extractor:
+    """The extractor registered as `name`, loading its entry point on first use."""
+    if name not in _METHODS:
+        ep = _entry_points().get(name)
+        if ep is not None:
+            register_method(name, ep.load())
+    if name not in _METHODS:
+        raise UnknownMethodError(f"unknown conflict method {name!r}; known: {', '.join(available_methods())}")
+    return _METHODS[name]
+
+
+def available_methods() -> list[str]:
+    """Names `find_conflicts` accepts: registered ones and those declared as entry points."""
+    return sorted(set(_METHODS) | set(_entry_points()))
+
+
+def find_conflicts(
+    nlp: FactoredNLP,
+    method: str = "quickxplain",
+    max_conflicts: int = 1,
+    *,
+    oracle: FeasibilityOracle | None = None,
+    **options: Any,
+) -> ConflictList:
+    """Up to `max_conflicts` minimal infeasible subgraphs of `nlp`; empty when it is feasible.
+
+    Every conflict is a variable-induced subgraph: its `variables` (gtsam keys) and the
+    `constraints` (factor indices) they induce, with the NLPs solved to find it. The list's
+    `.stats` covers the whole call, including the solve that proves a feasible NLP feasible.
+    """
+    if max_conflicts < 1:
+        raise ValueError(f"max_conflicts must be >= 1, got {max_conflicts}")
+    extractor = get_method(method)
+    oracle = oracle or FeasibilityOracle(nlp)
+    before = oracle.stats()
+    start = time.perf_counter()
+    found = extractor(nlp, oracle, max_conflicts, **options)
+    seconds = time.perf_counter() - start
+    conflicts = [
+        Conflict(frozenset(v), frozenset(nlp.induced_constraints(v)), stats, method) for v, stats in found
+    ]
+    return ConflictList(conflicts, ConflictStats(oracle.solves - before.solves, seconds), method)

@@ -1,0 +1,211 @@
+"""The feasibility oracle: Levenberg–Marquardt on a variable-induced subgraph, judged by a criterion.
+
+Constraints are GTSAM factors with high-weight noise models (penalties), so "feasible" is
+decided after the solve: by default every constraint's unwhitened residual must be within
+its tolerance (`ResidualCriterion`); graphs with real noise use a chi-square consistency
+test on the optimised error (`ChiSquareCriterion`). When the first LM run does not reach
+the criterion, LM restarts from randomly perturbed initial values.
+
+Stopping rule. GTSAM's default relative/absolute decrease tolerances stop LM early on
+penalty problems, where progress is slow but steady (measured: 20 of 60 reachable Panda
+IK targets judged infeasible with defaults). We set both decrease tolerances to 0, so LM
+runs until its step is rejected at the largest damping or the iteration cap, and give it
+an *error threshold derived from the criterion*: the largest total error at which the
+criterion is already guaranteed to hold, so feasible problems stop as soon as they are
+provably feasible.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import zlib
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Protocol
+
+import gtsam
+import numpy as np
+
+from gtsam_fnlp.values import perturbed
+
+if TYPE_CHECKING:
+    from gtsam_fnlp.nlp import FactoredNLP
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What a criterion says of a solved subgraph."""
+
+    feasible: bool
+    worst_constraint: int | None  # factor index in the original graph
+    worst_score: float  # <= 1 means within tolerance
+
+
+class Criterion(Protocol):
+    """Decides feasibility of optimised values; gives LM an error level that already suffices."""
+
+    def judge(self, nlp: FactoredNLP, factors: Sequence[int], values: gtsam.Values) -> Verdict: ...
+
+    def sufficient_error(self, nlp: FactoredNLP, factors: Sequence[int]) -> float: ...
+
+
+@dataclass(frozen=True)
+class ResidualCriterion:
+    """Feasible iff every constraint's unwhitened residual (max-norm) is within its tolerance."""
+
+    tolerance: float = 1e-3
+
+    def tolerance_of(self, nlp: FactoredNLP, index: int) -> float:
+        tol = nlp.constraints[index].tolerance
+        return self.tolerance if tol is None else tol
+
+    def judge(self, nlp: FactoredNLP, factors: Sequence[int], values: gtsam.Values) -> Verdict:
+        worst, worst_score = None, 0.0
+        for i in factors:
+            r = np.asarray(nlp.graph.at(i).unwhitenedError(values))
+            score = float(np.max(np.abs(r))) / self.tolerance_of(nlp, i) if r.size else 0.0
+            if not math.isfinite(score):
+                score = math.inf
+            if worst is None or score > worst_score:
+                worst, worst_score = i, score
+        return Verdict(worst_score <= 1.0, worst, worst_score)
+
+    def sufficient_error(self, nlp: FactoredNLP, factors: Sequence[int]) -> float:
+        # Whitened error E = 0.5 Σ (r/σ)², so |r_j| <= σ_max sqrt(2E): E <= 0.5 (tol/σ_max)² suffices.
+        bound = math.inf
+        for i in factors:
+            sigma = _max_sigma(nlp, i)
+            if sigma is None:
+                return 0.0
+            bound = min(bound, 0.5 * (self.tolerance_of(nlp, i) / sigma) ** 2)
+        return 0.0 if bound == math.inf else bound
+
+
+@dataclass(frozen=True)
+class ChiSquareCriterion:
+    """Consistent iff 2·error <= the chi-square quantile for the subgraph's degrees of freedom."""
+
+    confidence: float = 0.95
+
+    def threshold(self, nlp: FactoredNLP, factors: Sequence[int]) -> float:
+        from scipy.stats import chi2
+
+        rows = sum(nlp.graph.at(i).dim() for i in factors)
+        keys = {k for i in factors for k in nlp.constraints[i].keys}
+        dims = nlp.values.dims()
+        dof = rows - sum(int(dims[k]) for k in keys)
+        return float(chi2.ppf(self.confidence, max(dof, 1)))
+
+    def judge(self, nlp: FactoredNLP, factors: Sequence[int], values: gtsam.Values) -> Verdict:
+        errors = [2.0 * nlp.graph.at(i).error(values) for i in factors]
+        if not errors:
+            return Verdict(True, None, 0.0)
+        score = sum(errors) / self.threshold(nlp, factors)
+        worst = factors[int(np.argmax(errors))]
+        return Verdict(score <= 1.0, worst, score)
+
+    def sufficient_error(self, nlp: FactoredNLP, factors: Sequence[int]) -> float:
+        return 0.5 * self.threshold(nlp, factors) if factors else 0.0
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """How the oracle solves and judges a subgraph. Frozen: share it freely."""
+
+    criterion: Criterion = field(default_factory=ResidualCriterion)
+    max_iterations: int = 100
+    restarts: int = 2  # extra LM runs from perturbed initial values when the first fails
+    perturbation: float = 0.3  # std of the tangent-space perturbation of a restart
+    lambda_initial: float = 1e-3
+    lambda_upper_bound: float = 1e7
+    seed: int = 0
+
+
+@dataclass
+class SolveResult:
+    """The outcome of one oracle call on G[X']."""
+
+    feasible: bool
+    worst_constraint: int | None
+    worst_score: float
+    error: float
+    iterations: int
+    runs: int
+    seconds: float
+    values: gtsam.Values
+
+
+def _max_sigma(nlp: FactoredNLP, index: int) -> float | None:
+    cache = nlp.__dict__.setdefault("_max_sigma_cache", {})
+    if index not in cache:
+        try:
+            cache[index] = float(np.max(nlp.graph.at(index).noiseModel().sigmas()))
+        except (AttributeError, RuntimeError, TypeError):
+            cache[index] = None
+    return cache[index]
+
+
+def _lm_params(config: SolverConfig, error_tol: float) -> gtsam.LevenbergMarquardtParams:
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(config.max_iterations)
+    params.setRelativeErrorTol(0.0)
+    params.setAbsoluteErrorTol(0.0)
+    params.setErrorTol(error_tol)
+    params.setlambdaInitial(config.lambda_initial)
+    params.setlambdaUpperBound(config.lambda_upper_bound)
+    return params
+
+
+def _seed_for(config: SolverConfig, keys: Sequence[int]) -> np.random.Generator:
+    digest = zlib.crc32(np.asarray(sorted(keys), dtype=np.int64).tobytes())
+    return np.random.default_rng([config.seed, digest])
+
+
+def solve(nlp: FactoredNLP, variables: Iterable[int] | None, config: SolverConfig) -> SolveResult:
+    """Solve G[X'] with LM (plus restarts) and judge it with `config.criterion`."""
+    start = time.perf_counter()
+    chosen = nlp.keys if variables is None else sorted(set(variables))
+    factors = nlp.induced_constraints(chosen)
+    if not factors:
+        return SolveResult(True, None, 0.0, 0.0, 0, 0, time.perf_counter() - start, nlp.values.extract(chosen))
+    graph = gtsam.NonlinearFactorGraph()
+    for i in factors:
+        graph.push_back(nlp.graph.at(i))
+    keys = sorted({k for i in factors for k in nlp.constraints[i].keys})
+    initial = nlp.values.extract(keys)
+    params = _lm_params(config, config.criterion.sufficient_error(nlp, factors))
+
+    best: tuple[Verdict, float, gtsam.Values] | None = None
+    iterations = runs = 0
+    rng = None
+    for run in range(1 + config.restarts):
+        if run > 0:
+            rng = rng or _seed_for(config, keys)
+            start_values = perturbed(initial, keys, config.perturbation, rng)
+        else:
+            start_values = initial
+        optimizer = gtsam.LevenbergMarquardtOptimizer(graph, start_values, params)
+        result = optimizer.optimize()
+        iterations += optimizer.iterations()
+        runs += 1
+        verdict = config.criterion.judge(nlp, factors, result)
+        if best is None or verdict.worst_score < best[0].worst_score:
+            best = (verdict, graph.error(result), result)
+        if verdict.feasible:
+            break
+    verdict, error, values = best
+    solved = set(keys)
+    free = [k for k in chosen if k not in solved]
+    if free:
+        values.insert(nlp.values.extract(free))
+    return SolveResult(
+        verdict.feasible,
+        verdict.worst_constraint,
+        verdict.worst_score,
+        error,
+        iterations,
+        runs,
+        time.perf_counter() - start,
+        values,
+    )
