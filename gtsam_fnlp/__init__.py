@@ -18,6 +18,7 @@ from gtsam_fnlp.nlp import Constraint, FactoredNLP, Variable
 from gtsam_fnlp.oracle import FeasibilityOracle
 from gtsam_fnlp.registry import available_methods, find_conflicts, register_method
 from gtsam_fnlp.solver import ChiSquareCriterion, ResidualCriterion, SolveResult, SolverConfig
+from gtsam_fnlp.verify import Verification, verify_conflict
 
 __all__ = [
     "ChiSquareCriterion",
@@ -36,7 +37,9 @@ __all__ = [
     "SolverConfig",
     "UnknownMethodError",
     "Variable",
+    "Verification",
     "available_methods",
     "find_conflicts",
     "register_method",
+    "verify_conflict",
 ]

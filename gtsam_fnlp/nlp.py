@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import gtsam
@@ -94,6 +95,8 @@ class FactoredNLP:
             raise MalformedGraphError(f"expected a gtsam.NonlinearFactorGraph, got {type(graph).__name__}")
         if not isinstance(values, gtsam.Values):
             raise MalformedGraphError(f"expected gtsam.Values, got {type(values).__name__}")
+        if graph.size() == 0:
+            raise MalformedGraphError("the factor graph is empty: there is nothing to be feasible or not")
         variable_kinds = dict(variable_kinds or {})
         variable_features = dict(variable_features or {})
         variable_names = dict(variable_names or {})
@@ -195,6 +198,19 @@ class FactoredNLP:
         for k in chosen:
             groups.setdefault(find(k), []).append(k)
         return [frozenset(g) for g in groups.values()]
+
+    def save(self, path: str | Path) -> None:
+        """Write this NLP to `path` (format in `gtsam_fnlp.io`)."""
+        from gtsam_fnlp.io import save
+
+        save(self, path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> FactoredNLP:
+        """Read an NLP written by `save`."""
+        from gtsam_fnlp.io import load
+
+        return load(path)
 
     def describe(self, variables: Iterable[int]) -> str:
         """A short human-readable listing of variables and their induced constraints."""

@@ -116,7 +116,7 @@ class SolverConfig:
     criterion: Criterion = field(default_factory=ResidualCriterion)
     max_iterations: int = 100
     restarts: int = 2  # extra LM runs from perturbed initial values when the first fails
-    perturbation: float = 0.3  # std of the tangent-space perturbation of a restart
+    perturbation: float = 0.5  # tangent-space std of restart r's perturbation is r × this
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
     seed: int = 0
@@ -182,7 +182,7 @@ def solve(nlp: FactoredNLP, variables: Iterable[int] | None, config: SolverConfi
     for run in range(1 + config.restarts):
         if run > 0:
             rng = rng or _seed_for(config, keys)
-            start_values = perturbed(initial, keys, config.perturbation, rng)
+            start_values = perturbed(initial, keys, run * config.perturbation, rng)
         else:
             start_values = initial
         optimizer = gtsam.LevenbergMarquardtOptimizer(graph, start_values, params)

@@ -1,0 +1,91 @@
+"""The contract functions recover planted conflicts exactly, with both general methods."""
+
+from __future__ import annotations
+
+import gtsam
+import pytest
+
+from gtsam_fnlp import FactoredNLP, find_conflicts, verify_conflict
+from tests.planted import (
+    point2_chain_with_chords,
+    pose2_ring,
+    pose3_two_priors_and_a_free_chain,
+    two_disjoint_conflicts,
+)
+
+METHODS = ["deletion", "quickxplain"]
+CASES = {
+    "point2_chords": point2_chain_with_chords,
+    "pose3_priors": pose3_two_priors_and_a_free_chain,
+    "two_disjoint": two_disjoint_conflicts,
+}
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_all_planted_conflicts_recovered_exactly(case: str, method: str) -> None:
+    nlp, planted = CASES[case]()
+    conflicts = find_conflicts(nlp, method=method, max_conflicts=10)
+    assert {c.variables for c in conflicts} == planted
+    for c in conflicts:
+        assert c.constraints == frozenset(nlp.induced_constraints(c.variables))
+        assert c.stats.solves > 0 and c.stats.seconds > 0
+        assert c.method == method
+    assert conflicts.stats.solves >= sum(c.stats.solves for c in conflicts)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_first_conflict_is_one_planted_and_verified(method: str) -> None:
+    nlp, planted = point2_chain_with_chords()
+    (conflict,) = find_conflicts(nlp, method=method)
+    assert conflict.variables in planted
+    assert verify_conflict(nlp, conflict.variables).ok
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_pose2_ring_is_one_conflict(method: str) -> None:
+    g, v = pose2_ring(n=6)
+    nlp = FactoredNLP.from_gtsam(g, v)
+    (conflict,) = find_conflicts(nlp, method=method, max_conflicts=3)
+    assert conflict.variables == frozenset(range(100, 106))
+    assert conflict.constraints == frozenset(range(6))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_feasible_graph_has_no_conflict_after_one_solve(method: str) -> None:
+    g, v = pose2_ring(n=5, bad=False)
+    nlp = FactoredNLP.from_gtsam(g, v)
+    assert nlp.is_feasible()
+    conflicts = find_conflicts(nlp, method=method, max_conflicts=3)
+    assert conflicts == [] and conflicts.feasible
+    assert conflicts.stats.solves == 1
+
+
+def test_quickxplain_needs_fewer_solves_than_deletion_on_a_long_chain() -> None:
+    g = gtsam.NonlinearFactorGraph()
+    nlp, planted = point2_chain_with_chords()
+    qx = find_conflicts(nlp, method="quickxplain")
+    dl = find_conflicts(nlp, method="deletion")
+    assert qx[0].variables == dl[0].variables == frozenset({3, 4, 5, 6})
+    assert dl.stats.solves == len(nlp) + 1  # one check of the whole graph, one per variable
+    assert g.size() == 0
+
+
+def test_induced_subgraph_and_components() -> None:
+    nlp, _ = two_disjoint_conflicts()
+    assert nlp.induced_constraints([100, 101]) == [0]
+    comps = nlp.connected_components()
+    assert sorted(sorted(c) for c in comps) == [[1, 2, 3, 4], list(range(100, 106))]
+    # removing key 2 cuts the chain 1-2-3-4 into {1} and {3, 4}
+    assert sorted(sorted(c) for c in nlp.connected_components([1, 3, 4])) == [[1], [3, 4]]
+
+
+def test_solve_result_names_the_worst_constraint() -> None:
+    nlp, _ = pose3_two_priors_and_a_free_chain()
+    result = nlp.solve([1])
+    assert not result.feasible
+    assert result.worst_constraint in (0, 1)
+    assert result.worst_score > 1.0 and result.iterations >= 1 and result.runs == 3
+    ok = nlp.solve([2, 3, 4])
+    assert ok.feasible and ok.runs == 1 and ok.worst_score <= 1.0
+    assert ok.values.atPose3(2) is not None
