@@ -1,0 +1,70 @@
+"""Boxes as coal shapes, and signed distance between two posed shapes with its pose gradients.
+
+Signed: penetration gives a negative distance (coal's EPA), so a collision hinge keeps a
+gradient that pushes bodies apart. Gradients are w.r.t. each body's Pose3 in GTSAM's
+convention ([ω, v], right/body perturbation), from the witness points and the normal
+(envelope theorem: the witness points are fixed on their bodies to first order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import coal
+import gtsam
+import numpy as np
+
+_REQUEST = coal.DistanceRequest()
+_REQUEST.enable_signed_distance = True
+
+
+@dataclass(frozen=True)
+class Contact:
+    """Signed distance d = normal · (point2 - point1), witness points and the unit normal (1 → 2), all in world."""
+
+    distance: float
+    point1: np.ndarray
+    point2: np.ndarray
+    normal: np.ndarray
+
+
+def box(size: np.ndarray | tuple[float, float, float]) -> coal.Box:
+    """A coal box of full side lengths `size` (x, y, z), centred on its frame."""
+    sx, sy, sz = (float(s) for s in size)
+    return coal.Box(sx, sy, sz)
+
+
+def transform(rotation: np.ndarray, translation: np.ndarray) -> coal.Transform3s:
+    """A coal transform from a rotation matrix and a translation."""
+    return coal.Transform3s(rotation, translation)
+
+
+def pose_transform(pose: gtsam.Pose3) -> coal.Transform3s:
+    """A coal transform equal to a gtsam pose."""
+    return coal.Transform3s(pose.rotation().matrix(), pose.translation())
+
+
+def signed_distance(
+    shape1: coal.ShapeBase, tf1: coal.Transform3s, shape2: coal.ShapeBase, tf2: coal.Transform3s
+) -> Contact:
+    """Signed distance between two posed shapes, with witness points and normal (coal GJK/EPA)."""
+    result = coal.DistanceResult()
+    d = coal.distance(shape1, tf1, shape2, tf2, _REQUEST, result)
+    return Contact(float(d), result.getNearestPoint1(), result.getNearestPoint2(), np.array(result.normal))
+
+
+def point_gradient(rotation: np.ndarray, translation: np.ndarray, point: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """d(direction · p)/dξ for a world point p fixed on a body at (R, t); ξ = [ω, v] body-frame, shape (6,)."""
+    lever = rotation.T @ (point - translation)
+    m = rotation.T @ direction
+    return np.concatenate([np.cross(lever, m), m])
+
+
+def signed_distance_and_gradients(
+    shape1: coal.ShapeBase, pose1: gtsam.Pose3, shape2: coal.ShapeBase, pose2: gtsam.Pose3
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Signed distance between two shapes at gtsam poses and its (6,) gradients w.r.t. each pose."""
+    c = signed_distance(shape1, pose_transform(pose1), shape2, pose_transform(pose2))
+    R1, t1 = pose1.rotation().matrix(), pose1.translation()
+    R2, t2 = pose2.rotation().matrix(), pose2.translation()
+    return c.distance, -point_gradient(R1, t1, c.point1, c.normal), point_gradient(R2, t2, c.point2, c.normal)

@@ -1,0 +1,180 @@
+"""The Franka Panda arm (7 joints, fingers locked open) via pinocchio, loaded once and shared.
+
+Every robot in a scene shares one `PandaArm`; a `Robot` is the arm plus a fixed base pose.
+Poses and Jacobians here are in the robot's base frame, in GTSAM's tangent convention
+([ω, v], right/body perturbation). The collision model is the URDF's primitive one, with each
+cylinder-plus-end-spheres triple merged into the exact capsule it describes.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import coal
+import gtsam
+import numpy as np
+import pinocchio as pin
+
+URDF_RELATIVE = "example-robot-data/robots/panda_description/urdf/panda_collision.urdf"
+TCP_FRAME = "panda_hand_tcp"  # between the finger pads, 0.1034 m beyond panda_hand along its z
+FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
+FINGER_OPENING = 0.04  # each finger's travel when locked: fully open, 8 cm between them
+READY_Q = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])  # franka's "ready" pose
+TO_GTSAM = np.array([3, 4, 5, 0, 1, 2])  # pinocchio [v, ω] rows -> gtsam [ω, v]
+
+
+def find_panda_urdf() -> tuple[Path, Path]:
+    """Locate (urdf, share dir) of the Panda in the installed example-robot-data wheel."""
+    roots = [Path(p) / "cmeel.prefix" / "share" for p in sys.path if p]
+    roots.append(Path(pin.__file__).resolve().parents[4] / "share")  # cmeel.prefix/lib/pythonX/site-packages/pinocchio
+    for share in roots:
+        if (share / URDF_RELATIVE).is_file():
+            return share / URDF_RELATIVE, share
+    raise FileNotFoundError(
+        f"Panda URDF '{URDF_RELATIVE}' not found under any cmeel.prefix/share on sys.path; "
+        "install the example-robot-data wheel (pip install example-robot-data==6.0.0)"
+    )
+
+
+@dataclass(frozen=True)
+class Primitive:
+    """One collision primitive rigidly attached to a joint of the arm."""
+
+    name: str
+    link: int  # index into PandaArm.link_names: collision rows are grouped by link
+    joint: int  # pinocchio joint id it moves with (0: the fixed base)
+    rotation: np.ndarray  # its placement in the joint frame
+    translation: np.ndarray
+    shape: coal.ShapeBase
+    radius: float  # bounding-sphere radius about its origin, for broad-phase culling
+
+
+def bounding_radius(shape: coal.ShapeBase) -> float:
+    """Radius of a sphere about the shape's origin that contains it (sphere, capsule, cylinder, box)."""
+    if isinstance(shape, coal.Sphere):
+        return float(shape.radius)
+    if isinstance(shape, coal.Capsule):
+        return float(shape.radius + shape.halfLength)
+    if isinstance(shape, coal.Cylinder):
+        return float(np.hypot(shape.radius, shape.halfLength))
+    if isinstance(shape, coal.Box):
+        return float(np.linalg.norm(shape.halfSide))
+    raise TypeError(f"no bounding radius for {type(shape).__name__}")
+
+
+def _merge_capsules(geoms: list[pin.GeometryObject]) -> list[tuple[pin.GeometryObject, coal.ShapeBase]]:
+    """Replace each cylinder whose two end caps are spheres of its radius by that capsule; keep the rest."""
+    used: set[int] = set()
+    out = []
+    for i, g in enumerate(geoms):
+        if not isinstance(g.geometry, coal.Cylinder):
+            continue
+        r, h = g.geometry.radius, g.geometry.halfLength
+        axis = g.placement.rotation[:, 2]
+        caps = []
+        for j, s in enumerate(geoms):
+            if j in used or s.parentJoint != g.parentJoint or not isinstance(s.geometry, coal.Sphere):
+                continue
+            offset = s.placement.translation - g.placement.translation
+            if abs(s.geometry.radius - r) < 1e-9 and min(
+                np.linalg.norm(offset - h * axis), np.linalg.norm(offset + h * axis)
+            ) < 1e-3:
+                caps.append(j)
+        if len(caps) == 2:
+            used.update([i, *caps])
+            out.append((g, coal.Capsule(r, 2 * h)))
+    out += [(g, g.geometry) for i, g in enumerate(geoms) if i not in used]
+    return out
+
+
+class PandaArm:
+    """The shared kinematic and collision model of a Panda arm; not thread-safe (one pinocchio Data)."""
+
+    def __init__(self) -> None:
+        urdf, share = find_panda_urdf()
+        full, geom = pin.buildModelsFromUrdf(str(urdf), package_dirs=[str(share)], geometry_types=pin.GeometryType.COLLISION)
+        q_ref = pin.neutral(full)
+        lock = [full.getJointId(n) for n in FINGER_JOINTS if full.existJointName(n)]
+        for jid in lock:
+            q_ref[full.joints[jid].idx_q] = FINGER_OPENING
+        self.model, geom = pin.buildReducedModel(full, geom, lock, q_ref) if lock else (full, geom)
+        self.data = self.model.createData()
+        self.nq: int = self.model.nq
+        self.lower: np.ndarray = self.model.lowerPositionLimit.copy()
+        self.upper: np.ndarray = self.model.upperPositionLimit.copy()
+        self.neutral: np.ndarray = READY_Q.copy()  # gripper down in front of the base: a good IK start
+        self.tcp_frame: int = self.model.getFrameId(TCP_FRAME)
+        merged = _merge_capsules(list(geom.geometryObjects))
+        links = sorted({self.model.frames[g.parentFrame].name for g, _ in merged}, key=lambda n: self.model.getFrameId(n))
+        self.link_names: tuple[str, ...] = tuple(links)
+        self.primitives: tuple[Primitive, ...] = tuple(
+            Primitive(
+                name=g.name,
+                link=links.index(self.model.frames[g.parentFrame].name),
+                joint=int(g.parentJoint),
+                rotation=g.placement.rotation.copy(),
+                translation=g.placement.translation.copy(),
+                shape=shape,
+                radius=bounding_radius(shape),
+            )
+            for g, shape in merged
+        )
+        self.primitive_link = np.array([p.link for p in self.primitives])
+        self.primitive_radius = np.array([p.radius for p in self.primitives])
+        self._joint_of = np.array([p.joint for p in self.primitives])
+        self._local_R = np.stack([p.rotation for p in self.primitives])
+        self._local_t = np.stack([p.translation for p in self.primitives])
+
+    def gripper_pose(self, q: np.ndarray) -> gtsam.Pose3:
+        """TCP pose in the base frame: forward kinematics of the frame between the fingers."""
+        pin.forwardKinematics(self.model, self.data, q)
+        return gtsam.Pose3(pin.updateFramePlacement(self.model, self.data, self.tcp_frame).homogeneous)
+
+    def gripper_pose_and_jacobian(self, q: np.ndarray) -> tuple[gtsam.Pose3, np.ndarray]:
+        """TCP pose in the base frame and its 6x7 body Jacobian in GTSAM's [ω, v] order."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        pose = pin.updateFramePlacement(self.model, self.data, self.tcp_frame)
+        J = pin.getFrameJacobian(self.model, self.data, self.tcp_frame, pin.LOCAL)
+        return gtsam.Pose3(pose.homogeneous), J[TO_GTSAM]
+
+    def primitive_poses(self, q: np.ndarray, with_jacobians: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations (n,3,3) and origins (n,3) of all collision primitives in the base frame at q.
+
+        With `with_jacobians`, also fills the joint Jacobians that `point_jacobian` reads.
+        """
+        if with_jacobians:
+            pin.computeJointJacobians(self.model, self.data, q)
+        else:
+            pin.forwardKinematics(self.model, self.data, q)
+        oMi = self.data.oMi
+        R_j = np.stack([oMi[j].rotation for j in range(self.model.njoints)])
+        t_j = np.stack([oMi[j].translation for j in range(self.model.njoints)])
+        R = R_j[self._joint_of] @ self._local_R
+        t = np.einsum("nij,nj->ni", R_j[self._joint_of], self._local_t) + t_j[self._joint_of]
+        return R, t
+
+    def point_jacobian(self, primitive: int, point: np.ndarray) -> np.ndarray:
+        """3x7 Jacobian of a base-frame point fixed on a primitive's link (after `primitive_poses(..., True)`)."""
+        joint = int(self._joint_of[primitive])
+        if joint == 0:
+            return np.zeros((3, self.nq))
+        J = pin.getJointJacobian(self.model, self.data, joint, pin.LOCAL_WORLD_ALIGNED)
+        r = point - self.data.oMi[joint].translation
+        return J[:3] + np.cross(J[3:].T, r).T  # v_point = v_joint + ω × r
+
+
+@functools.cache
+def panda_arm() -> PandaArm:
+    """The one shared Panda model, loaded on first use."""
+    return PandaArm()
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A Panda arm standing at a fixed base pose in the world."""
+
+    base: gtsam.Pose3
+    arm: PandaArm = field(default_factory=panda_arm, repr=False, compare=False)
