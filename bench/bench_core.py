@@ -297,34 +297,47 @@ def oracle_solve(config: SolverConfig) -> Callable[[FactoredNLP], tuple[bool, in
     return run
 
 
+ROTATION_LEVELS = (math.pi / 2, math.pi)  # largest initial rotation error; the brief's level first
+
+
 def bench_false_infeasible(rng: np.random.Generator, n_graphs: int) -> dict[str, Any]:
-    """Fraction of feasible-by-construction graphs judged infeasible, for three stopping rules."""
+    """Fraction of feasible-by-construction graphs judged infeasible, per stopping rule and start.
+
+    The same graphs are started from far-off values at each rotation level (translations
+    up to ±2 m, about two odometry steps).
+    """
     solvers: dict[str, Callable[[FactoredNLP], tuple[bool, int]]] = {
         "default": oracle_solve(SolverConfig()),
         "restarts0": oracle_solve(SolverConfig(restarts=0)),
+        "restarts10": oracle_solve(SolverConfig(restarts=10)),
         "gtsam_default": gtsam_default_solve,
     }
-    records: dict[str, list[tuple[str, bool, int, float]]] = {name: [] for name in solvers}
-    for g in range(n_graphs):
-        space = SPACES[g % len(SPACES)]
-        spec = chain(space, int(rng.integers(5, 21)), rng, ring=bool(g // len(SPACES) % 2))
-        nlp = FactoredNLP.from_gtsam(builtin_graph(spec), spec.initial(rng, rotation=math.pi / 2, translation=2.0))
-        for name, solver in solvers.items():
-            start = time.perf_counter()
-            feasible, iterations = solver(nlp)
-            records[name].append((space.name, feasible, iterations, time.perf_counter() - start))
-    log(f"  judged {n_graphs} feasible graphs with {len(solvers)} stopping rules")
-    out: dict[str, Any] = {"graphs": n_graphs, "configs": {}}
-    for name, rows in records.items():
-        wrong = [r for r in rows if not r[1]]
-        out["configs"][name] = {
-            "infeasible": len(wrong),
-            "rate": len(wrong) / len(rows),
-            "by_space": {s.name: sum(1 for r in wrong if r[0] == s.name) for s in SPACES},
-            "median_iterations": statistics.median(r[2] for r in rows),
-            "median_ms": statistics.median(r[3] for r in rows) * 1e3,
-        }
-    return out
+    specs = [
+        chain(SPACES[g % len(SPACES)], int(rng.integers(5, 21)), rng, ring=bool(g // len(SPACES) % 2))
+        for g in range(n_graphs)
+    ]
+    levels = []
+    for rotation in ROTATION_LEVELS:
+        records: dict[str, list[tuple[str, bool, int, float]]] = {name: [] for name in solvers}
+        for spec in specs:
+            nlp = FactoredNLP.from_gtsam(builtin_graph(spec), spec.initial(rng, rotation=rotation, translation=2.0))
+            for name, solver in solvers.items():
+                start = time.perf_counter()
+                feasible, iterations = solver(nlp)
+                records[name].append((spec.space.name, feasible, iterations, time.perf_counter() - start))
+        log(f"  judged {n_graphs} feasible graphs from rotations up to {rotation:.2f} rad")
+        configs = {}
+        for name, rows in records.items():
+            wrong = [r for r in rows if not r[1]]
+            configs[name] = {
+                "infeasible": len(wrong),
+                "rate": len(wrong) / len(rows),
+                "by_space": {s.name: sum(1 for r in wrong if r[0] == s.name) for s in SPACES},
+                "median_iterations": statistics.median(r[2] for r in rows),
+                "median_ms": statistics.median(r[3] for r in rows) * 1e3,
+            }
+        levels.append({"max_rotation": rotation, "max_translation": 2.0, "configs": configs})
+    return {"graphs": n_graphs, "rings": sum(len(s.edges) == len(s.truth) for s in specs), "levels": levels}
 
 
 # ---------------------------------------------------------------------------- 3. conflict extraction
@@ -411,11 +424,13 @@ def report(result: dict[str, Any]) -> str:
     )
     fi = result["false_infeasible"]
     rates = format_table(
-        ["stopping rule", "judged infeasible", "rate", "Point2/Pose2/Pose3", "median iters", "median ms"],
+        ["max rotation", "stopping rule", "judged infeasible", "rate", "Point2/Pose2/Pose3", "median iters",
+         "median ms"],
         [
-            [name, f"{c['infeasible']}/{fi['graphs']}", f"{c['rate']:.3f}",
+            [f"{level['max_rotation']:.2f}", name, f"{c['infeasible']}/{fi['graphs']}", f"{c['rate']:.3f}",
              "/".join(str(c["by_space"][s.name]) for s in SPACES), c["median_iterations"], f"{c['median_ms']:.2f}"]
-            for name, c in fi["configs"].items()
+            for level in fi["levels"]
+            for name, c in level["configs"].items()
         ],
     )
     cf = result["conflicts"]
@@ -430,7 +445,8 @@ def report(result: dict[str, Any]) -> str:
     return (
         f"1. oracle solve time, Pose3 pose graph, {st['reps']} interleaved reps: "
         f"custom/built-in = {st['ratio']:.2f} (linearize {st['linearize_ratio']:.2f})\n{solve}\n\n"
-        f"2. false-infeasible rate on {fi['graphs']} feasible chains/rings (sigma {SIGMA:g}, rotations up to ±π/2)\n"
+        f"2. false-infeasible rate on {fi['graphs']} feasible chains/rings ({fi['rings']} rings; sigma {SIGMA:g};\n"
+        f"   start: rotation error up to ±max rotation rad about a random axis, translation up to ±2 m)\n"
         f"{rates}\n\n"
         f"3. find_conflicts(max_conflicts=1), planted conflict of {cf['conflict_size']} variables (Pose2)\n"
         f"{conflicts}"

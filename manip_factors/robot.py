@@ -90,6 +90,16 @@ def _merge_capsules(geoms: list[pin.GeometryObject]) -> list[tuple[pin.GeometryO
     return out
 
 
+@dataclass(frozen=True)
+class ArmState:
+    """Collision primitives' rotations (n,3,3) and origins (n,3) in the base frame at one q, with the
+    arm's 6x7 world-frame (base-frame) joint Jacobian [v at the origin; ω] that point Jacobians come from."""
+
+    rotations: np.ndarray
+    translations: np.ndarray
+    jacobian: np.ndarray
+
+
 class PandaArm:
     """The shared kinematic and collision model of a Panda arm; not thread-safe (one pinocchio Data)."""
 
@@ -125,6 +135,7 @@ class PandaArm:
         self.primitive_link = np.array([p.link for p in self.primitives])
         self.primitive_radius = np.array([p.radius for p in self.primitives])
         self._joint_of = np.array([p.joint for p in self.primitives])
+        self._support_cols = [0 if p.joint == 0 else self.model.joints[p.joint].idx_v + self.model.joints[p.joint].nv for p in self.primitives]
         self._local_R = np.stack([p.rotation for p in self.primitives])
         self._local_t = np.stack([p.translation for p in self.primitives])
 
@@ -140,30 +151,21 @@ class PandaArm:
         J = pin.getFrameJacobian(self.model, self.data, self.tcp_frame, pin.LOCAL)
         return gtsam.Pose3(pose.homogeneous), J[TO_GTSAM]
 
-    def primitive_poses(self, q: np.ndarray, with_jacobians: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Rotations (n,3,3) and origins (n,3) of all collision primitives in the base frame at q.
-
-        With `with_jacobians`, also fills the joint Jacobians that `point_jacobian` reads.
-        """
-        if with_jacobians:
-            pin.computeJointJacobians(self.model, self.data, q)
-        else:
-            pin.forwardKinematics(self.model, self.data, q)
+    def collision_state(self, q: np.ndarray) -> ArmState:
+        """Base-frame poses of all collision primitives at q, and the world-frame Jacobian for point Jacobians."""
+        pin.computeJointJacobians(self.model, self.data, q)
         oMi = self.data.oMi
-        R_j = np.stack([oMi[j].rotation for j in range(self.model.njoints)])
-        t_j = np.stack([oMi[j].translation for j in range(self.model.njoints)])
-        R = R_j[self._joint_of] @ self._local_R
-        t = np.einsum("nij,nj->ni", R_j[self._joint_of], self._local_t) + t_j[self._joint_of]
-        return R, t
+        R_j = np.stack([oMi[j].rotation for j in range(self.model.njoints)])[self._joint_of]
+        t_j = np.stack([oMi[j].translation for j in range(self.model.njoints)])[self._joint_of]
+        R = R_j @ self._local_R
+        t = np.einsum("nij,nj->ni", R_j, self._local_t) + t_j
+        return ArmState(R, t, self.data.J.copy())
 
-    def point_jacobian(self, primitive: int, point: np.ndarray) -> np.ndarray:
-        """3x7 Jacobian of a base-frame point fixed on a primitive's link (after `primitive_poses(..., True)`)."""
-        joint = int(self._joint_of[primitive])
-        if joint == 0:
-            return np.zeros((3, self.nq))
-        J = pin.getJointJacobian(self.model, self.data, joint, pin.LOCAL_WORLD_ALIGNED)
-        r = point - self.data.oMi[joint].translation
-        return J[:3] + np.cross(J[3:].T, r).T  # v_point = v_joint + ω × r
+    def point_jacobian(self, state: ArmState, primitive: int, point: np.ndarray) -> np.ndarray:
+        """3x7 Jacobian of a base-frame point fixed on a primitive's link, from a `collision_state`."""
+        J = state.jacobian[:3] + np.cross(state.jacobian[3:].T, point).T  # v_point = v_origin + ω × p
+        J[:, self._support_cols[primitive] :] = 0.0  # serial chain: only joints up to the link's move it
+        return J
 
 
 @functools.cache

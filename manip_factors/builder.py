@@ -1,0 +1,203 @@
+"""Action sequence + scene → the manipulation Factored-NLP of paper §V (Fig. 5).
+
+Keyframe t = 0..T holds, per robot r, its configuration q[r]@t and, per movable object o,
+its absolute pose X[o]@t and its pose x[o]@t relative to its parent (a table's top frame,
+a robot's gripper, or another object). Constraints:
+
+- Ref: x[o]@0 is the object's start pose on its table; q[r]@0 is the robot's home.
+- PoseDiff: X[o]@t = parent@t ∘ x[o]@t, for every object at every keyframe.
+- Equal: x[o]@t = x[o]@t-1 when o's parent did not change at t (built-in Between).
+- Kin (kinematic switch at t): X[o]@t = old parent@t ∘ x[o]@t-1 — the object moved with its
+  old parent up to the switch, so its absolute pose is continuous across it.
+- Grasp on x[o]@t when a robot takes o at t; Pos on x[o]@t when o is put on a support at t.
+- JointLimits on every q; collision hinges between every pair of bodies at every keyframe,
+  except pairs in contact by the plan (a held object and its gripper, a resting object and its
+  support) and pairs of objects both still at their start poses (the scene already keeps those).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from gtsam_fnlp import Constraint, FactoredNLP, SolverConfig, Variable
+from manip_factors import factors as F
+from manip_factors.actions import Action, Parent, simulate
+from manip_factors.features import FEATURE_DIM, VarClass, features
+from manip_factors.geometry import box
+from manip_factors.robot import Robot
+from manip_factors.scene import Scene, yaw_pose
+
+BUILDER_NAME = "manip"
+
+
+@dataclass(frozen=True)
+class Keys:
+    """gtsam keys of the manipulation variables: symbol(char, 100·t + entity index)."""
+
+    robots: tuple[str, ...]
+    objects: tuple[str, ...]
+
+    def q(self, robot: str, t: int) -> int:
+        return gtsam.symbol("q", 100 * t + self.robots.index(robot))
+
+    def X(self, obj: str, t: int) -> int:
+        return gtsam.symbol("X", 100 * t + self.objects.index(obj))
+
+    def x(self, obj: str, t: int) -> int:
+        return gtsam.symbol("x", 100 * t + self.objects.index(obj))
+
+
+class _NLPWriter:
+    """Accumulates factors with their kind, name and metadata, in graph order."""
+
+    def __init__(self) -> None:
+        self.graph = gtsam.NonlinearFactorGraph()
+        self.constraints: list[Constraint] = []
+
+    def add(self, factor: gtsam.NonlinearFactor, kind: str, step: int, entities: tuple[str, ...], label: str) -> None:
+        index = self.graph.size()
+        self.graph.push_back(factor)
+        keys = tuple(int(k) for k in factor.keys())
+        meta = {"step": step, "entities": list(entities)}
+        self.constraints.append(Constraint(index, kind, keys, f"{label}@{step}", meta=meta))
+
+
+def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:
+    """The Factored-NLP of `actions` in `scene`; raises `InvalidSequenceError` on a bad plan."""
+    frames = simulate(scene, actions)
+    T = len(actions)
+    keys = Keys(tuple(r.name for r in scene.robots), tuple(o.name for o in scene.objects))
+    robots = {r.name: Robot(r.pose3) for r in scene.robots}
+    shapes = {o.name: box(o.size) for o in scene.objects}
+    table_shapes = {t.name: box(t.size) for t in scene.tables}
+    home = next(iter(robots.values())).arm.neutral if robots else np.zeros(7)
+    w = _NLPWriter()
+    values = gtsam.Values()
+    variables: list[Variable] = []
+
+    def var(key: int, kind: str, cls: VarClass, name: str, value, step: int, entity: str, data: dict) -> None:
+        values.insert(key, value)
+        z = features(cls, **data)
+        variables.append(Variable(key, kind, z, f"{name}@{step}", {"step": step, "entity": entity}))
+
+    moved: set[str] = set()  # objects that left their start pose at or before t
+    for t in range(T + 1):
+        parents = frames[t]
+        action = actions[t - 1] if t > 0 else None
+        if action is not None:
+            moved.add(action.obj)
+        # ---- variables of keyframe t
+        for r in scene.robots:
+            var(keys.q(r.name, t), "robot_q", "robot", f"q[{r.name}]", home.copy(), t, r.name, {"pose": r.pose3})
+        for o in scene.objects:
+            start = scene.start_pose(o.name)
+            var(keys.X(o.name, t), "object_abs", "abs", f"X[{o.name}]", start, t, o.name, {"size": o.size})
+            cls, data = _relative_class(scene, o.name, parents[o.name], t, frames, actions)
+            rel0 = o.start_relative() if parents[o.name].kind == "table" and o.name not in moved else gtsam.Pose3()
+            var(keys.x(o.name, t), "object_rel", cls, f"x[{o.name}]", rel0, t, o.name, data)
+        # ---- constraints of keyframe t
+        for r in scene.robots:
+            q = keys.q(r.name, t)
+            if t == 0:
+                w.add(F.ref_config_factor(q, home), "Ref", t, (r.name,), f"Ref(q[{r.name}])")
+            w.add(F.joint_limit_factor(q, robots[r.name]), "JointLimits", t, (r.name,), f"JointLimits({r.name})")
+        for o in scene.objects:
+            p = parents[o.name]
+            X, x = keys.X(o.name, t), keys.x(o.name, t)
+            w.add(*_pose_diff(scene, keys, robots, X, x, p, t), t, (o.name, p.name), f"PoseDiff({o.name}|{p.name})")
+            if t == 0:
+                w.add(F.ref_pose_factor(x, o.start_relative()), "Ref", t, (o.name,), f"Ref(x[{o.name}])")
+                continue
+            old = frames[t - 1][o.name]
+            if old == p:
+                w.add(F.identity_factor(keys.x(o.name, t - 1), x), "Equal", t, (o.name,), f"Equal(x[{o.name}])")
+                continue
+            factor, kind = _pose_diff(scene, keys, robots, X, keys.x(o.name, t - 1), old, t)
+            w.add(factor, kind.replace("PoseDiff", "Kin"), t, (o.name, old.name, p.name), f"Kin({o.name}: {old.name}→{p.name})")
+            if p.kind == "gripper":
+                w.add(F.grasp_factor(x), "Grasp", t, (o.name, p.name), f"Grasp({p.name} on {o.name})")
+            else:
+                support = scene.table(p.name).size if p.kind == "table" else scene.object(p.name).size
+                w.add(F.placement_factor(x, support, scene.object(o.name).size), "Pos", t, (o.name, p.name),
+                      f"Pos({o.name} on {p.name})")
+        _collisions(w, scene, keys, robots, shapes, table_shapes, frames, moved, t)
+
+    nlp = FactoredNLP(w.graph, values, variables, w.constraints, config=config)
+    nlp.meta.update(
+        {
+            "domain": BUILDER_NAME,
+            "feature_dim": FEATURE_DIM,
+            "builder": {"name": BUILDER_NAME, "spec": {"scene": scene.to_dict(), "actions": [a.to_dict() for a in actions]}},
+        }
+    )
+    return nlp
+
+
+def rebuild(spec: dict) -> FactoredNLP:
+    """The `gtsam_fnlp.builders` entry point: rebuild an NLP from its saved scene and actions."""
+    return build_nlp(Scene.from_dict(spec["scene"]), [Action.from_dict(a) for a in spec["actions"]])
+
+
+def _relative_class(scene: Scene, obj: str, parent: Parent, t: int, frames: list, actions: list) -> tuple[VarClass, dict]:
+    """The semantic class of x[o]@t and the unary-constraint data its features carry."""
+    o = scene.object(obj)
+    if t == 0:
+        return "rel_ref", {"pose": scene.start_pose(obj)}
+    if frames[t - 1][obj] == parent:
+        return "rel_equal", {}
+    if parent.kind == "gripper":
+        return "rel_grasp", {"size": o.size}
+    if parent.kind == "table":
+        table = scene.table(parent.name)
+        return "rel_place", {"size": o.size, "support_size": table.size, "pose": table.top_frame}
+    return "rel_place", {"size": o.size, "support_size": scene.object(parent.name).size}
+
+
+def _pose_diff(scene: Scene, keys: Keys, robots: dict[str, Robot], X: int, x: int, parent: Parent, t: int):
+    """(factor, kind) for X = parent@t ∘ x."""
+    if parent.kind == "table":
+        return F.pose_diff_fixed_factor(X, x, scene.table(parent.name).top_frame), "PoseDiffTable"
+    if parent.kind == "gripper":
+        return F.pose_diff_gripper_factor(X, keys.q(parent.name, t), x, robots[parent.name]), "PoseDiffGripper"
+    return F.pose_diff_object_factor(X, keys.X(parent.name, t), x), "PoseDiffObject"
+
+
+def _collisions(w, scene, keys, robots, shapes, table_shapes, frames, moved, t) -> None:
+    """Collision hinges of keyframe t, leaving out pairs in contact by the plan.
+
+    At t an object touches its parent, and at a switch also its previous parent: the table it
+    is picked from, the gripper that hands it over or places it.
+    """
+    contacts = {o: {frames[t][o]} | ({frames[t - 1][o]} if t > 0 else set()) for o in frames[t]}
+    objects = [o.name for o in scene.objects]
+    names = list(robots)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            w.add(F.robot_robot_collision_factor(keys.q(a, t), keys.q(b, t), robots[a], robots[b]),
+                  "CollisionRobotRobot", t, (a, b), f"Collision({a}, {b})")
+        for tab in scene.tables:
+            w.add(F.robot_fixed_collision_factor(keys.q(a, t), robots[a], table_shapes[tab.name], tab.pose3),
+                  "CollisionRobotTable", t, (a, tab.name), f"Collision({a}, {tab.name})")
+        for o in objects:
+            if Parent("gripper", a) in contacts[o]:
+                continue
+            w.add(F.robot_box_collision_factor(keys.q(a, t), keys.X(o, t), robots[a], shapes[o]),
+                  "CollisionRobotObject", t, (a, o), f"Collision({a}, {o})")
+    for i, a in enumerate(objects):
+        for b in objects[i + 1:]:
+            if a not in moved and b not in moved:
+                continue
+            if Parent("object", b) in contacts[a] or Parent("object", a) in contacts[b]:
+                continue
+            w.add(F.box_box_collision_factor(keys.X(a, t), keys.X(b, t), shapes[a], shapes[b]),
+                  "CollisionObjectObject", t, (a, b), f"Collision({a}, {b})")
+        if a not in moved:
+            continue
+        for tab in scene.tables:
+            if Parent("table", tab.name) in contacts[a]:
+                continue
+            w.add(F.box_fixed_collision_factor(keys.X(a, t), shapes[a], table_shapes[tab.name], tab.pose3),
+                  "CollisionObjectTable", t, (a, tab.name), f"Collision({a}, {tab.name})")

@@ -1,0 +1,212 @@
+"""The manipulation constraints' math as pure functions `(variables..., params) -> (error, [J_1..J_n])`.
+
+Jacobians are analytic, w.r.t. each variable's tangent in GTSAM's convention (Pose3: [ω, v],
+right perturbation; q: additive). Pose algebra uses gtsam's own Jacobian-returning methods.
+Inequalities go through the core's `hinge`: zero residual and zero Jacobian when satisfied.
+Kin and Equal are plain identities between two Pose3s: they are `gtsam.BetweenFactorPose3`
+in `manip_factors.factors` and have no Python math here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import coal
+import gtsam
+import numpy as np
+
+from gtsam_fnlp.factors import hinge
+from manip_factors.geometry import point_gradient, signed_distance, transform
+from manip_factors.robot import Robot, bounding_radius
+
+Result = tuple[np.ndarray, list[np.ndarray]]
+E_X, E_Z = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
+GRASP_TOLERANCE = (0.02, 0.01)  # |centre| bound along the finger pads (TCP x) and the opening axis (TCP y)
+PLACEMENT_INSET = 0.1  # the object's centre stays within (1 - inset) of the support's half extents
+COLLISION_MARGIN = 0.01  # signed distance every pair of bodies must keep
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def _between_log(X: gtsam.Pose3, P: gtsam.Pose3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """e = Logmap(X⁻¹ P) and its Jacobians w.r.t. X and P: the 'X equals P' residual of PoseDiff."""
+    H_X, H_P, H_log = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((6, 6))
+    e = gtsam.Pose3.Logmap(X.between(P, H_X, H_P), H_log)
+    return e, H_log @ H_X, H_log @ H_P
+
+
+def _compose(A: gtsam.Pose3, B: gtsam.Pose3) -> tuple[gtsam.Pose3, np.ndarray, np.ndarray]:
+    H_A, H_B = np.zeros((6, 6)), np.zeros((6, 6))
+    return A.compose(B, H_A, H_B), H_A, H_B
+
+
+def pose_diff_fixed(X: gtsam.Pose3, x: gtsam.Pose3, parent: gtsam.Pose3) -> Result:
+    """PoseDiff with a fixed parent T (a table): X = T ∘ x; 6 rows over (X, x)."""
+    P, _, H_x = _compose(parent, x)
+    e, J_X, J_P = _between_log(X, P)
+    return e, [J_X, J_P @ H_x]
+
+
+def pose_diff_object(X: gtsam.Pose3, X_parent: gtsam.Pose3, x: gtsam.Pose3) -> Result:
+    """PoseDiff with an object parent: X = X_parent ∘ x; 6 rows over (X, X_parent, x)."""
+    P, H_parent, H_x = _compose(X_parent, x)
+    e, J_X, J_P = _between_log(X, P)
+    return e, [J_X, J_P @ H_parent, J_P @ H_x]
+
+
+def pose_diff_gripper(X: gtsam.Pose3, q: np.ndarray, x: gtsam.Pose3, robot: Robot) -> Result:
+    """PoseDiff with a gripper parent: X = base ∘ FK(q) ∘ x; 6 rows over (X, q, x)."""
+    G, J_G = robot.arm.gripper_pose_and_jacobian(q)
+    P, H_G, H_x = _compose(robot.base.compose(G), x)  # d(base ∘ G)/dG is the identity
+    e, J_X, J_P = _between_log(X, P)
+    return e, [J_X, J_P @ H_G @ J_G, J_P @ H_x]
+
+
+def _axis(R: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rotated axis R a and its 3x6 Jacobian w.r.t. the pose (rotation part only)."""
+    J = np.zeros((3, 6))
+    J[:, :3] = -R @ _skew(a)
+    return R @ a, J
+
+
+def _inside(p: np.ndarray, H_p: np.ndarray, half: Sequence[float]) -> Result:
+    """Hinge rows max(|p_i| - half_i, 0) for the first len(half) coordinates of p (a box region)."""
+    n = len(half)
+    g = np.abs(p[:n]) - np.asarray(half, dtype=np.float64)
+    e, (J,) = hinge(g, [np.sign(p[:n])[:, None] * H_p[:n]])
+    return e, [J]
+
+
+def _position_and_frame(x: gtsam.Pose3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    H_p = np.zeros((3, 6))
+    p = x.translation(H_p)
+    return p, H_p, x.rotation().matrix()
+
+
+def grasp_top(x: gtsam.Pose3, depth: float = 0.0, tolerance: Sequence[float] = GRASP_TOLERANCE, quarter_yaw: bool = True) -> Result:
+    """Top grasp on x = the object's pose in the TCP frame (z: approach, y: finger opening).
+
+    Rows: centre depth p_z = depth; hinges |p_x| <= tol_x, |p_y| <= tol_y; object z = -TCP z (3 rows,
+    the object's top faces the palm); with `quarter_yaw`, sin 2ψ = 0 so the fingers meet two faces.
+    """
+    p, H_p, R = _position_and_frame(x)
+    e_box, (J_box,) = _inside(p, H_p, tolerance)
+    z, J_z = _axis(R, E_Z)
+    rows = [np.array([p[2] - depth]), e_box, z + E_Z]
+    jacs = [H_p[2:3], J_box, J_z]
+    if quarter_yaw:
+        a, J_a = _axis(R, E_X)  # object x in the TCP plane at angle ψ: sin 2ψ = 2 a_x a_y
+        rows.append(np.array([2 * a[0] * a[1]]))
+        jacs.append((2 * (a[1] * J_a[0] + a[0] * J_a[1]))[None])
+    return np.concatenate(rows), [np.vstack(jacs)]
+
+
+def placement(x: gtsam.Pose3, support_size: Sequence[float], object_size: Sequence[float], inset: float = PLACEMENT_INSET) -> Result:
+    """Pos on x = the object's pose in its support's (centred) frame: on the top face, inside it, upright.
+
+    Rows: p_z = (h_support + h_object)/2; hinges |p_x|, |p_y| <= (1 - inset) half extents; object z = support z (3 rows). Yaw is free.
+    """
+    p, H_p, R = _position_and_frame(x)
+    half = (1.0 - inset) * 0.5 * np.asarray(support_size[:2], dtype=np.float64)
+    e_box, (J_box,) = _inside(p, H_p, half)
+    z, J_z = _axis(R, E_Z)
+    height = 0.5 * (support_size[2] + object_size[2])
+    return np.concatenate([[p[2] - height], e_box, z - E_Z]), [np.vstack([H_p[2:3], J_box, J_z])]
+
+
+def joint_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Result:
+    """Hinges lower <= q <= upper: 2n rows [max(lower - q, 0); max(q - upper, 0)]."""
+    eye = np.eye(q.shape[0])
+    return hinge(np.concatenate([lower - q, q - upper]), [np.vstack([-eye, eye])])
+
+
+@dataclass(frozen=True)
+class Bodies:
+    """Posed collision primitives of one side of a collision constraint, in world coordinates.
+
+    `group[i]` is primitive i's row (rows are grouped by link); `gradient(i, p, n)` is d(n · p)/d(variable)
+    for a world point p fixed on primitive i (None when the side is fixed, dim 0).
+    """
+
+    shapes: Sequence[coal.ShapeBase]
+    rotations: np.ndarray
+    translations: np.ndarray
+    radius: np.ndarray
+    group: np.ndarray
+    gradient: Callable[[int, np.ndarray, np.ndarray], np.ndarray] | None
+    dim: int
+
+
+def box_bodies(shape: coal.Box, pose: gtsam.Pose3, variable: bool = True) -> Bodies:
+    """A box at a pose; its gradient is w.r.t. the pose's tangent when it is a variable."""
+    R, t = pose.rotation().matrix(), pose.translation()
+    grad = (lambda i, p, n: point_gradient(R, t, p, n)) if variable else None
+    return Bodies([shape], R[None], t[None], np.array([bounding_radius(shape)]), np.zeros(1, int), grad, 6 if variable else 0)
+
+
+def robot_bodies(robot: Robot, q: np.ndarray) -> Bodies:
+    """A robot's collision primitives at q, grouped by link; gradient w.r.t. q."""
+    arm, state = robot.arm, robot.arm.collision_state(q)
+    Rb, tb = robot.base.rotation().matrix(), robot.base.translation()
+
+    def grad(i: int, p: np.ndarray, n: np.ndarray) -> np.ndarray:
+        return (Rb.T @ n) @ arm.point_jacobian(state, i, Rb.T @ (p - tb))
+
+    shapes = [prim.shape for prim in arm.primitives]
+    R, t = Rb @ state.rotations, state.translations @ Rb.T + tb
+    return Bodies(shapes, R, t, arm.primitive_radius, arm.primitive_link, grad, arm.nq)
+
+
+def collision(a: Bodies, b: Bodies, margin: float = COLLISION_MARGIN) -> Result:
+    """Hinges max(margin - d_g, 0), one row per group g of side a, d_g = min signed distance to side b.
+
+    Pairs whose bounding spheres are already `margin` apart are never passed to coal (they are inactive).
+    """
+    rows = int(a.group.max()) + 1
+    gap = np.linalg.norm(a.translations[:, None] - b.translations[None], axis=2) - a.radius[:, None] - b.radius[None]
+    g = margin - np.array([gap[a.group == r].min() for r in range(rows)])  # <= 0 where every pair is culled
+    J_a, J_b = np.zeros((rows, a.dim)), np.zeros((rows, b.dim))
+    for r in np.flatnonzero(g > 0.0):
+        best = None
+        for i, j in zip(*np.nonzero((gap < margin) & (a.group == r)[:, None])):
+            c = signed_distance(
+                a.shapes[i], transform(a.rotations[i], a.translations[i]), b.shapes[j], transform(b.rotations[j], b.translations[j])
+            )
+            if best is None or c.distance < best[2].distance:
+                best = (i, j, c)
+        i, j, c = best
+        g[r] = margin - c.distance
+        if g[r] > 0.0:  # r = margin - d; dd/da = -n·δp1, dd/db = n·δp2
+            if a.gradient is not None:
+                J_a[r] = a.gradient(i, c.point1, c.normal)
+            if b.gradient is not None:
+                J_b[r] = -b.gradient(j, c.point2, c.normal)
+    return hinge(g, [J for J, side in ((J_a, a), (J_b, b)) if side.dim])
+
+
+def box_box_collision(X1: gtsam.Pose3, X2: gtsam.Pose3, box1: coal.Box, box2: coal.Box, margin: float = COLLISION_MARGIN) -> Result:
+    """Two movable boxes keep `margin` apart: 1 row over (X1, X2)."""
+    return collision(box_bodies(box1, X1), box_bodies(box2, X2), margin)
+
+
+def box_fixed_collision(X: gtsam.Pose3, box: coal.Box, fixed: coal.Box, fixed_pose: gtsam.Pose3, margin: float = COLLISION_MARGIN) -> Result:
+    """A movable box keeps `margin` from a fixed one (a table, an obstacle): 1 row over X."""
+    return collision(box_bodies(box, X), box_bodies(fixed, fixed_pose, variable=False), margin)
+
+
+def robot_box_collision(q: np.ndarray, X: gtsam.Pose3, robot: Robot, box: coal.Box, margin: float = COLLISION_MARGIN) -> Result:
+    """Each robot link keeps `margin` from a movable box: one row per link over (q, X)."""
+    return collision(robot_bodies(robot, q), box_bodies(box, X), margin)
+
+
+def robot_fixed_collision(q: np.ndarray, robot: Robot, fixed: coal.Box, fixed_pose: gtsam.Pose3, margin: float = COLLISION_MARGIN) -> Result:
+    """Each robot link keeps `margin` from a fixed box: one row per link over q."""
+    return collision(robot_bodies(robot, q), box_bodies(fixed, fixed_pose, variable=False), margin)
+
+
+def robot_robot_collision(q1: np.ndarray, q2: np.ndarray, robot1: Robot, robot2: Robot, margin: float = COLLISION_MARGIN) -> Result:
+    """Each link of robot 1 keeps `margin` from all of robot 2: one row per link of robot 1 over (q1, q2)."""
+    return collision(robot_bodies(robot1, q1), robot_bodies(robot2, q2), margin)

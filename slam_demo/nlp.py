@@ -1,0 +1,71 @@
+"""A pose graph as the core's FactoredNLP: pose variables; prior, odometry and loop-closure constraints.
+
+Feasibility is the core's chi-square consistency test (`ChiSquareCriterion`) at a given
+confidence. `CachedChiSquare` is that criterion with its two per-solve costs memoised: gtsam's
+`Values.dims()` on the full 10k-pose graph (1.1 ms per call, two calls per solve, measured on
+w10000) and scipy's quantile; the decisions are the same.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import gtsam
+from scipy.stats import chi2
+
+from gtsam_fnlp import ChiSquareCriterion, FactoredNLP, SolverConfig
+from slam_demo.io import PoseGraph
+
+PRIOR_SIGMA = 1e-6  # the first pose is fixed: it removes the gauge freedom of the subgraphs that hold it
+
+
+@lru_cache(maxsize=4096)
+def _quantile(confidence: float, dof: int) -> float:
+    return float(chi2.ppf(confidence, dof))
+
+
+@dataclass(frozen=True)
+class CachedChiSquare(ChiSquareCriterion):
+    """`ChiSquareCriterion` with the tangent dimensions and quantiles cached (same threshold)."""
+
+    def threshold(self, nlp: FactoredNLP, factors: Sequence[int]) -> float:
+        cache = nlp.__dict__.setdefault("_chi2_dims", {})
+        if not cache:
+            cache.update({int(k): int(d) for k, d in nlp.values.dims().items()})
+            cache["rows"] = [nlp.graph.at(i).dim() for i in range(nlp.graph.size())]
+        rows = sum(cache["rows"][i] for i in factors)
+        keys = {k for i in factors for k in nlp.constraints[i].keys}
+        dof = rows - sum(cache[k] for k in keys)
+        return _quantile(self.confidence, max(dof, 1))
+
+
+def solver_config(confidence: float = 0.95, seed: int = 0) -> SolverConfig:
+    """The oracle's settings for pose graphs: chi-square at `confidence`, one restart."""
+    return SolverConfig(criterion=CachedChiSquare(confidence), max_iterations=50, restarts=1, seed=seed)
+
+
+def build_nlp(graph: PoseGraph, confidence: float = 0.95) -> FactoredNLP:
+    """FactoredNLP whose factor n is edge n of `graph`, plus a prior on the first pose (last factor)."""
+    factors = graph.factor_graph()
+    first = graph.keys[0]
+    if graph.is3d:
+        factors.push_back(
+            gtsam.PriorFactorPose3(first, graph.initial.atPose3(first), gtsam.noiseModel.Isotropic.Sigma(6, PRIOR_SIGMA))
+        )
+    else:
+        factors.push_back(
+            gtsam.PriorFactorPose2(first, graph.initial.atPose2(first), gtsam.noiseModel.Isotropic.Sigma(3, PRIOR_SIGMA))
+        )
+    kinds = [e.kind for e in graph.edges] + ["prior"]
+    names = {n: f"{e.kind}({e.i},{e.j})" for n, e in enumerate(graph.edges)}
+    names[len(graph.edges)] = f"prior({first})"
+    return FactoredNLP.from_gtsam(
+        factors,
+        graph.initial,
+        variable_kinds={k: "pose" for k in graph.keys},
+        constraint_kinds=kinds,
+        constraint_names=names,
+        config=solver_config(confidence),
+    )
