@@ -9,10 +9,10 @@ Everything runs in one process, so ratios are meaningful on a noisy shared machi
    The two are checked against each other once, then solved by the oracle in interleaved
    repetitions (A, B, A, B, ...); the median time per solve and the ratio are reported.
 2. **False-infeasible rate.** Random Point2/Pose2/Pose3 chains and rings, feasible by
-   construction (penalty noise sigma 1e-3), start from far-off values (rotations up to
-   ±π/2). Reported: the fraction judged infeasible by the default `SolverConfig`, by the
-   default with `restarts=0`, and by plain `gtsam.LevenbergMarquardtParams()` defaults
-   judged by the same `ResidualCriterion`.
+   construction (penalty noise sigma 1e-3), start from far-off values (rotation errors up
+   to ±π/2, then the same graphs up to ±π). Reported: the fraction judged infeasible by the
+   default `SolverConfig`, by it with `restarts=0` and with `restarts=10`, and by one run of
+   plain `gtsam.LevenbergMarquardtParams()` defaults judged by the same `ResidualCriterion`.
 3. **Conflict extraction.** Pose2 graphs of 10 → 200 variables with one planted conflict (an
    inconsistent loop chord over a short cycle at a random position, consistent chords
    elsewhere): solves and seconds of `find_conflicts(method="deletion")` vs

@@ -8,11 +8,12 @@ the criterion, LM restarts from randomly perturbed initial values.
 
 Stopping rule. GTSAM's default relative/absolute decrease tolerances stop LM early on
 penalty problems, where progress is slow but steady (measured: 20 of 60 reachable Panda
-IK targets judged infeasible with defaults). We set both decrease tolerances to 0, so LM
-runs until its step is rejected at the largest damping or the iteration cap, and give it
-an *error threshold derived from the criterion*: the largest total error at which the
-criterion is already guaranteed to hold, so feasible problems stop as soon as they are
-provably feasible.
+IK targets judged infeasible with defaults). We step LM from Python and stop on our own
+rule instead: success as soon as the error is below the level at which the criterion is
+guaranteed to hold (derived from the criterion and the noise models); failure when the
+error fell by less than 0.1 % over the last 10 iterations (a window, not one step, so a
+slow valley is not mistaken for a minimum), when LM rejects its step at the largest
+damping, or at the iteration cap. Restarts get a smaller cap.
 """
 
 from __future__ import annotations
@@ -114,7 +115,10 @@ class SolverConfig:
     """How the oracle solves and judges a subgraph. Frozen: share it freely."""
 
     criterion: Criterion = field(default_factory=ResidualCriterion)
-    max_iterations: int = 100
+    max_iterations: int = 100  # cap of the first LM run
+    restart_iterations: int = 50  # cap of each restart
+    stall_window: int = 10  # stop a run whose error fell by less than stall_decrease
+    stall_decrease: float = 1e-3  # (relative) over the last stall_window iterations
     restarts: int = 2  # extra LM runs from perturbed initial values when the first fails
     perturbation: float = 0.5  # tangent-space std of restart r's perturbation is r × this
     lambda_initial: float = 1e-3
@@ -157,6 +161,36 @@ def _lm_params(config: SolverConfig, error_tol: float) -> gtsam.LevenbergMarquar
     return params
 
 
+def _run_lm(
+    graph: gtsam.NonlinearFactorGraph,
+    start: gtsam.Values,
+    params: gtsam.LevenbergMarquardtParams,
+    config: SolverConfig,
+    run: int,
+) -> tuple[gtsam.Values, int]:
+    """LM step by step under our stopping rule; returns the values and the iterations used.
+
+    Stops when the error reaches the criterion's sufficient level, when LM's own rule stops
+    it (a rejected step at the largest damping), at the iteration cap, or when the error fell
+    by less than `stall_decrease` (relative) over the last `stall_window` iterations.
+    """
+    optimizer = gtsam.LevenbergMarquardtOptimizer(graph, start, params)
+    cap = config.max_iterations if run == 0 else config.restart_iterations
+    threshold = params.getErrorTol()
+    history = [optimizer.error()]
+    while len(history) <= cap and history[-1] > threshold:
+        optimizer.iterate()
+        error = optimizer.error()
+        if error >= history[-1] and optimizer.lambda_() >= config.lambda_upper_bound:
+            break
+        history.append(error)
+        if len(history) > config.stall_window:
+            before = history[-1 - config.stall_window]
+            if before - error < config.stall_decrease * before:
+                break
+    return optimizer.values(), optimizer.iterations()
+
+
 def _seed_for(config: SolverConfig, keys: Sequence[int]) -> np.random.Generator:
     digest = zlib.crc32(np.asarray(sorted(keys), dtype=np.int64).tobytes())
     return np.random.default_rng([config.seed, digest])
@@ -185,9 +219,8 @@ def solve(nlp: FactoredNLP, variables: Iterable[int] | None, config: SolverConfi
             start_values = perturbed(initial, keys, run * config.perturbation, rng)
         else:
             start_values = initial
-        optimizer = gtsam.LevenbergMarquardtOptimizer(graph, start_values, params)
-        result = optimizer.optimize()
-        iterations += optimizer.iterations()
+        result, used = _run_lm(graph, start_values, params, config, run)
+        iterations += used
         runs += 1
         verdict = config.criterion.judge(nlp, factors, result)
         if best is None or verdict.worst_score < best[0].worst_score:

@@ -28,7 +28,8 @@ from manip_factors.actions import Action, Parent, simulate
 from manip_factors.features import FEATURE_DIM, VarClass, features
 from manip_factors.geometry import box
 from manip_factors.robot import Robot
-from manip_factors.scene import Scene, yaw_pose
+from manip_factors.scene import Scene
+from manip_factors.warmstart import grasp_depth, plan_poses, robot_starts
 
 BUILDER_NAME = "manip"
 
@@ -83,6 +84,8 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
         z = features(cls, **data)
         variables.append(Variable(key, kind, z, f"{name}@{step}", {"step": step, "entity": entity}))
 
+    poses = plan_poses(scene, frames)
+    starts = robot_starts(scene, frames, poses, robots, home)
     moved: set[str] = set()  # objects that left their start pose at or before t
     for t in range(T + 1):
         parents = frames[t]
@@ -91,13 +94,12 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
             moved.add(action.obj)
         # ---- variables of keyframe t
         for r in scene.robots:
-            var(keys.q(r.name, t), "robot_q", "robot", f"q[{r.name}]", home.copy(), t, r.name, {"pose": r.pose3})
+            var(keys.q(r.name, t), "robot_q", "robot", f"q[{r.name}]", starts[t][r.name], t, r.name, {"pose": r.pose3})
         for o in scene.objects:
-            start = scene.start_pose(o.name)
-            var(keys.X(o.name, t), "object_abs", "abs", f"X[{o.name}]", start, t, o.name, {"size": o.size})
-            cls, data = _relative_class(scene, o.name, parents[o.name], t, frames, actions)
-            rel0 = o.start_relative() if parents[o.name].kind == "table" and o.name not in moved else gtsam.Pose3()
-            var(keys.x(o.name, t), "object_rel", cls, f"x[{o.name}]", rel0, t, o.name, data)
+            X0, x0 = poses[t][o.name]
+            var(keys.X(o.name, t), "object_abs", "abs", f"X[{o.name}]", X0, t, o.name, {"size": o.size})
+            cls, data = _relative_class(scene, o.name, parents[o.name], t, frames)
+            var(keys.x(o.name, t), "object_rel", cls, f"x[{o.name}]", x0, t, o.name, data)
         # ---- constraints of keyframe t
         for r in scene.robots:
             q = keys.q(r.name, t)
@@ -109,7 +111,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
             X, x = keys.X(o.name, t), keys.x(o.name, t)
             w.add(*_pose_diff(scene, keys, robots, X, x, p, t), t, (o.name, p.name), f"PoseDiff({o.name}|{p.name})")
             if t == 0:
-                w.add(F.ref_pose_factor(x, o.start_relative()), "Ref", t, (o.name,), f"Ref(x[{o.name}])")
+                w.add(F.ref_pose_factor(x, scene.start_relative(o.name)), "Ref", t, (o.name,), f"Ref(x[{o.name}])")
                 continue
             old = frames[t - 1][o.name]
             if old == p:
@@ -118,7 +120,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
             factor, kind = _pose_diff(scene, keys, robots, X, keys.x(o.name, t - 1), old, t)
             w.add(factor, kind.replace("PoseDiff", "Kin"), t, (o.name, old.name, p.name), f"Kin({o.name}: {old.name}→{p.name})")
             if p.kind == "gripper":
-                w.add(F.grasp_factor(x), "Grasp", t, (o.name, p.name), f"Grasp({p.name} on {o.name})")
+                w.add(F.grasp_factor(x, depth=grasp_depth(scene.object(o.name).size[2])), "Grasp", t, (o.name, p.name), f"Grasp({p.name} on {o.name})")
             else:
                 support = scene.table(p.name).size if p.kind == "table" else scene.object(p.name).size
                 w.add(F.placement_factor(x, support, scene.object(o.name).size), "Pos", t, (o.name, p.name),
@@ -141,7 +143,7 @@ def rebuild(spec: dict) -> FactoredNLP:
     return build_nlp(Scene.from_dict(spec["scene"]), [Action.from_dict(a) for a in spec["actions"]])
 
 
-def _relative_class(scene: Scene, obj: str, parent: Parent, t: int, frames: list, actions: list) -> tuple[VarClass, dict]:
+def _relative_class(scene: Scene, obj: str, parent: Parent, t: int, frames: list) -> tuple[VarClass, dict]:
     """The semantic class of x[o]@t and the unary-constraint data its features carry."""
     o = scene.object(obj)
     if t == 0:
@@ -152,14 +154,14 @@ def _relative_class(scene: Scene, obj: str, parent: Parent, t: int, frames: list
         return "rel_grasp", {"size": o.size}
     if parent.kind == "table":
         table = scene.table(parent.name)
-        return "rel_place", {"size": o.size, "support_size": table.size, "pose": table.top_frame}
+        return "rel_place", {"size": o.size, "support_size": table.size, "pose": table.pose3}
     return "rel_place", {"size": o.size, "support_size": scene.object(parent.name).size}
 
 
 def _pose_diff(scene: Scene, keys: Keys, robots: dict[str, Robot], X: int, x: int, parent: Parent, t: int):
     """(factor, kind) for X = parent@t ∘ x."""
     if parent.kind == "table":
-        return F.pose_diff_fixed_factor(X, x, scene.table(parent.name).top_frame), "PoseDiffTable"
+        return F.pose_diff_fixed_factor(X, x, scene.table(parent.name).pose3), "PoseDiffTable"
     if parent.kind == "gripper":
         return F.pose_diff_gripper_factor(X, keys.q(parent.name, t), x, robots[parent.name]), "PoseDiffGripper"
     return F.pose_diff_object_factor(X, keys.X(parent.name, t), x), "PoseDiffObject"

@@ -17,8 +17,15 @@ import gtsam
 import numpy as np
 
 from gtsam_fnlp.factors import hinge
-from manip_factors.geometry import point_gradient, signed_distance, transform
-from manip_factors.robot import Robot, bounding_radius
+from manip_factors.geometry import (
+    Contact,
+    bounding_radius,
+    point_gradient,
+    signed_distance,
+    signed_distance_and_gradients,
+    transform,
+)
+from manip_factors.robot import Robot
 
 Result = tuple[np.ndarray, list[np.ndarray]]
 E_X, E_Z = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
@@ -86,7 +93,9 @@ def _position_and_frame(x: gtsam.Pose3) -> tuple[np.ndarray, np.ndarray, np.ndar
     return p, H_p, x.rotation().matrix()
 
 
-def grasp_top(x: gtsam.Pose3, depth: float = 0.0, tolerance: Sequence[float] = GRASP_TOLERANCE, quarter_yaw: bool = True) -> Result:
+def grasp_top(
+    x: gtsam.Pose3, depth: float = 0.0, tolerance: Sequence[float] = GRASP_TOLERANCE, quarter_yaw: bool = True
+) -> Result:
     """Top grasp on x = the object's pose in the TCP frame (z: approach, y: finger opening).
 
     Rows: centre depth p_z = depth; hinges |p_x| <= tol_x, |p_y| <= tol_y; object z = -TCP z (3 rows,
@@ -104,10 +113,13 @@ def grasp_top(x: gtsam.Pose3, depth: float = 0.0, tolerance: Sequence[float] = G
     return np.concatenate(rows), [np.vstack(jacs)]
 
 
-def placement(x: gtsam.Pose3, support_size: Sequence[float], object_size: Sequence[float], inset: float = PLACEMENT_INSET) -> Result:
+def placement(
+    x: gtsam.Pose3, support_size: Sequence[float], object_size: Sequence[float], inset: float = PLACEMENT_INSET
+) -> Result:
     """Pos on x = the object's pose in its support's (centred) frame: on the top face, inside it, upright.
 
-    Rows: p_z = (h_support + h_object)/2; hinges |p_x|, |p_y| <= (1 - inset) half extents; object z = support z (3 rows). Yaw is free.
+    Rows: p_z = (h_support + h_object)/2; hinges |p_x|, |p_y| <= (1 - inset) half extents;
+    object z = support z (3 rows). Yaw is free.
     """
     p, H_p, R = _position_and_frame(x)
     half = (1.0 - inset) * 0.5 * np.asarray(support_size[:2], dtype=np.float64)
@@ -138,13 +150,18 @@ class Bodies:
     group: np.ndarray
     gradient: Callable[[int, np.ndarray, np.ndarray], np.ndarray] | None
     dim: int
+    rows: int
+
+    def transform(self, i: int) -> coal.Transform3s:
+        return transform(self.rotations[i], self.translations[i])
 
 
 def box_bodies(shape: coal.Box, pose: gtsam.Pose3, variable: bool = True) -> Bodies:
     """A box at a pose; its gradient is w.r.t. the pose's tangent when it is a variable."""
     R, t = pose.rotation().matrix(), pose.translation()
     grad = (lambda i, p, n: point_gradient(R, t, p, n)) if variable else None
-    return Bodies([shape], R[None], t[None], np.array([bounding_radius(shape)]), np.zeros(1, int), grad, 6 if variable else 0)
+    radius = np.array([bounding_radius(shape)])
+    return Bodies([shape], R[None], t[None], radius, np.zeros(1, int), grad, 6 if variable else 0, 1)
 
 
 def robot_bodies(robot: Robot, q: np.ndarray) -> Bodies:
@@ -153,33 +170,36 @@ def robot_bodies(robot: Robot, q: np.ndarray) -> Bodies:
     Rb, tb = robot.base.rotation().matrix(), robot.base.translation()
 
     def grad(i: int, p: np.ndarray, n: np.ndarray) -> np.ndarray:
-        return (Rb.T @ n) @ arm.point_jacobian(state, i, Rb.T @ (p - tb))
+        return arm.point_gradient(state, i, Rb.T @ (p - tb), Rb.T @ n)
 
-    shapes = [prim.shape for prim in arm.primitives]
     R, t = Rb @ state.rotations, state.translations @ Rb.T + tb
-    return Bodies(shapes, R, t, arm.primitive_radius, arm.primitive_link, grad, arm.nq)
+    return Bodies(arm.shapes, R, t, arm.primitive_radius, arm.primitive_link, grad, arm.nq, len(arm.link_names))
+
+
+def _closest_per_row(a: Bodies, b: Bodies, pairs: Sequence[tuple[int, int]]) -> dict[int, tuple[int, int, Contact]]:
+    """For each row of side a, its candidate pair (i, j) of smallest signed distance, with the contact."""
+    best: dict[int, tuple[int, int, Contact]] = {}
+    groups = a.group.tolist()
+    for i, j in pairs:
+        c = signed_distance(a.shapes[i], a.transform(i), b.shapes[j], b.transform(j))
+        r = groups[i]
+        if r not in best or c.distance < best[r][2].distance:
+            best[r] = (i, j, c)
+    return best
 
 
 def collision(a: Bodies, b: Bodies, margin: float = COLLISION_MARGIN) -> Result:
     """Hinges max(margin - d_g, 0), one row per group g of side a, d_g = min signed distance to side b.
 
-    Pairs whose bounding spheres are already `margin` apart are never passed to coal (they are inactive).
+    Pairs whose bounding spheres are already `margin` apart never reach coal: their rows are inactive.
     """
-    rows = int(a.group.max()) + 1
-    gap = np.linalg.norm(a.translations[:, None] - b.translations[None], axis=2) - a.radius[:, None] - b.radius[None]
-    g = margin - np.array([gap[a.group == r].min() for r in range(rows)])  # <= 0 where every pair is culled
-    J_a, J_b = np.zeros((rows, a.dim)), np.zeros((rows, b.dim))
-    for r in np.flatnonzero(g > 0.0):
-        best = None
-        for i, j in zip(*np.nonzero((gap < margin) & (a.group == r)[:, None])):
-            c = signed_distance(
-                a.shapes[i], transform(a.rotations[i], a.translations[i]), b.shapes[j], transform(b.rotations[j], b.translations[j])
-            )
-            if best is None or c.distance < best[2].distance:
-                best = (i, j, c)
-        i, j, c = best
+    diff = a.translations[:, None] - b.translations[None]
+    gap = np.sqrt((diff * diff).sum(-1)) - a.radius[:, None] - b.radius[None]  # lower bound on each pair's distance
+    candidates = np.argwhere(gap < margin).tolist()
+    g, J_a, J_b = np.zeros(a.rows), np.zeros((a.rows, a.dim)), np.zeros((a.rows, b.dim))
+    for r, (i, j, c) in _closest_per_row(a, b, candidates).items():
         g[r] = margin - c.distance
-        if g[r] > 0.0:  # r = margin - d; dd/da = -n·δp1, dd/db = n·δp2
+        if g[r] > 0.0:  # residual margin - d with d = n · (p2 - p1): dd/da = -n · δp1, dd/db = n · δp2
             if a.gradient is not None:
                 J_a[r] = a.gradient(i, c.point1, c.normal)
             if b.gradient is not None:
@@ -187,26 +207,64 @@ def collision(a: Bodies, b: Bodies, margin: float = COLLISION_MARGIN) -> Result:
     return hinge(g, [J for J, side in ((J_a, a), (J_b, b)) if side.dim])
 
 
-def box_box_collision(X1: gtsam.Pose3, X2: gtsam.Pose3, box1: coal.Box, box2: coal.Box, margin: float = COLLISION_MARGIN) -> Result:
+def _apart(c1: np.ndarray, r1: float, c2: np.ndarray, r2: float, margin: float) -> bool:
+    """Two bounding balls are already `margin` apart: the hinge is inactive, no exact distance needed."""
+    offset = c1 - c2
+    return float(np.sqrt(offset @ offset)) - r1 - r2 >= margin
+
+
+def _inactive(rows: int, dims: Sequence[int]) -> Result:
+    return np.zeros(rows), [np.zeros((rows, d)) for d in dims]
+
+
+def _box_pair(
+    X1: gtsam.Pose3, box1: coal.Box, X2: gtsam.Pose3, box2: coal.Box, margin: float, variables: int
+) -> Result:
+    """max(margin - d, 0) between two boxes, with Jacobians w.r.t. the first `variables` of their poses."""
+    if _apart(X1.translation(), bounding_radius(box1), X2.translation(), bounding_radius(box2), margin):
+        return _inactive(1, (6,) * variables)
+    d, g1, g2 = signed_distance_and_gradients(box1, X1, box2, X2)
+    return hinge(np.array([margin - d]), [-g1[None], -g2[None]][:variables])
+
+
+def box_box_collision(
+    X1: gtsam.Pose3, X2: gtsam.Pose3, box1: coal.Box, box2: coal.Box, margin: float = COLLISION_MARGIN
+) -> Result:
     """Two movable boxes keep `margin` apart: 1 row over (X1, X2)."""
-    return collision(box_bodies(box1, X1), box_bodies(box2, X2), margin)
+    return _box_pair(X1, box1, X2, box2, margin, 2)
 
 
-def box_fixed_collision(X: gtsam.Pose3, box: coal.Box, fixed: coal.Box, fixed_pose: gtsam.Pose3, margin: float = COLLISION_MARGIN) -> Result:
+def box_fixed_collision(
+    X: gtsam.Pose3, box: coal.Box, fixed: coal.Box, fixed_pose: gtsam.Pose3, margin: float = COLLISION_MARGIN
+) -> Result:
     """A movable box keeps `margin` from a fixed one (a table, an obstacle): 1 row over X."""
-    return collision(box_bodies(box, X), box_bodies(fixed, fixed_pose, variable=False), margin)
+    return _box_pair(X, box, fixed_pose, fixed, margin, 1)
 
 
-def robot_box_collision(q: np.ndarray, X: gtsam.Pose3, robot: Robot, box: coal.Box, margin: float = COLLISION_MARGIN) -> Result:
+def robot_box_collision(
+    q: np.ndarray, X: gtsam.Pose3, robot: Robot, box: coal.Box, margin: float = COLLISION_MARGIN
+) -> Result:
     """Each robot link keeps `margin` from a movable box: one row per link over (q, X)."""
+    arm = robot.arm
+    if _apart(robot.base.translation(), arm.reach, X.translation(), bounding_radius(box), margin):
+        return _inactive(len(arm.link_names), (arm.nq, 6))
     return collision(robot_bodies(robot, q), box_bodies(box, X), margin)
 
 
-def robot_fixed_collision(q: np.ndarray, robot: Robot, fixed: coal.Box, fixed_pose: gtsam.Pose3, margin: float = COLLISION_MARGIN) -> Result:
+def robot_fixed_collision(
+    q: np.ndarray, robot: Robot, fixed: coal.Box, fixed_pose: gtsam.Pose3, margin: float = COLLISION_MARGIN
+) -> Result:
     """Each robot link keeps `margin` from a fixed box: one row per link over q."""
+    arm = robot.arm
+    if _apart(robot.base.translation(), arm.reach, fixed_pose.translation(), bounding_radius(fixed), margin):
+        return _inactive(len(arm.link_names), (arm.nq,))
     return collision(robot_bodies(robot, q), box_bodies(fixed, fixed_pose, variable=False), margin)
 
 
-def robot_robot_collision(q1: np.ndarray, q2: np.ndarray, robot1: Robot, robot2: Robot, margin: float = COLLISION_MARGIN) -> Result:
+def robot_robot_collision(
+    q1: np.ndarray, q2: np.ndarray, robot1: Robot, robot2: Robot, margin: float = COLLISION_MARGIN
+) -> Result:
     """Each link of robot 1 keeps `margin` from all of robot 2: one row per link of robot 1 over (q1, q2)."""
+    if _apart(robot1.base.translation(), robot1.arm.reach, robot2.base.translation(), robot2.arm.reach, margin):
+        return _inactive(len(robot1.arm.link_names), (robot1.arm.nq, robot2.arm.nq))
     return collision(robot_bodies(robot1, q1), robot_bodies(robot2, q2), margin)

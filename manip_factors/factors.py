@@ -35,7 +35,9 @@ def _config(key: int, robot: Robot) -> Variable:
     return key, read_vector, robot.arm.nq
 
 
-def _factor(name: str, variables: Sequence[Variable], residual: Residual, rows: int, sigma: float) -> gtsam.CustomFactor:
+def _factor(
+    name: str, variables: Sequence[Variable], residual: Residual, rows: int, sigma: float
+) -> gtsam.CustomFactor:
     """A checked CustomFactor over (key, reader, dim) variables."""
     keys, readers, dims = zip(*variables)
     return custom_factor(name, keys, readers, dims, residual, noise(rows, sigma))
@@ -70,7 +72,9 @@ def pose_diff_object_factor(key_X: int, key_parent: int, key_x: int, sigma: floa
     return _factor("PoseDiff[object]", [_pose(key_X), _pose(key_parent), _pose(key_x)], C.pose_diff_object, 6, sigma)
 
 
-def pose_diff_gripper_factor(key_X: int, key_q: int, key_x: int, robot: Robot, sigma: float = SIGMA) -> gtsam.CustomFactor:
+def pose_diff_gripper_factor(
+    key_X: int, key_q: int, key_x: int, robot: Robot, sigma: float = SIGMA
+) -> gtsam.CustomFactor:
     """PoseDiff X = base ∘ FK(q) ∘ x with a robot's gripper as parent."""
     residual = partial(C.pose_diff_gripper, robot=robot)
     return _factor("PoseDiff[gripper]", [_pose(key_X), _config(key_q, robot), _pose(key_x)], residual, 6, sigma)
@@ -82,7 +86,9 @@ def grasp_factor(key_x: int, depth: float = 0.0, quarter_yaw: bool = True, sigma
     return _factor("Grasp", [_pose(key_x)], residual, 7 if quarter_yaw else 6, sigma)
 
 
-def placement_factor(key_x: int, support_size: Sequence[float], object_size: Sequence[float], sigma: float = SIGMA) -> gtsam.CustomFactor:
+def placement_factor(
+    key_x: int, support_size: Sequence[float], object_size: Sequence[float], sigma: float = SIGMA
+) -> gtsam.CustomFactor:
     """Pos: the object's pose relative to its support lies on the support's top face, upright."""
     residual = partial(C.placement, support_size=support_size, object_size=object_size)
     return _factor("Pos", [_pose(key_x)], residual, 6, sigma)
@@ -94,31 +100,59 @@ def joint_limit_factor(key_q: int, robot: Robot, sigma: float = SIGMA) -> gtsam.
     return _factor("JointLimits", [_config(key_q, robot)], residual, 2 * robot.arm.nq, sigma)
 
 
-def box_box_collision_factor(key_1: int, key_2: int, box_1: coal.Box, box_2: coal.Box, margin: float = C.COLLISION_MARGIN, sigma: float = SIGMA) -> gtsam.CustomFactor:
+def box_box_collision_factor(
+    key_1: int, key_2: int, box_1: coal.Box, box_2: coal.Box, margin: float = C.COLLISION_MARGIN, sigma: float = SIGMA
+) -> gtsam.CustomFactor:
     """Collision hinge between two movable boxes."""
     residual = partial(C.box_box_collision, box1=box_1, box2=box_2, margin=margin)
     return _factor("Collision[box-box]", [_pose(key_1), _pose(key_2)], residual, 1, sigma)
 
 
-def box_fixed_collision_factor(key_X: int, box: coal.Box, fixed: coal.Box, fixed_pose: gtsam.Pose3, margin: float = C.COLLISION_MARGIN, sigma: float = SIGMA) -> gtsam.CustomFactor:
+def box_fixed_collision_factor(
+    key_X: int,
+    box: coal.Box,
+    fixed: coal.Box,
+    fixed_pose: gtsam.Pose3,
+    margin: float = C.COLLISION_MARGIN,
+    sigma: float = SIGMA,
+) -> gtsam.CustomFactor:
     """Collision hinge between a movable box and a fixed one."""
     residual = partial(C.box_fixed_collision, box=box, fixed=fixed, fixed_pose=fixed_pose, margin=margin)
     return _factor("Collision[box-fixed]", [_pose(key_X)], residual, 1, sigma)
 
 
-def robot_box_collision_factor(key_q: int, key_X: int, robot: Robot, box: coal.Box, margin: float = C.COLLISION_MARGIN, sigma: float = SIGMA) -> gtsam.CustomFactor:
+def robot_box_collision_factor(
+    key_q: int, key_X: int, robot: Robot, box: coal.Box, margin: float = C.COLLISION_MARGIN, sigma: float = SIGMA
+) -> gtsam.CustomFactor:
     """Collision hinges between each link of a robot and a movable box."""
     residual = partial(C.robot_box_collision, robot=robot, box=box, margin=margin)
-    return _factor("Collision[robot-box]", [_config(key_q, robot), _pose(key_X)], residual, len(robot.arm.link_names), sigma)
+    return _factor(
+        "Collision[robot-box]", [_config(key_q, robot), _pose(key_X)], residual, len(robot.arm.link_names), sigma
+    )
 
 
-def robot_fixed_collision_factor(key_q: int, robot: Robot, fixed: coal.Box, fixed_pose: gtsam.Pose3, margin: float = C.COLLISION_MARGIN, sigma: float = SIGMA) -> gtsam.CustomFactor:
+def robot_fixed_collision_factor(
+    key_q: int,
+    robot: Robot,
+    fixed: coal.Box,
+    fixed_pose: gtsam.Pose3,
+    margin: float = C.COLLISION_MARGIN,
+    sigma: float = SIGMA,
+) -> gtsam.CustomFactor:
     """Collision hinges between each link of a robot and a fixed box."""
     residual = partial(C.robot_fixed_collision, robot=robot, fixed=fixed, fixed_pose=fixed_pose, margin=margin)
     return _factor("Collision[robot-fixed]", [_config(key_q, robot)], residual, len(robot.arm.link_names), sigma)
 
 
-def robot_robot_collision_factor(key_q1: int, key_q2: int, robot_1: Robot, robot_2: Robot, margin: float = C.COLLISION_MARGIN, sigma: float = SIGMA) -> gtsam.CustomFactor:
+def robot_robot_collision_factor(
+    key_q1: int, key_q2: int, robot_1: Robot, robot_2: Robot, margin: float = C.COLLISION_MARGIN, sigma: float = SIGMA
+) -> gtsam.CustomFactor:
     """Collision hinges between each link of robot 1 and the whole of robot 2."""
     residual = partial(C.robot_robot_collision, robot1=robot_1, robot2=robot_2, margin=margin)
-    return _factor("Collision[robot-robot]", [_config(key_q1, robot_1), _config(key_q2, robot_2)], residual, len(robot_1.arm.link_names), sigma)
+    return _factor(
+        "Collision[robot-robot]",
+        [_config(key_q1, robot_1), _config(key_q2, robot_2)],
+        residual,
+        len(robot_1.arm.link_names),
+        sigma,
+    )

@@ -10,7 +10,7 @@ index nor an entity identity, so the GNN generalises to more objects, robots and
 | rel_ref     | x[o]@0, start pose (Ref)                   | start pose in the world (7)            |
 | abs         | X[o]@t                                     | box size (3)                           |
 | rel_grasp   | x[o]@t, just grasped (Grasp)               | box size (3)                           |
-| rel_place   | x[o]@t, just placed (Pos)                  | box size (3), support size (3), support top pose if a table (7) |
+| rel_place   | x[o]@t, just placed (Pos)                  | box size (3), support size (3), support pose if a table (7) |
 | rel_equal   | x[o]@t, parent unchanged (Equal)           | —                                      |
 """
 

@@ -34,6 +34,19 @@ def box(size: np.ndarray | tuple[float, float, float]) -> coal.Box:
     return coal.Box(sx, sy, sz)
 
 
+def bounding_radius(shape: coal.ShapeBase) -> float:
+    """Radius of a sphere about the shape's origin that contains it (sphere, capsule, cylinder, box)."""
+    if isinstance(shape, coal.Sphere):
+        return float(shape.radius)
+    if isinstance(shape, coal.Capsule):
+        return float(shape.radius + shape.halfLength)
+    if isinstance(shape, coal.Cylinder):
+        return float(np.hypot(shape.radius, shape.halfLength))
+    if isinstance(shape, coal.Box):
+        return float(np.linalg.norm(shape.halfSide))
+    raise TypeError(f"no bounding radius for {type(shape).__name__}")
+
+
 def transform(rotation: np.ndarray, translation: np.ndarray) -> coal.Transform3s:
     """A coal transform from a rotation matrix and a translation."""
     return coal.Transform3s(rotation, translation)
@@ -53,11 +66,20 @@ def signed_distance(
     return Contact(float(d), result.getNearestPoint1(), result.getNearestPoint2(), np.array(result.normal))
 
 
-def point_gradient(rotation: np.ndarray, translation: np.ndarray, point: np.ndarray, direction: np.ndarray) -> np.ndarray:
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors; ~30x faster than np.cross on such small inputs."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
+def point_gradient(
+    rotation: np.ndarray, translation: np.ndarray, point: np.ndarray, direction: np.ndarray
+) -> np.ndarray:
     """d(direction · p)/dξ for a world point p fixed on a body at (R, t); ξ = [ω, v] body-frame, shape (6,)."""
     lever = rotation.T @ (point - translation)
     m = rotation.T @ direction
-    return np.concatenate([np.cross(lever, m), m])
+    return np.concatenate([cross(lever, m), m])
 
 
 def signed_distance_and_gradients(

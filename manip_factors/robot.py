@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import sys
+from importlib import metadata
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,23 +19,29 @@ import gtsam
 import numpy as np
 import pinocchio as pin
 
+from manip_factors.geometry import bounding_radius, cross
+
 URDF_RELATIVE = "example-robot-data/robots/panda_description/urdf/panda_collision.urdf"
 TCP_FRAME = "panda_hand_tcp"  # between the finger pads, 0.1034 m beyond panda_hand along its z
 FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
 FINGER_OPENING = 0.04  # each finger's travel when locked: fully open, 8 cm between them
 READY_Q = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])  # franka's "ready" pose
+STATE_CACHE_SIZE = 256  # memoised collision states (distinct q's): a graph's configurations
 TO_GTSAM = np.array([3, 4, 5, 0, 1, 2])  # pinocchio [v, ω] rows -> gtsam [ω, v]
 
 
 def find_panda_urdf() -> tuple[Path, Path]:
-    """Locate (urdf, share dir) of the Panda in the installed example-robot-data wheel."""
+    """Locate (urdf, share dir) of the Panda in the installed example-robot-data wheel (data only, no loader)."""
     roots = [Path(p) / "cmeel.prefix" / "share" for p in sys.path if p]
-    roots.append(Path(pin.__file__).resolve().parents[4] / "share")  # cmeel.prefix/lib/pythonX/site-packages/pinocchio
+    try:
+        roots.insert(0, Path(str(metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share"))))
+    except metadata.PackageNotFoundError:
+        pass
     for share in roots:
         if (share / URDF_RELATIVE).is_file():
             return share / URDF_RELATIVE, share
     raise FileNotFoundError(
-        f"Panda URDF '{URDF_RELATIVE}' not found under any cmeel.prefix/share on sys.path; "
+        f"Panda URDF '{URDF_RELATIVE}' not found under any cmeel.prefix/share; "
         "install the example-robot-data wheel (pip install example-robot-data==6.0.0)"
     )
 
@@ -52,17 +59,10 @@ class Primitive:
     radius: float  # bounding-sphere radius about its origin, for broad-phase culling
 
 
-def bounding_radius(shape: coal.ShapeBase) -> float:
-    """Radius of a sphere about the shape's origin that contains it (sphere, capsule, cylinder, box)."""
-    if isinstance(shape, coal.Sphere):
-        return float(shape.radius)
-    if isinstance(shape, coal.Capsule):
-        return float(shape.radius + shape.halfLength)
-    if isinstance(shape, coal.Cylinder):
-        return float(np.hypot(shape.radius, shape.halfLength))
-    if isinstance(shape, coal.Box):
-        return float(np.linalg.norm(shape.halfSide))
-    raise TypeError(f"no bounding radius for {type(shape).__name__}")
+def _homogeneous(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
+    H = np.eye(4)
+    H[:3, :3], H[:3, 3] = rotation, translation
+    return H
 
 
 def _merge_capsules(geoms: list[pin.GeometryObject]) -> list[tuple[pin.GeometryObject, coal.ShapeBase]]:
@@ -79,9 +79,10 @@ def _merge_capsules(geoms: list[pin.GeometryObject]) -> list[tuple[pin.GeometryO
             if j in used or s.parentJoint != g.parentJoint or not isinstance(s.geometry, coal.Sphere):
                 continue
             offset = s.placement.translation - g.placement.translation
-            if abs(s.geometry.radius - r) < 1e-9 and min(
-                np.linalg.norm(offset - h * axis), np.linalg.norm(offset + h * axis)
-            ) < 1e-3:
+            if (
+                abs(s.geometry.radius - r) < 1e-9
+                and min(np.linalg.norm(offset - h * axis), np.linalg.norm(offset + h * axis)) < 1e-3
+            ):
                 caps.append(j)
         if len(caps) == 2:
             used.update([i, *caps])
@@ -92,52 +93,68 @@ def _merge_capsules(geoms: list[pin.GeometryObject]) -> list[tuple[pin.GeometryO
 
 @dataclass(frozen=True)
 class ArmState:
-    """Collision primitives' rotations (n,3,3) and origins (n,3) in the base frame at one q, with the
-    arm's 6x7 world-frame (base-frame) joint Jacobian [v at the origin; ω] that point Jacobians come from."""
+    """Collision primitives' rotations (n,3,3) and origins (n,3) in the base frame at one q, and the
+    arm's 6x7 joint Jacobian in pinocchio's WORLD frame (here the base): [v at the origin; ω]."""
 
     rotations: np.ndarray
     translations: np.ndarray
     jacobian: np.ndarray
 
 
+def _load_arm_model() -> tuple[pin.Model, pin.GeometryModel]:
+    """The Panda URDF with its collision geometry, fingers locked open (7 arm joints)."""
+    urdf, share = find_panda_urdf()
+    full, geom = pin.buildModelsFromUrdf(
+        str(urdf), package_dirs=[str(share)], geometry_types=pin.GeometryType.COLLISION
+    )
+    q_ref = pin.neutral(full)
+    lock = [full.getJointId(n) for n in FINGER_JOINTS if full.existJointName(n)]
+    for jid in lock:
+        q_ref[full.joints[jid].idx_q] = FINGER_OPENING
+    return pin.buildReducedModel(full, geom, lock, q_ref) if lock else (full, geom)
+
+
+def _primitives(model: pin.Model, geom: pin.GeometryModel) -> tuple[tuple[str, ...], tuple[Primitive, ...]]:
+    """The arm's link names (collision rows) and its primitives (URDF cylinders+caps merged into capsules)."""
+    merged = _merge_capsules(list(geom.geometryObjects))
+    links = sorted({model.frames[g.parentFrame].name for g, _ in merged}, key=model.getFrameId)
+    return tuple(links), tuple(
+        Primitive(
+            name=g.name,
+            link=links.index(model.frames[g.parentFrame].name),
+            joint=int(g.parentJoint),
+            rotation=g.placement.rotation.copy(),
+            translation=g.placement.translation.copy(),
+            shape=shape,
+            radius=bounding_radius(shape),
+        )
+        for g, shape in merged
+    )
+
+
 class PandaArm:
     """The shared kinematic and collision model of a Panda arm; not thread-safe (one pinocchio Data)."""
 
     def __init__(self) -> None:
-        urdf, share = find_panda_urdf()
-        full, geom = pin.buildModelsFromUrdf(str(urdf), package_dirs=[str(share)], geometry_types=pin.GeometryType.COLLISION)
-        q_ref = pin.neutral(full)
-        lock = [full.getJointId(n) for n in FINGER_JOINTS if full.existJointName(n)]
-        for jid in lock:
-            q_ref[full.joints[jid].idx_q] = FINGER_OPENING
-        self.model, geom = pin.buildReducedModel(full, geom, lock, q_ref) if lock else (full, geom)
+        self.model, geometry = _load_arm_model()
         self.data = self.model.createData()
         self.nq: int = self.model.nq
         self.lower: np.ndarray = self.model.lowerPositionLimit.copy()
         self.upper: np.ndarray = self.model.upperPositionLimit.copy()
         self.neutral: np.ndarray = READY_Q.copy()  # gripper down in front of the base: a good IK start
         self.tcp_frame: int = self.model.getFrameId(TCP_FRAME)
-        merged = _merge_capsules(list(geom.geometryObjects))
-        links = sorted({self.model.frames[g.parentFrame].name for g, _ in merged}, key=lambda n: self.model.getFrameId(n))
-        self.link_names: tuple[str, ...] = tuple(links)
-        self.primitives: tuple[Primitive, ...] = tuple(
-            Primitive(
-                name=g.name,
-                link=links.index(self.model.frames[g.parentFrame].name),
-                joint=int(g.parentJoint),
-                rotation=g.placement.rotation.copy(),
-                translation=g.placement.translation.copy(),
-                shape=shape,
-                radius=bounding_radius(shape),
-            )
-            for g, shape in merged
-        )
+        self.link_names, self.primitives = _primitives(self.model, geometry)
+        self.shapes: tuple[coal.ShapeBase, ...] = tuple(p.shape for p in self.primitives)
         self.primitive_link = np.array([p.link for p in self.primitives])
         self.primitive_radius = np.array([p.radius for p in self.primitives])
         self._joint_of = np.array([p.joint for p in self.primitives])
-        self._support_cols = [0 if p.joint == 0 else self.model.joints[p.joint].idx_v + self.model.joints[p.joint].nv for p in self.primitives]
-        self._local_R = np.stack([p.rotation for p in self.primitives])
-        self._local_t = np.stack([p.translation for p in self.primitives])
+        self._support_cols = [
+            self.model.joints[p.joint].idx_v + self.model.joints[p.joint].nv if p.joint else 0 for p in self.primitives
+        ]
+        self._local = np.stack([_homogeneous(p.rotation, p.translation) for p in self.primitives])
+        chain = np.cumsum([0.0] + [np.linalg.norm(M.translation) for M in self.model.jointPlacements[1:]])
+        self.reach: float = max(chain[p.joint] + np.linalg.norm(p.translation) + p.radius for p in self.primitives)
+        self._states: dict[bytes, ArmState] = {}
 
     def gripper_pose(self, q: np.ndarray) -> gtsam.Pose3:
         """TCP pose in the base frame: forward kinematics of the frame between the fingers."""
@@ -152,20 +169,30 @@ class PandaArm:
         return gtsam.Pose3(pose.homogeneous), J[TO_GTSAM]
 
     def collision_state(self, q: np.ndarray) -> ArmState:
-        """Base-frame poses of all collision primitives at q, and the world-frame Jacobian for point Jacobians."""
-        pin.computeJointJacobians(self.model, self.data, q)
-        oMi = self.data.oMi
-        R_j = np.stack([oMi[j].rotation for j in range(self.model.njoints)])[self._joint_of]
-        t_j = np.stack([oMi[j].translation for j in range(self.model.njoints)])[self._joint_of]
-        R = R_j @ self._local_R
-        t = np.einsum("nij,nj->ni", R_j, self._local_t) + t_j
-        return ArmState(R, t, self.data.J.copy())
+        """Base-frame poses of all collision primitives at q, and the base-frame joint Jacobian.
 
-    def point_jacobian(self, state: ArmState, primitive: int, point: np.ndarray) -> np.ndarray:
-        """3x7 Jacobian of a base-frame point fixed on a primitive's link, from a `collision_state`."""
-        J = state.jacobian[:3] + np.cross(state.jacobian[3:].T, point).T  # v_point = v_origin + ω × p
-        J[:, self._support_cols[primitive] :] = 0.0  # serial chain: only joints up to the link's move it
-        return J
+        Memoised on the exact bytes of q: in one linearization every collision factor of q_t shares it.
+        """
+        key = np.asarray(q, dtype=np.float64).tobytes()
+        state = self._states.get(key)
+        if state is None:
+            pin.computeJointJacobians(self.model, self.data, q)
+            placed = np.array([M.homogeneous for M in self.data.oMi])[self._joint_of] @ self._local
+            state = ArmState(placed[:, :3, :3], placed[:, :3, 3], self.data.J.copy())
+            if len(self._states) >= STATE_CACHE_SIZE:
+                del self._states[next(iter(self._states))]
+            self._states[key] = state
+        return state
+
+    def point_gradient(self, state: ArmState, primitive: int, point: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        """d(direction · p)/dq (7,) for a base-frame point p fixed on a primitive's link, from a `collision_state`.
+
+        With v_p = v_origin + ω × p: direction · v_p = direction · v_origin + (p × direction) · ω.
+        """
+        cols = self._support_cols[primitive]  # serial chain: only the joints up to the link move it
+        grad = np.zeros(self.nq)
+        grad[:cols] = direction @ state.jacobian[:3, :cols] + cross(point, direction) @ state.jacobian[3:, :cols]
+        return grad
 
 
 @functools.cache

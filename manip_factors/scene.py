@@ -28,7 +28,7 @@ def yaw_pose(x: float, y: float, z: float, yaw: float) -> gtsam.Pose3:
 
 @dataclass(frozen=True)
 class Table:
-    """A fixed box; its top face is the support surface."""
+    """A fixed box; its top face is the support surface, its centre frame the parent of what rests on it."""
 
     name: str
     pose: tuple[float, float, float, float]  # centre (x, y, z) and yaw
@@ -38,10 +38,6 @@ class Table:
     def pose3(self) -> gtsam.Pose3:
         return yaw_pose(*self.pose)
 
-    @property
-    def top_frame(self) -> gtsam.Pose3:
-        """The frame at the centre of the top face: what objects resting on it are relative to."""
-        return self.pose3.compose(yaw_pose(0.0, 0.0, self.size[2] / 2, 0.0))
 
 
 @dataclass(frozen=True)
@@ -52,12 +48,7 @@ class MovableObject:
     cls: ObjectClass
     size: tuple[float, float, float]
     table: str  # the table it starts on
-    start: tuple[float, float, float]  # (x, y, yaw) on that table's top frame
-
-    def start_relative(self) -> gtsam.Pose3:
-        """Start pose relative to the table's top frame (its centre at half its height)."""
-        x, y, yaw = self.start
-        return yaw_pose(x, y, self.size[2] / 2, yaw)
+    start: tuple[float, float, float]  # (x, y, yaw) on that table, in the table's frame
 
 
 @dataclass(frozen=True)
@@ -91,10 +82,15 @@ class Scene:
     def robot(self, name: str) -> RobotPlacement:
         return _by_name(self.robots, name, "robot")
 
+    def start_relative(self, name: str) -> gtsam.Pose3:
+        """Start pose of an object relative to its table's centre frame, resting on the top face."""
+        obj = self.object(name)
+        x, y, yaw = obj.start
+        return yaw_pose(x, y, 0.5 * (self.table(obj.table).size[2] + obj.size[2]), yaw)
+
     def start_pose(self, name: str) -> gtsam.Pose3:
         """World pose of a movable object at the start."""
-        obj = self.object(name)
-        return self.table(obj.table).top_frame.compose(obj.start_relative())
+        return self.table(self.object(name).table).pose3.compose(self.start_relative(name))
 
     @property
     def blocks(self) -> tuple[MovableObject, ...]:

@@ -8,8 +8,9 @@ closures after it. An inconsistent one is cut down to a minimal conflict by the 
 deletion filter (a handful of poses); the closure then gets a second, pose-disjoint cycle,
 and only a closure whose two cycles both fail stays untrusted. A conflict found once is
 reused without a solve whenever a later cycle contains it. The flagged outliers are a
-minimum hitting set of the conflicts' loop closures; the graph without them is solved
-once at the end to check it is consistent.
+minimum hitting set of the conflicts, over their distrusted closures (a trusted closure in
+a conflict passed another cycle: blaming it would trade one outlier for a hub of good
+ones); the graph without them is solved once at the end to check it is consistent.
 """
 
 from __future__ import annotations
@@ -24,8 +25,6 @@ from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraph
 from slam_demo.nlp import build_nlp
 from slam_demo.search import shortest_path
 
-TRUSTED_COST = 1.001  # hitting-set cost of a closure that passed a cycle: ties go to the untrusted ones
-
 
 @dataclass
 class Detection:
@@ -37,7 +36,7 @@ class Detection:
     seconds: float
     consistent_after: bool  # the graph without the flagged closures passes the chi-square test
     hitting: HittingSet
-    untested: list[int] = field(default_factory=list)  # closures with no cycle within max_hops
+    untested: list[int] = field(default_factory=list)  # closures never decided (no cycle within max_hops)
     nlp: FactoredNLP | None = None
 
     def flagged_pairs(self, graph: PoseGraph) -> list[tuple[int, int]]:
@@ -104,54 +103,76 @@ class _State:
         return conflict
 
 
-def detect(graph: PoseGraph, confidence: float = 0.95, max_hops: int = 12, cycles: int = 2) -> Detection:
+def detect(
+    graph: PoseGraph, confidence: float = 0.99, max_hops: int = 100, cycles: int = 2, stiff_hops: int = 3
+) -> Detection:
     """Flag the loop closures of `graph` that no consistent cycle supports; see the module docstring."""
     start = time.perf_counter()
     nlp = build_nlp(graph, confidence)
     state = _State(graph, nlp)
     closures = sorted(graph.loop_closures, key=lambda n: (abs(graph.edges[n].i - graph.edges[n].j), n))
-    trusted: set[int] = set()
-    pending = closures
-    while pending:  # later passes retry closures that had no cycle yet; trust only grows
-        untested = []
+    trusted: dict[int, int] = {}  # closure -> hops of the cycle that passed
+    distrusted: set[int] = set()
+    pending, last_pass = closures, False
+    while pending:  # later passes retry closures that lacked a (second) cycle; trust only grows
+        waiting = []
         for n in pending:
             e = graph.edges[n]
-            verdict = _judge(state, e.i, e.j, max_hops, cycles)
-            if verdict is None:
-                untested.append(n)
-            elif verdict:
-                trusted.add(n)
+            hops, failures = _judge(state, e.i, e.j, max_hops, cycles)
+            if hops:
+                trusted[n] = hops
                 state.link(state.trusted, e.i, e.j)
-            else:
+            elif failures >= cycles or (failures and last_pass):
+                distrusted.add(n)
                 state.link(state.distrusted, e.i, e.j)
-        if len(untested) == len(pending):
-            break
-        pending = untested
+            else:
+                waiting.append(n)
+        if len(waiting) == len(pending):
+            if last_pass:
+                break
+            last_pass = True
+        pending = waiting
+    _retest(state, graph, trusted, distrusted, cycles, stiff_hops)
     closure_set = set(closures)
     sets = [frozenset(c for c in nlp.induced_constraints(v) if c in closure_set) for v in state.conflicts]
-    hitting = minimum_hitting_set(
-        [s for s in sets if s], {c: TRUSTED_COST if c in trusted else 1.0 for s in sets for c in s}
-    )
+    # A conflict whose closures all passed some other cycle is a false alarm at this confidence;
+    # the others are hit through their distrusted closures (a trusted one is a hub that passed).
+    confirmed = [s & distrusted for s in sets if s & distrusted]
+    hitting = minimum_hitting_set(confirmed)
     flagged = sorted(hitting.chosen)
     consistent = _consistent_without(graph, flagged, confidence)
     conflicts = [
         Conflict(v, frozenset(nlp.induced_constraints(v)), cost, "slam")
-        for v, cost in zip(state.conflicts, state.costs)
+        for v, cost, s in zip(state.conflicts, state.costs, sets)
+        if s & hitting.chosen
     ]
     return Detection(
-        flagged,
-        conflicts,
-        state.oracle.solves + 1,
-        time.perf_counter() - start,
-        consistent,
-        hitting,
-        sorted(pending if len(untested) == len(pending) else []),
-        nlp,
+        flagged, conflicts, state.oracle.solves + 1, time.perf_counter() - start, consistent, hitting, sorted(pending), nlp
     )
 
 
-def _judge(state: _State, i: int, j: int, max_hops: int, cycles: int) -> bool | None:
-    """True: a consistent cycle holds closure (i, j); False: `cycles` disjoint ones fail; None: no cycle."""
+def _retest(
+    state: _State, graph: PoseGraph, trusted: dict[int, int], distrusted: set[int], cycles: int, stiff_hops: int
+) -> None:
+    """Closures trusted on a long, weak cycle are tested again on a shorter one, now that trust is dense."""
+    for n, hops in sorted(trusted.items(), key=lambda item: -item[1]):
+        if hops <= stiff_hops:
+            continue
+        e = graph.edges[n]
+        state.trusted[e.i].discard(e.j)
+        state.trusted[e.j].discard(e.i)
+        new_hops, failures = _judge(state, e.i, e.j, hops - 1, cycles)
+        if failures >= cycles:
+            del trusted[n]
+            distrusted.add(n)
+            state.link(state.distrusted, e.i, e.j)
+        else:
+            state.link(state.trusted, e.i, e.j)
+            trusted[n] = new_hops or hops
+
+
+def _judge(state: _State, i: int, j: int, max_hops: int, cycles: int) -> tuple[int, int]:
+    """(hops of a consistent cycle through closure (i, j) or 0, failed pose-disjoint cycles before it)."""
     banned: set[int] = set()
     failed = 0
     for _ in range(cycles):
@@ -160,13 +181,11 @@ def _judge(state: _State, i: int, j: int, max_hops: int, cycles: int) -> bool | 
             break
         conflict = state.test(i, j, poses)
         if conflict is None:
-            return True
+            return len(poses) - 1, failed
         if i in conflict and j in conflict:
             failed += 1
         banned |= set(poses) - {i, j}
-    if failed == 0:
-        return None
-    return False
+    return 0, failed
 
 
 def _consistent_without(graph: PoseGraph, flagged: list[int], confidence: float) -> bool:

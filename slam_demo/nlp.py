@@ -3,7 +3,10 @@
 Feasibility is the core's chi-square consistency test (`ChiSquareCriterion`) at a given
 confidence. `CachedChiSquare` is that criterion with its two per-solve costs memoised: gtsam's
 `Values.dims()` on the full 10k-pose graph (1.1 ms per call, two calls per solve, measured on
-w10000) and scipy's quantile; the decisions are the same.
+w10000) and scipy's quantile. It also counts the gauge: a subgraph without the prior can be
+moved rigidly at no cost, so its residual has `pose_dim` more degrees of freedom than
+rows − dims (a lone cycle: 3, not 0, in 2D). Without that a consistent cycle fails the 95 %
+test about 30 % of the time. Both belong in the core; see the report.
 """
 
 from __future__ import annotations
@@ -28,7 +31,10 @@ def _quantile(confidence: float, dof: int) -> float:
 
 @dataclass(frozen=True)
 class CachedChiSquare(ChiSquareCriterion):
-    """`ChiSquareCriterion` with the tangent dimensions and quantiles cached (same threshold)."""
+    """`ChiSquareCriterion` with cached dimensions and quantiles, and gauge freedom counted."""
+
+    gauge_dim: int = 3
+    prior_factor: int = -1  # index of the factor that anchors the gauge
 
     def threshold(self, nlp: FactoredNLP, factors: Sequence[int]) -> float:
         cache = nlp.__dict__.setdefault("_chi2_dims", {})
@@ -38,12 +44,15 @@ class CachedChiSquare(ChiSquareCriterion):
         rows = sum(cache["rows"][i] for i in factors)
         keys = {k for i in factors for k in nlp.constraints[i].keys}
         dof = rows - sum(cache[k] for k in keys)
+        if self.prior_factor not in factors:
+            dof += self.gauge_dim * len(nlp.connected_components(keys))
         return _quantile(self.confidence, max(dof, 1))
 
 
-def solver_config(confidence: float = 0.95, seed: int = 0) -> SolverConfig:
+def solver_config(confidence: float, gauge_dim: int, prior_factor: int, seed: int = 0) -> SolverConfig:
     """The oracle's settings for pose graphs: chi-square at `confidence`, one restart."""
-    return SolverConfig(criterion=CachedChiSquare(confidence), max_iterations=50, restarts=1, seed=seed)
+    criterion = CachedChiSquare(confidence, gauge_dim, prior_factor)
+    return SolverConfig(criterion=criterion, max_iterations=50, restarts=1, seed=seed)
 
 
 def build_nlp(graph: PoseGraph, confidence: float = 0.95) -> FactoredNLP:
@@ -67,5 +76,5 @@ def build_nlp(graph: PoseGraph, confidence: float = 0.95) -> FactoredNLP:
         variable_kinds={k: "pose" for k in graph.keys},
         constraint_kinds=kinds,
         constraint_names=names,
-        config=solver_config(confidence),
+        config=solver_config(confidence, 6 if graph.is3d else 3, len(graph.edges)),
     )

@@ -6,13 +6,14 @@ from functools import partial
 
 import gtsam
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from gtsam_fnlp.factors import numerical_jacobians
 from manip_factors import constraints as C
 from manip_factors import factors as F
 from manip_factors.geometry import box, signed_distance_and_gradients
-from manip_factors.robot import READY_Q, Robot, panda_arm
+from manip_factors.robot import READY_Q, Robot, _load_arm_model, panda_arm
 
 SEEDS = [0, 1, 2, 3]
 ARM = panda_arm()
@@ -70,6 +71,20 @@ def test_gripper_jacobian_is_gtsam_body_jacobian(seed: int) -> None:
     assert G.equals(ARM.gripper_pose(q), 1e-12)
     numeric = numerical_jacobians(lambda v: (gtsam.Pose3.Logmap(G.between(ARM.gripper_pose(v))), []), [q])[0]
     np.testing.assert_allclose(J, numeric, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", SEEDS[:2])
+def test_capsules_sit_where_pinocchio_places_the_urdf_cylinders(seed: int) -> None:
+    model, geometry = _load_arm_model()
+    data, geom_data = model.createData(), pin.GeometryData(geometry)
+    q = random_q(np.random.default_rng(seed))
+    pin.updateGeometryPlacements(model, data, geometry, geom_data, q)
+    state = ARM.collision_state(q)
+    for i, prim in enumerate(ARM.primitives):
+        placed = geom_data.oMg[geometry.getGeometryId(prim.name)]
+        np.testing.assert_allclose(state.translations[i], placed.translation, atol=1e-12)
+        np.testing.assert_allclose(state.rotations[i], placed.rotation, atol=1e-12)
+    assert ARM.collision_state(q) is state and ARM.collision_state(q + 1e-9) is not state  # memo keyed on q
 
 
 # --- PoseDiff -----------------------------------------------------------------------------
@@ -190,7 +205,10 @@ def test_box_box_collision_boundary_and_jacobians() -> None:
     np.testing.assert_allclose(bb(A, translation(contact + m - 1e-3, 0.05, base=A))[0], [1e-3], atol=1e-8)
     fixed = partial(C.box_fixed_collision, box=BOX_B, fixed=BOX_A, fixed_pose=A)
     assert_inactive(fixed, [translation(contact + m + 1e-4, base=A)])
-    assert assert_jacobians(fixed, [translation(contact - 0.01, 0.05, base=A.compose(gtsam.Pose3(TILT, np.zeros(3))))])[0] > 0
+    assert (
+        assert_jacobians(fixed, [translation(contact - 0.01, 0.05, base=A.compose(gtsam.Pose3(TILT, np.zeros(3))))])[0]
+        > 0
+    )
 
 
 def box_near_link(rng: np.random.Generator, robot: Robot, q: np.ndarray) -> gtsam.Pose3:
@@ -233,7 +251,13 @@ def test_robot_robot_collision_jacobians(seed: int) -> None:
 def test_every_factor_linearizes_in_a_graph() -> None:
     rng = np.random.default_rng(0)
     robot, table, m = Robot(gtsam.Pose3()), box([1.0, 1.0, 0.05]), C.COLLISION_MARGIN
-    X, Xp, x, q, q2 = (gtsam.symbol("X", 0), gtsam.symbol("X", 1), gtsam.symbol("x", 0), gtsam.symbol("q", 0), gtsam.symbol("q", 1))
+    X, Xp, x, q, q2 = (
+        gtsam.symbol("X", 0),
+        gtsam.symbol("X", 1),
+        gtsam.symbol("x", 0),
+        gtsam.symbol("q", 0),
+        gtsam.symbol("q", 1),
+    )
     values = gtsam.Values()
     for k in (X, Xp, x):
         values.insert(k, random_pose(rng, 0.3))
@@ -242,12 +266,21 @@ def test_every_factor_linearizes_in_a_graph() -> None:
     other = Robot(translation(0.5))
     graph = gtsam.NonlinearFactorGraph()
     for f in [
-        F.ref_pose_factor(X, gtsam.Pose3()), F.ref_config_factor(q, READY_Q), F.kin_factor(X, Xp), F.equal_factor(Xp, x),
-        F.pose_diff_fixed_factor(X, x, gtsam.Pose3()), F.pose_diff_object_factor(X, Xp, x),
-        F.pose_diff_gripper_factor(X, q, x, robot), F.grasp_factor(x), F.placement_factor(x, SUPPORT, OBJECT),
-        F.joint_limit_factor(q, robot), F.box_box_collision_factor(X, Xp, BOX_A, BOX_B, m),
-        F.box_fixed_collision_factor(X, BOX_B, table, gtsam.Pose3()), F.robot_box_collision_factor(q, X, robot, BOX_B),
-        F.robot_fixed_collision_factor(q, robot, table, gtsam.Pose3()), F.robot_robot_collision_factor(q, q2, robot, other),
+        F.ref_pose_factor(X, gtsam.Pose3()),
+        F.ref_config_factor(q, READY_Q),
+        F.kin_factor(X, Xp),
+        F.equal_factor(Xp, x),
+        F.pose_diff_fixed_factor(X, x, gtsam.Pose3()),
+        F.pose_diff_object_factor(X, Xp, x),
+        F.pose_diff_gripper_factor(X, q, x, robot),
+        F.grasp_factor(x),
+        F.placement_factor(x, SUPPORT, OBJECT),
+        F.joint_limit_factor(q, robot),
+        F.box_box_collision_factor(X, Xp, BOX_A, BOX_B, m),
+        F.box_fixed_collision_factor(X, BOX_B, table, gtsam.Pose3()),
+        F.robot_box_collision_factor(q, X, robot, BOX_B),
+        F.robot_fixed_collision_factor(q, robot, table, gtsam.Pose3()),
+        F.robot_robot_collision_factor(q, q2, robot, other),
     ]:
         graph.add(f)
     linear = graph.linearize(values)
