@@ -142,6 +142,12 @@ class FactoredNLP:
         if bad:
             names = ", ".join(self.variables[k].name if k in self.variables else str(k) for k in bad)
             raise MalformedGraphError(f"initial values contain NaN or inf at: {names}")
+        # A Python factor that raises inside a whole-graph (multithreaded) linearization can take
+        # the process down; evaluate each one alone once, so its error surfaces here, clearly.
+        for c in self.constraints:
+            factor = self.graph.at(c.index)
+            if isinstance(factor, gtsam.CustomFactor):
+                factor.linearize(self.values)
 
     # ------------------------------------------------------------------ structure
     @property

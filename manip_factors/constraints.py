@@ -98,14 +98,16 @@ def grasp_top(
 ) -> Result:
     """Top grasp on x = the object's pose in the TCP frame (z: approach, y: finger opening).
 
-    Rows: centre depth p_z = depth; hinges |p_x| <= tol_x, |p_y| <= tol_y; object z = -TCP z (3 rows,
-    the object's top faces the palm); with `quarter_yaw`, sin 2ψ = 0 so the fingers meet two faces.
+    Rows: centre depth p_z = depth; hinges |p_x| <= tol_x, |p_y| <= tol_y; the object's z axis
+    along the approach axis, either sign (2 rows: its TCP x and y components vanish), so the palm
+    meets its top or its bottom face — a block held from the top can be taken from the bottom in a
+    handover; with `quarter_yaw`, sin 2ψ = 0 so the fingers meet two opposite side faces.
     """
     p, H_p, R = _position_and_frame(x)
     e_box, (J_box,) = _inside(p, H_p, tolerance)
     z, J_z = _axis(R, E_Z)
-    rows = [np.array([p[2] - depth]), e_box, z + E_Z]
-    jacs = [H_p[2:3], J_box, J_z]
+    rows = [np.array([p[2] - depth]), e_box, z[:2]]
+    jacs = [H_p[2:3], J_box, J_z[:2]]
     if quarter_yaw:
         a, J_a = _axis(R, E_X)  # object x in the TCP plane at angle ψ: sin 2ψ = 2 a_x a_y
         rows.append(np.array([2 * a[0] * a[1]]))

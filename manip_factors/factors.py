@@ -83,7 +83,7 @@ def pose_diff_gripper_factor(
 def grasp_factor(key_x: int, depth: float = 0.0, quarter_yaw: bool = True, sigma: float = SIGMA) -> gtsam.CustomFactor:
     """Grasp: top grasp on the object's pose relative to the gripper."""
     residual = partial(C.grasp_top, depth=depth, quarter_yaw=quarter_yaw)
-    return _factor("Grasp", [_pose(key_x)], residual, 7 if quarter_yaw else 6, sigma)
+    return _factor("Grasp", [_pose(key_x)], residual, 6 if quarter_yaw else 5, sigma)
 
 
 def placement_factor(

@@ -120,7 +120,7 @@ TOP = gtsam.Rot3.Rx(np.pi)  # object z = -TCP z
 def test_grasp_jacobians(seed: int, quarter_yaw: bool) -> None:
     rng = np.random.default_rng(seed)
     error = assert_jacobians(partial(C.grasp_top, quarter_yaw=quarter_yaw), [random_pose(rng, 0.1)])
-    assert error.shape == (7 if quarter_yaw else 6,)
+    assert error.shape == (6 if quarter_yaw else 5,)
 
 
 def test_grasp_satisfied_and_boundary() -> None:
@@ -131,7 +131,9 @@ def test_grasp_satisfied_and_boundary() -> None:
         np.testing.assert_allclose(error, 0, atol=1e-12)
         assert np.all(J[1:3] == 0.0) and np.all(error[1:3] == 0.0)  # hinge rows exactly zero
     assert abs(C.grasp_top(gtsam.Pose3(TOP.compose(gtsam.Rot3.Rz(np.pi / 4)), np.zeros(3)))[0][-1]) > 0.9
-    assert C.grasp_top(gtsam.Pose3(gtsam.Rot3(), np.zeros(3)))[0][5] == pytest.approx(2.0)  # bottom grasp rejected
+    np.testing.assert_allclose(C.grasp_top(gtsam.Pose3(gtsam.Rot3(), np.zeros(3)))[0], 0, atol=1e-12)  # bottom grasp
+    tilted = C.grasp_top(gtsam.Pose3(gtsam.Rot3.Rx(np.pi / 2), np.zeros(3)))[0]
+    assert np.max(np.abs(tilted[3:5])) == pytest.approx(1.0)  # side grasp rejected
     x = gtsam.Pose3(TOP.compose(gtsam.Rot3.Rz(0.3)), np.array([tol_x + 1e-3, tol_y + 2e-3, 0.05]))
     error = assert_jacobians(C.grasp_top, [x])
     np.testing.assert_allclose(error[:3], [0.05, 1e-3, 2e-3], atol=1e-12)
