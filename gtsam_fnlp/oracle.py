@@ -12,6 +12,7 @@ from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 from gtsam_fnlp.conflicts import ConflictStats
+from gtsam_fnlp.solver import solve_component
 
 if TYPE_CHECKING:
     from gtsam_fnlp.nlp import FactoredNLP
@@ -50,15 +51,35 @@ class FeasibilityOracle:
         (self._feasible if feasible else self._infeasible).append(s)
 
     def is_feasible(self, variables: Iterable[int]) -> bool:
+        """G[S] is feasible iff each connected component is; each unknown component is one solve."""
         s = frozenset(variables)
         answer = self.known(s)
         if answer is not None:
             return answer
+        components = self.nlp.connected_components(s)
+        if len(components) > 1:
+            # Components already known infeasible decide at once; then solve the rest, smallest first.
+            unknown = []
+            for c in components:
+                known = self.known(c)
+                if known is False:
+                    self.record(s, False)
+                    return False
+                if known is None:
+                    unknown.append(c)
+            feasible = all(self._solve(c) for c in sorted(unknown, key=len))
+        else:
+            feasible = self._solve(s)
+        self.record(s, feasible)
+        return feasible
+
+    def _solve(self, component: frozenset[int]) -> bool:
+        """One NLP: LM on a connected G[S], counted and remembered."""
         start = time.perf_counter()
-        feasible = self.nlp.solve(s, self.config).feasible
+        feasible = solve_component(self.nlp, sorted(component), self.config).feasible
         self.seconds += time.perf_counter() - start
         self.solves += 1
-        self.record(s, feasible)
+        self.record(component, feasible)
         return feasible
 
     def stats(self) -> ConflictStats:

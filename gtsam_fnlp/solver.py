@@ -196,10 +196,45 @@ def _seed_for(config: SolverConfig, keys: Sequence[int]) -> np.random.Generator:
     return np.random.default_rng([config.seed, digest])
 
 
-def solve(nlp: FactoredNLP, variables: Iterable[int] | None, config: SolverConfig) -> SolveResult:
-    """Solve G[X'] with LM (plus restarts) and judge it with `config.criterion`."""
+def solve(
+    nlp: FactoredNLP, variables: Iterable[int] | None, config: SolverConfig, stop_at_infeasible: bool = False
+) -> SolveResult:
+    """Solve G[X'] and judge it with `config.criterion`, one connected component at a time.
+
+    Components are independent problems; solving them apart keeps one LM damping schedule,
+    one stopping test and one restart budget per problem, so the verdict on a component never
+    depends on what else was in the subgraph (which a joint LM run does). Feasible iff every
+    component is; with `stop_at_infeasible`, components after the first infeasible one are skipped.
+    """
     start = time.perf_counter()
     chosen = nlp.keys if variables is None else sorted(set(variables))
+    parts: list[SolveResult] = []
+    for component in sorted(nlp.connected_components(chosen), key=len):
+        parts.append(solve_component(nlp, sorted(component), config))
+        if stop_at_infeasible and not parts[-1].feasible:
+            break
+    if len(parts) == 1:
+        parts[0].seconds = time.perf_counter() - start
+        return parts[0]
+    values = gtsam.Values()
+    for p in parts:
+        values.insert(p.values)
+    worst = max(parts, key=lambda p: p.worst_score)
+    return SolveResult(
+        all(p.feasible for p in parts),
+        worst.worst_constraint,
+        worst.worst_score,
+        sum(p.error for p in parts),
+        sum(p.iterations for p in parts),
+        sum(p.runs for p in parts),
+        time.perf_counter() - start,
+        values,
+    )
+
+
+def solve_component(nlp: FactoredNLP, chosen: list[int], config: SolverConfig) -> SolveResult:
+    """LM (plus restarts) on G[chosen] as one problem; `chosen` should be connected."""
+    start = time.perf_counter()
     factors = nlp.induced_constraints(chosen)
     if not factors:
         return SolveResult(True, None, 0.0, 0.0, 0, 0, time.perf_counter() - start, nlp.values.extract(chosen))

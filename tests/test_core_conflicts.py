@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import gtsam
 import pytest
 
-from gtsam_fnlp import FactoredNLP, find_conflicts, verify_conflict
+from gtsam_fnlp import FactoredNLP, FeasibilityOracle, find_conflicts, verify_conflict
 from tests.planted import (
     point2_chain_with_chords,
     pose2_ring,
@@ -61,14 +60,26 @@ def test_feasible_graph_has_no_conflict_after_one_solve(method: str) -> None:
     assert conflicts.stats.solves == 1
 
 
-def test_quickxplain_needs_fewer_solves_than_deletion_on_a_long_chain() -> None:
-    g = gtsam.NonlinearFactorGraph()
-    nlp, planted = point2_chain_with_chords()
+def test_solve_counts_of_deletion_and_quickxplain() -> None:
+    nlp, _ = point2_chain_with_chords()
     qx = find_conflicts(nlp, method="quickxplain")
     dl = find_conflicts(nlp, method="deletion")
     assert qx[0].variables == dl[0].variables == frozenset({3, 4, 5, 6})
-    assert dl.stats.solves == len(nlp) + 1  # one check of the whole graph, one per variable
-    assert g.size() == 0
+    # at most one check of the whole graph and one per variable; dropping an end of the chain
+    # leaves one component, dropping an inner variable splits it and known parts are not re-solved
+    assert dl.stats.solves <= len(nlp) + 1
+    assert qx.stats.solves <= dl.stats.solves
+
+
+def test_oracle_solves_components_apart_and_reuses_them() -> None:
+    nlp, _ = two_disjoint_conflicts()
+    oracle = FeasibilityOracle(nlp)
+    assert not oracle.is_feasible(nlp.keys)
+    solves = oracle.solves
+    assert solves <= 2  # the two components, smallest first, stopping at the first infeasible
+    assert not oracle.is_feasible([1])  # known: a component solved above, or one more solve
+    assert not oracle.is_feasible([1, 2, 100])  # contains the infeasible component {1}: no solve
+    assert oracle.solves <= solves + 1
 
 
 def test_induced_subgraph_and_components() -> None:

@@ -1,0 +1,119 @@
+"""`fnlp demo`: a built-in two-arm scene whose plan is infeasible, its minimal conflict explained.
+
+Two Pandas face each other across a small workspace. The plan: r1 picks b1 and hands it to
+r2, r2 puts it down; r1 picks b2 and places it on table t3 — which stands beyond r1's reach.
+The demo finds the minimal conflict with each method, prints it in the plan's names with
+solves and time per method, and writes a Rerun recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+from gtsam_fnlp import find_conflicts
+from gtsam_fnlp.cli import emit, log
+from manip_factors.actions import Action
+from manip_factors.builder import build_nlp
+from manip_factors.describe import conflict_by_step, describe_conflict, headline
+from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
+
+DEFAULT_RRD = "out/demo.rrd"
+METHODS = ("quickxplain", "expert")
+
+
+def demo_scene() -> tuple[Scene, list[Action]]:
+    """The built-in scene and its (infeasible) plan."""
+    scene = Scene(
+        tables=(
+            Table("t1", (0.3, -0.25, -0.025, 0.0), (0.35, 0.35, 0.05)),
+            Table("t2", (-0.3, 0.25, -0.025, 0.0), (0.35, 0.35, 0.05)),
+            Table("t3", (1.35, -0.1, -0.025, 0.3), (0.3, 0.3, 0.05)),
+        ),
+        objects=(
+            MovableObject("b1", "block", (0.05, 0.05, 0.05), "t1", (-0.06, 0.05, 0.2)),
+            MovableObject("b2", "block", (0.05, 0.05, 0.06), "t1", (0.08, -0.06, -0.4)),
+            MovableObject("o1", "obstacle", (0.12, 0.12, 0.2), "t2", (0.08, 0.08, 0.0)),
+        ),
+        robots=(
+            RobotPlacement("r1", (0.0, -0.55, 0.0, math.pi / 2)),
+            RobotPlacement("r2", (0.0, 0.55, 0.0, -math.pi / 2)),
+        ),
+        seed=None,
+    )
+    actions = [
+        Action("pick", "r1", "b1"),
+        Action("handover", "r2", "b1", giver="r1"),
+        Action("place", "r2", "b1", support="t2"),
+        Action("pick", "r1", "b2"),
+        Action("place", "r1", "b2", support="t3"),
+    ]
+    return scene, actions
+
+
+def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) -> dict:
+    """Build, extract with each method, record; the JSON-ready report."""
+    scene, actions = demo_scene()
+    nlp = build_nlp(scene, actions)
+    results = {}
+    first = None
+    for method in methods:
+        start = time.perf_counter()
+        conflicts = find_conflicts(nlp, method=method)
+        results[method] = {"solves": conflicts.stats.solves, "seconds": time.perf_counter() - start}
+        if first is None and conflicts:
+            first = conflicts[0]
+        if conflicts and first is not None and conflicts[0].variables != first.variables:
+            results[method]["note"] = "found a different minimal conflict"
+    report: dict = {"plan": [str(a) for a in actions], "nlp": {"variables": len(nlp), "constraints": len(nlp.constraints)}}
+    report["feasible"] = first is None
+    if first is not None:
+        solved = nlp.solve(first.variables)
+        from manip_factors.viz import record
+
+        path = record(rrd, scene, actions, nlp, [first], values=nlp.solve().values)
+        report["conflict"] = {
+            "headline": headline(nlp, first),
+            "text": describe_conflict(nlp, first),
+            "variables": [nlp.variables[k].name for k in nlp.keys if k in first.variables],
+            "constraints": [nlp.constraints[i].name for i in sorted(first.constraints)],
+            "by_step": conflict_by_step(nlp, first),
+            "worst_constraint": nlp.constraints[solved.worst_constraint].name,
+        }
+        report["recording"] = str(path)
+    report["methods"] = results
+    return report
+
+
+def _text(report: dict) -> str:
+    lines = ["plan:"] + [f"  {i}. {a}" for i, a in enumerate(report["plan"], 1)]
+    lines.append(f"Factored-NLP: {report['nlp']['variables']} variables, {report['nlp']['constraints']} constraints")
+    if report["feasible"]:
+        lines.append("the plan is feasible")
+        return "\n".join(lines)
+    c = report["conflict"]
+    lines += ["", "INFEASIBLE — " + c["headline"], c["text"], ""]
+    base = report["methods"].get("quickxplain")
+    for method, r in report["methods"].items():
+        rel = f"  ({base['seconds'] / r['seconds']:.1f}x faster than quickxplain)" if base and method != "quickxplain" else ""
+        lines.append(f"{method:>12}: {r['solves']:4d} NLPs solved, {r['seconds'] * 1e3:8.1f} ms{rel}")
+    lines.append(f"\nrecording: {report['recording']}  (open with: rerun {report['recording']})")
+    return "\n".join(lines)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    log("fnlp demo: building and solving the demo scene ...")
+    report = run_demo(args.rrd, tuple(args.methods.split(",")))
+    emit(args, report, _text(report))
+    return 0
+
+
+def add_parser(subparsers) -> None:
+    """Register `fnlp demo`."""
+    p = subparsers.add_parser("demo", help="find and explain the conflict of a built-in infeasible manipulation plan")
+    p.add_argument("--rrd", default=DEFAULT_RRD, help="where to write the Rerun recording")
+    p.add_argument("--methods", default=",".join(METHODS), help="comma-separated extraction methods to compare")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.set_defaults(func=_cmd)

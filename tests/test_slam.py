@@ -1,0 +1,98 @@
+"""SLAM demo: wrong loop closures of gtsam's pose graphs found as minimal conflicts."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from gtsam_fnlp import FeasibilityOracle
+from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraphFormatError, load
+from slam_demo.pipeline import Run, run
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def w100() -> Run:
+    return run("w100.graph", outliers=10, seed=0)
+
+
+@pytest.fixture(scope="module")
+def toy() -> Run:
+    return run("noisyToyGraph.txt", outliers=2, seed=1, spread=3.0)
+
+
+def test_loaders_classify_edges() -> None:
+    for name, poses, closures in [("w100.graph", 100, 201), ("noisyToyGraph.txt", 4, 2), ("pose3example.txt", 5, 2)]:
+        g = load(name)
+        assert len(g.keys) == poses and len(g.loop_closures) == closures
+        assert all((abs(e.i - e.j) == 1) == (e.kind == ODOMETRY) for e in g.edges)
+    sphere = load("sphere2500.txt")  # no VERTEX lines: initial poses composed along odometry
+    assert sphere.is3d and len(sphere.keys) == 2500
+
+
+@pytest.mark.parametrize("fixture", ["w100", "toy"])
+def test_precision_recall_on_seed(fixture: str, request: pytest.FixtureRequest) -> None:
+    result: Run = request.getfixturevalue(fixture)
+    precision, recall = result.scores()
+    assert precision >= 0.95 and recall >= 0.95, (precision, recall)
+    assert result.detection.consistent_after
+
+
+@pytest.mark.parametrize("fixture", ["w100", "toy"])
+def test_conflicts_are_minimal(fixture: str, request: pytest.FixtureRequest) -> None:
+    result: Run = request.getfixturevalue(fixture)
+    nlp = result.detection.nlp
+    oracle = FeasibilityOracle(nlp, infer=False)
+    closures = set(result.graph.loop_closures)
+    assert result.detection.conflicts
+    for c in result.detection.conflicts:
+        assert not oracle.is_feasible(c.variables)
+        for v in c.variables:
+            assert oracle.is_feasible(c.variables - {v}), (sorted(c.variables), v)
+        assert c.constraints & closures & set(result.detection.flagged)  # each conflict blames a flagged closure
+        assert all(nlp.constraints[i].kind in (ODOMETRY, LOOP_CLOSURE, "prior") for i in c.constraints)
+
+
+def test_malformed_g2o_names_the_line(tmp_path) -> None:
+    path = tmp_path / "bad.g2o"
+    path.write_text(
+        "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1.0 0.0 zero 1 0 0 1 0 1\n", encoding="utf-8"
+    )
+    with pytest.raises(PoseGraphFormatError, match=r"bad\.g2o:3: EDGE_SE2 field 'zero' is not a number"):
+        load(str(path))
+    path.write_text("VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n", encoding="utf-8")
+    with pytest.raises(PoseGraphFormatError, match=r":2: edge 0-1 uses undefined vertex 1"):
+        load(str(path))
+    path.write_text("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 0 0\n", encoding="utf-8")
+    with pytest.raises(PoseGraphFormatError, match=r":2: VERTEX_SE2 needs 4 fields"):
+        load(str(path))
+
+
+def test_recording_read_back(w100: Run, tmp_path) -> None:
+    from rerun.chunk import RrdReader
+
+    from slam_demo.viz import save_png, save_rrd
+
+    rrd, png = str(tmp_path / "slam.rrd"), str(tmp_path / "slam.png")
+    save_rrd(w100, rrd)
+    save_png(w100, png)
+    paths = {str(chunk.entity_path) for chunk in RrdReader(rrd).stream()}
+    for expected in ["/world/trajectory", "/world/poses", "/world/loop_closures/rejected", "/world/conflicts/0", "/log"]:
+        assert expected in paths, sorted(paths)
+    assert os.path.getsize(png) > 10_000
+
+
+def test_cli_json() -> None:
+    cmd = [sys.executable, "-m", "slam_demo.cli", "slam", "--dataset", "w100.graph", "--outliers", "5",
+           "--seed", "0", "--json"]
+    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True, timeout=120)
+    doc = json.loads(out.stdout)
+    assert {"flagged_edges", "conflicts", "solves", "seconds", "precision", "recall"} <= set(doc)
+    assert all(len(pair) == 2 for pair in doc["flagged_edges"])
+    assert all({"keys", "factors"} <= set(c) for c in doc["conflicts"])
+    assert doc["solves"] > 0 and out.stderr
