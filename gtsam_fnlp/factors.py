@@ -29,6 +29,13 @@ def read_vector(values: gtsam.Values, key: int) -> np.ndarray:
     return values.atVector(key)
 
 
+def _bytes(value: Any) -> bytes:
+    """The exact bytes of a variable's value (a numpy vector or a gtsam manifold object)."""
+    if isinstance(value, np.ndarray):
+        return value.tobytes()
+    return np.asarray(value.matrix()).tobytes()
+
+
 def hinge(g: np.ndarray, jacobians: Sequence[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
     """Residual of the inequality g <= 0: max(g, 0), with zero Jacobian rows where satisfied."""
     g = np.asarray(g, dtype=np.float64)
@@ -65,14 +72,22 @@ def custom_factor(
         raise JacobianShapeError(f"{name}: {len(keys)} keys, {len(readers)} readers, {len(dims)} dims")
     keys = [int(k) for k in keys]
     rows = noise.dim()
+    last: list = [None, None, None]  # the inputs' bytes, error and Jacobians of the latest evaluation
 
     def error_function(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
         args = [read(values, k) for read, k in zip(readers, keys)]
-        error, jacobians = residual(*args)
-        error = np.asarray(error, dtype=np.float64)
-        check_residual(name, error, jacobians, dims)
-        if error.shape[0] != rows:
-            raise JacobianShapeError(f"{name}: error has {error.shape[0]} rows, noise model has {rows}")
+        # LM evaluates the error at a trial point, then linearizes at the same point once the
+        # step is accepted: the residual returns both, so the second call is served from memory.
+        stamp = b"".join(_bytes(a) for a in args)
+        if stamp == last[0]:
+            error, jacobians = last[1], last[2]
+        else:
+            error, jacobians = residual(*args)
+            error = np.asarray(error, dtype=np.float64)
+            check_residual(name, error, jacobians, dims)
+            if error.shape[0] != rows:
+                raise JacobianShapeError(f"{name}: error has {error.shape[0]} rows, noise model has {rows}")
+            last[:] = stamp, error, jacobians
         if H is not None:
             for i, J in enumerate(jacobians):
                 H[i] = np.asarray(J, dtype=np.float64)

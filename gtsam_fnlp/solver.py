@@ -116,7 +116,7 @@ class SolverConfig:
 
     criterion: Criterion = field(default_factory=ResidualCriterion)
     max_iterations: int = 100  # cap of the first LM run
-    restart_iterations: int = 50  # cap of each restart
+    restart_iterations: int = 30  # cap of each restart
     stall_window: int = 10  # stop a run whose error fell by less than stall_decrease
     stall_decrease: float = 1e-3  # (relative) over the last stall_window iterations
     restarts: int = 2  # extra LM runs from perturbed initial values when the first fails

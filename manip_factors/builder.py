@@ -29,7 +29,7 @@ from manip_factors.features import FEATURE_DIM, VarClass, features
 from manip_factors.geometry import box
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
-from manip_factors.warmstart import grasp_depth, plan_poses, robot_starts
+from manip_factors.warmstart import plan_poses, robot_starts
 
 BUILDER_NAME = "manip"
 
@@ -120,7 +120,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
             factor, kind = _pose_diff(scene, keys, robots, X, keys.x(o.name, t - 1), old, t)
             w.add(factor, kind.replace("PoseDiff", "Kin"), t, (o.name, old.name, p.name), f"Kin({o.name}: {old.name}→{p.name})")
             if p.kind == "gripper":
-                w.add(F.grasp_factor(x, depth=grasp_depth(scene.object(o.name).size[2])), "Grasp", t, (o.name, p.name), f"Grasp({p.name} on {o.name})")
+                w.add(F.grasp_factor(x, scene.object(o.name).size), "Grasp", t, (o.name, p.name), f"Grasp({p.name} on {o.name})")
             else:
                 support = scene.table(p.name).size if p.kind == "table" else scene.object(p.name).size
                 w.add(F.placement_factor(x, support, scene.object(o.name).size), "Pos", t, (o.name, p.name),

@@ -30,6 +30,7 @@ from manip_factors.robot import Robot
 Result = tuple[np.ndarray, list[np.ndarray]]
 E_X, E_Z = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
 GRASP_TOLERANCE = (0.02, 0.01)  # |centre| bound along the finger pads (TCP x) and the opening axis (TCP y)
+GRASP_BITE = (0.008, 0.03)  # how deep the TCP sits inside the grasped face, min and max
 PLACEMENT_INSET = 0.1  # the object's centre stays within (1 - inset) of the support's half extents
 COLLISION_MARGIN = 0.01  # signed distance every pair of bodies must keep
 
@@ -93,26 +94,52 @@ def _position_and_frame(x: gtsam.Pose3) -> tuple[np.ndarray, np.ndarray, np.ndar
     return p, H_p, x.rotation().matrix()
 
 
-def grasp_top(
-    x: gtsam.Pose3, depth: float = 0.0, tolerance: Sequence[float] = GRASP_TOLERANCE, quarter_yaw: bool = True
-) -> Result:
-    """Top grasp on x = the object's pose in the TCP frame (z: approach, y: finger opening).
+def _pairwise_products(v: np.ndarray, J: np.ndarray) -> Result:
+    """Rows v_x v_y, v_y v_z, v_z v_x (all zero iff the unit vector v is a principal axis) and their Jacobian."""
+    rows, jacs = [], []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        rows.append(v[i] * v[j])
+        jacs.append(v[j] * J[i] + v[i] * J[j])
+    return np.array(rows), [np.vstack(jacs)]
 
-    Rows: centre depth p_z = depth; hinges |p_x| <= tol_x, |p_y| <= tol_y; the object's z axis
-    along the approach axis, either sign (2 rows: its TCP x and y components vanish), so the palm
-    meets its top or its bottom face — a block held from the top can be taken from the bottom in a
-    handover; with `quarter_yaw`, sin 2ψ = 0 so the fingers meet two opposite side faces.
+
+def _tcp_axis_in_object(R: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A TCP axis expressed in the object's frame, R^T a, and its 3x6 Jacobian w.r.t. x (right perturbation)."""
+    v = R.T @ a
+    J = np.zeros((3, 6))
+    J[:, :3] = _skew(v)
+    return v, J
+
+
+def grasp(
+    x: gtsam.Pose3,
+    object_size: Sequence[float],
+    tolerance: Sequence[float] = GRASP_TOLERANCE,
+    bite: Sequence[float] = GRASP_BITE,
+) -> Result:
+    """Grasp on x = the block's pose in the TCP frame (z: approach, y: finger opening); 11 rows.
+
+    The palm faces one of the block's faces — its top or a side, never its bottom — and the
+    fingers close on two opposite faces: the approach axis and the opening axis, seen from the
+    block, are both principal axes (pairwise products vanish, 3 + 3 rows) and the approach does
+    not point up the block (hinge a_z <= 1/2). The block's centre lies between the pads (hinges
+    |p_x| <= tol_x, |p_y| <= tol_y) and the fingers bite [bite_min, bite_max] into it along the
+    approach (2 hinges on p_z against the half extent h_a = ½ Σ a_i² s_i along the approach a).
+    A block held from the top can thus be taken from a side in a handover, and placed upright.
     """
     p, H_p, R = _position_and_frame(x)
+    a, J_a = _tcp_axis_in_object(R, E_Z)
+    b, J_b = _tcp_axis_in_object(R, np.array([0.0, 1.0, 0.0]))
+    e_a, (J_ea,) = _pairwise_products(a, J_a)
+    e_b, (J_eb,) = _pairwise_products(b, J_b)
+    size = np.asarray(object_size, dtype=np.float64)
+    h = 0.5 * float(np.sum(a * a * size))
+    J_h = (a * size) @ J_a
+    g = np.array([a[2] - 0.5, p[2] - (h - bite[0]), (h - bite[1]) - p[2]])
+    J_g = np.vstack([J_a[2], H_p[2] - J_h, J_h - H_p[2]])
+    e_g, (J_g,) = hinge(g, [J_g])
     e_box, (J_box,) = _inside(p, H_p, tolerance)
-    z, J_z = _axis(R, E_Z)
-    rows = [np.array([p[2] - depth]), e_box, z[:2]]
-    jacs = [H_p[2:3], J_box, J_z[:2]]
-    if quarter_yaw:
-        a, J_a = _axis(R, E_X)  # object x in the TCP plane at angle ψ: sin 2ψ = 2 a_x a_y
-        rows.append(np.array([2 * a[0] * a[1]]))
-        jacs.append((2 * (a[1] * J_a[0] + a[0] * J_a[1]))[None])
-    return np.concatenate(rows), [np.vstack(jacs)]
+    return np.concatenate([e_a, e_b, e_g, e_box]), [np.vstack([J_ea, J_eb, J_g, J_box])]
 
 
 def placement(

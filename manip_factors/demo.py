@@ -1,7 +1,7 @@
 """`fnlp demo`: a built-in two-arm scene whose plan is infeasible, its minimal conflict explained.
 
-Two Pandas face each other across a small workspace. The plan: r1 picks b1 and hands it to
-r2, r2 puts it down; r1 picks b2 and places it on table t3 — which stands beyond r1's reach.
+Two Pandas face each other across a small workspace. The plan: r1 stacks b1 on b2; r2 picks
+b3 and places it on table t3 — which stands beyond r2's reach.
 The demo finds the minimal conflict with each method, prints it in the plan's names with
 solves and time per method, and writes a Rerun recording.
 """
@@ -30,12 +30,13 @@ def demo_scene() -> tuple[Scene, list[Action]]:
         tables=(
             Table("t1", (0.3, -0.25, -0.025, 0.0), (0.35, 0.35, 0.05)),
             Table("t2", (-0.3, 0.25, -0.025, 0.0), (0.35, 0.35, 0.05)),
-            Table("t3", (1.35, -0.1, -0.025, 0.3), (0.3, 0.3, 0.05)),
+            Table("t3", (-1.3, 0.9, -0.025, 0.3), (0.3, 0.3, 0.05)),
         ),
         objects=(
             MovableObject("b1", "block", (0.05, 0.05, 0.05), "t1", (-0.06, 0.05, 0.2)),
             MovableObject("b2", "block", (0.05, 0.05, 0.06), "t1", (0.08, -0.06, -0.4)),
-            MovableObject("o1", "obstacle", (0.12, 0.12, 0.2), "t2", (0.08, 0.08, 0.0)),
+            MovableObject("b3", "block", (0.045, 0.05, 0.05), "t2", (0.08, -0.08, 0.5)),
+            MovableObject("o1", "obstacle", (0.12, 0.12, 0.2), "t2", (-0.1, 0.1, 0.0)),
         ),
         robots=(
             RobotPlacement("r1", (0.0, -0.55, 0.0, math.pi / 2)),
@@ -45,10 +46,9 @@ def demo_scene() -> tuple[Scene, list[Action]]:
     )
     actions = [
         Action("pick", "r1", "b1"),
-        Action("handover", "r2", "b1", giver="r1"),
-        Action("place", "r2", "b1", support="t2"),
-        Action("pick", "r1", "b2"),
-        Action("place", "r1", "b2", support="t3"),
+        Action("place", "r1", "b1", support="b2"),
+        Action("pick", "r2", "b3"),
+        Action("place", "r2", "b3", support="t3"),
     ]
     return scene, actions
 

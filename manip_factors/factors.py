@@ -80,10 +80,10 @@ def pose_diff_gripper_factor(
     return _factor("PoseDiff[gripper]", [_pose(key_X), _config(key_q, robot), _pose(key_x)], residual, 6, sigma)
 
 
-def grasp_factor(key_x: int, depth: float = 0.0, quarter_yaw: bool = True, sigma: float = SIGMA) -> gtsam.CustomFactor:
-    """Grasp: top grasp on the object's pose relative to the gripper."""
-    residual = partial(C.grasp_top, depth=depth, quarter_yaw=quarter_yaw)
-    return _factor("Grasp", [_pose(key_x)], residual, 6 if quarter_yaw else 5, sigma)
+def grasp_factor(key_x: int, object_size: Sequence[float], sigma: float = SIGMA) -> gtsam.CustomFactor:
+    """Grasp on the block's pose relative to the gripper: palm on its top or a side face."""
+    residual = partial(C.grasp, object_size=tuple(object_size))
+    return _factor("Grasp", [_pose(key_x)], residual, 11, sigma)
 
 
 def placement_factor(

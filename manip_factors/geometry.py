@@ -34,8 +34,18 @@ def box(size: np.ndarray | tuple[float, float, float]) -> coal.Box:
     return coal.Box(sx, sy, sz)
 
 
+_RADII: dict[int, tuple[coal.ShapeBase, float]] = {}  # id -> (shape kept alive, radius)
+
+
 def bounding_radius(shape: coal.ShapeBase) -> float:
-    """Radius of a sphere about the shape's origin that contains it (sphere, capsule, cylinder, box)."""
+    """Radius of a sphere about the shape's origin that contains it (memoised: shapes never change)."""
+    hit = _RADII.get(id(shape))
+    if hit is None or hit[0] is not shape:
+        hit = _RADII[id(shape)] = (shape, _bounding_radius(shape))
+    return hit[1]
+
+
+def _bounding_radius(shape: coal.ShapeBase) -> float:
     if isinstance(shape, coal.Sphere):
         return float(shape.radius)
     if isinstance(shape, coal.Capsule):

@@ -17,17 +17,26 @@ from manip_factors.actions import Parent
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene, yaw_pose
 
-GRASP_CLEARANCE = 0.012  # the TCP sits this far below the top face of a grasped block
+GRASP_BITE = 0.015  # how deep the TCP starts inside the grasped face
+HANDOVER_HEIGHT = 0.35  # handovers start midway between the two bases, this high
 
 
-def grasp_depth(height: float) -> float:
-    """Depth of a grasped block's centre along the TCP approach axis."""
-    return 0.5 * height - GRASP_CLEARANCE
+def top_grasp(size: tuple[float, float, float]) -> gtsam.Pose3:
+    """The block's pose in the TCP frame for a grasp on its top face (upside down, centre ahead)."""
+    return gtsam.Pose3(gtsam.Rot3.Rx(np.pi), np.array([0.0, 0.0, 0.5 * size[2] - GRASP_BITE]))
 
 
-def grasp_pose(height: float) -> gtsam.Pose3:
-    """A canonical top grasp: the block's pose in the TCP frame (upside down, centre ahead)."""
-    return gtsam.Pose3(gtsam.Rot3.Rx(np.pi), np.array([0.0, 0.0, grasp_depth(height)]))
+def side_grasp(size: tuple[float, float, float]) -> gtsam.Pose3:
+    """The block's pose in the TCP frame for a grasp on its -x face (approach along the block's +x)."""
+    return gtsam.Pose3(gtsam.Rot3.Ry(-np.pi / 2), np.array([0.0, 0.0, 0.5 * size[0] - GRASP_BITE]))
+
+
+def handover_pose(scene: Scene, giver: str, taker: str) -> gtsam.Pose3:
+    """Upright, midway between the two bases, its x axis pointing away from the taker."""
+    g, t = np.array(scene.robot(giver).base[:2]), np.array(scene.robot(taker).base[:2])
+    mid = 0.5 * (g + t)
+    d = g - t
+    return yaw_pose(mid[0], mid[1], HANDOVER_HEIGHT, float(np.arctan2(d[1], d[0])))
 
 
 def ik(robot: Robot, target: gtsam.Pose3, start: np.ndarray, iterations: int = 50) -> np.ndarray:
@@ -57,13 +66,15 @@ def plan_poses(scene: Scene, frames: list[dict[str, Parent]]) -> list[dict[str, 
             if name in here:
                 return here[name]
             obj, p = scene.object(name), parents[name]
-            unchanged = t > 0 and frames[t - 1][name] == p
+            old = frames[t - 1][name] if t > 0 else None
             if t == 0:
                 X, x = scene.start_pose(name), scene.start_relative(name)
-            elif p.kind == "gripper":
-                X, x = out[t - 1][name][0], grasp_pose(obj.size[2])
-            elif unchanged and p.kind == "table":
+            elif old == p:
                 X, x = out[t - 1][name]
+            elif p.kind == "gripper" and old.kind == "gripper":
+                X, x = handover_pose(scene, old.name, p.name), side_grasp(obj.size)
+            elif p.kind == "gripper":
+                X, x = out[t - 1][name][0], top_grasp(obj.size)
             elif p.kind == "table":
                 table = scene.table(p.name)
                 x = yaw_pose(0.0, 0.0, 0.5 * (table.size[2] + obj.size[2]), 0.0)
@@ -84,19 +95,19 @@ def plan_poses(scene: Scene, frames: list[dict[str, Parent]]) -> list[dict[str, 
 def robot_starts(
     scene: Scene, frames: list[dict[str, Parent]], poses: list[dict], robots: dict[str, Robot], home: np.ndarray
 ) -> list[dict[str, np.ndarray]]:
-    """Start configuration of every robot at every keyframe: IK to what it touches, else home."""
+    """Start configuration of every robot at every keyframe: IK to the block it holds or lets go, else home."""
     out = []
     for t, parents in enumerate(frames):
         qs = {}
         for r in robots:
-            touched = [o for o, p in parents.items() if p == Parent("gripper", r)]
-            if t > 0:
-                touched += [o for o, p in frames[t - 1].items() if p == Parent("gripper", r) and parents[o] != p]
-            if t == 0 or not touched:
-                qs[r] = home.copy()
-                continue
-            X = poses[t][touched[0]][0]
-            target = X.compose(grasp_pose(scene.object(touched[0]).size[2]).inverse())
-            qs[r] = ik(robots[r], target, home)
+            mine = Parent("gripper", r)
+            target = None
+            for o, p in parents.items():
+                if p == mine:  # holds o at t: X_t = gripper ∘ x_t
+                    X, x = poses[t][o]
+                    target = X.compose(x.inverse())
+                elif t > 0 and frames[t - 1][o] == mine:  # lets go of o at t: X_t = gripper ∘ x_{t-1}
+                    target = poses[t][o][0].compose(poses[t - 1][o][1].inverse())
+            qs[r] = home.copy() if t == 0 or target is None else ik(robots[r], target, home)
         out.append(qs)
     return out

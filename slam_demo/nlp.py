@@ -45,8 +45,26 @@ class CachedChiSquare(ChiSquareCriterion):
         keys = {k for i in factors for k in nlp.constraints[i].keys}
         dof = rows - sum(cache[k] for k in keys)
         if self.prior_factor not in factors:
-            dof += self.gauge_dim * len(nlp.connected_components(keys))
+            dof += self.gauge_dim * _components(nlp, factors)
         return _quantile(self.confidence, max(dof, 1))
+
+
+def _components(nlp: FactoredNLP, factors: Sequence[int]) -> int:
+    """Connected components of the keys the factors read (small union-find: the subgraph is small)."""
+    parent: dict[int, int] = {}
+
+    def find(k: int) -> int:
+        while parent.setdefault(k, k) != k:
+            parent[k] = parent[parent[k]]
+            k = parent[k]
+        return k
+
+    for i in factors:
+        keys = nlp.constraints[i].keys
+        for k in keys[1:]:
+            parent[find(k)] = find(keys[0])
+        find(keys[0])
+    return len({find(k) for k in parent})
 
 
 def solver_config(confidence: float, gauge_dim: int, prior_factor: int, seed: int = 0) -> SolverConfig:

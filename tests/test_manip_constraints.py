@@ -112,31 +112,45 @@ def test_pose_diff_zero_when_consistent() -> None:
 
 # --- Grasp, Pos, joint limits ---------------------------------------------------------------
 
-TOP = gtsam.Rot3.Rx(np.pi)  # object z = -TCP z
+TOP = gtsam.Rot3.Rx(np.pi)  # object z = -TCP z: the palm on the top face
+SIDE = gtsam.Rot3.Ry(np.pi / 2)  # TCP z along the object's -x... the palm on a side face
+BLOCK = (0.05, 0.04, 0.06)
+
+
+def grasped(rotation: gtsam.Rot3, depth: float, offset=(0.0, 0.0)) -> gtsam.Pose3:
+    """The block's pose in the TCP frame: centre `depth` ahead along the approach, `offset` across."""
+    return gtsam.Pose3(rotation, np.array([offset[0], offset[1], depth]))
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-@pytest.mark.parametrize("quarter_yaw", [True, False])
-def test_grasp_jacobians(seed: int, quarter_yaw: bool) -> None:
+def test_grasp_jacobians(seed: int) -> None:
     rng = np.random.default_rng(seed)
-    error = assert_jacobians(partial(C.grasp_top, quarter_yaw=quarter_yaw), [random_pose(rng, 0.1)])
-    assert error.shape == (6 if quarter_yaw else 5,)
+    error = assert_jacobians(partial(C.grasp, object_size=BLOCK), [random_pose(rng, 0.1)])
+    assert error.shape == (11,)
 
 
-def test_grasp_satisfied_and_boundary() -> None:
+def test_grasp_satisfied_on_top_and_side_faces_not_bottom() -> None:
     tol_x, tol_y = C.GRASP_TOLERANCE
-    for yaw in (0.0, np.pi / 2, np.pi):  # the four quarter-turn yaws all satisfy it
-        x = gtsam.Pose3(TOP.compose(gtsam.Rot3.Rz(yaw)), np.array([tol_x - 1e-4, -(tol_y - 1e-4), 0.0]))
-        error, (J,) = C.grasp_top(x)
+    lo, hi = C.GRASP_BITE
+    for yaw in (0.0, np.pi / 2, np.pi):  # the quarter-turn yaws of a top grasp all satisfy it
+        x = grasped(TOP.compose(gtsam.Rot3.Rz(yaw)), BLOCK[2] / 2 - lo - 1e-4, (tol_x - 1e-4, -(tol_y - 1e-4)))
+        error, (J,) = C.grasp(x, BLOCK)
         np.testing.assert_allclose(error, 0, atol=1e-12)
-        assert np.all(J[1:3] == 0.0) and np.all(error[1:3] == 0.0)  # hinge rows exactly zero
-    assert abs(C.grasp_top(gtsam.Pose3(TOP.compose(gtsam.Rot3.Rz(np.pi / 4)), np.zeros(3)))[0][-1]) > 0.9
-    np.testing.assert_allclose(C.grasp_top(gtsam.Pose3(gtsam.Rot3(), np.zeros(3)))[0], 0, atol=1e-12)  # bottom grasp
-    tilted = C.grasp_top(gtsam.Pose3(gtsam.Rot3.Rx(np.pi / 2), np.zeros(3)))[0]
-    assert np.max(np.abs(tilted[3:5])) == pytest.approx(1.0)  # side grasp rejected
-    x = gtsam.Pose3(TOP.compose(gtsam.Rot3.Rz(0.3)), np.array([tol_x + 1e-3, tol_y + 2e-3, 0.05]))
-    error = assert_jacobians(C.grasp_top, [x])
-    np.testing.assert_allclose(error[:3], [0.05, 1e-3, 2e-3], atol=1e-12)
+        assert np.all(J[6:] == 0.0)  # inactive hinge rows: zero residual and zero Jacobian
+    # a side grasp: the approach runs along the block's x axis, so the bite is measured from its x half extent
+    side = grasped(gtsam.Rot3.Ry(-np.pi / 2), BLOCK[0] / 2 - 0.02)
+    np.testing.assert_allclose(C.grasp(side, BLOCK)[0], 0, atol=1e-12)
+    bottom = grasped(gtsam.Rot3(), BLOCK[2] / 2 - 0.02)
+    assert C.grasp(bottom, BLOCK)[0][6] == pytest.approx(0.5)  # approach up the block: rejected
+    diagonal = grasped(TOP.compose(gtsam.Rot3.Rz(np.pi / 4)), BLOCK[2] / 2 - 0.02)
+    assert np.max(np.abs(C.grasp(diagonal, BLOCK)[0][3:6])) > 0.4  # fingers across an edge: rejected
+    too_shallow = grasped(TOP, BLOCK[2] / 2 - lo + 2e-3)
+    assert C.grasp(too_shallow, BLOCK)[0][7] == pytest.approx(2e-3)
+    too_deep = grasped(TOP, BLOCK[2] / 2 - hi - 3e-3)
+    assert C.grasp(too_deep, BLOCK)[0][8] == pytest.approx(3e-3)
+    off = grasped(TOP.compose(gtsam.Rot3.Rz(0.3)), BLOCK[2] / 2 - 0.02, (tol_x + 1e-3, tol_y + 2e-3))
+    error = assert_jacobians(partial(C.grasp, object_size=BLOCK), [off])
+    np.testing.assert_allclose(error[9:], [1e-3, 2e-3], atol=1e-12)
 
 
 SUPPORT, OBJECT = (0.6, 0.4, 0.05), (0.1, 0.1, 0.2)
@@ -275,7 +289,7 @@ def test_every_factor_linearizes_in_a_graph() -> None:
         F.pose_diff_fixed_factor(X, x, gtsam.Pose3()),
         F.pose_diff_object_factor(X, Xp, x),
         F.pose_diff_gripper_factor(X, q, x, robot),
-        F.grasp_factor(x),
+        F.grasp_factor(x, BLOCK),
         F.placement_factor(x, SUPPORT, OBJECT),
         F.joint_limit_factor(q, robot),
         F.box_box_collision_factor(X, Xp, BOX_A, BOX_B, m),
