@@ -60,8 +60,9 @@ def random_scene(s: Setting, rng: np.random.Generator, seed: int | None = None) 
     tables: list[Table] = []
     while len(tables) < s.tables:
         size = (rng.uniform(0.3, 0.5), rng.uniform(0.3, 0.5), TABLE_HEIGHT)
-        r, a = rng.uniform(0.0, 1.0), rng.uniform(0, 2 * math.pi)
-        centre = np.array([r * math.cos(a), r * math.sin(a)])
+        near = robots[len(tables) % len(robots)]  # each table in front of some robot, at a random reach
+        r, a = rng.uniform(0.35, 0.85), near.base[3] + rng.uniform(-1.2, 1.2)
+        centre = np.array([near.base[0] + r * math.cos(a), near.base[1] + r * math.sin(a)])
         half = 0.5 * math.hypot(size[0], size[1])
         if any(np.hypot(*(centre - rb.base[:2])) < half + 0.15 for rb in robots):
             continue
@@ -93,8 +94,31 @@ def random_scene(s: Setting, rng: np.random.Generator, seed: int | None = None) 
     return Scene(tuple(tables), tuple(objects), tuple(robots), seed=seed)
 
 
+REACH_HINT = 0.75  # a rough reach, only used to prefer robots near the action (a planner's heuristic)
+
+
+def _where(scene: Scene, name: str, parents: dict[str, Parent]) -> np.ndarray:
+    """Rough xy of a table, or of an object through its support chain (held objects: the robot base)."""
+    if name in {t.name for t in scene.tables}:
+        return np.array(scene.table(name).pose[:2])
+    p = parents[name]
+    if p.kind == "gripper":
+        return np.array(scene.robot(p.name).base[:2])
+    return _where(scene, p.name, parents)
+
+
+def _near(scene: Scene, robot: str, xy: np.ndarray) -> float:
+    """Preference weight: 1 for a robot within the rough reach of xy, small beyond it."""
+    d = float(np.hypot(*(np.array(scene.robot(robot).base[:2]) - xy)))
+    return 1.0 if d < REACH_HINT else 0.15
+
+
 def random_sequence(scene: Scene, length: int, rng: np.random.Generator) -> list[Action]:
-    """A random walk of `length` symbolically valid actions: picks, places (on tables or blocks), handovers."""
+    """A random walk of `length` symbolically valid actions: picks, places (on tables or blocks), handovers.
+
+    Like a task planner with a rough geometric heuristic, it prefers robots near where they act;
+    whether the plan is feasible is still decided by the geometry alone.
+    """
     actions: list[Action] = []
     tables = [t.name for t in scene.tables]
     blocks = [b.name for b in scene.blocks]
@@ -108,16 +132,20 @@ def random_sequence(scene: Scene, length: int, rng: np.random.Generator) -> list
             if r in held:
                 obj = held[r]
                 for t in tables:
-                    options.append((1.0 / len(tables), Action("place", r, obj, support=t)))
+                    w = _near(scene, r, _where(scene, t, parents))
+                    options.append((w / len(tables), Action("place", r, obj, support=t)))
                 towers = [b for b in clear if b != obj]
                 for b in towers:
-                    options.append((0.8 / len(towers), Action("place", r, obj, support=b)))
+                    w = _near(scene, r, _where(scene, b, parents))
+                    options.append((0.8 * w / len(towers), Action("place", r, obj, support=b)))
                 takers = [o for o in robots if o not in held and o != r]
                 for o in takers:
-                    options.append((0.6 / len(takers), Action("handover", o, obj, giver=r)))
+                    w = _near(scene, o, np.array(scene.robot(r).base[:2]) * 0.5 + np.array(scene.robot(o).base[:2]) * 0.5)
+                    options.append((0.4 * w / len(takers), Action("handover", o, obj, giver=r)))
             else:
                 for b in clear:
-                    options.append((1.0 / len(clear), Action("pick", r, b)))
+                    w = _near(scene, r, _where(scene, b, parents))
+                    options.append((w / len(clear), Action("pick", r, b)))
         if not options:
             break
         weights = np.array([w for w, _ in options])

@@ -88,7 +88,7 @@ def plot(rows: list[dict], path: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="bench_out", help="directory for slam_bench.json / .png")
+    parser.add_argument("--out", default="out/slam_bench", help="directory for slam_bench.json / .png")
     parser.add_argument("--quick", action="store_true", help="w100 only, two rates")
     parser.add_argument("--confidence", type=float, default=0.99)
     parser.add_argument("--graphs", nargs="+", choices=sorted(PLAN), help="only these graphs (default: all)")

@@ -1,0 +1,122 @@
+"""The manipulation builder on pick/place/handover/stacking, the Expert's conflicts, the recording."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gtsam_fnlp import FactoredNLP, find_conflicts, verify_conflict
+from gtsam_fnlp.rerun_log import recording_summary, recording_texts
+from manip_factors.actions import Action, InvalidSequenceError
+from manip_factors.builder import build_nlp
+from manip_factors.describe import describe_conflict, headline
+from manip_factors.features import FEATURE_DIM
+from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
+from manip_factors.viz import record
+
+
+def two_arm_scene(far_table_x: float = -1.6) -> Scene:
+    """r1 and r2 face each other; t1 near r1, t2 near r2, t3 at `far_table_x` (beyond both if far)."""
+    return Scene(
+        tables=(
+            Table("t1", (0.3, -0.25, -0.025, 0.0), (0.35, 0.35, 0.05)),
+            Table("t2", (-0.3, 0.25, -0.025, 0.0), (0.35, 0.35, 0.05)),
+            Table("t3", (far_table_x, 0.0, -0.025, 0.0), (0.3, 0.3, 0.05)),
+        ),
+        objects=(
+            MovableObject("b1", "block", (0.05, 0.05, 0.05), "t1", (0.0, 0.0, 0.2)),
+            MovableObject("b2", "block", (0.05, 0.05, 0.06), "t2", (0.05, -0.05, -0.3)),
+        ),
+        robots=(
+            RobotPlacement("r1", (0.0, -0.55, 0.0, math.pi / 2)),
+            RobotPlacement("r2", (0.0, 0.55, 0.0, -math.pi / 2)),
+        ),
+    )
+
+
+FEASIBLE_PLANS = {
+    "pick": [Action("pick", "r1", "b1")],
+    "pick_place": [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t2")],
+    "stack": [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="b2")],
+    "handover": [Action("pick", "r1", "b1"), Action("handover", "r2", "b1", giver="r1")],
+}
+
+
+@pytest.mark.parametrize("plan", sorted(FEASIBLE_PLANS))
+def test_feasible_plans_solve_with_small_residual(plan: str) -> None:
+    nlp = build_nlp(two_arm_scene(), FEASIBLE_PLANS[plan])
+    result = nlp.solve()
+    assert result.feasible, nlp.constraints[result.worst_constraint].name
+    assert result.worst_score <= 1.0  # every residual within its tolerance
+    steps = len(FEASIBLE_PLANS[plan]) + 1
+    assert len(nlp) == steps * (2 + 2 * 2)  # per keyframe: 2 robots, 2 objects × (X, x)
+
+
+def test_unreachable_target_is_found_and_named() -> None:
+    plan = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")]
+    nlp = build_nlp(two_arm_scene(), plan)
+    assert not nlp.is_feasible()
+    (conflict,) = find_conflicts(nlp, method="quickxplain")
+    assert verify_conflict(nlp, conflict.variables).ok
+    names = {nlp.variables[k].name for k in conflict.variables}
+    assert "q[r1]@2" in names and "X[b1]@2" in names  # the robot and the object at the place step
+    kinds = {nlp.constraints[i].kind for i in conflict.constraints}
+    assert {"Pos", "KinGripper"} <= kinds
+    text = describe_conflict(nlp, conflict)
+    assert "place b1 on t3 with r1" in text and "r1" in headline(nlp, conflict) and "b1" in headline(nlp, conflict)
+
+
+def test_expert_conflicts_are_minimal_and_cheaper() -> None:
+    plan = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t1"),
+            Action("pick", "r2", "b2"), Action("place", "r2", "b2", support="t3")]
+    nlp = build_nlp(two_arm_scene(far_table_x=1.8), plan)
+    expert = find_conflicts(nlp, method="expert")
+    qx = find_conflicts(nlp, method="quickxplain")
+    assert len(expert) == 1 and len(qx) == 1
+    assert verify_conflict(nlp, expert[0].variables).ok
+    assert expert[0].stats.solves > 0 and expert.stats.seconds > 0
+    assert expert.stats.solves <= qx.stats.solves
+
+
+def test_features_have_no_time_index_nor_identity() -> None:
+    nlp = build_nlp(two_arm_scene(), FEASIBLE_PLANS["pick_place"])
+    by = {v.name: v.features for v in nlp.variables.values()}
+    assert all(z.shape == (FEATURE_DIM,) for z in by.values())
+    np.testing.assert_array_equal(by["X[b1]@0"], by["X[b1]@2"])  # same class and size, any step
+    np.testing.assert_array_equal(by["x[b2]@1"], by["x[b2]@2"])  # unchanged parent: 'rel_equal'
+    assert not np.array_equal(by["x[b1]@1"], by["x[b1]@2"])  # grasped vs placed
+
+
+def test_invalid_plans_are_refused_with_the_step() -> None:
+    with pytest.raises(InvalidSequenceError, match="step 2.*r1 does not hold b2"):
+        build_nlp(two_arm_scene(), [Action("pick", "r1", "b1"), Action("place", "r1", "b2", support="t1")])
+    with pytest.raises(InvalidSequenceError, match="no robot named 'r9'"):
+        build_nlp(two_arm_scene(), [Action("pick", "r9", "b1")])
+
+
+def test_scene_and_nlp_round_trip(tmp_path) -> None:
+    scene = two_arm_scene()
+    scene.save(tmp_path / "scene.json")
+    assert Scene.load(tmp_path / "scene.json") == scene
+    nlp = build_nlp(scene, FEASIBLE_PLANS["stack"])
+    nlp.save(tmp_path / "nlp.json")  # Python factors: stored as the builder's spec, rebuilt on load
+    back = FactoredNLP.load(tmp_path / "nlp.json")
+    assert [c.name for c in back.constraints] == [c.name for c in nlp.constraints]
+    assert back.is_feasible()
+
+
+def test_recording_has_scene_graph_and_conflict(tmp_path) -> None:
+    scene = two_arm_scene()
+    plan = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")]
+    nlp = build_nlp(scene, plan)
+    conflicts = find_conflicts(nlp, method="expert")
+    path = record(tmp_path / "m.rrd", scene, plan, nlp, conflicts, values=nlp.solve().values)
+    summary = recording_summary(path)
+    for entity in ("/world/tables", "/world/objects/b1", "/world/robots/r1", "/factor_graph", "/log/conflicts"):
+        assert entity in summary, sorted(summary)
+    assert "Capsules3D:radii" in summary["/world/robots/r1"]
+    assert "GraphNodes:colors" in summary["/factor_graph"]
+    (text,) = recording_texts(path, "/log/conflicts")
+    assert "place b1 on t3 with r1" in text
