@@ -71,6 +71,9 @@ class FactoredNLP:
         self.config = config if config is not None else SolverConfig()
         self.meta: dict[str, Any] = dict(meta or {})
         self._validate()
+        self._order = {k: i for i, k in enumerate(self.variables)}
+        self.dims: dict[int, int] = {int(k): int(d) for k, d in self.values.dims().items()}
+        self.rows: list[int] = [self.graph.at(c.index).dim() for c in self.constraints]
         self._constraints_of: dict[int, list[int]] = {k: [] for k in self.variables}
         for c in self.constraints:
             for k in c.keys:
@@ -183,7 +186,13 @@ class FactoredNLP:
 
     def connected_components(self, variables: Iterable[int] | None = None) -> list[frozenset[int]]:
         """Connected components of G[X'], each a set of variable keys, ordered by first key."""
-        chosen = self.keys if variables is None else [k for k in self.keys if k in set(variables)]
+        if variables is None:
+            chosen = self.keys
+        else:
+            wanted = set(variables)
+            chosen = [k for k in self.keys if k in wanted] if len(wanted) * 8 > len(self.keys) else sorted(
+                wanted, key=self._order.__getitem__
+            )
         chosen_set = set(chosen)
         parent = {k: k for k in chosen}
 
@@ -220,7 +229,8 @@ class FactoredNLP:
 
     def describe(self, variables: Iterable[int]) -> str:
         """A short human-readable listing of variables and their induced constraints."""
-        keys = [k for k in self.keys if k in set(variables)]
+        wanted = set(variables)
+        keys = [k for k in self.keys if k in wanted]
         vs = ", ".join(self.variables[k].name for k in keys)
         cs = ", ".join(self.constraints[i].name for i in self.induced_constraints(keys))
         return f"variables: {vs}\nconstraints: {cs}"

@@ -23,6 +23,7 @@ import time
 import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import TYPE_CHECKING, Protocol
 
 import gtsam
@@ -83,20 +84,32 @@ class ResidualCriterion:
         return 0.0 if bound == math.inf else bound
 
 
+@lru_cache(maxsize=4096)
+def chi2_quantile(confidence: float, dof: int) -> float:
+    """The chi-square quantile (cached: the same few degrees of freedom recur in every extraction)."""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(confidence, dof))
+
+
 @dataclass(frozen=True)
 class ChiSquareCriterion:
-    """Consistent iff 2·error <= the chi-square quantile for the subgraph's degrees of freedom."""
+    """Consistent iff 2·error <= the chi-square quantile for the subgraph's degrees of freedom.
+
+    dof = residual rows − variable dims, plus `gauge_dim` when the (connected) subgraph has no
+    unary factor: a pose graph without its prior can move rigidly at no cost (3 in 2-D, 6 in 3-D),
+    so a lone consistent cycle is tested with its true dof, not 0.
+    """
 
     confidence: float = 0.95
+    gauge_dim: int = 0
 
     def threshold(self, nlp: FactoredNLP, factors: Sequence[int]) -> float:
-        from scipy.stats import chi2
-
-        rows = sum(nlp.graph.at(i).dim() for i in factors)
         keys = {k for i in factors for k in nlp.constraints[i].keys}
-        dims = nlp.values.dims()
-        dof = rows - sum(int(dims[k]) for k in keys)
-        return float(chi2.ppf(self.confidence, max(dof, 1)))
+        dof = sum(nlp.rows[i] for i in factors) - sum(nlp.dims[k] for k in keys)
+        if self.gauge_dim and not any(nlp.constraints[i].is_unary for i in factors):
+            dof += self.gauge_dim
+        return chi2_quantile(self.confidence, max(dof, 1))
 
     def judge(self, nlp: FactoredNLP, factors: Sequence[int], values: gtsam.Values) -> Verdict:
         errors = [2.0 * nlp.graph.at(i).error(values) for i in factors]
