@@ -72,6 +72,8 @@ def custom_factor(
         raise JacobianShapeError(f"{name}: {len(keys)} keys, {len(readers)} readers, {len(dims)} dims")
     keys = [int(k) for k in keys]
     rows = noise.dim()
+    expected_error = (rows,)
+    expected_jacobians = tuple((rows, int(d)) for d in dims)
     last: list = [None, None, None]  # the inputs' bytes, error and Jacobians of the latest evaluation
 
     def error_function(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
@@ -84,8 +86,11 @@ def custom_factor(
         else:
             error, jacobians = residual(*args)
             error = np.asarray(error, dtype=np.float64)
-            check_residual(name, error, jacobians, dims)
-            if error.shape[0] != rows:
+            # The hot path: one tuple comparison per Jacobian; the full diagnosis only on a mismatch.
+            if error.shape != expected_error or any(
+                np.shape(J) != shape for J, shape in zip(jacobians, expected_jacobians)
+            ) or len(jacobians) != len(dims):
+                check_residual(name, error, jacobians, dims)
                 raise JacobianShapeError(f"{name}: error has {error.shape[0]} rows, noise model has {rows}")
             last[:] = stamp, error, jacobians
         if H is not None:
