@@ -1,0 +1,54 @@
+"""The `fnlp` command line: help, one JSON document on stdout, errors that name the problem."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from gtsam_fnlp.cli import main
+from gtsam_fnlp.rerun_log import recording_summary
+from tests.planted import two_disjoint_conflicts
+
+
+def fnlp(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gtsam_fnlp.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_help_lists_subcommands() -> None:
+    out = fnlp("--help")
+    assert out.returncode == 0
+    for cmd in ("find", "info", "methods", "demo", "slam"):
+        assert cmd in out.stdout
+
+
+def test_find_json_on_a_saved_nlp(tmp_path, capsys) -> None:
+    nlp, planted = two_disjoint_conflicts()
+    path = tmp_path / "nlp.json"
+    nlp.save(path)
+    assert main(["find", str(path), "--method", "deletion", "--max-conflicts", "5", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["feasible"] is False and doc["solves"] > 0
+    assert {frozenset(c["variables"]) for c in doc["conflicts"]} == planted
+
+
+def test_bad_file_is_a_clear_error(tmp_path, capsys) -> None:
+    path = tmp_path / "broken.json"
+    path.write_text("{not json")
+    assert main(["find", str(path)]) == 1
+    assert "not valid JSON" in capsys.readouterr().err
+
+
+def test_demo_json(tmp_path) -> None:
+    rrd = tmp_path / "demo.rrd"
+    out = fnlp("demo", "--json", "--rrd", str(rrd))
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)  # stdout holds exactly one JSON document
+    assert doc["feasible"] is False
+    conflict = doc["conflict"]
+    assert "q[r2]@4" in conflict["variables"] and "X[b3]@4" in conflict["variables"]
+    assert any(name.startswith("Pos(b3 on t3)") for name in conflict["constraints"])
+    assert "place b3 on t3 with r2" in conflict["text"]
+    for method in ("quickxplain", "expert"):
+        assert doc["methods"][method]["solves"] > 0 and doc["methods"][method]["seconds"] > 0
+    assert doc["recording"] == str(rrd) and "/factor_graph" in recording_summary(rrd)
