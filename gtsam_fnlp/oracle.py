@@ -74,7 +74,10 @@ class FeasibilityOracle:
         return feasible
 
     def _solve(self, component: frozenset[int]) -> bool:
-        """One NLP: LM on a connected G[S], counted and remembered."""
+        """One NLP: LM on a connected G[S], counted and remembered (no constraint: feasible, no solve)."""
+        if not self.nlp.induced_constraints(component):
+            self.record(component, True)
+            return True
         start = time.perf_counter()
         feasible = solve_component(self.nlp, sorted(component), self.config).feasible
         self.seconds += time.perf_counter() - start

@@ -15,6 +15,7 @@ from gtsam_fnlp.conflicts import Conflict, ConflictList, ConflictStats
 from gtsam_fnlp.errors import UnknownMethodError
 from gtsam_fnlp.extract import deletion_filter, enumerate_conflicts, quickxplain
 from gtsam_fnlp.extract.enumerate import Reducer
+from gtsam_fnlp.extract.guided import guided_conflicts, labelled_conflict
 from gtsam_fnlp.oracle import FeasibilityOracle
 
 if TYPE_CHECKING:
@@ -55,6 +56,42 @@ def reducer_method(reduce: Reducer) -> Extractor:
 REDUCERS: dict[str, Reducer] = {"deletion": deletion_filter, "quickxplain": quickxplain}
 for _name, _reduce in REDUCERS.items():
     register_method(_name, reducer_method(_reduce))
+
+
+def reducer(name: str | Reducer) -> Reducer:
+    """A single-conflict reducer by name ("deletion", "quickxplain") or as given."""
+    if callable(name):
+        return name
+    if name not in REDUCERS:
+        raise UnknownMethodError(f"unknown reducer {name!r}; known: {', '.join(sorted(REDUCERS))}")
+    return REDUCERS[name]
+
+
+def _guided(
+    nlp: FactoredNLP, oracle: FeasibilityOracle, max_conflicts: int, scores: Any = None,
+    reduce: str | Reducer = "quickxplain", **options: Any,
+) -> list[tuple[frozenset[int], ConflictStats]]:
+    """`method="guided"`: Alg. 1 on caller-given scores (`scores`: key → probability of feasible)."""
+    if scores is None:
+        raise TypeError("method='guided' needs scores={key: probability the variable is feasible}")
+    missing = [k for k in nlp.keys if k not in scores]
+    if missing:
+        raise ValueError(f"scores lack {len(missing)} variable(s), e.g. key {missing[0]}")
+    return guided_conflicts(nlp, oracle, scores, reducer(reduce), max_conflicts, **options)
+
+
+def _labelled(
+    nlp: FactoredNLP, oracle: FeasibilityOracle, max_conflicts: int, label: Any = None,
+    reduce: str | Reducer = "quickxplain",
+) -> list[tuple[frozenset[int], ConflictStats]]:
+    """`method="oracle"`: one Solve and one Reduce on a labelled conflict (`label`: its keys)."""
+    if label is None:
+        raise TypeError("method='oracle' needs label=<the keys of a known minimal conflict>")
+    return labelled_conflict(nlp, oracle, frozenset(label), reducer(reduce))
+
+
+register_method("guided", _guided)
+register_method("oracle", _labelled)
 
 
 def _entry_points() -> dict[str, Any]:

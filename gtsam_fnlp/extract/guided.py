@@ -1,0 +1,73 @@
+"""Score-guided conflict extraction: the paper's Alg. 1, for any per-variable feasibility score.
+
+A model (the GNN, or anything else) gives each variable a score ŷ_i, its probability of being
+feasible. Candidates are the connected components of G[{i : ŷ_i < δ}], solved small ones
+first; the first infeasible candidate is reduced to a minimal conflict. δ starts at 0.5 and
+grows by δ_r = 1.2 until every variable is a candidate, so a wrong model only costs solves:
+the result is always a minimal conflict of an infeasible NLP, and "feasible" for a feasible one.
+With `max_conflicts` > 1 the loop goes on (no break), skipping candidates that contain a
+conflict already found, as the paper's extension does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from gtsam_fnlp.conflicts import ConflictStats
+from gtsam_fnlp.extract.enumerate import Reducer
+from gtsam_fnlp.nlp import FactoredNLP
+from gtsam_fnlp.oracle import FeasibilityOracle
+
+DELTA_START = 0.5
+DELTA_RATE = 1.2
+
+
+def guided_conflicts(
+    nlp: FactoredNLP,
+    oracle: FeasibilityOracle,
+    scores: Mapping[int, float],
+    reduce: Reducer,
+    max_conflicts: int = 1,
+    delta: float = DELTA_START,
+    delta_rate: float = DELTA_RATE,
+) -> list[tuple[frozenset[int], ConflictStats]]:
+    """Alg. 1: minimal conflicts of `nlp` found from score-thresholded candidates."""
+    if delta_rate <= 1.0:
+        raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
+    found: list[tuple[frozenset[int], ConflictStats]] = []
+    last = oracle.stats()
+    everything = False
+    while not everything and len(found) < max_conflicts:
+        chosen = [k for k in nlp.keys if scores[k] < delta]
+        everything = len(chosen) == len(nlp.keys)
+        candidates = nlp.connected_components(chosen)
+        candidates.sort(key=lambda c: (round(sum(scores[k] for k in c) / len(c), 9), len(c)))
+        for g in candidates:
+            if any(c <= g for c, _ in found):
+                continue
+            if oracle.is_feasible(g):
+                continue
+            ordered = [k for k in nlp.keys if k in g]
+            conflict = reduce(oracle, ordered)
+            now = oracle.stats()
+            found.append((conflict, ConflictStats(now.solves - last.solves, now.seconds - last.seconds)))
+            last = now
+            if len(found) >= max_conflicts:
+                break
+        delta *= delta_rate
+    return found
+
+
+def labelled_conflict(
+    nlp: FactoredNLP, oracle: FeasibilityOracle, label: frozenset[int], reduce: Reducer
+) -> list[tuple[frozenset[int], ConflictStats]]:
+    """The "oracle" lower bound of Table III: one Solve and one Reduce on a known conflict."""
+    missing = [k for k in label if k not in nlp.variables]
+    if missing:
+        raise ValueError(f"label holds keys the NLP has no variable for: {missing}")
+    before = oracle.stats()
+    if oracle.is_feasible(label):
+        return []
+    conflict = reduce(oracle, [k for k in nlp.keys if k in label])
+    now = oracle.stats()
+    return [(conflict, ConflictStats(now.solves - before.solves, now.seconds - before.seconds))]

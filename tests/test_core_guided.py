@@ -1,0 +1,60 @@
+"""Alg. 1 with caller-given scores, and the labelled "oracle" bound: correct whatever the scores."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gtsam_fnlp import find_conflicts, verify_conflict
+from tests.planted import point2_chain_with_chords, pose2_ring, two_disjoint_conflicts
+from gtsam_fnlp import FactoredNLP
+
+
+def perfect_scores(nlp, planted):
+    bad = set().union(*planted)
+    return {k: 0.1 if k in bad else 0.9 for k in nlp.keys}
+
+
+@pytest.mark.parametrize("reduce", ["deletion", "quickxplain"])
+def test_good_scores_cost_few_solves(reduce: str) -> None:
+    nlp, planted = two_disjoint_conflicts()
+    guided = find_conflicts(nlp, method="guided", scores=perfect_scores(nlp, planted), reduce=reduce)
+    assert guided[0].variables == frozenset({1}) and verify_conflict(nlp, guided[0].variables).ok
+    assert guided.stats.solves == 1  # the smallest candidate is the conflict: one solve, nothing to reduce
+    nlp, planted = point2_chain_with_chords()
+    first = {frozenset({3, 4, 5, 6})}
+    guided = find_conflicts(nlp, method="guided", scores=perfect_scores(nlp, first), reduce=reduce)
+    plain = find_conflicts(nlp, method=reduce)
+    assert guided[0].variables in first
+    assert guided.stats.solves < plain.stats.solves
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_random_and_adversarial_scores_still_give_minimal_conflicts(seed: int) -> None:
+    nlp, planted = point2_chain_with_chords()
+    rng = np.random.default_rng(seed)
+    for scores in (
+        {k: float(rng.uniform()) for k in nlp.keys},  # a random model
+        {k: 1.0 - v for k, v in perfect_scores(nlp, planted).items()},  # a model that is exactly wrong
+    ):
+        found = find_conflicts(nlp, method="guided", scores=scores, max_conflicts=3)
+        assert found and all(c.variables in planted for c in found)
+        assert len({c.variables for c in found}) == len(found)
+
+
+def test_feasible_nlp_is_reported_feasible() -> None:
+    g, v = pose2_ring(n=5, bad=False)
+    nlp = FactoredNLP.from_gtsam(g, v)
+    found = find_conflicts(nlp, method="guided", scores={k: 0.0 for k in nlp.keys})
+    assert found.feasible
+
+
+def test_labelled_oracle_is_one_solve_plus_a_reduce() -> None:
+    nlp, planted = two_disjoint_conflicts()
+    label = frozenset(range(100, 106))
+    (c,) = find_conflicts(nlp, method="oracle", label=label)
+    assert c.variables == label
+    with pytest.raises(TypeError, match="label"):
+        find_conflicts(nlp, method="oracle")
+    with pytest.raises(ValueError, match="scores lack"):
+        find_conflicts(nlp, method="guided", scores={1: 0.5})
