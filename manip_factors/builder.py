@@ -26,7 +26,8 @@ from gtsam_fnlp import Constraint, FactoredNLP, SolverConfig, Variable
 from manip_factors import factors as F
 from manip_factors.actions import Action, Parent, simulate
 from manip_factors.features import FEATURE_DIM, VarClass, features
-from manip_factors.geometry import box
+from manip_factors.constraints import COLLISION_MARGIN
+from manip_factors.geometry import bounding_radius, box
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
 from manip_factors.warmstart import plan_poses, robot_starts
@@ -167,6 +168,12 @@ def _pose_diff(scene: Scene, keys: Keys, robots: dict[str, Robot], X: int, x: in
     return F.pose_diff_object_factor(X, keys.X(parent.name, t), x), "PoseDiffObject"
 
 
+def _beyond_reach(robot: Robot, pose: gtsam.Pose3, shape) -> bool:
+    """A fixed body farther from the base than the arm's reach plus the margin (the factor's own early exit)."""
+    gap = np.linalg.norm(robot.base.translation() - pose.translation()) - robot.arm.reach - bounding_radius(shape)
+    return bool(gap >= COLLISION_MARGIN)
+
+
 def _collisions(w, scene, keys, robots, shapes, table_shapes, frames, moved, t) -> None:
     """Collision hinges of keyframe t, leaving out pairs in contact by the plan.
 
@@ -181,6 +188,8 @@ def _collisions(w, scene, keys, robots, shapes, table_shapes, frames, moved, t) 
             w.add(F.robot_robot_collision_factor(keys.q(a, t), keys.q(b, t), robots[a], robots[b]),
                   "CollisionRobotRobot", t, (a, b), f"Collision({a}, {b})")
         for tab in scene.tables:
+            if _beyond_reach(robots[a], tab.pose3, table_shapes[tab.name]):
+                continue  # no configuration brings the arm near it: the hinge could never act
             w.add(F.robot_fixed_collision_factor(keys.q(a, t), robots[a], table_shapes[tab.name], tab.pose3),
                   "CollisionRobotTable", t, (a, tab.name), f"Collision({a}, {tab.name})")
         for o in objects:
