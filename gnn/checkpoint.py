@@ -1,0 +1,78 @@
+"""Models by architecture name, and checkpoints: weights, config, feature width, vocabulary, metrics."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from gnn.baselines import BaselineConfig, MLPBaseline, MLPSeqBaseline
+from gnn.batch import Vocabulary
+from gnn.errors import ModelMismatchError
+from gnn.model import GNN, GNNConfig
+
+FORMAT = "gtsam-fnlp-model/1"
+ARCHS: dict[str, tuple[type[nn.Module], type]] = {
+    "gnn": (GNN, GNNConfig),
+    "mlp": (MLPBaseline, BaselineConfig),
+    "mlp_seq": (MLPSeqBaseline, BaselineConfig),
+}
+
+
+def build_model(arch: str, vocab: Vocabulary, config: dict[str, Any] | None = None) -> nn.Module:
+    """A fresh model of `arch` ("gnn", "mlp", "mlp_seq") reading `vocab`'s data."""
+    if arch not in ARCHS:
+        raise ModelMismatchError(f"unknown architecture {arch!r}; known: {', '.join(ARCHS)}")
+    cls, config_cls = ARCHS[arch]
+    try:
+        cfg = config_cls(**(config or {}))
+    except TypeError as err:
+        raise ModelMismatchError(f"bad {arch} config: {err}") from err
+    return cls(vocab, cfg)
+
+
+def save_checkpoint(path: str | Path, model: nn.Module, metrics: dict[str, Any] | None = None) -> None:
+    """torch.save of a plain dict, written atomically."""
+    doc = {
+        "format": FORMAT,
+        "arch": model.arch,
+        "config": model.config_dict(),
+        "feature_dim": model.vocab.feature_dim,
+        "vocabulary": model.vocab.to_dict(),
+        "state_dict": model.state_dict(),
+        "metrics": dict(metrics or {}),
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(doc, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def load_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
+    """The model (in eval mode) and the checkpoint's dict; a clear error on anything else."""
+    try:
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError as err:
+        raise ModelMismatchError(f"{path}: no such model file") from err
+    except Exception as err:  # torch raises pickle/zip errors of many types on a corrupt file
+        raise ModelMismatchError(f"{path}: not a model checkpoint ({type(err).__name__}: {err})") from err
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise ModelMismatchError(f"{path}: not a {FORMAT} checkpoint (format: {found!r})")
+    model = build_model(doc["arch"], Vocabulary.from_dict(doc["vocabulary"]), doc["config"])
+    try:
+        model.load_state_dict(doc["state_dict"])
+    except RuntimeError as err:
+        raise ModelMismatchError(f"{path}: weights do not fit the {doc['arch']} config it names ({err})") from err
+    model.eval()
+    return model, doc

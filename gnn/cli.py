@@ -1,0 +1,111 @@
+"""`fnlp train` and `fnlp evaluate`: plugged into the core CLI through the `gtsam_fnlp.cli` entry points.
+
+Datasets are read with `gtsam_fnlp.dataset.load_dataset(dir)` (imported when a command runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from gtsam_fnlp.cli import emit, log
+from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.records import GraphRecord
+
+DEFAULT_MODEL = Path(__file__).parent / "models" / "gnn_train.pt"
+
+
+def load_records(dirs: list[str]) -> list[GraphRecord]:
+    """All records of the datasets in `dirs`, in order."""
+    try:
+        from gtsam_fnlp.dataset import load_dataset
+    except ImportError as err:
+        raise FnlpError(f"reading datasets needs gtsam_fnlp.dataset, which is not available ({err})") from err
+    records: list[GraphRecord] = []
+    for d in dirs:
+        data = load_dataset(d)
+        records.extend(getattr(data, "records", data))
+    if not records:
+        raise FnlpError(f"no records in {', '.join(dirs)}")
+    return records
+
+
+def _percent(x: float | None) -> str:
+    return "—" if x is None or math.isnan(x) else f"{100 * x:.1f}"
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    import torch
+
+    from gnn.train import train
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    records = load_records(args.data)
+    log(f"training {args.arch} on {len(records)} records from {', '.join(args.data)}")
+    result = train(
+        records, args.arch, args.epochs, args.seed, batch_size=args.batch_size, lr=args.lr,
+        val_fraction=args.val_fraction, patience=args.patience, out=args.out, progress=True, device=args.device,
+    )
+    m = {k: v for k, v in result.metrics.items() if k != "history"}
+    doc = {"model": str(args.out), "curve": str(Path(args.out).with_suffix(".png")), **m}
+    text = (
+        f"{args.arch}: best epoch {m['best_epoch']}/{m['epochs_run']}, validation accuracy "
+        f"(feasible {_percent(m.get('val_acc_feasible'))}, infeasible {_percent(m.get('val_acc_infeasible'))}) "
+        f"→ {args.out}"
+    )
+    emit(args, doc, text)
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from gnn.evaluate import evaluate, oracle_is_minimal
+    from gnn.predict import load_model
+
+    paths = args.model or [str(DEFAULT_MODEL)]
+    if not args.model and not DEFAULT_MODEL.exists():
+        raise FnlpError(f"no --model given and no shipped model at {DEFAULT_MODEL}")
+    records = load_records([args.data])
+    oracle = oracle_is_minimal() if args.check_minimal else None
+    doc: dict[str, Any] = {}
+    for path in paths:
+        model = load_model(path)
+        key = model.arch if model.arch not in doc else f"{model.arch}:{path}"
+        log(f"evaluating {key} ({path}) on {len(records)} records")
+        doc[key] = evaluate(model, records, args.delta, oracle, args.rounds)
+    lines = [f"{'':10} {'acc feas':>9} {'acc infeas':>10} {'found':>7} {'minimal':>8}"]
+    for key, r in doc.items():
+        cells = (r["acc_feasible"], r["acc_infeasible"], r["found_ratio"], r["minimal_ratio"])
+        lines.append(f"{key:10} " + " ".join(f"{_percent(c):>{w}}" for c, w in zip(cells, (9, 10, 7, 8))))
+    emit(args, doc, "\n".join(lines))
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register `train` and `evaluate` (the `gtsam_fnlp.cli` entry-point hook)."""
+    p = subparsers.add_parser("train", help="train the GNN or a baseline on labelled datasets")
+    p.add_argument("--data", nargs="+", required=True, metavar="DIR", help="dataset folders (fnlp generate)")
+    p.add_argument("--out", required=True, metavar="MODEL", help="checkpoint to write (curve PNG beside it)")
+    p.add_argument("--arch", choices=("gnn", "mlp", "mlp_seq"), default="gnn")
+    p.add_argument("--epochs", type=int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch-size", type=int, default=32)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--val-fraction", type=float, default=0.1)
+    p.add_argument("--patience", type=int, default=10, help="epochs without a better validation loss before stopping")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda)")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.set_defaults(func=_cmd_train)
+
+    p = subparsers.add_parser("evaluate", help="Tables I–II (accuracy, found/minimal subgraphs) of trained models")
+    p.add_argument("--data", required=True, metavar="DIR")
+    p.add_argument("--model", action="append", metavar="MODEL", help="a checkpoint (repeatable); default: the shipped GNN")
+    p.add_argument("--delta", type=float, default=0.5, help="threshold δ on p(feasible)")
+    p.add_argument("--rounds", type=int, default=None, help="message-passing rounds K for the GNN (default: trained K)")
+    p.add_argument("--check-minimal", action="store_true",
+                   help="verify predicted subgraphs that hold no labelled conflict with the oracle (slow)")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.set_defaults(func=_cmd_evaluate)

@@ -1,0 +1,132 @@
+"""Tables I and II of the paper (§VI-C) for any model on any set of labelled records.
+
+Table I: accuracy on feasible (y = 1) and on infeasible (y = 0) variables at p = 0.5.
+Table II: the predicted subgraphs are the connected components of G[X_δ], X_δ = {i : p_i < δ},
+on the record's constraint graph (δ = 0.5). A predicted component is *found* when it contains
+a labelled minimal conflict (so it is infeasible); found_ratio = labelled conflicts inside some
+found component / all labelled conflicts. A found component is *minimal* when it equals a
+labelled conflict — one strictly larger holds an infeasible proper subset, so it is not.
+Labels list only the conflicts the labeller found (it may stop at max_conflicts); given an
+`is_minimal(record, variables)` oracle, a component containing no labelled conflict is also
+checked, and counts as found and minimal when it is an unlabelled minimal conflict.
+minimal_ratio = minimal / found components. Ratios are fractions in [0, 1], None when their
+denominator is 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+from torch import nn
+
+from gnn.predict import predict
+from gtsam_fnlp.records import GraphRecord
+
+IsMinimal = Callable[[GraphRecord, Sequence[int]], bool]
+
+
+def components(record: GraphRecord, variables: Sequence[int]) -> list[list[int]]:
+    """Connected components of G[variables] (linked by the constraints all of whose variables are chosen)."""
+    parent = {v: v for v in variables}
+
+    def find(v: int) -> int:
+        while parent[v] != v:
+            parent[v] = parent[parent[v]]
+            v = parent[v]
+        return v
+
+    for a in record.induced_constraints(variables):
+        vs = record.constraint_vars[a]
+        for v in vs[1:]:
+            ra, rb = find(vs[0]), find(v)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    groups: dict[int, list[int]] = {}
+    for v in sorted(parent):
+        groups.setdefault(find(v), []).append(v)
+    return sorted(groups.values())
+
+
+def predicted_subgraphs(record: GraphRecord, probs: np.ndarray, delta: float = 0.5) -> list[list[int]]:
+    """CCA(G[X_δ]): the candidate infeasible subgraphs of Alg. 1 at threshold δ."""
+    return components(record, [int(i) for i in np.flatnonzero(np.asarray(probs) < delta)])
+
+
+def _ratio(a: int, b: int) -> float | None:
+    return a / b if b else None
+
+
+def table_metrics(
+    records: Sequence[GraphRecord], probs: Sequence[np.ndarray], delta: float = 0.5, is_minimal: IsMinimal | None = None
+) -> dict[str, Any]:
+    """Tables I and II for predictions `probs` (p(feasible) per variable, per record)."""
+    y = np.concatenate([r.labels for r in records]) if records else np.zeros(0)
+    p = np.concatenate(probs) if records else np.zeros(0)
+    feas, infeas = y > 0.5, y <= 0.5
+    total = found = found_components = minimal = predicted = unlabelled = 0
+    for rec, pr in zip(records, probs):
+        conflicts = [frozenset(c) for c in rec.conflicts]
+        total += len(conflicts)
+        for comp in map(frozenset, predicted_subgraphs(rec, pr, delta)):
+            predicted += 1
+            inside = [c for c in conflicts if c <= comp]
+            if inside:
+                found += len(inside)
+                found_components += 1
+                minimal += comp in conflicts
+            elif is_minimal is not None and is_minimal(rec, sorted(comp)):
+                unlabelled += 1
+    found_components += unlabelled
+    minimal += unlabelled
+    return {
+        "acc_feasible": float(np.mean(p[feas] >= delta)) if feas.any() else None,
+        "acc_infeasible": float(np.mean(p[infeas] < delta)) if infeas.any() else None,
+        "found_ratio": _ratio(found, total),
+        "minimal_ratio": _ratio(minimal, found_components),
+        "counts": {
+            "records": len(records),
+            "variables": int(y.size),
+            "infeasible_variables": int(infeas.sum()),
+            "conflicts": total,
+            "found": found,
+            "predicted_subgraphs": predicted,
+            "found_subgraphs": found_components,
+            "minimal_subgraphs": minimal,
+            "unlabelled_minimal": unlabelled if is_minimal is not None else None,
+        },
+    }
+
+
+def evaluate(
+    model: nn.Module,
+    records: Sequence[GraphRecord],
+    delta: float = 0.5,
+    is_minimal: IsMinimal | None = None,
+    rounds: int | None = None,
+) -> dict[str, Any]:
+    """`table_metrics` of `model`'s predictions on `records`."""
+    return table_metrics(records, predict(model, records, rounds=rounds), delta, is_minimal)
+
+
+def oracle_is_minimal() -> IsMinimal:
+    """An `is_minimal` that rebuilds each record's NLP from meta["builder"] (the `gtsam_fnlp.io` registry)
+    and verifies the subgraph with fresh solves; the NLP of the last record asked about is kept."""
+    from gtsam_fnlp.errors import FileFormatError
+    from gtsam_fnlp.io import FORMAT, from_document
+    from gtsam_fnlp.verify import verify_conflict
+
+    cache: dict[int, Any] = {}
+
+    def check(record: GraphRecord, variables: Sequence[int]) -> bool:
+        if id(record) not in cache:
+            builder = record.meta.get("builder")
+            if not builder:
+                raise FileFormatError("checking minimality needs each record's meta['builder'] to rebuild its NLP")
+            cache.clear()
+            cache[id(record)] = from_document({"format": FORMAT, "graph": None, "builder": builder})
+        nlp = cache[id(record)]
+        return verify_conflict(nlp, [nlp.keys[i] for i in variables]).ok
+
+    return check

@@ -1,0 +1,146 @@
+"""The paper's GNN (§IV-C): message passing on the Factored-NLP's own bipartite structure.
+
+Per round, each constraint a of edge type k runs Message_k on the concatenation of its
+variables' current features in the constraint's fixed order and emits one n_μ message per
+variable; each variable takes the element-wise max of its incoming messages (zeros if none)
+and runs the shared Update on [agg, z]. K rounds share their weights, so K can be raised at
+inference for bigger graphs. A Classifier on z^K gives the logit of "variable is feasible".
+The only inputs are z⁰ and the graph — no time index, no entity identity — which is what lets
+it generalise to more objects, robots and steps. z⁰ passes a small encoder to n_z first (the
+paper starts from z⁰ itself; the encoder lets n_z differ from the feature width).
+
+Written with plain torch scatter ops, not PyTorch Geometric: it adds no dependency (and no
+compiled extension to match to the torch build), and PyG's edge model is a set of (src, dst)
+pairs while a constraint here is an *ordered* tuple of any arity whose message network
+concatenates its variables in that order and answers each one separately — a (E, arity)
+index tensor per kind plus one `scatter_reduce("amax")` is that, directly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import torch
+from torch import nn
+
+from gnn.batch import Batch, Vocabulary, collate
+from gtsam_fnlp.records import GraphRecord
+
+
+def mlp(sizes: Sequence[int]) -> nn.Sequential:
+    """Linear layers with ReLU between them (none after the last)."""
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append(nn.Linear(a, b))
+        if i < len(sizes) - 2:
+            layers.append(nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+class Standardizer(nn.Module):
+    """Per-column (x - mean) / std with statistics fitted on the training data, saved with the model."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim))
+        self.register_buffer("std", torch.ones(dim))
+        self._sums: list[torch.Tensor] | None = None
+
+    def observe(self, x: torch.Tensor) -> None:
+        """Accumulate rows of `x` (call `finish` after the last)."""
+        x = x.detach().double().reshape(-1, self.mean.shape[0])
+        s = [torch.tensor(float(x.shape[0]), dtype=torch.float64), x.sum(0), (x * x).sum(0)]
+        self._sums = s if self._sums is None else [a + b for a, b in zip(self._sums, s)]
+
+    def finish(self) -> None:
+        if self._sums is None:
+            return
+        n, s1, s2 = self._sums
+        mean = s1 / n.clamp(min=1)
+        std = (s2 / n.clamp(min=1) - mean * mean).clamp(min=0).sqrt()
+        constant = std < 1e-6  # a column that never varies (e.g. padding): leave it as it is
+        self.mean.copy_(torch.where(constant, torch.zeros_like(mean), mean).float())
+        self.std.copy_(torch.where(constant, torch.ones_like(std), std).float())
+        self._sums = None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+
+@dataclass
+class GNNConfig:
+    """Sizes of the GNN: n_z, n_μ, the hidden width of every MLP, and K."""
+
+    hidden: int = 64  # n_z, the variable feature size after the input encoder
+    message: int = 64  # n_μ
+    width: int = 128  # hidden layer of the encoder, Message, Update and Classifier MLPs
+    rounds: int = 4  # K
+    residual: bool = True  # z' = z + Update([agg, z]): extra rounds at inference then refine, not overwrite
+
+
+class GNN(nn.Module):
+    """Encoder(z⁰) → K × (Message_kind, max, Update) → Classifier; forward gives per-variable logits."""
+
+    arch = "gnn"
+
+    def __init__(self, vocab: Vocabulary, config: GNNConfig | None = None) -> None:
+        super().__init__()
+        self.vocab, self.config = vocab, config or GNNConfig()
+        c = self.config
+        self.normalize = Standardizer(vocab.feature_dim)
+        self.encoder = mlp([vocab.feature_dim, c.width, c.hidden])
+        self.messages = nn.ModuleList(mlp([a * c.hidden, c.width, a * c.message]) for _, a in vocab.edge_types)
+        self.update = mlp([c.message + c.hidden, c.width, c.hidden])
+        self.classifier = mlp([c.hidden, c.width, 1])
+
+    def collate(self, records: Sequence[GraphRecord]) -> Batch:
+        return collate(records, self.vocab)
+
+    def observe(self, batch: Batch) -> None:
+        """Feed the input statistics of a training batch to the standardizer."""
+        self.normalize.observe(batch.x)
+
+    def finish_observing(self) -> None:
+        self.normalize.finish()
+
+    def aggregate(self, z: torch.Tensor, edges: Sequence[torch.Tensor]) -> torch.Tensor:
+        """Element-wise max over each variable's incoming messages; zeros where none arrive."""
+        targets, messages = [], []
+        for net, index in zip(self.messages, edges):
+            if index.numel() == 0:
+                continue
+            count, arity = index.shape
+            out = net(z[index].reshape(count, arity * z.shape[1]))  # [z_i1, ..., z_ia] in constraint order
+            messages.append(out.reshape(count * arity, -1))  # row e·arity + j: message to index[e, j]
+            targets.append(index.reshape(-1))
+        agg = z.new_zeros(z.shape[0], self.config.message)
+        if not messages:
+            return agg
+        target = torch.cat(targets).unsqueeze(1).expand(-1, self.config.message)
+        return agg.scatter_reduce(0, target, torch.cat(messages), reduce="amax", include_self=False)
+
+    def forward(self, batch: Batch, rounds: int | None = None) -> torch.Tensor:
+        """Logit of p(feasible) per variable; `rounds` overrides K (e.g. more rounds on bigger graphs)."""
+        z = self.encoder(self.normalize(batch.x))
+        for _ in range(self.config.rounds if rounds is None else rounds):
+            dz = self.update(torch.cat([self.aggregate(z, batch.edges), z], dim=1))
+            z = z + dz if self.config.residual else dz
+        return self.classifier(z).squeeze(1)
+
+    def config_dict(self) -> dict[str, Any]:
+        return asdict(self.config)
+
+
+def weighted_bce(logits: torch.Tensor, y: torch.Tensor, weights: tuple[float, float]) -> torch.Tensor:
+    """Binary cross-entropy with weight weights[0] on infeasible (y=0) and weights[1] on feasible variables."""
+    w = torch.where(y > 0.5, weights[1], weights[0])
+    return nn.functional.binary_cross_entropy_with_logits(logits, y, weight=w)
+
+
+def class_weights(y: torch.Tensor) -> tuple[float, float]:
+    """Balanced weights n / (2 n_c): the rarer class (usually infeasible) weighs more."""
+    n, n1 = float(y.numel()), float(y.sum())
+    n0 = n - n1
+    return (n / (2 * n0) if n0 else 1.0, n / (2 * n1) if n1 else 1.0)

@@ -1,0 +1,189 @@
+"""Training any of the three architectures on GraphRecords, with one recipe so budgets match.
+
+Same split, batches, optimizer (Adam), epochs, early stopping and class weights for every
+arch; deterministic from `seed` (torch.manual_seed, a numpy Generator for split and order).
+"""
+
+from __future__ import annotations
+
+import copy
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from gnn.baselines import BaselineConfig
+from gnn.batch import Batch, Vocabulary
+from gnn.checkpoint import ARCHS, build_model, save_checkpoint
+from gnn.errors import ModelMismatchError
+from gnn.model import class_weights, weighted_bce
+from gtsam_fnlp.records import GraphRecord
+
+
+@dataclass
+class TrainResult:
+    """The trained model (best validation epoch), per-epoch history and summary metrics."""
+
+    model: nn.Module
+    history: list[dict[str, Any]] = field(default_factory=list)
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+
+def split(records: Sequence[GraphRecord], val_fraction: float, rng: np.random.Generator) -> tuple[list, list]:
+    """Records (not variables) into train and validation; at least one training record."""
+    order = rng.permutation(len(records))
+    n_val = min(int(round(val_fraction * len(records))), len(records) - 1)
+    return [records[i] for i in order[n_val:]], [records[i] for i in order[:n_val]]
+
+
+def chunks(items: Sequence, size: int) -> list[Sequence]:
+    return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def accuracies(logits: torch.Tensor, y: torch.Tensor) -> tuple[float | None, float | None]:
+    """(accuracy on feasible, accuracy on infeasible variables) at p = 0.5; None for an absent class."""
+    pred = logits >= 0
+    feas, infeas = y > 0.5, y <= 0.5
+    acc = lambda m, want: float((pred[m] == want).float().mean()) if m.any() else None  # noqa: E731
+    return acc(feas, True), acc(infeas, False)
+
+
+def evaluate_batches(model: nn.Module, batches: Sequence[Batch], weights: tuple[float, float]) -> dict[str, Any]:
+    """Weighted loss and the two accuracies over precollated batches."""
+    model.eval()
+    with torch.no_grad():
+        logits = torch.cat([model(b) for b in batches])
+        y = torch.cat([b.y for b in batches])
+    acc_f, acc_i = accuracies(logits, y)
+    return {"loss": float(weighted_bce(logits, y, weights)), "acc_feasible": acc_f, "acc_infeasible": acc_i}
+
+
+def plot_curve(history: Sequence[dict[str, float]], path: str | Path, title: str) -> None:
+    """Loss (train, validation) and validation accuracies per epoch, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [h["epoch"] for h in history]
+
+    def series(key: str) -> list[float]:
+        return [np.nan if h.get(key) is None else h[key] for h in history]
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.5))
+    ax1.plot(epochs, series("train_loss"), label="train")
+    if any("val_loss" in h for h in history):
+        ax1.plot(epochs, series("val_loss"), label="validation")
+        ax2.plot(epochs, series("val_acc_feasible"), label="feasible")
+        ax2.plot(epochs, series("val_acc_infeasible"), label="infeasible")
+    ax1.set(xlabel="epoch", ylabel="weighted BCE", title=title)
+    ax2.set(xlabel="epoch", ylabel="validation accuracy", ylim=(0, 1.02))
+    for ax in (ax1, ax2):
+        if ax.lines:
+            ax.legend()
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def train(
+    records: Sequence[GraphRecord],
+    arch: str = "gnn",
+    epochs: int = 50,
+    seed: int = 0,
+    *,
+    config: dict[str, Any] | None = None,
+    batch_size: int = 32,
+    lr: float = 1e-3,
+    val_fraction: float = 0.1,
+    patience: int = 10,
+    out: str | Path | None = None,
+    curve: str | Path | None = None,
+    progress: bool = False,
+    device: str = "cpu",
+) -> TrainResult:
+    """Train `arch` on `records`; keep the weights of the best validation loss.
+
+    With `out`, writes the checkpoint there and the training curve next to it (or at `curve`).
+    Stops after `patience` epochs without a better validation loss.
+    """
+    if arch not in ARCHS:
+        raise ModelMismatchError(f"unknown architecture {arch!r}; known: {', '.join(ARCHS)}")
+    if not records:
+        raise ModelMismatchError("no records to train on")
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    train_set, val_set = split(records, val_fraction, rng)
+    vocab = Vocabulary.from_records(records)
+    if arch != "gnn":
+        config = vars(BaselineConfig(**(config or {})).fit(records))
+    model = build_model(arch, vocab, config).to(device)
+    for chunk in chunks(train_set, batch_size):
+        model.observe(model.collate(chunk).to(device))
+    model.finish_observing()
+    y_train = torch.from_numpy(np.concatenate([r.labels for r in train_set]))
+    weights = class_weights(y_train)
+    val_batches = [model.collate(c).to(device) for c in chunks(val_set, batch_size)]
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+
+    history: list[dict[str, Any]] = []
+    best, best_state, best_epoch, waited = float("inf"), copy.deepcopy(model.state_dict()), 0, 0
+    start = time.perf_counter()
+    bar = tqdm(range(1, epochs + 1), desc=f"train {arch}", file=sys.stderr, disable=not progress, leave=False)
+    for epoch in bar:
+        model.train()
+        total, count = 0.0, 0
+        for idx in chunks(rng.permutation(len(train_set)), batch_size):
+            batch = model.collate([train_set[i] for i in idx]).to(device)
+            loss = weighted_bce(model(batch), batch.y, weights)
+            optimizer.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+            optimizer.step()
+            total, count = total + loss.item() * batch.y.numel(), count + batch.y.numel()
+        row = {"epoch": epoch, "train_loss": total / max(count, 1)}
+        if val_batches:
+            row.update({f"val_{k}": v for k, v in evaluate_batches(model, val_batches, weights).items()})
+        history.append(row)
+        score = row.get("val_loss", row["train_loss"])
+        if score < best - 1e-6:
+            best, best_state, best_epoch, waited = score, copy.deepcopy(model.state_dict()), epoch, 0
+        else:
+            waited += 1
+        bar.set_postfix(loss=f"{row['train_loss']:.3f}", val=f"{row.get('val_loss', float('nan')):.3f}")
+        if waited >= patience:
+            break
+    model.load_state_dict(best_state)
+    model.to("cpu").eval()
+    best_row = history[best_epoch - 1] if history else {}
+    metrics = {
+        "arch": arch,
+        "seed": seed,
+        "epochs": epochs,
+        "epochs_run": len(history),
+        "best_epoch": best_epoch,
+        "train_records": len(train_set),
+        "val_records": len(val_set),
+        "parameters": sum(p.numel() for p in model.parameters()),
+        "class_weights": list(weights),
+        "batch_size": batch_size,
+        "lr": lr,
+        "device": device,
+        "seconds": time.perf_counter() - start,
+        **{k: v for k, v in best_row.items() if k != "epoch"},
+        "history": history,
+    }
+    if out is not None:
+        save_checkpoint(out, model, metrics)
+        plot_curve(history, curve or Path(out).with_suffix(".png"), f"{arch}, seed {seed}")
+    elif curve is not None:
+        plot_curve(history, curve, f"{arch}, seed {seed}")
+    return TrainResult(model, history, metrics)
