@@ -58,13 +58,22 @@ for _name, _reduce in REDUCERS.items():
     register_method(_name, reducer_method(_reduce))
 
 
-def reducer(name: str | Reducer) -> Reducer:
-    """A single-conflict reducer by name ("deletion", "quickxplain") or as given."""
+REDUCER_GROUP = "gtsam_fnlp.reducers"  # entry points: name -> factory(nlp) -> Reducer (e.g. "expert")
+
+
+def reducer(name: str | Reducer, nlp: FactoredNLP | None = None) -> Reducer:
+    """A single-conflict reducer: built-in by name, a domain's through its entry point, or as given."""
     if callable(name):
         return name
-    if name not in REDUCERS:
-        raise UnknownMethodError(f"unknown reducer {name!r}; known: {', '.join(sorted(REDUCERS))}")
-    return REDUCERS[name]
+    if name in REDUCERS:
+        return REDUCERS[name]
+    for ep in entry_points(group=REDUCER_GROUP):
+        if ep.name == name:
+            if nlp is None:
+                raise ValueError(f"reducer {name!r} is built for one NLP: pass it")
+            return ep.load()(nlp)
+    known = sorted(set(REDUCERS) | {ep.name for ep in entry_points(group=REDUCER_GROUP)})
+    raise UnknownMethodError(f"unknown reducer {name!r}; known: {', '.join(known)}")
 
 
 def _guided(
@@ -77,7 +86,7 @@ def _guided(
     missing = [k for k in nlp.keys if k not in scores]
     if missing:
         raise ValueError(f"scores lack {len(missing)} variable(s), e.g. key {missing[0]}")
-    return guided_conflicts(nlp, oracle, scores, reducer(reduce), max_conflicts, **options)
+    return guided_conflicts(nlp, oracle, scores, reducer(reduce, nlp), max_conflicts, **options)
 
 
 def _labelled(
@@ -87,7 +96,7 @@ def _labelled(
     """`method="oracle"`: one Solve and one Reduce on a labelled conflict (`label`: its keys)."""
     if label is None:
         raise TypeError("method='oracle' needs label=<the keys of a known minimal conflict>")
-    return labelled_conflict(nlp, oracle, frozenset(label), reducer(reduce))
+    return labelled_conflict(nlp, oracle, frozenset(label), reducer(reduce, nlp))
 
 
 register_method("guided", _guided)

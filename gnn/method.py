@@ -1,0 +1,56 @@
+"""`find_conflicts(nlp, method="gnn")`: the paper's Alg. 1 with a trained model's scores.
+
+The model (the shipped GNN by default) scores every variable; the core's score-guided
+extractor thresholds the scores at δ = 0.5 · 1.2^k, solves the connected components of the
+candidates and reduces the first infeasible one — so the result is a verified minimal
+conflict however wrong the model is. `reduce` is "quickxplain" (GNN+g2), "deletion"
+(GNN+g1) or a domain's reducer such as "expert" (GNN+e).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import Any
+
+from torch import nn
+
+from gnn.predict import load_model, scores
+from gtsam_fnlp.conflicts import ConflictStats
+from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.extract.guided import guided_conflicts
+from gtsam_fnlp.nlp import FactoredNLP
+from gtsam_fnlp.oracle import FeasibilityOracle
+from gtsam_fnlp.registry import reducer
+
+SHIPPED_MODEL = Path(__file__).parent / "models" / "gnn_train.pt"
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_model(path: str) -> nn.Module:
+    return load_model(path)
+
+
+def resolve_model(model: nn.Module | str | Path | None) -> nn.Module:
+    """A model object, loaded from a path (cached), or the shipped one."""
+    if isinstance(model, nn.Module):
+        return model
+    path = Path(model) if model is not None else SHIPPED_MODEL
+    if not path.exists():
+        raise FnlpError(f"no GNN model at {path}; train one with `fnlp train` or pass model=")
+    return _cached_model(str(path.resolve()))
+
+
+def gnn_method(
+    nlp: FactoredNLP,
+    oracle: FeasibilityOracle,
+    max_conflicts: int,
+    model: nn.Module | str | Path | None = None,
+    reduce: str = "quickxplain",
+    rounds: int | None = None,
+    **options: Any,
+) -> list[tuple[frozenset[int], ConflictStats]]:
+    """Alg. 1: model scores → thresholded candidates → Solve → Reduce."""
+    p = scores(resolve_model(model), nlp, rounds=rounds)
+    by_key = dict(zip(nlp.keys, (float(v) for v in p)))
+    return guided_conflicts(nlp, oracle, by_key, reducer(reduce, nlp), max_conflicts, **options)

@@ -1,0 +1,29 @@
+"""Alg. 1 with a GNN: minimal conflicts on infeasible NLPs even with random weights; feasible stays feasible."""
+
+from __future__ import annotations
+
+import torch
+
+from gnn.batch import Vocabulary
+from gnn.checkpoint import build_model
+from gtsam_fnlp import find_conflicts, verify_conflict
+from gtsam_fnlp.records import GraphRecord
+from manip_factors.actions import Action
+from manip_factors.builder import build_nlp
+from tests.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
+
+
+def random_gnn(nlps) -> torch.nn.Module:
+    torch.manual_seed(0)
+    vocab = Vocabulary.from_records([GraphRecord.from_nlp(n) for n in nlps])
+    return build_model("gnn", vocab).eval()
+
+
+def test_gnn_methods_give_minimal_conflicts_with_a_random_model() -> None:
+    infeasible = build_nlp(two_arm_scene(), [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")])
+    feasible = build_nlp(two_arm_scene(), FEASIBLE_PLANS["stack"])
+    model = random_gnn([infeasible, feasible])
+    for reduce in ("deletion", "quickxplain", "expert"):
+        found = find_conflicts(infeasible, method="gnn", model=model, reduce=reduce)
+        assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok, reduce
+    assert find_conflicts(feasible, method="gnn", model=model).feasible
