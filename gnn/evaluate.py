@@ -22,6 +22,7 @@ import numpy as np
 from torch import nn
 
 from gnn.predict import predict
+from gtsam_fnlp.components import components as _components
 from gtsam_fnlp.records import GraphRecord
 
 IsMinimal = Callable[[GraphRecord, Sequence[int]], bool]
@@ -29,24 +30,9 @@ IsMinimal = Callable[[GraphRecord, Sequence[int]], bool]
 
 def components(record: GraphRecord, variables: Sequence[int]) -> list[list[int]]:
     """Connected components of G[variables] (linked by the constraints all of whose variables are chosen)."""
-    parent = {v: v for v in variables}
-
-    def find(v: int) -> int:
-        while parent[v] != v:
-            parent[v] = parent[parent[v]]
-            v = parent[v]
-        return v
-
-    for a in record.induced_constraints(variables):
-        vs = record.constraint_vars[a]
-        for v in vs[1:]:
-            ra, rb = find(vs[0]), find(v)
-            if ra != rb:
-                parent[max(ra, rb)] = min(ra, rb)
-    groups: dict[int, list[int]] = {}
-    for v in sorted(parent):
-        groups.setdefault(find(v), []).append(v)
-    return sorted(groups.values())
+    chosen = sorted(variables)
+    edges = (record.constraint_vars[a] for a in record.induced_constraints(chosen))
+    return sorted(_components(chosen, edges))
 
 
 def predicted_subgraphs(record: GraphRecord, probs: np.ndarray, delta: float = 0.5) -> list[list[int]]:

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import gtsam
 import numpy as np
 
+from gtsam_fnlp.components import components
 from gtsam_fnlp.errors import MalformedGraphError
 from gtsam_fnlp.values import non_finite_keys, value_type_name
 
@@ -193,26 +194,8 @@ class FactoredNLP:
             chosen = [k for k in self.keys if k in wanted] if len(wanted) * 8 > len(self.keys) else sorted(
                 wanted, key=self._order.__getitem__
             )
-        chosen_set = set(chosen)
-        parent = {k: k for k in chosen}
-
-        def find(k: int) -> int:
-            while parent[k] != k:
-                parent[k] = parent[parent[k]]
-                k = parent[k]
-            return k
-
-        for ci in self.induced_constraints(chosen_set):
-            keys = self.constraints[ci].keys
-            root = find(keys[0])
-            for k in keys[1:]:
-                other = find(k)
-                if other != root:
-                    parent[other] = root
-        groups: dict[int, list[int]] = {}
-        for k in chosen:
-            groups.setdefault(find(k), []).append(k)
-        return [frozenset(g) for g in groups.values()]
+        edges = (self.constraints[ci].keys for ci in self.induced_constraints(chosen))
+        return [frozenset(g) for g in components(chosen, edges)]
 
     def save(self, path: str | Path) -> None:
         """Write this NLP to `path` (format in `gtsam_fnlp.io`)."""
