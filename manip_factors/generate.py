@@ -46,8 +46,24 @@ def setting(name: str) -> Setting:
     return SETTINGS[name]
 
 
+ATTEMPTS = 200  # rejection-sampling tries per table or object before the layout is drawn anew
+
+
 def random_scene(s: Setting, rng: np.random.Generator, seed: int | None = None) -> Scene:
-    """Robots on a ring facing the centre, small tables around them, boxes on the tables."""
+    """Robots on a ring facing the centre, small tables in front of them, boxes on the tables.
+
+    Rejection sampling keeps bodies apart; a layout with no room left is drawn anew from the
+    same random stream, so a seed always gives one scene.
+    """
+    for _ in range(100):
+        scene = _try_scene(s, rng, seed)
+        if scene is not None:
+            return scene
+    raise RuntimeError(f"no valid {s.name} scene in 100 layouts (seed {seed})")
+
+
+def _try_scene(s: Setting, rng: np.random.Generator, seed: int | None) -> Scene | None:
+    """One layout attempt; None when a table or an object finds no free spot."""
     robots = []
     offset = rng.uniform(0, 2 * math.pi)
     for i in range(s.robots):
@@ -58,7 +74,9 @@ def random_scene(s: Setting, rng: np.random.Generator, seed: int | None = None) 
         robots.append(RobotPlacement(f"r{i + 1}", (x, y, 0.0, yaw)))
 
     tables: list[Table] = []
-    while len(tables) < s.tables:
+    for _ in range(ATTEMPTS * s.tables):
+        if len(tables) == s.tables:
+            break
         size = (rng.uniform(0.3, 0.5), rng.uniform(0.3, 0.5), TABLE_HEIGHT)
         near = robots[len(tables) % len(robots)]  # each table in front of some robot, at a random reach
         r, a = rng.uniform(0.35, 0.85), near.base[3] + rng.uniform(-1.2, 1.2)
@@ -69,6 +87,8 @@ def random_scene(s: Setting, rng: np.random.Generator, seed: int | None = None) 
         if any(np.hypot(*(centre - t.pose[:2])) < half + 0.5 * math.hypot(*t.size[:2]) + 0.05 for t in tables):
             continue
         tables.append(Table(f"t{len(tables) + 1}", (centre[0], centre[1], -TABLE_HEIGHT / 2, rng.uniform(-0.5, 0.5)), size))
+    if len(tables) < s.tables:
+        return None
 
     objects: list[MovableObject] = []
     footprints: dict[str, list[tuple[np.ndarray, float]]] = {t.name: [] for t in tables}
@@ -79,7 +99,7 @@ def random_scene(s: Setting, rng: np.random.Generator, seed: int | None = None) 
         else:
             size = (rng.uniform(0.10, 0.14), rng.uniform(0.10, 0.14), rng.uniform(0.15, 0.25))
         radius = 0.5 * math.hypot(size[0], size[1])
-        for _ in range(200):
+        for _ in range(ATTEMPTS):
             table = tables[rng.integers(len(tables))]
             lim = 0.5 * np.array(table.size[:2]) - radius
             if np.any(lim <= 0):
@@ -88,7 +108,7 @@ def random_scene(s: Setting, rng: np.random.Generator, seed: int | None = None) 
             if all(np.hypot(*(xy - c)) > radius + rc + 0.02 for c, rc in footprints[table.name]):
                 break
         else:
-            raise RuntimeError(f"could not place {name} in the scene; seed {seed}")
+            return None
         footprints[table.name].append((xy, radius))
         objects.append(MovableObject(name, cls, size, table.name, (xy[0], xy[1], rng.uniform(-math.pi, math.pi))))
     return Scene(tuple(tables), tuple(objects), tuple(robots), seed=seed)

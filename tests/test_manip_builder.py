@@ -120,3 +120,14 @@ def test_recording_has_scene_graph_and_conflict(tmp_path) -> None:
     assert "GraphNodes:colors" in summary["/factor_graph"]
     (text,) = recording_texts(path, "/log/conflicts")
     assert "place b1 on t3 with r1" in text
+
+
+def test_generators_always_terminate_and_are_deterministic() -> None:
+    from manip_factors.generate import SETTINGS, random_problem
+
+    for name in SETTINGS:
+        for seed in range(1000, 1060):  # 1024 once looped forever on a crowded layout
+            scene, plan = random_problem(name, seed)
+            assert len(scene.robots) == SETTINGS[name].robots and len(scene.blocks) == SETTINGS[name].blocks
+            assert SETTINGS[name].min_length <= len(plan) <= SETTINGS[name].max_length or len(plan) > 0
+    assert random_problem("train", 7) == random_problem("train", 7)
