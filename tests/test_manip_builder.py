@@ -129,5 +129,5 @@ def test_generators_always_terminate_and_are_deterministic() -> None:
         for seed in range(1000, 1060):  # 1024 once looped forever on a crowded layout
             scene, plan = random_problem(name, seed)
             assert len(scene.robots) == SETTINGS[name].robots and len(scene.blocks) == SETTINGS[name].blocks
-            assert SETTINGS[name].min_length <= len(plan) <= SETTINGS[name].max_length or len(plan) > 0
+            assert SETTINGS[name].min_length <= len(plan) <= SETTINGS[name].max_length
     assert random_problem("train", 7) == random_problem("train", 7)
