@@ -31,10 +31,14 @@ def median(xs: list[float]) -> float | None:
     return statistics.median(xs) if xs else None
 
 
-def run(setting: str, n: int, seed: int, conflicts: bool, strong: bool = True, method: str = "expert") -> dict:
+def run(
+    setting: str, n: int, seed: int, conflicts: bool, strong: bool = True, method: str = "expert", prefix: int = 0
+) -> dict:
     rows = []
     for i in range(n):
         scene, actions = random_problem(setting, seed + i)
+        if prefix:
+            actions = actions[:prefix]
         nlp = build_nlp(scene, actions)
         start = time.perf_counter()
         r = nlp.solve()
@@ -55,6 +59,7 @@ def run(setting: str, n: int, seed: int, conflicts: bool, strong: bool = True, m
     sizes = [r["conflict_size"] for r in rows if r.get("conflict_size")]
     return {
         "setting": setting,
+        "prefix": prefix,
         "n": n,
         "seed": seed,
         "infeasible_share": 1 - len(feasible) / n,
@@ -79,9 +84,10 @@ def main() -> None:
     ap.add_argument("--conflicts", action="store_true", help="also extract one conflict per infeasible NLP")
     ap.add_argument("--method", default="expert", help="the extraction method for --conflicts")
     ap.add_argument("--no-strong", action="store_true", help="skip the strong re-solve (no false-infeasible estimate)")
+    ap.add_argument("--prefix", type=int, default=0, help="keep only the first K actions of each plan (0: all)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    out = run(args.setting, args.n, args.seed, args.conflicts, not args.no_strong, args.method)
+    out = run(args.setting, args.n, args.seed, args.conflicts, not args.no_strong, args.method, args.prefix)
     if args.json:
         print(json.dumps(out, indent=1))
     else:
