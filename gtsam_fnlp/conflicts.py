@@ -47,10 +47,11 @@ class Conflict:
 class ConflictList(list):
     """The conflicts of one `find_conflicts` call; `.stats` covers the whole call."""
 
-    def __init__(self, conflicts: list[Conflict], stats: ConflictStats, method: str) -> None:
+    def __init__(self, conflicts: list[Conflict], stats: ConflictStats, method: str, oracle=None) -> None:
         super().__init__(conflicts)
         self.stats = stats
         self.method = method
+        self.oracle = oracle  # the FeasibilityOracle that found them: its solves are the witnesses
 
     @property
     def feasible(self) -> bool:

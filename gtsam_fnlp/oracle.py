@@ -11,6 +11,8 @@ import time
 from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
+import gtsam
+
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.solver import solve_component
 
@@ -22,10 +24,17 @@ if TYPE_CHECKING:
 class FeasibilityOracle:
     """Answers "is G[S] feasible?" for one NLP, counting the NLPs it actually solves."""
 
-    def __init__(self, nlp: FactoredNLP, config: SolverConfig | None = None, infer: bool = True) -> None:
+    def __init__(
+        self, nlp: FactoredNLP, config: SolverConfig | None = None, infer: bool = True, warm_start: bool = False
+    ) -> None:
         self.nlp = nlp
         self.config = config or nlp.config
         self.infer = infer
+        # Warm start (off by default): every solve begins from the latest feasible solution known for
+        # each variable. Measured on tiny manipulation NLPs it neither cut solves nor time, and it
+        # makes a verdict depend on the order of earlier queries; kept as an option to study.
+        self._start = gtsam.Values(nlp.values) if warm_start else None
+        self._witnesses: dict[frozenset[int], gtsam.Values] = {}  # feasible solved set -> its solution
         self.solves = 0
         self.seconds = 0.0
         self._known: dict[frozenset[int], bool] = {}
@@ -79,11 +88,28 @@ class FeasibilityOracle:
             self.record(component, True)
             return True
         start = time.perf_counter()
-        feasible = solve_component(self.nlp, sorted(component), self.config).feasible
+        result = solve_component(self.nlp, sorted(component), self.config, self._start)
         self.seconds += time.perf_counter() - start
         self.solves += 1
-        self.record(component, feasible)
-        return feasible
+        self.record(component, result.feasible)
+        if result.feasible:
+            self._witnesses[component] = result.values
+            if self._start is not None:
+                self._start.update(result.values)
+        return result.feasible
+
+    def feasible_supersets(self, variables: Iterable[int]) -> list[frozenset[int]]:
+        """Sets solved feasible that contain `variables`: each one's solution, restricted, is a witness."""
+        s = frozenset(variables)
+        return [f for f in self._witnesses if s <= f]
+
+    def witness(self, variables: Iterable[int]) -> gtsam.Values | None:
+        """Values satisfying every constraint of G[S], from a solved feasible superset of S, if any."""
+        s = frozenset(variables)
+        for f, values in self._witnesses.items():
+            if s <= f:
+                return values
+        return None
 
     def stats(self) -> ConflictStats:
         return ConflictStats(self.solves, self.seconds)

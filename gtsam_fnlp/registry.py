@@ -148,4 +148,4 @@ def find_conflicts(
     conflicts = [
         Conflict(frozenset(v), frozenset(nlp.induced_constraints(v)), stats, method) for v, stats in found
     ]
-    return ConflictList(conflicts, ConflictStats(oracle.solves - before.solves, seconds), method)
+    return ConflictList(conflicts, ConflictStats(oracle.solves - before.solves, seconds), method, oracle)

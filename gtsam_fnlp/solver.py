@@ -245,8 +245,14 @@ def solve(
     )
 
 
-def solve_component(nlp: FactoredNLP, chosen: list[int], config: SolverConfig) -> SolveResult:
-    """LM (plus restarts) on G[chosen] as one problem; `chosen` should be connected."""
+def solve_component(
+    nlp: FactoredNLP, chosen: list[int], config: SolverConfig, warm: gtsam.Values | None = None
+) -> SolveResult:
+    """LM (plus restarts) on G[chosen] as one problem; `chosen` should be connected.
+
+    The first run starts from `warm` (a warm start holding every key; default: the NLP's
+    initial values); restarts perturb the NLP's own initial values.
+    """
     start = time.perf_counter()
     factors = nlp.induced_constraints(chosen)
     if not factors:
@@ -256,6 +262,7 @@ def solve_component(nlp: FactoredNLP, chosen: list[int], config: SolverConfig) -
         graph.push_back(nlp.graph.at(i))
     keys = sorted({k for i in factors for k in nlp.constraints[i].keys})
     initial = nlp.values.extract(keys)
+    first = initial if warm is None else warm.extract(keys)
     params = _lm_params(config, config.criterion.sufficient_error(nlp, factors))
 
     best: tuple[Verdict, float, gtsam.Values] | None = None
@@ -266,7 +273,7 @@ def solve_component(nlp: FactoredNLP, chosen: list[int], config: SolverConfig) -
             rng = rng or _seed_for(config, keys)
             start_values = perturbed(initial, keys, run * config.perturbation, rng)
         else:
-            start_values = initial
+            start_values = first
         result, used = _run_lm(graph, start_values, params, config, run)
         iterations += used
         runs += 1

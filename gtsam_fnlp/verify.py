@@ -22,10 +22,32 @@ class Verification:
         return self.infeasible and self.minimal
 
 
-def verify_conflict(nlp: FactoredNLP, variables: Iterable[int], oracle: FeasibilityOracle | None = None) -> Verification:
-    """Solve G[X'] and each one-smaller G[X' ∖ {x}] (fresh solves unless an oracle is given)."""
-    oracle = oracle or FeasibilityOracle(nlp, infer=False)
+def verify_conflict(
+    nlp: FactoredNLP,
+    variables: Iterable[int],
+    oracle: FeasibilityOracle | None = None,
+    witnesses: FeasibilityOracle | None = None,
+) -> Verification:
+    """Solve G[X'] and each one-smaller G[X' ∖ {x}] afresh (or with `oracle`).
+
+    LM is local: a subgraph the extractor proved feasible by solving a superset of it may be
+    out of a fresh solve's reach from the initial values. With `witnesses` (the extractor's
+    oracle), a one-smaller subgraph also counts as feasible when the stored solution of a
+    solved superset satisfies all its constraints — checked here against the criterion,
+    not taken on trust.
+    """
+    oracle = oracle or FeasibilityOracle(nlp, infer=False, warm_start=False)
     chosen = frozenset(variables)
     infeasible = not oracle.is_feasible(chosen)
-    needless = tuple(sorted(v for v in chosen if not oracle.is_feasible(chosen - {v})))
+
+    def feasible(subset: frozenset[int]) -> bool:
+        if oracle.is_feasible(subset):
+            return True
+        values = witnesses.witness(subset) if witnesses is not None else None
+        if values is None:
+            return False
+        factors = nlp.induced_constraints(subset)
+        return nlp.config.criterion.judge(nlp, factors, values).feasible
+
+    needless = tuple(sorted(v for v in chosen if not feasible(chosen - {v})))
     return Verification(infeasible, not needless, needless)

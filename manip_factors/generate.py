@@ -37,6 +37,8 @@ SETTINGS: dict[str, Setting] = {
     "blocks": Setting("blocks", blocks=5),
     "robots": Setting("robots", robots=3),
     "actions": Setting("actions", min_length=8, max_length=10),
+    # not a paper setting: a small one for smoke tests and benchmarks of the pipeline itself
+    "tiny": Setting("tiny", blocks=2, obstacles=1, robots=1, tables=2, min_length=2, max_length=3),
 }
 
 

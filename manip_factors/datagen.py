@@ -1,0 +1,252 @@
+"""`fnlp generate`: random manipulation NLPs of a setting, labelled with their minimal conflicts.
+
+NLP number i of a run with --seed S is `random_problem(setting, S + i)`, so the dataset is
+the same whatever the workers or backend. Each NLP gets up to --max-conflicts minimal
+conflicts from a hitting-set tree over the Expert reducer (temporal-prefix search, then
+QuickXplain), all through one `FeasibilityOracle` that answers supersets of a known-infeasible
+set and subsets of a known-feasible one without solving. Results go to a resumable dataset
+folder (`gtsam_fnlp.dataset`): a rerun of the same command continues where it stopped.
+
+    python -m manip_factors.datagen --setting train --n 4800 --seed 0 --out data/train --workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from gtsam_fnlp import FactoredNLP, FeasibilityOracle
+from gtsam_fnlp.dataset import DatasetWriter, Schema
+from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.records import GraphRecord
+from manip_factors.features import FEATURE_DIM
+from manip_factors.generate import SETTINGS
+
+VARIABLE_KINDS = ("robot_q", "object_abs", "object_rel")
+CONSTRAINT_KINDS = (
+    "Ref", "JointLimits", "Equal", "Grasp", "Pos",
+    "PoseDiffTable", "PoseDiffGripper", "PoseDiffObject", "KinTable", "KinGripper", "KinObject",
+    "CollisionRobotRobot", "CollisionRobotTable", "CollisionRobotObject", "CollisionObjectObject",
+    "CollisionObjectTable",
+)
+SCHEMA = Schema(VARIABLE_KINDS, CONSTRAINT_KINDS, FEATURE_DIM)
+PAPER_SETTINGS = ("train", "blocks", "robots", "actions")
+def label_nlp(nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert") -> tuple[list, FeasibilityOracle]:
+    """Up to `max_conflicts` minimal conflicts (with their stats) and the oracle that found them."""
+    from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
+    from manip_factors.expert import expert_reducer
+
+    oracle = FeasibilityOracle(nlp)
+    reduce = expert_reducer(nlp) if reducer == "expert" else quickxplain
+    return enumerate_conflicts(oracle, nlp.keys, reduce, max_conflicts), oracle
+
+
+def label_problem(setting: str, seed: int, max_conflicts: int, reducer: str = "expert") -> GraphRecord:
+    """The labelled record of NLP `seed` of `setting`; raises on a problem the generator cannot make."""
+    from manip_factors.builder import build_nlp
+    from manip_factors.features import pose7
+    from manip_factors.generate import random_problem
+
+    scene, actions = random_problem(setting, seed)
+    nlp = build_nlp(scene, actions)
+    start = time.perf_counter()
+    found, oracle = label_nlp(nlp, max_conflicts, reducer)
+    seconds = time.perf_counter() - start
+    params = {r.name: pose7(r.pose3).tolist() for r in scene.robots}
+    params.update({o.name: pose7(scene.start_pose(o.name)).tolist() for o in scene.objects})
+    variables = [nlp.variables[k] for k in nlp.keys]
+    meta = {
+        "setting": setting,
+        "seed": seed,
+        "scene": scene.to_dict(),
+        "actions": [a.to_dict() for a in actions],
+        "builder": nlp.meta["builder"],
+        "steps": [int(v.meta["step"]) for v in variables],
+        "entities": [str(v.meta["entity"]) for v in variables],
+        "entity_params": [params[str(v.meta["entity"])] for v in variables],
+        "names": [v.name for v in variables],
+        "feasible": not found,
+        "solves": oracle.solves,
+        "seconds": seconds,
+        "conflict_solves": [s.solves for _, s in found],
+        "reducer": reducer,
+    }
+    return GraphRecord.from_nlp(nlp, [c for c, _ in found], meta=meta)
+
+
+Job = tuple[int, str, int, int, str]  # index, setting, seed, max_conflicts, reducer
+Result = tuple[int, GraphRecord | None, dict[str, Any] | None]  # index, record or None, skip reason
+
+
+def work(job: Job) -> Result:
+    """One unit of work, for any backend: label NLP `index`, or say why it was skipped."""
+    index, setting, seed, max_conflicts, reducer = job
+    try:
+        return index, label_problem(setting, seed, max_conflicts, reducer), None
+    except (RuntimeError, FnlpError) as err:  # generator gave up; builder refused the plan
+        return index, None, {"index": index, "seed": seed, "reason": f"{type(err).__name__}: {err}"}
+
+
+def _warm() -> None:
+    """Load the robot models once per worker process."""
+    from manip_factors.robot import Robot  # noqa: F401
+
+
+def run_local(jobs: list[Job], workers: int) -> Iterator[Result]:
+    """Results in completion order: in this process for one worker, else a spawn pool."""
+    if workers <= 1:
+        yield from map(work, jobs)
+        return
+    import multiprocessing as mp
+
+    from manip_factors import datagen  # by reference, also when this file runs as __main__
+
+    with mp.get_context("spawn").Pool(workers, initializer=datagen._warm) as pool:
+        yield from pool.imap_unordered(datagen.work, jobs, chunksize=1)
+
+
+def run_ray(jobs: list[Job], workers: int) -> Iterator[Result]:
+    """Results in completion order from Ray: the cluster at $RAY_ADDRESS, else a local one of `workers` CPUs."""
+    try:
+        import ray
+    except ImportError as err:
+        raise FnlpError("--backend ray needs Ray: pip install ray==2.60.0") from err
+    started = not ray.is_initialized()
+    if started:
+        address = os.environ.get("RAY_ADDRESS")
+        kwargs: dict[str, Any] = {} if address else {"num_cpus": max(workers, 1)}
+        ray.init(address=address or None, include_dashboard=False, log_to_driver=False, **kwargs)
+    from manip_factors import datagen  # by reference, also when this file runs as __main__
+
+    task = ray.remote(num_cpus=1, max_retries=0)(datagen.work)
+    todo, flight = list(reversed(jobs)), []
+    limit = 2 * max(int(ray.cluster_resources().get("CPU", workers)), 1)
+    try:
+        while todo or flight:
+            while todo and len(flight) < limit:
+                flight.append(task.remote(todo.pop()))
+            done, flight = ray.wait(flight, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        for ref in flight:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+
+BACKENDS = {"local": run_local, "ray": run_ray}
+
+
+def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1, backend: str = "local",
+             max_conflicts: int = 10, shard_size: int = 25, reducer: str = "expert", progress: bool = True) -> dict[str, Any]:
+    """Generate (or finish) the dataset in `out`; returns its manifest."""
+    from tqdm import tqdm
+
+    from gtsam_fnlp.dataset import code_version
+
+    if setting not in SETTINGS:
+        raise FnlpError(f"unknown setting {setting!r}; known: {', '.join(SETTINGS)}")
+    if max_conflicts < 1:
+        raise FnlpError(f"--max-conflicts must be >= 1, got {max_conflicts}")
+    params = {"setting": setting, "seed": seed, "max_conflicts": max_conflicts, "reducer": reducer,
+              "generator": "manip_factors.generate.random_problem", "seed_rule": "NLP i uses seed + i"}
+    writer = DatasetWriter(out, params, n, shard_size, SCHEMA, code_version())
+    pending = writer.pending()
+    jobs = [(i, setting, seed + i, max_conflicts, reducer) for k in pending for i in writer.range(k)]
+    buffers: dict[int, dict[int, Result]] = {k: {} for k in pending}
+    bar = tqdm(total=n, initial=n - len(jobs), unit="NLP", file=sys.stderr, disable=not progress,
+               desc=f"{setting} {Path(out).name}", smoothing=0.05)
+    solves = labelled = 0
+    try:
+        for result in BACKENDS[backend](jobs, workers):
+            index, record = result[0], result[1]
+            k = index // shard_size
+            buffers[k][index] = result
+            solves += record.meta["solves"] if record is not None else 0
+            labelled += 1
+            bar.update(1)
+            bar.set_postfix(solves_per_nlp=f"{solves / labelled:.1f}", refresh=False)
+            if len(buffers[k]) == len(writer.range(k)):
+                _flush(writer, k, buffers.pop(k))
+    finally:
+        bar.close()
+    return writer.manifest
+
+
+def _flush(writer: DatasetWriter, k: int, results: dict[int, Result]) -> None:
+    ordered = [results[i] for i in sorted(results)]
+    records = [r for _, r, _ in ordered if r is not None]
+    skipped = [s for _, _, s in ordered if s is not None]
+    summary = {
+        "feasible": sum(bool(r.feasible) for r in records),
+        "conflicts": sum(len(r.conflicts) for r in records),
+        "solves": sum(r.meta["solves"] for r in records),
+        "seconds": round(sum(r.meta["seconds"] for r in records), 3),
+    }
+    writer.write(k, records, skipped, summary)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from gtsam_fnlp.cli import emit
+
+    manifest = generate(args.setting, args.n, args.seed, args.out, args.workers, args.backend, args.max_conflicts,
+                        args.shard_size, args.reducer, progress=not args.no_progress)
+    shards = manifest["shards"].values()
+    doc = {
+        "out": str(args.out),
+        "records": manifest["records"],
+        "skipped": manifest["skipped"],
+        "feasible": sum(s["feasible"] for s in shards),
+        "conflicts": sum(s["conflicts"] for s in shards),
+        "solves": sum(s["solves"] for s in shards),
+        "seconds": sum(s["seconds"] for s in shards),
+        "complete": manifest["complete"],
+    }
+    emit(args, doc, f"{args.out}: {doc['records']} NLPs ({doc['feasible']} feasible, {doc['conflicts']} conflicts, "
+                    f"{doc['skipped']} skipped), {doc['solves']} solves in {doc['seconds']:.1f} s of labelling")
+    return 0
+
+
+def add_parser(subparsers: Any) -> None:
+    """The `gtsam_fnlp.cli` entry point: registers `fnlp generate`."""
+    p = subparsers.add_parser("generate", help="generate and label a dataset of manipulation NLPs",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("--setting", required=True, choices=[*PAPER_SETTINGS, "tiny"],
+                   help="paper setting (§VI-A); 'tiny' is a small smoke-test setting")
+    p.add_argument("--n", type=int, required=True, help="number of NLPs")
+    p.add_argument("--seed", type=int, default=0, help="NLP i uses seed + i")
+    p.add_argument("--out", required=True, help="dataset folder (created, or resumed if it exists)")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--backend", choices=sorted(BACKENDS), default="local",
+                   help="local processes, or Ray (cluster at $RAY_ADDRESS, else a local one)")
+    p.add_argument("--max-conflicts", type=int, default=10)
+    p.add_argument("--shard-size", type=int, default=25, help="NLPs per shard (the unit of resumption)")
+    p.add_argument("--reducer", choices=("expert", "quickxplain"), default="expert",
+                   help="single-conflict reducer inside the hitting-set tree")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    p.set_defaults(func=_cmd)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="fnlp")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["generate", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return args.func(args)
+    except FnlpError as err:
+        print(f"fnlp generate: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("fnlp generate: interrupted; finished shards are kept, rerun the same command to continue",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,162 @@
+"""Datasets: `fnlp generate` resumes after a kill, ignores the worker count and backend, refuses
+corrupt shards, and labels each NLP with conflicts that fresh solves confirm minimal."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gtsam_fnlp import verify_conflict
+from gtsam_fnlp.dataset import MANIFEST, Schema, encode_shard, load_dataset, read_shard, sha256
+from gtsam_fnlp.errors import FileFormatError
+from gtsam_fnlp.io import FORMAT, from_document
+from gtsam_fnlp.records import GraphRecord
+from manip_factors.datagen import SCHEMA, generate, label_nlp
+
+# Tiny-setting NLPs 18..21: two feasible, two infeasible (one with two conflicts); ~5 s to label.
+ARGS = {"setting": "tiny", "n": 4, "seed": 18, "max_conflicts": 2, "shard_size": 1}
+CLI = ["--setting", "tiny", "--n", "4", "--seed", "18", "--max-conflicts", "2", "--shard-size", "1", "--no-progress"]
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def comparable(rec: GraphRecord) -> tuple:
+    """Everything a record holds except the labelling's wall time."""
+    meta = {k: v for k, v in rec.meta.items() if k != "seconds"}
+    return (rec.variable_kinds, rec.features.tobytes(), rec.constraint_kinds, rec.constraint_vars, rec.conflicts,
+            rec.feasible, json.dumps(meta, sort_keys=True))
+
+
+def same(a: Path, b: Path) -> None:
+    ra, rb = load_dataset(a), load_dataset(b)
+    assert [comparable(r) for r in ra] == [comparable(r) for r in rb]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ref")
+    generate(out=out, workers=1, progress=False, **ARGS)
+    return out
+
+
+def run_cli(out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(out), *extra],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+
+def test_reference_set(reference: Path) -> None:
+    recs = load_dataset(reference)
+    assert [r.meta["seed"] for r in recs] == [18, 19, 20, 21]
+    assert [r.feasible for r in recs] == [True, True, False, False]
+    assert [len(r.conflicts) for r in recs] == [0, 0, 1, 2]
+    for r in recs:
+        assert len(r.meta["steps"]) == len(r.meta["entities"]) == len(r.meta["entity_params"]) == r.num_variables
+        assert all(len(p) == 7 for p in r.meta["entity_params"])
+        assert r.meta["solves"] >= 1 and r.meta["scene"]["robots"] and r.meta["actions"]
+
+
+def test_resume_after_kill_loses_nothing(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "resumed"
+    proc = run_cli(out)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        manifest = out / MANIFEST
+        if manifest.exists() and json.loads(manifest.read_text())["shards"]:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    first = json.loads((out / MANIFEST).read_text())
+    assert 1 <= len(first["shards"]) < 4, "the kill should land after the first shard and before the last"
+    kept = {k: s["sha256"] for k, s in first["shards"].items()}
+    proc = run_cli(out)
+    assert proc.wait(timeout=120) == 0, proc.stderr.read().decode()
+    final = json.loads((out / MANIFEST).read_text())
+    assert final["complete"] and final["records"] == 4
+    assert all(final["shards"][k]["sha256"] == h for k, h in kept.items()), "a finished shard was rewritten"
+    assert not list(out.glob(".*.tmp-*"))
+    same(reference, out)
+
+
+def test_worker_count_does_not_change_the_result(reference: Path, tmp_path: Path) -> None:
+    generate(out=tmp_path, workers=2, progress=False, **ARGS)
+    same(reference, tmp_path)
+
+
+def test_rerun_with_other_parameters_is_refused(reference: Path, tmp_path: Path) -> None:
+    shutil.copytree(reference, tmp_path / "d")
+    with pytest.raises(FileFormatError, match="other params"):
+        generate(out=tmp_path / "d", workers=1, progress=False, **{**ARGS, "seed": 0})
+
+
+def test_corrupt_or_foreign_shard_is_refused(reference: Path, tmp_path: Path) -> None:
+    d = tmp_path / "d"
+    shutil.copytree(reference, d)
+    shard = d / "shard-00002.npz"
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    with pytest.raises(FileFormatError, match=r"shard-00002\.npz: checksum"):
+        load_dataset(d)
+    shard.write_bytes(bytes(data[: len(data) // 3]))  # truncated, read past the checksum
+    with pytest.raises(FileFormatError, match=r"shard-00002\.npz: unreadable"):
+        read_shard(shard, SCHEMA)
+    # A well-formed shard of another schema, with a matching checksum, is still refused.
+    rec = load_dataset(reference)[2]
+    other = Schema(("robot_q", "object_abs", "object_rel"), (*SCHEMA.constraint_kinds, "Extra"), SCHEMA.feature_dim)
+    shard.write_bytes(encode_shard([rec], other, 2))
+    manifest = json.loads((d / MANIFEST).read_text())
+    manifest["shards"]["2"]["sha256"] = sha256(shard)
+    (d / MANIFEST).write_text(json.dumps(manifest))
+    with pytest.raises(FileFormatError, match=r"shard-00002\.npz: written for another schema"):
+        load_dataset(d)
+    (d / MANIFEST).write_text("{not json")
+    with pytest.raises(FileFormatError, match="manifest.json: not valid JSON"):
+        load_dataset(d)
+
+
+def feasible_by_witness(nlp, variables: frozenset, oracle) -> bool:
+    """G[S] is feasible by a fresh solve, or because a fresh solve finds a superset the labelling saw feasible.
+
+    LM is incomplete: it can miss a solution of G[S] that it finds for a larger G[S'] (whose
+    restriction solves G[S]); the labelling's oracle infers exactly that, soundly.
+    """
+    return nlp.is_feasible(variables) or any(nlp.is_feasible(s) for s in oracle.feasible_supersets(variables))
+
+
+def test_labels_agree_with_fresh_deletion_checks(reference: Path) -> None:
+    for rec in load_dataset(reference):
+        nlp = from_document({"format": FORMAT, "graph": None, "builder": rec.meta["builder"]})
+        keys = nlp.keys
+        assert rec.num_variables == len(keys) and rec.constraint_kinds == [c.kind for c in nlp.constraints]
+        if rec.feasible:
+            assert nlp.is_feasible() and rec.labels.min() == 1.0
+            continue
+        found, oracle = label_nlp(nlp, ARGS["max_conflicts"])
+        assert [sorted(keys.index(k) for k in c) for c, _ in found] == rec.conflicts
+        for conflict in rec.conflicts:
+            chosen = frozenset(keys[i] for i in conflict)
+            check = verify_conflict(nlp, chosen)  # the deletion filter's question for each variable, fresh
+            assert check.infeasible, f"seed {rec.meta['seed']}: labelled conflict is feasible"
+            for k in check.needless:
+                assert feasible_by_witness(nlp, chosen - {k}, oracle), f"seed {rec.meta['seed']}: not minimal at {k}"
+        in_some = set().union(*map(set, rec.conflicts))
+        np.testing.assert_array_equal(rec.labels, [0.0 if i in in_some else 1.0 for i in range(len(keys))])
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray is not installed (pip install ray==2.60.0)")
+def test_local_ray_matches_local(reference: Path, tmp_path: Path) -> None:
+    env = {**os.environ, "RAY_ADDRESS": "", "RAY_AUTH_MODE": "disabled"}
+    proc = subprocess.run([sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(tmp_path),
+                           "--backend", "ray", "--workers", "2"], cwd=ROOT, env=env, capture_output=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr.decode()[-2000:]
+    same(reference, tmp_path)
