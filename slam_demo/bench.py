@@ -13,6 +13,7 @@ import argparse
 import json
 import os
 import sys
+import time
 
 from slam_demo.detect import detect
 from slam_demo.gnc import gnc_detect
@@ -33,7 +34,9 @@ def bench_one(name: str, rate: float, confidence: float, gnc_limit: float, seed:
     from slam_demo.io import load
 
     k = max(1, round(rate * len(load(name).loop_closures)))
+    start = time.perf_counter()
     graph, planted = prepare(name, k, seed)
+    prepared = time.perf_counter() - start  # planting and noise calibration: shared input, timed for neither
     ours = detect(graph, confidence)
     p, r = precision_recall(ours.flagged, planted or ())
     gnc = gnc_detect(graph, confidence, time_limit=gnc_limit)
@@ -42,6 +45,7 @@ def bench_one(name: str, rate: float, confidence: float, gnc_limit: float, seed:
         "graph": name, "rate": rate, "outliers": k, "ours": {"precision": p, "recall": r, "seconds": ours.seconds,
         "solves": ours.solves, "conflicts": len(ours.conflicts), "consistent_after": ours.consistent_after},
         "gnc": {"precision": gp, "recall": gr, "seconds": gnc.seconds, "finished": gnc.finished},
+        "noise_scale": graph.meta.get("noise_scale"), "prepare_seconds": prepared, "seed": seed,
     }
 
 

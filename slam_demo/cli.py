@@ -35,7 +35,7 @@ def report(result: object) -> dict:
         "poses": len(g.keys),
         "loop_closures": len(g.loop_closures),
         "flagged_edges": [[g.edges[n].i, g.edges[n].j] for n in d.flagged],
-        "conflicts": [{"keys": sorted(c.variables), "factors": sorted(c.constraints)} for c in d.conflicts],
+        "conflicts": [_conflict(g, c) for c in d.conflicts],
         "solves": d.solves,
         "seconds": d.seconds,
         "consistent_after": d.consistent_after,
@@ -45,6 +45,19 @@ def report(result: object) -> dict:
     if scores is not None:
         out["precision"], out["recall"] = scores
     return out
+
+
+def _conflict(graph: object, conflict: object) -> dict:
+    """One conflict: its pose keys, its factors (edge indices of the pose graph, the prior as
+    len(edges); the closure links of `slam_demo.nlp` are left out) and its loop closures as pairs."""
+    edges = graph.edges  # type: ignore[attr-defined]
+    poses = set(graph.keys)  # type: ignore[attr-defined]
+    factors = sorted(i for i in conflict.constraints if i <= len(edges))  # type: ignore[attr-defined]
+    return {
+        "keys": sorted(k for k in conflict.variables if k in poses),  # type: ignore[attr-defined]
+        "factors": factors,
+        "loop_closures": [[edges[i].i, edges[i].j] for i in factors if i < len(edges) and edges[i].kind == "loop_closure"],
+    }
 
 
 def main(args: argparse.Namespace) -> int:

@@ -1,16 +1,23 @@
 """Wrong loop closures found as minimal conflicts of the pose graph, then a minimum hitting set.
 
 Structure, not the whole graph, is searched. Loop closures are tested small-span first, each
-on the poses of its shortest cycle through edges already trusted (odometry, then closures
-that passed): G[cycle] holds the closure, the cycle's edges and every chord among its poses.
+on its shortest cycle through edges already trusted (odometry, then closures that passed).
+Thanks to the closure variables (`slam_demo.nlp`), G[cycle] holds exactly the closure under
+test, the cycle's own edges and the odometry among its poses, never another closure: an
+undecided or wrong closure elsewhere cannot decide the test. A shortest path has no chord
+among the trusted edges, so the cycle is simple, and a simple cycle that fails is a minimal
+conflict as it stands (drop any variable and what is left is a tree, which fits exactly); the
+core's deletion filter is run only when the subgraph is not a simple cycle.
+
 A consistent cycle makes the closure trusted, which shortens and stiffens the cycles of the
-closures after it. An inconsistent one is cut down to a minimal conflict by the core's
-deletion filter (a handful of poses); the closure then gets a second, pose-disjoint cycle,
-and only a closure whose two cycles both fail stays untrusted. A conflict found once is
-reused without a solve whenever a later cycle contains it. The flagged outliers are a
-minimum hitting set of the conflicts, over their distrusted closures (a trusted closure in
-a conflict passed another cycle: blaming it would trade one outlier for a hub of good
-ones); the graph without them is solved once at the end to check it is consistent.
+closures after it. An inconsistent one is a conflict; the closure then gets a second,
+pose-disjoint cycle, and only a closure whose two cycles both fail is distrusted (an inlier
+fails a 99 % test 1 time in 100; twice, 1 in 10⁴). Closures trusted on a long, weak cycle are
+retested on a shorter one once trust is dense. A conflict found once is reused without a solve
+whenever a later cycle contains it. The flagged outliers are a minimum hitting set of the
+conflicts over their distrusted closures (a trusted closure in a conflict passed another
+cycle: blaming it would trade one outlier for a hub of good ones); the graph without them is
+solved once at the end to check it is consistent.
 """
 
 from __future__ import annotations
@@ -22,7 +29,7 @@ from gtsam_fnlp import Conflict, ConflictStats, FactoredNLP, FeasibilityOracle
 from gtsam_fnlp.extract import deletion_filter
 from slam_demo.hitting import HittingSet, minimum_hitting_set
 from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraph
-from slam_demo.nlp import build_nlp
+from slam_demo.nlp import build_nlp, closure_key, plain_nlp
 from slam_demo.search import shortest_path
 
 
@@ -49,56 +56,95 @@ class _State:
     def __init__(self, graph: PoseGraph, nlp: FactoredNLP) -> None:
         self.graph, self.nlp = graph, nlp
         self.oracle = FeasibilityOracle(nlp, infer=False)  # inference scans every answer: O(n) per call
-        self.trusted: dict[int, set[int]] = {k: set() for k in graph.keys}
-        self.distrusted: dict[int, set[int]] = {}
+        self.trusted: dict[int, set[int]] = {k: set() for k in graph.keys}  # adjacency of trusted edges
+        self.via: dict[tuple[int, int], list[int]] = {}  # pose pair -> trusted edges joining it
         self.conflicts: list[frozenset[int]] = []
-        self.by_pose: dict[int, list[int]] = {}
+        self.by_key: dict[int, list[int]] = {}
         self.costs: list[ConflictStats] = []
-        for e in graph.edges:
+        for n, e in enumerate(graph.edges):
             if e.kind == ODOMETRY:
-                self.link(self.trusted, e.i, e.j)
+                self.trust(n)
 
     @staticmethod
-    def link(adj: dict[int, set[int]], i: int, j: int) -> None:
-        adj.setdefault(i, set()).add(j)
-        adj.setdefault(j, set()).add(i)
+    def _pair(i: int, j: int) -> tuple[int, int]:
+        return (i, j) if i < j else (j, i)
 
-    def known_conflict(self, poses: frozenset[int]) -> frozenset[int] | None:
-        for p in poses:
-            for n in self.by_pose.get(p, ()):
-                if self.conflicts[n] <= poses:
-                    return self.conflicts[n]
+    def trust(self, n: int) -> None:
+        e = self.graph.edges[n]
+        edges = self.via.setdefault(self._pair(e.i, e.j), [])
+        if n not in edges:
+            edges.append(n)
+        self.trusted[e.i].add(e.j)
+        self.trusted[e.j].add(e.i)
+
+    def untrust(self, n: int) -> None:
+        e = self.graph.edges[n]
+        edges = self.via.get(self._pair(e.i, e.j), [])
+        if n in edges:
+            edges.remove(n)
+        if not edges:
+            self.trusted[e.i].discard(e.j)
+            self.trusted[e.j].discard(e.i)
+
+    def _edge_variables(self, p: int, q: int) -> list[int]:
+        """Variables beyond p, q that G[·] needs to hold a trusted edge p–q: none for odometry."""
+        edges = self.via[self._pair(p, q)]
+        if any(self.graph.edges[m].kind == ODOMETRY for m in edges):
+            return []
+        return [closure_key(edges[0])]
+
+    def cycle(self, n: int, max_hops: int, banned: set[int]) -> tuple[list[int], frozenset[int]] | None:
+        """(poses, variables) of the shortest trusted path i→j closed by closure n, or None."""
+        e = self.graph.edges[n]
+        path = shortest_path(self.trusted, e.i, e.j, max_hops, banned)
+        if path is None:
+            return None
+        variables = set(path)
+        variables.add(closure_key(n))
+        for p, q in zip(path, path[1:]):
+            variables.update(self._edge_variables(p, q))
+        return path, frozenset(variables)
+
+    def known_conflict(self, variables: frozenset[int]) -> frozenset[int] | None:
+        for v in variables:
+            for c in self.by_key.get(v, ()):
+                if self.conflicts[c] <= variables:
+                    return self.conflicts[c]
         return None
 
-    def add_conflict(self, poses: frozenset[int], before: ConflictStats) -> None:
+    def add_conflict(self, variables: frozenset[int], before: ConflictStats) -> None:
         now = self.oracle.stats()
-        self.by_pose.setdefault(min(poses), []).append(len(self.conflicts))
-        self.conflicts.append(poses)
+        self.by_key.setdefault(min(variables), []).append(len(self.conflicts))
+        self.conflicts.append(variables)
         self.costs.append(ConflictStats(now.solves - before.solves, now.seconds - before.seconds))
 
-    def cycle(self, i: int, j: int, max_hops: int, banned: set[int]) -> frozenset[int] | None:
-        """Poses of the shortest trusted path i→j that holds no distrusted closure as a chord."""
-        for _ in range(4):
-            path = shortest_path(self.trusted, i, j, max_hops, banned)
-            if path is None:
-                return None
-            poses = frozenset(path)
-            chord = next((q for p in path for q in self.distrusted.get(p, ()) if q in poses and {p, q} != {i, j}), None)
-            if chord is None:
-                return poses
-            banned = banned | ({chord} - {i, j})
-        return None
+    def is_simple_cycle(self, variables: frozenset[int]) -> bool:
+        """Every variable in exactly two binary factors of G[variables]: one cycle (given it is connected).
 
-    def test(self, i: int, j: int, poses: frozenset[int]) -> frozenset[int] | None:
-        """None when G[poses] is consistent, else a minimal conflict inside it (reused if known)."""
-        known = self.known_conflict(poses)
+        Unary factors (the prior) do not count: without any one variable the rest is a tree plus
+        at most a prior, which fits exactly.
+        """
+        degree = dict.fromkeys(variables, 0)
+        for c in self.nlp.induced_constraints(variables):
+            keys = self.nlp.constraints[c].keys
+            if len(keys) > 1:
+                for k in keys:
+                    degree[k] += 1
+        return all(d == 2 for d in degree.values())
+
+    def test(self, n: int, variables: frozenset[int]) -> frozenset[int] | None:
+        """None when G[variables] is consistent, else a minimal conflict inside it (reused if known)."""
+        known = self.known_conflict(variables)
         if known is not None:
             return known
         before = self.oracle.stats()
-        if self.oracle.is_feasible(poses):
+        if self.oracle.is_feasible(variables):
             return None
-        order = sorted(poses - {i, j}) + [i, j]  # endpoints last: the filter tries the chords' poses first
-        conflict = deletion_filter(self.oracle, order)
+        if self.is_simple_cycle(variables):
+            conflict = variables
+        else:
+            a = closure_key(n)
+            conflict = deletion_filter(self.oracle, sorted(variables - {a}) + [a])
         self.add_conflict(conflict, before)
         return conflict
 
@@ -117,14 +163,12 @@ def detect(
     while pending:  # later passes retry closures that lacked a (second) cycle; trust only grows
         waiting = []
         for n in pending:
-            e = graph.edges[n]
-            hops, failures = _judge(state, e.i, e.j, max_hops, cycles)
+            hops, failures = _judge(state, n, max_hops, cycles)
             if hops:
                 trusted[n] = hops
-                state.link(state.trusted, e.i, e.j)
+                state.trust(n)
             elif failures >= cycles or (failures and last_pass):
                 distrusted.add(n)
-                state.link(state.distrusted, e.i, e.j)
             else:
                 waiting.append(n)
         if len(waiting) == len(pending):
@@ -132,9 +176,9 @@ def detect(
                 break
             last_pass = True
         pending = waiting
-    _retest(state, graph, trusted, distrusted, cycles, stiff_hops)
-    closure_set = set(closures)
-    sets = [frozenset(c for c in nlp.induced_constraints(v) if c in closure_set) for v in state.conflicts]
+    _retest(state, trusted, distrusted, cycles, stiff_hops)
+    key_of = {closure_key(n): n for n in closures}
+    sets = [frozenset(key_of[k] for k in v if k in key_of) for v in state.conflicts]
     # A conflict whose closures all passed some other cycle is a false alarm at this confidence;
     # the others are hit through their distrusted closures (a trusted one is a hub that passed).
     confirmed = [s & distrusted for s in sets if s & distrusted]
@@ -151,46 +195,44 @@ def detect(
     )
 
 
-def _retest(
-    state: _State, graph: PoseGraph, trusted: dict[int, int], distrusted: set[int], cycles: int, stiff_hops: int
-) -> None:
+def _retest(state: _State, trusted: dict[int, int], distrusted: set[int], cycles: int, stiff_hops: int) -> None:
     """Closures trusted on a long, weak cycle are tested again on a shorter one, now that trust is dense."""
     for n, hops in sorted(trusted.items(), key=lambda item: -item[1]):
         if hops <= stiff_hops:
             continue
-        e = graph.edges[n]
-        state.trusted[e.i].discard(e.j)
-        state.trusted[e.j].discard(e.i)
-        new_hops, failures = _judge(state, e.i, e.j, hops - 1, cycles)
+        state.untrust(n)
+        new_hops, failures = _judge(state, n, hops - 1, cycles)
         if failures >= cycles:
             del trusted[n]
             distrusted.add(n)
-            state.link(state.distrusted, e.i, e.j)
         else:
-            state.link(state.trusted, e.i, e.j)
+            state.trust(n)
             trusted[n] = new_hops or hops
 
 
-def _judge(state: _State, i: int, j: int, max_hops: int, cycles: int) -> tuple[int, int]:
-    """(hops of a consistent cycle through closure (i, j) or 0, failed pose-disjoint cycles before it)."""
+def _judge(state: _State, n: int, max_hops: int, cycles: int) -> tuple[int, int]:
+    """(hops of a consistent cycle through closure n or 0, failed pose-disjoint cycles before it)."""
+    e = state.graph.edges[n]
+    a = closure_key(n)
     banned: set[int] = set()
     failed = 0
     for _ in range(cycles):
-        poses = state.cycle(i, j, max_hops, banned)
-        if poses is None:
+        found = state.cycle(n, max_hops, banned)
+        if found is None:
             break
-        conflict = state.test(i, j, poses)
+        path, variables = found
+        conflict = state.test(n, variables)
         if conflict is None:
-            return len(poses) - 1, failed
-        if i in conflict and j in conflict:
+            return len(path), failed
+        if a in conflict:
             failed += 1
-        banned |= set(poses) - {i, j}
+        banned |= set(path) - {e.i, e.j}
     return 0, failed
 
 
 def _consistent_without(graph: PoseGraph, flagged: list[int], confidence: float) -> bool:
     """One solve of the whole graph minus the flagged closures (a fresh NLP: removal is not induced)."""
-    return build_nlp(graph.without(flagged), confidence).is_feasible()
+    return plain_nlp(graph.without(flagged), confidence).is_feasible()
 
 
 __all__ = ["Detection", "LOOP_CLOSURE", "detect"]

@@ -15,7 +15,7 @@ import gtsam
 import numpy as np
 
 from slam_demo.io import PoseGraph
-from slam_demo.nlp import build_nlp
+from slam_demo.nlp import plain_nlp
 
 
 @dataclass(frozen=True)
@@ -28,8 +28,9 @@ class GncResult:
     iterations_cap: int
 
 
-def _run(graph: PoseGraph, confidence: float, max_iterations: int) -> np.ndarray:
-    nlp = build_nlp(graph, confidence)
+def _run(graph: PoseGraph, confidence: float, max_iterations: int) -> tuple[np.ndarray, float]:
+    start = time.perf_counter()
+    nlp = plain_nlp(graph, confidence)
     params = gtsam.GncLMParams(gtsam.LevenbergMarquardtParams())
     params.setLossType(gtsam.GncLossType.TLS)
     params.setMaxIterations(max_iterations)
@@ -37,7 +38,7 @@ def _run(graph: PoseGraph, confidence: float, max_iterations: int) -> np.ndarray
     optimizer = gtsam.GncLMOptimizer(nlp.graph, nlp.values, params)
     optimizer.setInlierCostThresholdsAtProbability(confidence)
     optimizer.optimize()
-    return np.asarray(optimizer.getWeights())
+    return np.asarray(optimizer.getWeights()), time.perf_counter() - start
 
 
 def _child(conn, graph: PoseGraph, confidence: float, max_iterations: int) -> None:  # noqa: ANN001
@@ -55,12 +56,12 @@ def gnc_detect(
     proc = ctx.Process(target=_child, args=(child, graph, confidence, max_iterations), daemon=True)
     proc.start()
     child.close()
-    weights = parent.recv() if parent.poll(time_limit) else None
-    if weights is None:
+    answer = parent.recv() if parent.poll(time_limit) else None
+    if answer is None:
         proc.kill()
     proc.join()
-    seconds = time.perf_counter() - start
-    if weights is None:
-        return GncResult([], seconds, False, max_iterations)
+    if answer is None:
+        return GncResult([], time.perf_counter() - start, False, max_iterations)
+    weights, seconds = answer  # GNC's own time in the child: the fork and the pipe are not GNC's cost
     flagged = [n for n in graph.loop_closures if weights[n] < 0.5]
     return GncResult(flagged, seconds, True, max_iterations)

@@ -83,7 +83,12 @@ def minimum_hitting_set(
     exact, bound = True, 1.0
     for comp in _components(sets):
         part = [sets[n] for n in comp]
-        size = len(set().union(*part))
+        items = set().union(*part)
+        size = len(items)
+        common = frozenset.intersection(*part)
+        if common:  # one element meets them all: the cheapest such is optimal (no MILP needed)
+            chosen.add(min(common, key=lambda x: (cost.get(x, 1.0), x)))
+            continue
         picked = _exact(part, cost) if size <= exact_limit else None
         if picked is None:
             picked = _greedy(part, cost)

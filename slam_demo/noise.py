@@ -2,16 +2,29 @@
 
 Under the stated σ a wrong closure is absorbed by any cycle (σ_θ = 1 rad on w100), so no
 consistency test, ours or GNC's, can see it. A robust scale estimate fixes the units: solve
-with a Cauchy kernel on the loop closures (outliers barely pull), take the median normalised
-residual of all edges, and shrink every σ by the factor that makes that median the median of
-a fitted edge's χ² (the χ²(d) median times the share of the graph's rows that are redundant,
-(E − V + 1)/E: residuals at the optimum are smaller than the noise by the fit).
+with Cauchy weights on the loop closures (outliers barely pull), take the median normalised
+residual of all edges, and shrink every σ by the factor that makes that median a fitted edge's:
+the χ²(d) median times the share of the graph's rows that are redundant, (E − V + 1)/E.
 
-The kernel's width is in units of σ·s, so one pass at s = 1 is not robust at all (every
-residual is far inside a kernel as wide as the stated noise, and 20 % outliers inflate the
-estimate of w100 by 3.4×). The estimate is therefore iterated: each pass solves with the
-kernel at the previous pass's scale, until the scale moves by less than 2 %. Outliers are a
-minority, so the median is an inlier's (50 % breakdown point).
+The kernel's width is in units of σ·s, so one pass at s = 1 is not robust at all: every
+residual lies far inside a kernel as wide as the stated noise, and 20 % outliers inflated
+w100's estimate 3.4× (0.148 against 0.043 from the clean graph's χ²/dof), which let wrong
+closures hide in long cycles. The estimate is therefore iterated, each pass weighting with the
+previous pass's scale, until the scale moves by less than 2 %. Each pass is iteratively
+reweighted least squares (Cauchy weights frozen, one least-squares solve from the last pass's
+values), and the first weights come from the residuals at the initial values, so no solve ever
+sees the wrong closures at full weight: on w10000 a robust-kernel LM pass at the stated σ took
+65–217 s, and an unweighted least-squares one with its 1 % outliers did not end in 4 minutes.
+
+The median of fitted residuals is then only near the fitted χ² median (leverage varies from
+edge to edge: clean w100 gave 0.0387 where Σχ²/dof gives 0.0434, and under that σ even the
+clean graph fails a 99 % test of the whole), so `_refit` drops the closures the robust fit
+leaves far outside, solves the rest by least squares and sets σ so that Σχ² is its expectation.
+
+One scale for all axes and kinds: per-axis medians of fitted residuals are not a stable
+estimator (an axis that is tightened is fitted better, and the iteration ran away: sphere2500's
+z translation went to 1e-5); a scale from short odometry cycles measures the odometry's noise
+only (w100: 0.026, a third of the closures' χ²). So a file's anisotropy is left as it is.
 """
 
 from __future__ import annotations
@@ -23,37 +36,60 @@ import gtsam
 import numpy as np
 from scipy.stats import chi2
 
-from slam_demo.io import LOOP_CLOSURE, Edge, PoseGraph
+from slam_demo.io import LOOP_CLOSURE, PoseGraph
 from slam_demo.outliers import optimised
 
 KERNEL_WIDTH = 3.0  # Cauchy width, in (scaled) sigmas
+PASS_ITERATIONS = 30  # LM cap of one reweighted pass (the next starts where it ended)
 
 
-def noise_scale(graph: PoseGraph, passes: int = 6, tolerance: float = 0.02) -> float:
-    """Factor s <= 1 such that σ·s matches the median residual of the robustly solved graph."""
+def noise_scale(graph: PoseGraph, passes: int = 8, tolerance: float = 0.02) -> float:
+    """Factor s such that σ·s matches the residuals of the robustly solved graph."""
     dim = 6 if graph.is3d else 3
     redundancy = max(len(graph.edges) - len(graph.keys) + 1, 1) / len(graph.edges)
     target = chi2.ppf(0.5, dim) * redundancy
-    scale, values = 1.0, graph.initial
+    closure = np.array([e.kind == LOOP_CLOSURE for e in graph.edges])
+    values = graph.initial
+    scale, weights = _reweight(graph, values, closure, target)  # from the initial values: no solve yet
     for _ in range(passes):
-        scaled = replace(graph, initial=values, edges=tuple(replace(e, noise=_scaled(e.noise, scale)) for e in graph.edges))
-        robust = replace(scaled, edges=tuple(_with_kernel(e) if e.kind == LOOP_CLOSURE else e for e in scaled.edges))
-        values = optimised(robust)
-        chi = np.array([2.0 * e.factor().error(values) for e in scaled.edges])
-        new = scale * math.sqrt(float(np.median(chi)) / target)
-        new = float(min(1.0, max(new, 1e-5)))
+        weighted = replace(graph, initial=values, edges=tuple(
+            replace(e, noise=_scaled(e.noise, scale / math.sqrt(w))) for e, w in zip(graph.edges, weights)))
+        values = optimised(weighted, max_iterations=PASS_ITERATIONS, relative_tol=1e-4)
+        new, weights = _reweight(graph, values, closure, target)
         done = abs(new - scale) <= tolerance * scale
         scale = new
         if done:
             break
-    return scale
+    return _refit(graph, scale, values)
+
+
+def _reweight(graph: PoseGraph, values: gtsam.Values, closure: np.ndarray, target: float) -> tuple[float, np.ndarray]:
+    """The scale from the median χ² at `values`, and the closures' Cauchy weights under it."""
+    stated = np.array([2.0 * e.factor().error(values) for e in graph.edges])  # χ² under the stated σ
+    scale = float(min(1e3, max(math.sqrt(float(np.median(stated)) / target), 1e-6)))
+    return scale, np.where(closure, 1.0 / (1.0 + stated / scale**2 / KERNEL_WIDTH**2), 1.0)
+
+
+def _refit(graph: PoseGraph, scale: float, values: gtsam.Values) -> float:
+    """Drop the closures far outside the robust fit, solve the rest, and scale by Σχ²/dof."""
+    dim = 6 if graph.is3d else 3
+    scaled = _apply(graph, scale)
+    limit = chi2.ppf(0.9999, dim)
+    kept = tuple(e for e in scaled.edges if e.kind != LOOP_CLOSURE or 2.0 * e.factor().error(values) <= limit)
+    fitted = optimised(replace(scaled, initial=values, edges=kept))
+    total = sum(2.0 * e.factor().error(fitted) for e in kept)
+    dof = dim * max(len(kept) - len(graph.keys) + 1, 1)
+    return float(min(1e3, max(scale * math.sqrt(total / dof), 1e-6)))
 
 
 def calibrated(graph: PoseGraph, scale: float | None = None) -> PoseGraph:
     """`graph` with every edge's σ multiplied by `scale` (estimated by `noise_scale` when None)."""
     s = noise_scale(graph) if scale is None else scale
-    edges = tuple(replace(e, noise=_scaled(e.noise, s)) for e in graph.edges)
-    return replace(graph, edges=edges, meta={**graph.meta, "noise_scale": s})
+    return replace(_apply(graph, s), meta={**graph.meta, "noise_scale": s})
+
+
+def _apply(graph: PoseGraph, s: float) -> PoseGraph:
+    return replace(graph, edges=tuple(replace(e, noise=_scaled(e.noise, s)) for e in graph.edges))
 
 
 def _scaled(noise: gtsam.noiseModel.Base, s: float) -> gtsam.noiseModel.Base:
@@ -61,8 +97,3 @@ def _scaled(noise: gtsam.noiseModel.Base, s: float) -> gtsam.noiseModel.Base:
         return noise
     r = np.asarray(noise.R())
     return gtsam.noiseModel.Gaussian.SqrtInformation(r / s)
-
-
-def _with_kernel(edge: Edge) -> Edge:
-    kernel = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(KERNEL_WIDTH), edge.noise)
-    return replace(edge, noise=kernel)

@@ -30,7 +30,7 @@ class Injection:
     outliers: tuple[int, ...]
 
 
-def optimised(graph: PoseGraph) -> gtsam.Values:
+def optimised(graph: PoseGraph, max_iterations: int = 100, relative_tol: float = 1e-5) -> gtsam.Values:
     """The least-squares estimate of `graph` (first pose fixed): the reference the outliers must miss."""
     factors = graph.factor_graph()
     first = graph.keys[0]
@@ -38,7 +38,10 @@ def optimised(graph: PoseGraph) -> gtsam.Values:
     prior = gtsam.PriorFactorPose3 if graph.is3d else gtsam.PriorFactorPose2
     at = graph.initial.atPose3 if graph.is3d else graph.initial.atPose2
     factors.push_back(prior(first, at(first), gtsam.noiseModel.Isotropic.Sigma(dim, 1e-6)))
-    return gtsam.LevenbergMarquardtOptimizer(factors, graph.initial).optimize()
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    params.setRelativeErrorTol(relative_tol)
+    return gtsam.LevenbergMarquardtOptimizer(factors, graph.initial, params).optimize()
 
 
 def _measurement(rng: np.random.Generator, is3d: bool, spread: float) -> gtsam.Pose2 | gtsam.Pose3:

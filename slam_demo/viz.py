@@ -44,7 +44,7 @@ def save_rrd(result: Run, path: str, app: str = "fnlp_slam") -> None:
     rr.log("world/loop_closures/kept", strips(_segments(g, pos, kept), colors=[GREY]))
     rr.log("world/loop_closures/rejected", strips(_segments(g, pos, sorted(flagged)), colors=[RED], radii=0.06))
     for n, conflict in enumerate(result.detection.conflicts):
-        keys = sorted(conflict.variables)
+        keys = sorted(k for k in conflict.variables if k in pos)  # poses; closure variables have no place
         rr.log(f"world/conflicts/{n}", points(np.stack([pos[k] for k in keys]), radii=0.12, colors=[ORANGE]))
     for n in sorted(flagged):
         e = g.edges[n]

@@ -9,8 +9,11 @@ import sys
 
 import pytest
 
-from gtsam_fnlp import FeasibilityOracle
+from dataclasses import replace
+
+from gtsam_fnlp import FeasibilityOracle, verify_conflict
 from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraphFormatError, load
+from slam_demo.nlp import LINK, closure_key
 from slam_demo.pipeline import Run, run
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -19,6 +22,18 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @pytest.fixture(scope="module")
 def w100() -> Run:
     return run("w100.graph", outliers=10, seed=0)
+
+
+@pytest.fixture(scope="module")
+def w100_heavy() -> Run:
+    """20 % of w100's loop closures wrong (40 of 241): where cycle-based trust used to break."""
+    return run("w100.graph", outliers=40, seed=0)
+
+
+@pytest.fixture(scope="module")
+def w100_grouped() -> Run:
+    """Vertigo's hard case: local groups of 4 mutually consistent wrong closures."""
+    return run("w100.graph", outliers=20, seed=3, mode="local", group_size=4)
 
 
 @pytest.fixture(scope="module")
@@ -35,27 +50,39 @@ def test_loaders_classify_edges() -> None:
     assert sphere.is3d and len(sphere.keys) == 2500
 
 
-@pytest.mark.parametrize("fixture", ["w100", "toy"])
+@pytest.mark.parametrize("fixture", ["w100", "w100_heavy", "w100_grouped", "toy"])
 def test_precision_recall_on_seed(fixture: str, request: pytest.FixtureRequest) -> None:
     result: Run = request.getfixturevalue(fixture)
     precision, recall = result.scores()
     assert precision >= 0.95 and recall >= 0.95, (precision, recall)
     assert result.detection.consistent_after
+    assert not result.detection.untested
 
 
-@pytest.mark.parametrize("fixture", ["w100", "toy"])
+def test_clean_graph_flags_nothing() -> None:
+    result = run("w100.graph")
+    assert result.detection.flagged == [] and result.detection.consistent_after
+
+
+@pytest.mark.parametrize("fixture", ["w100", "w100_heavy", "toy"])
 def test_conflicts_are_minimal(fixture: str, request: pytest.FixtureRequest) -> None:
+    """Every reported conflict, checked by the core: infeasible, and feasible without any one variable.
+
+    The check solves with the core's default effort (two restarts from perturbed values), more
+    than the detector spends, so a conflict cannot be an artefact of a short LM run.
+    """
     result: Run = request.getfixturevalue(fixture)
     nlp = result.detection.nlp
-    oracle = FeasibilityOracle(nlp, infer=False)
-    closures = set(result.graph.loop_closures)
+    strict = replace(nlp.config, restarts=2, stall_window=10, max_iterations=100)
+    oracle = FeasibilityOracle(nlp, config=strict, infer=False)
+    flagged = set(result.detection.flagged)
     assert result.detection.conflicts
+    assert flagged <= {n for c in result.detection.conflicts for n in flagged if closure_key(n) in c.variables}
     for c in result.detection.conflicts:
-        assert not oracle.is_feasible(c.variables)
-        for v in c.variables:
-            assert oracle.is_feasible(c.variables - {v}), (sorted(c.variables), v)
-        assert c.constraints & closures & set(result.detection.flagged)  # each conflict blames a flagged closure
-        assert all(nlp.constraints[i].kind in (ODOMETRY, LOOP_CLOSURE, "prior") for i in c.constraints)
+        check = verify_conflict(nlp, c.variables, oracle)
+        assert check.ok, (sorted(c.variables), check)
+        assert any(closure_key(n) in c.variables for n in flagged)  # each conflict blames a flagged closure
+        assert all(nlp.constraints[i].kind in (ODOMETRY, LOOP_CLOSURE, "prior", LINK) for i in c.constraints)
 
 
 def test_malformed_g2o_names_the_line(tmp_path) -> None:
@@ -94,5 +121,8 @@ def test_cli_json() -> None:
     doc = json.loads(out.stdout)
     assert {"flagged_edges", "conflicts", "solves", "seconds", "precision", "recall"} <= set(doc)
     assert all(len(pair) == 2 for pair in doc["flagged_edges"])
-    assert all({"keys", "factors"} <= set(c) for c in doc["conflicts"])
+    assert all({"keys", "factors", "loop_closures"} <= set(c) for c in doc["conflicts"])
+    assert doc["precision"] >= 0.95 and doc["recall"] >= 0.95
+    flagged = {tuple(p) for p in doc["flagged_edges"]}
+    assert flagged <= {tuple(p) for c in doc["conflicts"] for p in c["loop_closures"]}
     assert doc["solves"] > 0 and out.stderr
