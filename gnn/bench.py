@@ -1,0 +1,138 @@
+"""`fnlp bench`: Table III — NLPs solved and seconds to find one minimal conflict, per method.
+
+On the infeasible NLPs of a dataset (each rebuilt from its record's builder spec through the
+core's `gtsam_fnlp.io` registry, so gnn/ stays domain-free), every method finds one minimal
+conflict with a fresh oracle; solves and seconds are summed and normalised by GNN+g1, as in
+the paper. "oracle" is the lower bound: one Solve and one Reduce on the first labelled conflict.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.nlp import FactoredNLP
+from gtsam_fnlp.records import GraphRecord
+
+# method label -> (find_conflicts method, its options)
+METHODS: dict[str, tuple[str, dict[str, Any]]] = {
+    "deletion": ("deletion", {}),
+    "quickxplain": ("quickxplain", {}),
+    "expert": ("expert", {}),
+    "gnn+g1": ("gnn", {"reduce": "deletion"}),
+    "gnn+g2": ("gnn", {"reduce": "quickxplain"}),
+    "gnn+e": ("gnn", {"reduce": "expert"}),
+    "oracle": ("oracle", {"reduce": "deletion"}),
+}
+DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+e,oracle"
+
+
+def rebuild(record: GraphRecord) -> FactoredNLP:
+    """The record's NLP, rebuilt by its domain's registered builder."""
+    from gtsam_fnlp.io import FORMAT, from_document
+
+    builder = record.meta.get("builder")
+    if not builder:
+        raise FnlpError("benchmarking needs each record's meta['builder'] to rebuild its NLP")
+    return from_document({"format": FORMAT, "graph": None, "builder": builder})
+
+
+def run_bench(
+    records: Sequence[GraphRecord], methods: Sequence[str], model: Any = None, progress: bool = True
+) -> dict[str, Any]:
+    """Per method: summed solves and seconds over the infeasible records, and per-NLP rows."""
+    from tqdm import tqdm
+
+    from gtsam_fnlp import find_conflicts
+
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise FnlpError(f"unknown bench method(s) {unknown}; known: {', '.join(METHODS)}")
+    infeasible = [r for r in records if r.conflicts]
+    if not infeasible:
+        raise FnlpError("the dataset holds no infeasible NLP to benchmark on")
+    rows: list[dict[str, Any]] = []
+    for record in tqdm(infeasible, desc="bench", unit="NLP", disable=not progress, file=sys.stderr):
+        nlp = rebuild(record)
+        row: dict[str, Any] = {"variables": len(nlp), "seed": record.meta.get("seed")}
+        for label in methods:
+            method, options = METHODS[label]
+            options = dict(options)
+            if method == "gnn":
+                options["model"] = model
+            if method == "oracle":
+                options["label"] = [nlp.keys[i] for i in record.conflicts[0]]
+            start = time.perf_counter()
+            found = find_conflicts(nlp, method=method, **options)
+            row[label] = {"solves": found.stats.solves, "seconds": time.perf_counter() - start, "found": len(found)}
+        rows.append(row)
+    summary = {}
+    for label in methods:
+        summary[label] = {
+            "solves": sum(r[label]["solves"] for r in rows),
+            "seconds": sum(r[label]["seconds"] for r in rows),
+            "missed": sum(r[label]["found"] == 0 for r in rows),
+        }
+    base = summary.get("gnn+g1")
+    for label, s in summary.items():
+        s["solves_rel"] = s["solves"] / base["solves"] if base and base["solves"] else None
+        s["seconds_rel"] = s["seconds"] / base["seconds"] if base and base["seconds"] else None
+    return {"nlps": len(rows), "methods": summary, "rows": rows}
+
+
+def plot(result: dict[str, Any], path: str | Path) -> None:
+    """Solves and seconds per conflict against NLP size, one series per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for label in result["methods"]:
+        xs = [r["variables"] for r in result["rows"]]
+        for ax, key in zip(axes, ("solves", "seconds")):
+            ax.scatter(xs, [r[label][key] for r in result["rows"]], label=label, s=14)
+    for ax, key in zip(axes, ("NLPs solved", "seconds")):
+        ax.set_xlabel("variables in the NLP")
+        ax.set_ylabel(f"{key} per conflict")
+        ax.set_yscale("log")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from gtsam_fnlp.cli import emit
+    from gtsam_fnlp.dataset import load_dataset
+
+    records = load_dataset(args.data)
+    if args.limit:
+        records = [r for r in records if r.conflicts][: args.limit]
+    result = run_bench(records, args.methods.split(","), model=args.model)
+    if args.png:
+        plot(result, args.png)
+    lines = [f"{result['nlps']} infeasible NLPs; relative to gnn+g1 (solves, seconds):"]
+    for label, s in result["methods"].items():
+        rel = f"({s['solves_rel']:.2f}, {s['seconds_rel']:.2f})" if s["solves_rel"] is not None else ""
+        lines.append(f"{label:>12}: {s['solves']:6d} solves {s['seconds']:9.2f} s  {rel}")
+    doc = {k: {kk: v[kk] for kk in ("solves", "seconds", "solves_rel", "seconds_rel")} for k, v in result["methods"].items()}
+    emit(args, doc, "\n".join(lines))
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    """Register `fnlp bench`."""
+    p = subparsers.add_parser("bench", help="Table III: NLPs solved and time to one minimal conflict, per method")
+    p.add_argument("--data", required=True, metavar="DIR", help="a dataset folder (fnlp generate)")
+    p.add_argument("--model", default=None, help="GNN checkpoint (default: the shipped one)")
+    p.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated, of: {', '.join(METHODS)}")
+    p.add_argument("--limit", type=int, default=0, help="only the first N infeasible NLPs (0: all)")
+    p.add_argument("--png", default=None, help="also plot solves and time against NLP size")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.set_defaults(func=_cmd)

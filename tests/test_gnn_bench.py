@@ -1,0 +1,36 @@
+"""`fnlp bench` (Table III) on a tiny generated set: every method finds a conflict; GNN+g1 is the unit."""
+
+from __future__ import annotations
+
+import json
+
+import torch
+
+from gnn.batch import Vocabulary
+from gnn.bench import METHODS, run_bench
+from gnn.checkpoint import build_model, save_checkpoint
+from gtsam_fnlp.cli import main
+from gtsam_fnlp.dataset import load_dataset
+from manip_factors.datagen import generate
+
+
+def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
+    generate(out=tmp_path / "d", setting="tiny", n=4, seed=18, max_conflicts=2, shard_size=2, progress=False)
+    records = load_dataset(tmp_path / "d")
+    torch.manual_seed(0)
+    model = build_model("gnn", Vocabulary.from_records(records)).eval()  # untrained: Alg. 1 must still be exact
+    result = run_bench(records, list(METHODS), model=model, progress=False)
+    assert result["nlps"] == sum(bool(r.conflicts) for r in records) > 0
+    for label, s in result["methods"].items():
+        assert s["missed"] == 0, label  # each method found a minimal conflict on every infeasible NLP
+        assert s["solves"] > 0 and s["seconds"] > 0
+    assert result["methods"]["gnn+g1"]["solves_rel"] == 1.0
+    assert result["methods"]["oracle"]["solves"] <= result["methods"]["deletion"]["solves"]
+
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, model)
+    assert main(["bench", "--data", str(tmp_path / "d"), "--model", str(path), "--methods", "quickxplain,gnn+g1",
+                 "--json", "--png", str(tmp_path / "b.png")]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel"}
+    assert (tmp_path / "b.png").stat().st_size > 0
