@@ -17,7 +17,6 @@ import json
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 from manip_factors.datagen import PAPER_SETTINGS, generate
 
