@@ -56,40 +56,44 @@ def ik(robot: Robot, target: gtsam.Pose3, start: np.ndarray, iterations: int = 5
     return gtsam.LevenbergMarquardtOptimizer(g, v, params).optimize().atVector(kq)
 
 
-def plan_poses(scene: Scene, frames: list[dict[str, Parent]]) -> list[dict[str, tuple[gtsam.Pose3, gtsam.Pose3]]]:
+Poses = dict[str, tuple[gtsam.Pose3, gtsam.Pose3]]  # object -> (absolute, relative) start value
+
+
+def plan_poses(scene: Scene, frames: list[dict[str, Parent]]) -> list[Poses]:
     """(absolute, relative) start values of every object at every keyframe."""
-    out: list[dict[str, tuple[gtsam.Pose3, gtsam.Pose3]]] = []
-    for t, parents in enumerate(frames):
-        here: dict[str, tuple[gtsam.Pose3, gtsam.Pose3]] = {}
-
-        def resolve(name: str) -> tuple[gtsam.Pose3, gtsam.Pose3]:
-            if name in here:
-                return here[name]
-            obj, p = scene.object(name), parents[name]
-            old = frames[t - 1][name] if t > 0 else None
-            if t == 0:
-                X, x = scene.start_pose(name), scene.start_relative(name)
-            elif old == p:
-                X, x = out[t - 1][name]
-            elif p.kind == "gripper" and old.kind == "gripper":
-                X, x = handover_pose(scene, old.name, p.name), side_grasp(obj.size)
-            elif p.kind == "gripper":
-                X, x = out[t - 1][name][0], top_grasp(obj.size)
-            elif p.kind == "table":
-                table = scene.table(p.name)
-                x = yaw_pose(0.0, 0.0, 0.5 * (table.size[2] + obj.size[2]), 0.0)
-                X = table.pose3.compose(x)
-            else:
-                below = resolve(p.name)[0]
-                x = yaw_pose(0.0, 0.0, 0.5 * (scene.object(p.name).size[2] + obj.size[2]), 0.0)
-                X = below.compose(x)
-            here[name] = (X, x)
-            return here[name]
-
+    out: list[Poses] = []
+    for t in range(len(frames)):
+        here: Poses = {}
         for o in scene.objects:
-            resolve(o.name)
+            _plan_pose(scene, frames, out, here, t, o.name)
         out.append(here)
     return out
+
+
+def _plan_pose(scene: Scene, frames: list[dict[str, Parent]], before: list[Poses], here: Poses, t: int, name: str):
+    """Start value of one object at keyframe t (its support first, when it rests on another object)."""
+    if name in here:
+        return here[name]
+    obj, p = scene.object(name), frames[t][name]
+    old = frames[t - 1][name] if t > 0 else None
+    if t == 0:
+        X, x = scene.start_pose(name), scene.start_relative(name)
+    elif old == p:
+        X, x = before[t - 1][name]
+    elif p.kind == "gripper" and old.kind == "gripper":
+        X, x = handover_pose(scene, old.name, p.name), side_grasp(obj.size)
+    elif p.kind == "gripper":
+        X, x = before[t - 1][name][0], top_grasp(obj.size)
+    elif p.kind == "table":
+        table = scene.table(p.name)
+        x = yaw_pose(0.0, 0.0, 0.5 * (table.size[2] + obj.size[2]), 0.0)
+        X = table.pose3.compose(x)
+    else:
+        below = _plan_pose(scene, frames, before, here, t, p.name)[0]
+        x = yaw_pose(0.0, 0.0, 0.5 * (scene.object(p.name).size[2] + obj.size[2]), 0.0)
+        X = below.compose(x)
+    here[name] = (X, x)
+    return here[name]
 
 
 def robot_starts(
