@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from gtsam_fnlp import find_conflicts
+from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.cli import emit, log
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
@@ -21,7 +22,9 @@ from manip_factors.describe import conflict_by_step, describe_conflict, headline
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
 
 DEFAULT_RRD = "out/demo.rrd"
-METHODS = ("quickxplain", "expert")
+METHODS = ("quickxplain", "expert", "gnn+g1")
+# demo label -> (find_conflicts method, options); "gnn+g1" is Alg. 1 with the shipped GNN and the deletion filter
+METHOD_OPTIONS = {"gnn+g1": ("gnn", {"reduce": "deletion"}), "gnn+e": ("gnn", {"reduce": "expert"})}
 
 
 def demo_scene() -> tuple[Scene, list[Action]]:
@@ -60,8 +63,13 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
     results = {}
     first = None
     for method in methods:
+        name, options = METHOD_OPTIONS.get(method, (method, {}))
         start = time.perf_counter()
-        conflicts = find_conflicts(nlp, method=method)
+        try:
+            conflicts = find_conflicts(nlp, method=name, **options)
+        except FnlpError as err:  # e.g. no shipped GNN model in this checkout
+            results[method] = {"unavailable": str(err)}
+            continue
         results[method] = {"solves": conflicts.stats.solves, "seconds": time.perf_counter() - start}
         if first is None and conflicts:
             first = conflicts[0]
@@ -97,6 +105,9 @@ def _text(report: dict) -> str:
     lines += ["", "INFEASIBLE — " + c["headline"], c["text"], ""]
     base = report["methods"].get("quickxplain")
     for method, r in report["methods"].items():
+        if "unavailable" in r:
+            lines.append(f"{method:>12}: unavailable ({r['unavailable']})")
+            continue
         rel = f"  ({base['seconds'] / r['seconds']:.1f}x faster than quickxplain)" if base and method != "quickxplain" else ""
         lines.append(f"{method:>12}: {r['solves']:4d} NLPs solved, {r['seconds'] * 1e3:8.1f} ms{rel}")
     lines.append(f"\nrecording: {report['recording']}  (open with: rerun {report['recording']})")
