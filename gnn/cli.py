@@ -17,16 +17,13 @@ from gtsam_fnlp.records import GraphRecord
 DEFAULT_MODEL = Path(__file__).parent / "models" / "gnn_train.pt"
 
 
-def load_records(dirs: list[str]) -> list[GraphRecord]:
-    """All records of the datasets in `dirs`, in order."""
-    try:
-        from gtsam_fnlp.dataset import load_dataset
-    except ImportError as err:
-        raise FnlpError(f"reading datasets needs gtsam_fnlp.dataset, which is not available ({err})") from err
+def load_records(dirs: list[str], partial: bool = False) -> list[GraphRecord]:
+    """All records of the datasets in `dirs`, in order; with `partial`, the finished shards of unfinished ones."""
+    from gtsam_fnlp.dataset import load_dataset
+
     records: list[GraphRecord] = []
     for d in dirs:
-        data = load_dataset(d)
-        records.extend(getattr(data, "records", data))
+        records.extend(load_dataset(d, allow_partial=partial))
     if not records:
         raise FnlpError(f"no records in {', '.join(dirs)}")
     return records
@@ -43,7 +40,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    records = load_records(args.data)
+    records = load_records(args.data, args.partial)
     log(f"training {args.arch} on {len(records)} records from {', '.join(args.data)}")
     result = train(
         records, args.arch, args.epochs, args.seed, batch_size=args.batch_size, lr=args.lr,
@@ -97,6 +94,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--patience", type=int, default=10, help="epochs without a better validation loss before stopping")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda)")
+    p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_train)
 
