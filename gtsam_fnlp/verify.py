@@ -40,14 +40,15 @@ def verify_conflict(
     chosen = frozenset(variables)
     infeasible = not oracle.is_feasible(chosen)
 
-    def feasible(subset: frozenset[int]) -> bool:
-        if oracle.is_feasible(subset):
-            return True
-        values = witnesses.witness(subset) if witnesses is not None else None
+    def witnessed(part: frozenset[int]) -> bool:
+        values = witnesses.witness(part) if witnesses is not None else None
         if values is None:
             return False
-        factors = nlp.induced_constraints(subset)
-        return nlp.config.criterion.judge(nlp, factors, values).feasible
+        return nlp.config.criterion.judge(nlp, nlp.induced_constraints(part), values).feasible
+
+    def feasible(subset: frozenset[int]) -> bool:
+        # component by component: the extractor's solutions are stored per connected component
+        return all(oracle.is_feasible(part) or witnessed(part) for part in nlp.connected_components(subset))
 
     needless = tuple(sorted(v for v in chosen if not feasible(chosen - {v})))
     return Verification(infeasible, not needless, needless)

@@ -244,16 +244,20 @@ def _cli(argv: list[str]) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def test_train_and_evaluate_commands_print_one_json_document(records, tmp_path: Path, monkeypatch, capsys) -> None:
-    monkeypatch.setattr("gnn.cli.load_records", lambda dirs: list(records))
+def test_train_and_evaluate_commands_print_one_json_document(records, tmp_path: Path, capsys) -> None:
+    from gtsam_fnlp.dataset import DatasetWriter
+    from manip_factors.datagen import SCHEMA
+
+    d = str(tmp_path / "d")  # a real dataset folder holding the fixture's records
+    DatasetWriter(d, {"test": "gnn cli"}, len(records), len(records), SCHEMA).write(0, list(records))
     models = []
     for arch in ("gnn", "mlp"):
         out = tmp_path / f"{arch}.pt"
-        args = _cli(["train", "--data", "d", "--out", str(out), "--arch", arch, "--epochs", "2", "--json"])
+        args = _cli(["train", "--data", d, "--out", str(out), "--arch", arch, "--epochs", "2", "--json"])
         assert args.func(args) == 0
         assert json.loads(capsys.readouterr().out)["arch"] == arch and out.with_suffix(".png").exists()
         models += ["--model", str(out)]
-    args = _cli(["evaluate", "--data", "d", *models, "--json"])
+    args = _cli(["evaluate", "--data", d, *models, "--json"])
     assert args.func(args) == 0
     doc = json.loads(capsys.readouterr().out)
     assert set(doc) == {"gnn", "mlp"}
