@@ -14,6 +14,17 @@ def actions_of(nlp: FactoredNLP) -> list[Action]:
     return [Action.from_dict(a) for a in spec.get("actions", [])]
 
 
+def entity_label(nlp: FactoredNLP, name: str) -> str:
+    """'robot r1', 'block b2', 'obstacle o1' (from the scene the NLP was built from)."""
+    scene = nlp.meta.get("builder", {}).get("spec", {}).get("scene", {})
+    if any(r["name"] == name for r in scene.get("robots", [])):
+        return f"robot {name}"
+    for o in scene.get("objects", []):
+        if o["name"] == name:
+            return f"{o['cls']} {name}"
+    return name
+
+
 def conflict_by_step(nlp: FactoredNLP, conflict: Conflict) -> dict[int, dict]:
     """Per keyframe: the entities whose variables are in the conflict and its constraints' names."""
     steps: dict[int, dict] = defaultdict(lambda: {"entities": [], "constraints": []})
@@ -53,4 +64,5 @@ def headline(nlp: FactoredNLP, conflict: Conflict) -> str:
     info = steps[t]
     action = f" ({actions[t - 1]})" if 0 < t <= len(actions) else ""
     kinds = sorted({nlp.constraints[i].kind for i in conflict.constraints if nlp.constraints[i].meta["step"] == t})
-    return f"step {t}{action}: {', '.join(info['entities'])} cannot satisfy {', '.join(kinds)} together"
+    who = ", ".join(entity_label(nlp, e) for e in info["entities"])
+    return f"step {t}{action}: {who} cannot satisfy {', '.join(kinds)} together"
