@@ -41,10 +41,33 @@ from slam_demo.outliers import optimised
 
 KERNEL_WIDTH = 3.0  # Cauchy width, in (scaled) sigmas
 PASS_ITERATIONS = 30  # LM cap of one reweighted pass (the next starts where it ended)
+WINDOW_POSES = 3000  # graphs with more poses are calibrated on their first WINDOW_POSES poses
+
+
+def window(graph: PoseGraph, poses: int = WINDOW_POSES) -> PoseGraph:
+    """The subgraph on the first `poses` poses: their initial values and the edges among them.
+
+    On w10000 one reweighted pass over the whole graph took 27–131 s; the noise is one scale
+    for the whole file, so a window of consecutive poses (odometry chain plus the closures that
+    fall inside it, planted outliers included at the same rate) measures it at a fraction of the cost.
+    """
+    keys = graph.keys[:poses]
+    inside = set(keys)
+    initial = gtsam.Values()
+    at = graph.initial.atPose3 if graph.is3d else graph.initial.atPose2
+    for k in keys:
+        initial.insert(k, at(k))
+    edges = tuple(e for e in graph.edges if e.i in inside and e.j in inside)
+    return replace(graph, initial=initial, edges=edges)
 
 
 def noise_scale(graph: PoseGraph, passes: int = 8, tolerance: float = 0.02) -> float:
-    """Factor s such that σ·s matches the residuals of the robustly solved graph."""
+    """Factor s such that σ·s matches the residuals of the robustly solved graph.
+
+    A graph with more than WINDOW_POSES poses is calibrated on `window(graph)` instead.
+    """
+    if len(graph.keys) > WINDOW_POSES:
+        graph = window(graph)
     dim = 6 if graph.is3d else 3
     redundancy = max(len(graph.edges) - len(graph.keys) + 1, 1) / len(graph.edges)
     target = chi2.ppf(0.5, dim) * redundancy
