@@ -111,7 +111,7 @@ def _cmd(args: argparse.Namespace) -> int:
     from gtsam_fnlp.cli import emit
     from gtsam_fnlp.dataset import load_dataset
 
-    records = load_dataset(args.data)
+    records = load_dataset(args.data, allow_partial=args.partial)
     if args.limit:
         records = [r for r in records if r.conflicts][: args.limit]
     result = run_bench(records, args.methods.split(","), model=args.model)
@@ -133,6 +133,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--model", default=None, help="GNN checkpoint (default: the shipped one)")
     p.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated, of: {', '.join(METHODS)}")
     p.add_argument("--limit", type=int, default=0, help="only the first N infeasible NLPs (0: all)")
+    p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
     p.add_argument("--png", default=None, help="also plot solves and time against NLP size")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd)

@@ -64,7 +64,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     paths = args.model or [str(DEFAULT_MODEL)]
     if not args.model and not DEFAULT_MODEL.exists():
         raise FnlpError(f"no --model given and no shipped model at {DEFAULT_MODEL}")
-    records = load_records([args.data])
+    records = load_records([args.data], args.partial)
     oracle = oracle_is_minimal() if args.check_minimal else None
     doc: dict[str, Any] = {}
     for path in paths:
@@ -103,6 +103,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--model", action="append", metavar="MODEL", help="a checkpoint (repeatable); default: the shipped GNN")
     p.add_argument("--delta", type=float, default=0.5, help="threshold δ on p(feasible)")
     p.add_argument("--rounds", type=int, default=None, help="message-passing rounds K for the GNN (default: trained K)")
+    p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
     p.add_argument("--check-minimal", action="store_true",
                    help="verify predicted subgraphs that hold no labelled conflict with the oracle (slow)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
