@@ -84,14 +84,13 @@ class FeasibilityOracle:
 
     def _solve(self, component: frozenset[int]) -> bool:
         """One NLP: LM on a connected G[S], counted and remembered (no constraint: feasible, no solve)."""
-        if not self.nlp.induced_constraints(component):
-            self.record(component, True)
-            return True
         start = time.perf_counter()
         result = solve_component(self.nlp, sorted(component), self.config, self._start)
+        self.record(component, result.feasible)
+        if result.runs == 0:  # nothing to solve: solve_component found no constraint in G[S]
+            return True
         self.seconds += time.perf_counter() - start
         self.solves += 1
-        self.record(component, result.feasible)
         if result.feasible:
             self._witnesses[component] = result.values
             if self._start is not None:

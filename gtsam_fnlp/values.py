@@ -30,11 +30,6 @@ def value_type_name(values: gtsam.Values, key: int) -> str:
     return f"Vector{values.dims()[key]}"
 
 
-def tangent_dims(values: gtsam.Values) -> dict[int, int]:
-    """Tangent-space dimension of every value."""
-    return {int(k): int(d) for k, d in values.dims().items()}
-
-
 def non_finite_keys(values: gtsam.Values) -> list[int]:
     """Keys whose value contains NaN or inf (detected through the tangent space, for any type)."""
     zero = values.localCoordinates(values)
