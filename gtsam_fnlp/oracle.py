@@ -8,7 +8,8 @@ oracle answers such questions from what it already solved and counts only real s
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 import gtsam
@@ -22,14 +23,30 @@ if TYPE_CHECKING:
 
 
 class FeasibilityOracle:
-    """Answers "is G[S] feasible?" for one NLP, counting the NLPs it actually solves."""
+    """Answers "is G[S] feasible?" for one NLP, counting the NLPs it actually solves.
+
+    A feasible answer is always certified: LM reached values that satisfy the criterion.
+    An infeasible one is LM failing from the initial values and from `restarts` perturbed
+    ones. With `screen=True` the oracle answers from the first run alone and keeps that
+    infeasible answer *provisional*; `confirm` runs `confirm_restarts` restarts on a conflict
+    before it is returned. Extractors then narrow down on cheap answers (most of a search's
+    solves are infeasible, and restarts made up two thirds of their cost) while each conflict
+    they return is checked harder than any single answer could afford: infeasible after
+    1 + `confirm_restarts` runs, and minimal by certified feasible answers.
+    """
 
     def __init__(
-        self, nlp: FactoredNLP, config: SolverConfig | None = None, infer: bool = True, warm_start: bool = False
+        self,
+        nlp: FactoredNLP,
+        config: SolverConfig | None = None,
+        infer: bool = True,
+        warm_start: bool = False,
+        screen: bool = False,
     ) -> None:
         self.nlp = nlp
         self.config = config or nlp.config
         self.infer = infer
+        self.screen = screen and self.config.confirm_restarts > 0  # without restarts run 0 is the full solve
         # Warm start (off by default): every solve begins from the latest feasible solution known for
         # each variable. Measured on tiny manipulation NLPs it neither cut solves nor time, and it
         # makes a verdict depend on the order of earlier queries; kept as an option to study.
@@ -37,19 +54,27 @@ class FeasibilityOracle:
         self._witnesses: dict[frozenset[int], gtsam.Values] = {}  # feasible solved set -> its solution
         self.solves = 0
         self.seconds = 0.0
-        self._known: dict[frozenset[int], bool] = {}
+        self._known: dict[frozenset[int], bool] = {}  # full (non-provisional) answers
         self._feasible: list[frozenset[int]] = []
-        self._infeasible: list[frozenset[int]] = []
+        self._infeasible: list[frozenset[int]] = []  # confirmed by the full solve
+        self._provisional: dict[frozenset[int], None] = {}  # infeasible by the first run alone (ordered set)
 
     def known(self, variables: Iterable[int]) -> bool | None:
-        """The answer if it follows from earlier solves, else None."""
+        """The answer if it follows from earlier solves, else None.
+
+        A certified feasible answer (the set or a superset solved feasible) wins over an
+        infeasible one; provisional infeasible answers count only while screening.
+        """
         s = frozenset(variables)
-        if s in self._known:
-            return self._known[s]
+        exact = self._known.get(s)
+        if exact is True or (self.infer and any(s <= f for f in self._feasible)):
+            return True
+        if exact is False or (self.screen and s in self._provisional):
+            return False
         if self.infer:
-            if any(s <= f for f in self._feasible):
-                return True
             if any(i <= s for i in self._infeasible):
+                return False
+            if self.screen and any(i <= s for i in self._provisional):
                 return False
         return None
 
@@ -58,6 +83,7 @@ class FeasibilityOracle:
         s = frozenset(variables)
         self._known[s] = feasible
         (self._feasible if feasible else self._infeasible).append(s)
+        self._provisional.pop(s, None)
 
     def is_feasible(self, variables: Iterable[int]) -> bool:
         """G[S] is feasible iff each connected component is; each unknown component is one solve."""
@@ -66,30 +92,90 @@ class FeasibilityOracle:
         if answer is not None:
             return answer
         components = self.nlp.connected_components(s)
-        if len(components) > 1:
-            # Components already known infeasible decide at once; then solve the rest, smallest first.
-            unknown = []
-            for c in components:
-                known = self.known(c)
-                if known is False:
-                    self.record(s, False)
-                    return False
-                if known is None:
-                    unknown.append(c)
-            feasible = all(self._solve(c) for c in sorted(unknown, key=len))
-        else:
-            feasible = self._solve(s)
-        self.record(s, feasible)
-        return feasible
+        if len(components) == 1:
+            return self._solve(s)
+        # Components already known infeasible decide at once; then solve the rest, smallest first.
+        unknown = []
+        for c in components:
+            known = self.known(c)
+            if known is False:
+                return False
+            if known is None:
+                unknown.append(c)
+        feasible = all(self._solve(c) for c in sorted(unknown, key=len))
+        if feasible:
+            self.record(s, True)
+        return feasible  # an infeasible S is answered later from its infeasible component
 
-    def _solve(self, component: frozenset[int]) -> bool:
-        """One NLP: LM on a connected G[S], counted and remembered (no constraint: feasible, no solve)."""
-        start = time.perf_counter()
-        result = solve_component(self.nlp, sorted(component), self.config, self._start)
-        self.record(component, result.feasible)
+    def confirm(self, variables: Iterable[int]) -> bool:
+        """True iff G[S] is infeasible by a confirmation solve (while screening; else by a full answer).
+
+        The confirmation starts LM from the witness of each one-smaller subset and from
+        `confirm_restarts` perturbed values. False means S, once thought infeasible, is feasible: the answer and its witness are kept,
+        so a search that went wrong on a provisional answer does not repeat it.
+        """
+        s = frozenset(variables)
+        if not self.screen:
+            return not self.is_feasible(s)
+        if self.known(s) is True:
+            return False
+        if self._known.get(s) is False or any(i <= s for i in self._infeasible):
+            return True
+        components = sorted(self.nlp.connected_components(s), key=len)
+        for c in components:
+            if self._known.get(c) is False or any(i <= c for i in self._infeasible):
+                return True
+        for c in components:
+            if self.known(c) is not True and not self._solve(c, full=True):
+                return True
+        self.record(s, True)
+        return False
+
+    @contextmanager
+    def strict(self) -> Iterator[FeasibilityOracle]:
+        """Within the block every answer is a full one: no screening, provisional answers unused."""
+        screen, self.screen = self.screen, False
+        try:
+            yield self
+        finally:
+            self.screen = screen
+
+    def _solve(self, component: frozenset[int], full: bool = False) -> bool:
+        """One NLP: LM on a connected G[S], counted and remembered (no constraint: feasible, no solve).
+
+        Without screening: runs 0..restarts. Screening: run 0 only; with `full` (a confirmation)
+        one multi-start solve: LM from the witness of each one-smaller subset (a start that
+        satisfies all but one variable's constraints), then runs 0..confirm_restarts, skipping a
+        run 0 that already failed on this very set.
+        """
+        if not self.screen:
+            return self._run(component, None)
+        if not full:
+            return self._run(component, (0,))
+        starts: list[int | gtsam.Values] = []
+        for v in sorted(component):
+            witness = self.witness(component - {v})
+            if witness is not None:
+                start = gtsam.Values(self.nlp.values)
+                start.update(witness)
+                starts.append(start)
+        first = 1 if component in self._provisional else 0
+        return self._run(component, [*starts, *range(first, 1 + self.config.confirm_restarts)])
+
+    def _run(self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None) -> bool:
+        """One solve: LM `runs` (see `solve_component`) on G[component], counted and remembered.
+
+        An infeasible result is a full answer unless it came from run 0 alone while screening.
+        """
+        clock = time.perf_counter()
+        result = solve_component(self.nlp, sorted(component), self.config, self._start, runs)
+        if result.feasible or runs != (0,):
+            self.record(component, result.feasible)
+        else:
+            self._provisional[component] = None
         if result.runs == 0:  # nothing to solve: solve_component found no constraint in G[S]
             return True
-        self.seconds += time.perf_counter() - start
+        self.seconds += time.perf_counter() - clock
         self.solves += 1
         if result.feasible:
             self._witnesses[component] = result.values

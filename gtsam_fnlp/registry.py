@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 from gtsam_fnlp.conflicts import Conflict, ConflictList, ConflictStats
 from gtsam_fnlp.errors import UnknownMethodError
 from gtsam_fnlp.extract import deletion_filter, enumerate_conflicts, quickxplain
-from gtsam_fnlp.extract.enumerate import Reducer
+from gtsam_fnlp.extract.confirmed import Reducer
 from gtsam_fnlp.extract.guided import guided_conflicts, labelled_conflict
 from gtsam_fnlp.oracle import FeasibilityOracle
 
@@ -140,7 +140,7 @@ def find_conflicts(
     if max_conflicts < 1:
         raise ValueError(f"max_conflicts must be >= 1, got {max_conflicts}")
     extractor = get_method(method)
-    oracle = oracle or FeasibilityOracle(nlp)
+    oracle = oracle or FeasibilityOracle(nlp, screen=True)
     before = oracle.stats()
     start = time.perf_counter()
     found = extractor(nlp, oracle, max_conflicts, **options)

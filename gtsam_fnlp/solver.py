@@ -133,6 +133,7 @@ class SolverConfig:
     stall_window: int = 10  # stop a run whose error fell by less than stall_decrease
     stall_decrease: float = 1e-3  # (relative) over the last stall_window iterations
     restarts: int = 2  # extra LM runs from perturbed initial values when the first fails
+    confirm_restarts: int = 30  # restarts before a conflict's infeasibility is confirmed (once per conflict)
     perturbation: float = 0.5  # tangent-space std of restart r's perturbation is r × this
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
@@ -204,9 +205,10 @@ def _run_lm(
     return optimizer.values(), optimizer.iterations()
 
 
-def _seed_for(config: SolverConfig, keys: Sequence[int]) -> np.random.Generator:
+def _seed_for(config: SolverConfig, keys: Sequence[int], run: int) -> np.random.Generator:
+    """The generator of restart `run` on these keys: the same whichever runs came before it."""
     digest = zlib.crc32(np.asarray(sorted(keys), dtype=np.int64).tobytes())
-    return np.random.default_rng([config.seed, digest])
+    return np.random.default_rng([config.seed, digest, run])
 
 
 def solve(
@@ -246,12 +248,20 @@ def solve(
 
 
 def solve_component(
-    nlp: FactoredNLP, chosen: list[int], config: SolverConfig, warm: gtsam.Values | None = None
+    nlp: FactoredNLP,
+    chosen: list[int],
+    config: SolverConfig,
+    warm: gtsam.Values | None = None,
+    runs: Sequence[int | gtsam.Values] | None = None,
 ) -> SolveResult:
     """LM (plus restarts) on G[chosen] as one problem; `chosen` should be connected.
 
     The first run starts from `warm` (a warm start holding every key; default: the NLP's
-    initial values); restarts perturb the NLP's own initial values.
+    initial values); restart r perturbs the NLP's own initial values by r × perturbation,
+    with a generator seeded by the keys, so a run is the same whenever it is asked for.
+    `runs` lists the runs to try in order until one succeeds (default 0..restarts): an int is
+    run r, a `gtsam.Values` a start of its own (holding every key; a restart's iteration cap).
+    The oracle screens with run 0 alone and confirms a conflict with witness starts and restarts.
     """
     start = time.perf_counter()
     factors = nlp.induced_constraints(chosen)
@@ -266,17 +276,18 @@ def solve_component(
     params = _lm_params(config, config.criterion.sufficient_error(nlp, factors))
 
     best: tuple[Verdict, float, gtsam.Values] | None = None
-    iterations = runs = 0
-    rng = None
-    for run in range(1 + config.restarts):
-        if run > 0:
-            rng = rng or _seed_for(config, keys)
+    iterations = used_runs = 0
+    for run in range(1 + config.restarts) if runs is None else runs:
+        if isinstance(run, gtsam.Values):
+            start_values, run = run.extract(keys), 1
+        elif run > 0:
+            rng = _seed_for(config, keys, run)
             start_values = perturbed(initial, keys, run * config.perturbation, rng)
         else:
             start_values = first
         result, used = _run_lm(graph, start_values, params, config, run)
         iterations += used
-        runs += 1
+        used_runs += 1
         verdict = config.criterion.judge(nlp, factors, result)
         if best is None or verdict.worst_score < best[0].worst_score:
             best = (verdict, graph.error(result), result)
@@ -293,7 +304,7 @@ def solve_component(
         verdict.worst_score,
         error,
         iterations,
-        runs,
+        used_runs,
         time.perf_counter() - start,
         values,
     )

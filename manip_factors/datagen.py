@@ -41,7 +41,7 @@ def label_nlp(nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert") -> 
     from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
     from manip_factors.expert import expert_reducer
 
-    oracle = FeasibilityOracle(nlp)
+    oracle = FeasibilityOracle(nlp, screen=True)
     reduce = expert_reducer(nlp) if reducer == "expert" else quickxplain
     return enumerate_conflicts(oracle, nlp.keys, reduce, max_conflicts), oracle
 

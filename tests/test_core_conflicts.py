@@ -65,9 +65,10 @@ def test_solve_counts_of_deletion_and_quickxplain() -> None:
     qx = find_conflicts(nlp, method="quickxplain")
     dl = find_conflicts(nlp, method="deletion")
     assert qx[0].variables == dl[0].variables == frozenset({3, 4, 5, 6})
-    # at most one check of the whole graph and one per variable; dropping an end of the chain
-    # leaves one component, dropping an inner variable splits it and known parts are not re-solved
-    assert dl.stats.solves <= len(nlp) + 1
+    # at most one check of the whole graph, one per variable and the conflict's confirmation;
+    # dropping an end of the chain leaves one component, dropping an inner variable splits it
+    # and known parts are not re-solved
+    assert dl.stats.solves <= len(nlp) + 2
     assert qx.stats.solves <= dl.stats.solves
 
 

@@ -20,7 +20,8 @@ def test_good_scores_cost_few_solves(reduce: str) -> None:
     nlp, planted = two_disjoint_conflicts()
     guided = find_conflicts(nlp, method="guided", scores=perfect_scores(nlp, planted), reduce=reduce)
     assert guided[0].variables == frozenset({1}) and verify_conflict(nlp, guided[0].variables).ok
-    assert guided.stats.solves == 1  # the smallest candidate is the conflict: one solve, nothing to reduce
+    # the smallest candidate is the conflict: its screening solve and its confirmation, nothing to reduce
+    assert guided.stats.solves == 2
     nlp, planted = point2_chain_with_chords()
     first = {frozenset({3, 4, 5, 6})}
     guided = find_conflicts(nlp, method="guided", scores=perfect_scores(nlp, first), reduce=reduce)

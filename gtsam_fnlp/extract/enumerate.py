@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 from gtsam_fnlp.conflicts import ConflictStats
+from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed
 from gtsam_fnlp.oracle import FeasibilityOracle
-
-Reducer = Callable[[FeasibilityOracle, Sequence[int]], frozenset[int]]
 
 
 def enumerate_conflicts(
@@ -40,7 +39,9 @@ def enumerate_conflicts(
             rest = [k for k in order if k not in removed]
             if oracle.is_feasible(rest):
                 continue
-            hit = reduce(oracle, rest)
+            hit = reduce_confirmed(oracle, reduce, rest)
+            if hit is None:  # a provisional answer: G[rest] is feasible after all
+                continue
             now = oracle.stats()
             found.append((hit, ConflictStats(now.solves - last.solves, now.seconds - last.seconds)))
             last = now

@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from gtsam_fnlp.conflicts import ConflictStats
-from gtsam_fnlp.extract.enumerate import Reducer
+from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.oracle import FeasibilityOracle
 
@@ -48,7 +48,9 @@ def guided_conflicts(
             if oracle.is_feasible(g):
                 continue
             ordered = [k for k in nlp.keys if k in g]
-            conflict = reduce(oracle, ordered)
+            conflict = reduce_confirmed(oracle, reduce, ordered)
+            if conflict is None:  # a provisional answer: G[g] is feasible after all
+                continue
             now = oracle.stats()
             found.append((conflict, ConflictStats(now.solves - last.solves, now.seconds - last.seconds)))
             last = now
@@ -68,6 +70,8 @@ def labelled_conflict(
     before = oracle.stats()
     if oracle.is_feasible(label):
         return []
-    conflict = reduce(oracle, [k for k in nlp.keys if k in label])
+    conflict = reduce_confirmed(oracle, reduce, [k for k in nlp.keys if k in label])
+    if conflict is None:
+        return []
     now = oracle.stats()
     return [(conflict, ConflictStats(now.solves - before.solves, now.seconds - before.seconds))]

@@ -1,0 +1,28 @@
+"""A reducer's conflict, confirmed by the full solve before it is returned (see `FeasibilityOracle.screen`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from gtsam_fnlp.oracle import FeasibilityOracle
+
+Reducer = Callable[[FeasibilityOracle, Sequence[int]], frozenset[int]]
+SCREENED_ATTEMPTS = 3  # reductions on provisional answers before one on full answers only
+
+
+def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int]) -> frozenset[int] | None:
+    """A minimal conflict within G[candidates], its infeasibility confirmed; None if G[candidates] is feasible.
+
+    Each failed confirmation leaves a certified feasible set behind, which steers the next
+    reduction elsewhere; after `SCREENED_ATTEMPTS` the reduction runs without screening.
+    """
+    for _ in range(SCREENED_ATTEMPTS if oracle.screen else 0):
+        conflict = reduce(oracle, candidates)
+        if oracle.confirm(conflict):
+            return conflict
+        if not oracle.confirm(candidates):
+            return None
+    with oracle.strict():
+        if oracle.is_feasible(candidates):
+            return None
+        return reduce(oracle, candidates)

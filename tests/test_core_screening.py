@@ -1,0 +1,87 @@
+"""The screening oracle: cheap provisional answers, confirmed conflicts, certified feasible answers winning."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from gtsam_fnlp import FactoredNLP, FeasibilityOracle, find_conflicts, verify_conflict
+from gtsam_fnlp.factors import custom_factor, read_vector
+from tests.planted import iso, point2_chain_with_chords
+
+
+def _stuck_at_start(key: int) -> gtsam.CustomFactor:
+    """x² - 2x - 3 = 0 (roots -1 and 3) from x = 1, where its Jacobian vanishes: run 0 cannot move."""
+    return custom_factor(
+        "Stuck", [key], [read_vector], [1], lambda x: (np.array([x[0] ** 2 - 2 * x[0] - 3]), [np.array([[2 * x[0] - 2]])]),
+        iso(1),
+    )
+
+
+def _never(key: int) -> gtsam.CustomFactor:
+    """x² + 1 = 0: infeasible from every start."""
+    return custom_factor(
+        "Never", [key], [read_vector], [1], lambda x: (np.array([x[0] ** 2 + 1]), [np.array([[2 * x[0]]])]), iso(1)
+    )
+
+
+def _nlp(*factors: gtsam.CustomFactor) -> FactoredNLP:
+    g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for f in factors:
+        g.push_back(f)
+    for k in {k for f in factors for k in f.keys()}:
+        v.insert(k, np.array([1.0]))
+    return FactoredNLP.from_gtsam(g, v)
+
+
+def test_a_provisional_answer_is_overturned_by_confirmation() -> None:
+    nlp = _nlp(_stuck_at_start(1))
+    oracle = FeasibilityOracle(nlp, screen=True)
+    assert not oracle.is_feasible([1])  # run 0 alone: stuck at the stationary point
+    assert oracle.confirm([1]) is False  # the restarts reach a root
+    assert oracle.is_feasible([1]) and oracle.known([1]) is True
+    assert oracle.witness([1]) is not None
+    assert FeasibilityOracle(nlp).is_feasible([1])  # without screening the restarts run at once
+
+
+def test_a_real_conflict_is_confirmed_and_counted_once() -> None:
+    nlp = _nlp(_never(1))
+    oracle = FeasibilityOracle(nlp, screen=True)
+    assert not oracle.is_feasible([1])
+    assert oracle.confirm([1]) is True
+    solves = oracle.solves
+    assert oracle.confirm([1]) is True and oracle.solves == solves  # a confirmed answer is known
+    with oracle.strict():
+        assert oracle.known([1]) is False  # confirmed: a full answer, usable without screening
+
+
+def test_strict_mode_ignores_provisional_answers() -> None:
+    nlp = _nlp(_stuck_at_start(1))
+    oracle = FeasibilityOracle(nlp, screen=True)
+    assert not oracle.is_feasible([1])
+    with oracle.strict():
+        assert oracle.known([1]) is None
+        assert oracle.is_feasible([1])  # a full solve, restarts included
+    assert oracle.known([1]) is True  # certified feasible wins afterwards
+
+
+def test_find_conflicts_reports_a_feasible_graph_whose_first_run_fails() -> None:
+    nlp = _nlp(_stuck_at_start(1), _stuck_at_start(2))
+    for method in ("deletion", "quickxplain"):
+        found = find_conflicts(nlp, method=method)
+        assert found.feasible, method
+
+
+def test_a_fake_conflict_is_passed_over_for_the_real_one() -> None:
+    # Variable 1 looks infeasible to run 0 but is not; variable 2 is a real conflict.
+    nlp = _nlp(_stuck_at_start(1), _never(2))
+    for method in ("deletion", "quickxplain"):
+        found = find_conflicts(nlp, method=method, max_conflicts=3)
+        assert [c.variables for c in found] == [frozenset({2})], method
+        assert verify_conflict(nlp, found[0].variables, witnesses=found.oracle).ok
+
+
+def test_screening_finds_the_planted_conflicts() -> None:
+    nlp, planted = point2_chain_with_chords()
+    found = find_conflicts(nlp, method="quickxplain", max_conflicts=5)
+    assert {c.variables for c in found} == planted
