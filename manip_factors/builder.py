@@ -85,7 +85,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
         z = features(cls, **data)
         variables.append(Variable(key, kind, z, f"{name}@{step}", {"step": step, "entity": entity}))
 
-    poses = plan_poses(scene, frames)
+    poses = plan_poses(scene, frames, robots)
     starts = robot_starts(scene, frames, poses, robots, home)
     moved: set[str] = set()  # objects that left their start pose at or before t
     for t in range(T + 1):

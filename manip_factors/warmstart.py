@@ -1,10 +1,12 @@
 """Initial values for a manipulation NLP from the plan itself: where things should roughly be.
 
 LM is local, so the start matters. Objects stay where they are until picked, ride in the
-gripper at the pose they were picked from, and are put at the centre of their new support;
-relative poses are made consistent with that; each robot that touches an object at a
-keyframe starts from an IK solution for its grasp (a small LM from the home pose). The
-start changes no constraint, only where the search begins.
+gripper at the pose they were picked from, and are put at the centre of their new support
+with the world yaw they were carried at; relative poses are made consistent with that. A
+top grasp is taken about whichever of the block's four yaws the robot reaches best, and each
+robot that touches an object at a keyframe starts from the best of a few IK solutions (small
+LMs from the home pose and from home turned toward the target), so the start sits on an IK
+branch inside the joint limits. The start changes no constraint, only where the search begins.
 """
 
 from __future__ import annotations
@@ -39,8 +41,8 @@ def handover_pose(scene: Scene, giver: str, taker: str) -> gtsam.Pose3:
     return yaw_pose(mid[0], mid[1], HANDOVER_HEIGHT, float(np.arctan2(d[1], d[0])))
 
 
-def ik(robot: Robot, target: gtsam.Pose3, start: np.ndarray, iterations: int = 50) -> np.ndarray:
-    """A joint configuration whose world TCP pose is near `target` (the closest LM finds)."""
+def ik(robot: Robot, target: gtsam.Pose3, start: np.ndarray, iterations: int = 50) -> tuple[np.ndarray, float]:
+    """LM IK from `start`: the configuration and its error (pose mismatch and joint-limit violation)."""
     kX, kq, kx = 0, 1, 2
     g = gtsam.NonlinearFactorGraph()
     g.push_back(F.pose_diff_gripper_factor(kX, kq, kx, robot))
@@ -53,24 +55,56 @@ def ik(robot: Robot, target: gtsam.Pose3, start: np.ndarray, iterations: int = 5
     v.insert(kx, gtsam.Pose3())
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(iterations)
-    return gtsam.LevenbergMarquardtOptimizer(g, v, params).optimize().atVector(kq)
+    result = gtsam.LevenbergMarquardtOptimizer(g, v, params).optimize()
+    return result.atVector(kq), g.error(result)
+
+
+def ik_seeds(robot: Robot, target: gtsam.Pose3, home: np.ndarray) -> list[np.ndarray]:
+    """IK starts: the home pose, and home with the base joint turned toward the target."""
+    local = robot.base.transformTo(target.translation())
+    turned = home.copy()
+    turned[0] = np.clip(np.arctan2(local[1], local[0]), robot.arm.lower[0], robot.arm.upper[0])
+    return [home, turned]
+
+
+def best_ik(robot: Robot, targets: list[gtsam.Pose3], home: np.ndarray) -> tuple[int, np.ndarray]:
+    """The target (index) the robot reaches best, and its configuration, over every IK seed."""
+    best = (np.inf, 0, home)
+    for i, target in enumerate(targets):
+        for seed in ik_seeds(robot, target, home):
+            q, error = ik(robot, target, seed)
+            if error < best[0]:
+                best = (error, i, q)
+    return best[1], best[2]
+
+
+def top_grasps(size: tuple[float, float, float]) -> list[gtsam.Pose3]:
+    """The top grasp about each of the block's four yaws (fingers on one pair of side faces or the other)."""
+    return [gtsam.Pose3(gtsam.Rot3.Yaw(k * np.pi / 2), np.zeros(3)).compose(top_grasp(size)) for k in range(4)]
 
 
 Poses = dict[str, tuple[gtsam.Pose3, gtsam.Pose3]]  # object -> (absolute, relative) start value
 
 
-def plan_poses(scene: Scene, frames: list[dict[str, Parent]]) -> list[Poses]:
-    """(absolute, relative) start values of every object at every keyframe."""
+def plan_poses(scene: Scene, frames: list[dict[str, Parent]], robots: dict[str, Robot] | None = None) -> list[Poses]:
+    """(absolute, relative) start values of every object at every keyframe; `robots` choose their grasps."""
     out: list[Poses] = []
     for t in range(len(frames)):
         here: Poses = {}
         for o in scene.objects:
-            _plan_pose(scene, frames, out, here, t, o.name)
+            _plan_pose(scene, frames, out, here, t, o.name, robots or {})
         out.append(here)
     return out
 
 
-def _plan_pose(scene: Scene, frames: list[dict[str, Parent]], before: list[Poses], here: Poses, t: int, name: str):
+def _yaw(pose: gtsam.Pose3) -> float:
+    return float(pose.rotation().yaw())
+
+
+def _plan_pose(
+    scene: Scene, frames: list[dict[str, Parent]], before: list[Poses], here: Poses, t: int, name: str,
+    robots: dict[str, Robot],
+):
     """Start value of one object at keyframe t (its support first, when it rests on another object)."""
     if name in here:
         return here[name]
@@ -83,14 +117,21 @@ def _plan_pose(scene: Scene, frames: list[dict[str, Parent]], before: list[Poses
     elif p.kind == "gripper" and old.kind == "gripper":
         X, x = handover_pose(scene, old.name, p.name), side_grasp(obj.size)
     elif p.kind == "gripper":
-        X, x = before[t - 1][name][0], top_grasp(obj.size)
+        X = before[t - 1][name][0]
+        grasps = top_grasps(obj.size)
+        x = grasps[0]
+        if p.name in robots:
+            home = robots[p.name].arm.neutral
+            x = grasps[best_ik(robots[p.name], [X.compose(g.inverse()) for g in grasps], home)[0]]
     elif p.kind == "table":
         table = scene.table(p.name)
-        x = yaw_pose(0.0, 0.0, 0.5 * (table.size[2] + obj.size[2]), 0.0)
+        carried = _yaw(before[t - 1][name][0]) - _yaw(table.pose3)
+        x = yaw_pose(0.0, 0.0, 0.5 * (table.size[2] + obj.size[2]), carried)
         X = table.pose3.compose(x)
     else:
-        below = _plan_pose(scene, frames, before, here, t, p.name)[0]
-        x = yaw_pose(0.0, 0.0, 0.5 * (scene.object(p.name).size[2] + obj.size[2]), 0.0)
+        below = _plan_pose(scene, frames, before, here, t, p.name, robots)[0]
+        carried = _yaw(before[t - 1][name][0]) - _yaw(below)
+        x = yaw_pose(0.0, 0.0, 0.5 * (scene.object(p.name).size[2] + obj.size[2]), carried)
         X = below.compose(x)
     here[name] = (X, x)
     return here[name]
@@ -112,6 +153,6 @@ def robot_starts(
                     target = X.compose(x.inverse())
                 elif t > 0 and frames[t - 1][o] == mine:  # lets go of o at t: X_t = gripper ∘ x_{t-1}
                     target = poses[t][o][0].compose(poses[t - 1][o][1].inverse())
-            qs[r] = home.copy() if t == 0 or target is None else ik(robots[r], target, home)
+            qs[r] = home.copy() if t == 0 or target is None else best_ik(robots[r], [target], home)[1]
         out.append(qs)
     return out

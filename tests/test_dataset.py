@@ -23,9 +23,9 @@ from gtsam_fnlp.io import FORMAT, from_document
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.datagen import SCHEMA, generate, label_nlp
 
-# Tiny-setting NLPs 18..21: two feasible, two infeasible (one with two conflicts); ~5 s to label.
-ARGS = {"setting": "tiny", "n": 4, "seed": 18, "max_conflicts": 2, "shard_size": 1}
-CLI = ["--setting", "tiny", "--n", "4", "--seed", "18", "--max-conflicts", "2", "--shard-size", "1", "--no-progress"]
+# Tiny-setting NLPs 22..25: three infeasible (one conflict each), one feasible; ~5 s to label.
+ARGS = {"setting": "tiny", "n": 4, "seed": 22, "max_conflicts": 2, "shard_size": 1}
+CLI = ["--setting", "tiny", "--n", "4", "--seed", "22", "--max-conflicts", "2", "--shard-size", "1", "--no-progress"]
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -55,9 +55,9 @@ def run_cli(out: Path, *extra: str) -> subprocess.Popen:
 
 def test_reference_set(reference: Path) -> None:
     recs = load_dataset(reference)
-    assert [r.meta["seed"] for r in recs] == [18, 19, 20, 21]
-    assert [r.feasible for r in recs] == [True, True, False, False]
-    assert [len(r.conflicts) for r in recs] == [0, 0, 1, 2]
+    assert [r.meta["seed"] for r in recs] == [22, 23, 24, 25]
+    assert [r.feasible for r in recs] == [False, False, True, False]
+    assert [len(r.conflicts) for r in recs] == [1, 1, 0, 1]
     for r in recs:
         assert len(r.meta["steps"]) == len(r.meta["entities"]) == len(r.meta["entity_params"]) == r.num_variables
         assert all(len(p) == 7 for p in r.meta["entity_params"])

@@ -15,7 +15,7 @@ from manip_factors.datagen import generate
 
 
 def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
-    generate(out=tmp_path / "d", setting="tiny", n=4, seed=18, max_conflicts=2, shard_size=2, progress=False)
+    generate(out=tmp_path / "d", setting="tiny", n=4, seed=22, max_conflicts=2, shard_size=2, progress=False)
     records = load_dataset(tmp_path / "d")
     torch.manual_seed(0)
     model = build_model("gnn", Vocabulary.from_records(records)).eval()  # untrained: Alg. 1 must still be exact

@@ -1,0 +1,92 @@
+"""How trustworthy are the labels? Label NLPs as `fnlp generate` does, then attack each conflict.
+
+A labelled conflict is *fake* when an independent, stronger search finds G[C] feasible after
+all: LM with 40 restarts from another seed, or LM on C started from a fresh full solve of each
+one-smaller subset C \\ {v} (a start that already satisfies everything but v's constraints).
+Feasible answers are certified by the criterion, so a fake conflict is a proven labelling
+error; a conflict that survives is infeasible as far as LM can tell. Also reports the share of
+whole plans the default solve calls infeasible that the 40-restart solve finds feasible.
+
+    python bench/bench_labels.py --setting train --n 8 --seed 5000 --max-conflicts 3 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+
+import gtsam
+
+from gtsam_fnlp import FactoredNLP
+from gtsam_fnlp.solver import SolverConfig, solve, solve_component
+from manip_factors.builder import build_nlp
+from manip_factors.datagen import label_nlp
+from manip_factors.generate import random_problem
+
+CHECK = SolverConfig(restarts=40, seed=777)
+
+
+def fake(nlp: FactoredNLP, conflict: frozenset[int]) -> bool:
+    """True when the independent search proves G[conflict] feasible."""
+    keys = sorted(conflict)
+    if solve(nlp, keys, CHECK).feasible:
+        return True
+    for v in keys:
+        rest = solve(nlp, [k for k in keys if k != v], nlp.config)
+        if rest.feasible:
+            start = gtsam.Values(nlp.values)
+            start.update(rest.values)
+            if solve_component(nlp, keys, replace(nlp.config, restarts=0), start).feasible:
+                return True
+    return False
+
+
+def run(setting: str, n: int, seed: int, max_conflicts: int) -> dict:
+    rows = []
+    for i in range(n):
+        scene, actions = random_problem(setting, seed + i)
+        nlp = build_nlp(scene, actions)
+        plan_feasible = nlp.solve().feasible
+        plan_strong = plan_feasible or solve(nlp, None, CHECK).feasible
+        start = time.perf_counter()
+        found, oracle = label_nlp(nlp, max_conflicts)
+        seconds = time.perf_counter() - start
+        fakes = [fake(nlp, c) for c, _ in found]
+        rows.append({"seed": seed + i, "variables": len(nlp), "plan_feasible": plan_feasible,
+                     "plan_strong_feasible": plan_strong, "conflicts": len(found), "fake": sum(fakes),
+                     "sizes": [len(c) for c, _ in found], "solves": oracle.solves, "seconds": round(seconds, 2)})
+        print(f"[{setting} {i + 1}/{n}] {rows[-1]}", file=sys.stderr, flush=True)
+    conflicts = sum(r["conflicts"] for r in rows)
+    return {
+        "setting": setting, "n": n, "seed": seed, "max_conflicts": max_conflicts,
+        "plans_infeasible_default": sum(not r["plan_feasible"] for r in rows),
+        "plans_false_infeasible": sum(r["plan_strong_feasible"] and not r["plan_feasible"] for r in rows),
+        "conflicts": conflicts,
+        "fake_conflicts": sum(r["fake"] for r in rows),
+        "fake_share": sum(r["fake"] for r in rows) / conflicts if conflicts else None,
+        "solves_per_nlp": sum(r["solves"] for r in rows) / n,
+        "seconds_per_nlp": sum(r["seconds"] for r in rows) / n,
+        "rows": rows,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--setting", default="train")
+    ap.add_argument("--n", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=5000)
+    ap.add_argument("--max-conflicts", type=int, default=3)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    out = run(args.setting, args.n, args.seed, args.max_conflicts)
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        print({k: v for k, v in out.items() if k != "rows"})
+
+
+if __name__ == "__main__":
+    main()
