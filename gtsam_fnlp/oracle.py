@@ -111,8 +111,9 @@ class FeasibilityOracle:
         """True iff G[S] is infeasible by a confirmation solve (while screening; else by a full answer).
 
         The confirmation starts LM from the witness of each one-smaller subset and from
-        `confirm_restarts` perturbed values. False means S, once thought infeasible, is feasible: the answer and its witness are kept,
-        so a search that went wrong on a provisional answer does not repeat it.
+        `confirm_restarts` perturbed values. False means S, once thought infeasible, is
+        feasible: the answer and its witness are kept, so a search that went wrong on a
+        provisional answer does not repeat it.
         """
         s = frozenset(variables)
         if not self.screen:
