@@ -10,9 +10,18 @@ conflict as it stands (drop any variable and what is left is a tree, which fits 
 core's deletion filter is run only when the subgraph is not a simple cycle.
 
 A consistent cycle makes the closure trusted, which shortens and stiffens the cycles of the
-closures after it. An inconsistent one is a conflict; the closure then gets a second,
-pose-disjoint cycle, and only a closure whose two cycles both fail is distrusted (an inlier
-fails a 99 % test 1 time in 100; twice, 1 in 10⁴). Closures trusted on a long, weak cycle are
+closures after it. An inconsistent one is a conflict; the closure then gets another,
+pose-disjoint cycle, and only a closure whose three cycles all fail is distrusted. The tests
+are not independent: every cycle holds the closure's own measurement, so an inlier far out
+in its own noise fails them together (on w10000 with 1 % outliers, 42 of 54 000 inliers failed
+two cycles, where independent 99 % tests would give 5; a third cycle left 5).
+
+Cycles start at `max_hops` edges and the limit doubles, up to `longest`, when a pass stalls. A
+fixed 100-hop limit left 9 465 of w10000's closures untested (340 of its 543 planted outliers,
+recall 0.37): closures between two visits of a place have no short trusted cycle until one of
+them is trusted, and a random wrong closure joins poses up to ~300 hops apart even through
+every inlier. Long cycles keep their power there: on w10000 a plain odometry cycle rejected
+every sampled planted outlier up to 600 hops. Closures trusted on a long, weak cycle are
 retested on a shorter one once trust is dense. A conflict found once is reused without a solve
 whenever a later cycle contains it. The flagged outliers are a minimum hitting set of the
 conflicts over their distrusted closures (a trusted closure in a conflict passed another
@@ -32,6 +41,8 @@ from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraph
 from slam_demo.nlp import build_nlp, closure_key, plain_nlp
 from slam_demo.search import shortest_path
 
+STALL = 20  # a pass deciding under 1/STALL of its closures raises the hop limit
+
 
 @dataclass
 class Detection:
@@ -43,7 +54,7 @@ class Detection:
     seconds: float
     consistent_after: bool  # the graph without the flagged closures passes the chi-square test
     hitting: HittingSet
-    untested: list[int] = field(default_factory=list)  # closures never decided (no cycle within max_hops)
+    untested: list[int] = field(default_factory=list)  # closures never decided (no cycle within `longest` hops)
     nlp: FactoredNLP | None = None
 
     def flagged_pairs(self, graph: PoseGraph) -> list[tuple[int, int]]:
@@ -150,32 +161,18 @@ class _State:
 
 
 def detect(
-    graph: PoseGraph, confidence: float = 0.99, max_hops: int = 100, cycles: int = 2, stiff_hops: int = 3
+    graph: PoseGraph, confidence: float = 0.99, max_hops: int = 100, cycles: int = 3, stiff_hops: int = 3,
+    longest: int = 800,
 ) -> Detection:
-    """Flag the loop closures of `graph` that no consistent cycle supports; see the module docstring."""
+    """Flag the loop closures of `graph` that no consistent cycle supports; see the module docstring.
+
+    Cycles start at `max_hops` edges and the limit doubles, up to `longest`, whenever a pass stalls.
+    """
     start = time.perf_counter()
     nlp = build_nlp(graph, confidence)
     state = _State(graph, nlp)
     closures = sorted(graph.loop_closures, key=lambda n: (abs(graph.edges[n].i - graph.edges[n].j), n))
-    trusted: dict[int, int] = {}  # closure -> hops of the cycle that passed
-    distrusted: set[int] = set()
-    pending, last_pass = closures, False
-    while pending:  # later passes retry closures that lacked a (second) cycle; trust only grows
-        waiting = []
-        for n in pending:
-            hops, failures = _judge(state, n, max_hops, cycles)
-            if hops:
-                trusted[n] = hops
-                state.trust(n)
-            elif failures >= cycles or (failures and last_pass):
-                distrusted.add(n)
-            else:
-                waiting.append(n)
-        if len(waiting) == len(pending):
-            if last_pass:
-                break
-            last_pass = True
-        pending = waiting
+    trusted, distrusted, pending = _passes(state, closures, max_hops, longest, cycles)
     _retest(state, trusted, distrusted, cycles, stiff_hops)
     key_of = {closure_key(n): n for n in closures}
     sets = [frozenset(key_of[k] for k in v if k in key_of) for v in state.conflicts]
@@ -193,6 +190,41 @@ def detect(
     return Detection(
         flagged, conflicts, state.oracle.solves + 1, time.perf_counter() - start, consistent, hitting, sorted(pending), nlp
     )
+
+
+def _passes(
+    state: _State, closures: list[int], max_hops: int, longest: int, cycles: int
+) -> tuple[dict[int, int], set[int], list[int]]:
+    """(trusted closure -> hops, distrusted closures, undecided closures) after passes over `closures`.
+
+    Later passes retry the closures that lacked a cycle; trust only grows. A pass that decides
+    under 1/STALL of what it tried doubles the hop limit (cheap short cycles first, long ones only
+    for the closures that still need them); at `longest`, a pass that decides nothing is followed
+    by a last one in which a single failed cycle distrusts.
+    """
+    trusted: dict[int, int] = {}
+    distrusted: set[int] = set()
+    pending, last_pass, limit = closures, False, max_hops
+    while pending:
+        waiting = []
+        for n in pending:
+            hops, failures = _judge(state, n, limit, cycles)
+            if hops:
+                trusted[n] = hops
+                state.trust(n)
+            elif failures >= cycles or (failures and last_pass):
+                distrusted.add(n)
+            else:
+                waiting.append(n)
+        decided = len(pending) - len(waiting)
+        if limit < longest and decided * STALL < len(pending):
+            limit = min(2 * limit, longest)
+        elif not decided:
+            if last_pass:
+                break
+            last_pass = True
+        pending = waiting
+    return trusted, distrusted, pending
 
 
 def _retest(state: _State, trusted: dict[int, int], distrusted: set[int], cycles: int, stiff_hops: int) -> None:
