@@ -144,24 +144,56 @@ class FeasibilityOracle:
     def _solve(self, component: frozenset[int], full: bool = False) -> bool:
         """One NLP: LM on a connected G[S], counted and remembered (no constraint: feasible, no solve).
 
-        Without screening: runs 0..restarts. Screening: run 0 only; with `full` (a confirmation)
-        one multi-start solve: LM from the witness of each one-smaller subset (a start that
-        satisfies all but one variable's constraints), then runs 0..confirm_restarts, skipping a
-        run 0 that already failed on this very set.
+        Without screening: runs 0..restarts (only the restarts after a provisional answer).
+        Screening: run 0 only; with `full` (a confirmation) one multi-start solve: LM from the
+        witness of each one-smaller subset (a start that satisfies all but one variable's
+        constraints) and from fresh solutions of `confirm_subsets` of them, then runs
+        0..confirm_restarts, skipping a run 0 that already
+        failed on this very set.
         """
         if not self.screen:
+            if component in self._provisional:  # run 0 already failed here: only the restarts are left
+                if not self.config.restarts:
+                    self.record(component, False)
+                    return False
+                return self._run(component, range(1, 1 + self.config.restarts))
             return self._run(component, None)
         if not full:
             return self._run(component, (0,))
+        members = sorted(component)
+        witnesses = [self.witness(component - {v}) for v in members]
+        for v in _spread(members, self.config.confirm_subsets):
+            witnesses.append(self._fresh_witness(component - {v}))
         starts: list[int | gtsam.Values] = []
-        for v in sorted(component):
-            witness = self.witness(component - {v})
+        for witness in witnesses:
             if witness is not None:
                 start = gtsam.Values(self.nlp.values)
                 start.update(witness)
                 starts.append(start)
         first = 1 if component in self._provisional else 0
         return self._run(component, [*starts, *range(first, 1 + self.config.confirm_restarts)])
+
+    def _fresh_witness(self, subset: frozenset[int]) -> gtsam.Values | None:
+        """A solution of a connected G[subset] found from the initial values (a full solve, counted).
+
+        A subset known feasible only through a superset has that superset's solution as witness,
+        which the superset's other constraints may have bent far from where G[S] is solvable; a
+        solve of the subset alone stays near the plan. An infeasible result is not recorded: it
+        is a local failure on a set already known feasible.
+        """
+        if len(subset) == 0 or len(self.nlp.connected_components(subset)) != 1:
+            return None
+        clock = time.perf_counter()
+        result = solve_component(self.nlp, sorted(subset), self.config)
+        if result.runs == 0:
+            return None
+        self.seconds += time.perf_counter() - clock
+        self.solves += 1
+        if not result.feasible:
+            return None
+        self.record(subset, True)
+        self._witnesses[subset] = result.values
+        return result.values
 
     def _run(self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None) -> bool:
         """One solve: LM `runs` (see `solve_component`) on G[component], counted and remembered.
@@ -199,3 +231,12 @@ class FeasibilityOracle:
 
     def stats(self) -> ConflictStats:
         return ConflictStats(self.solves, self.seconds)
+
+
+def _spread(items: Sequence[int], count: int) -> list[int]:
+    """Up to `count` of `items`, evenly spaced (all of them when there are few)."""
+    if count <= 0:
+        return []
+    if len(items) <= count:
+        return list(items)
+    return [items[round(i * (len(items) - 1) / max(count - 1, 1))] for i in range(count)]

@@ -134,6 +134,7 @@ class SolverConfig:
     stall_decrease: float = 1e-3  # (relative) over the last stall_window iterations
     restarts: int = 2  # extra LM runs from perturbed initial values when the first fails
     confirm_restarts: int = 30  # restarts before a conflict's infeasibility is confirmed (once per conflict)
+    confirm_subsets: int = 0  # one-smaller subsets solved afresh as confirmation starts (stronger, slower)
     perturbation: float = 0.5  # tangent-space std of restart r's perturbation is r × this
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7

@@ -65,10 +65,11 @@ def test_solve_counts_of_deletion_and_quickxplain() -> None:
     qx = find_conflicts(nlp, method="quickxplain")
     dl = find_conflicts(nlp, method="deletion")
     assert qx[0].variables == dl[0].variables == frozenset({3, 4, 5, 6})
-    # at most one check of the whole graph, one per variable and the conflict's confirmation;
+    # at most one check of the whole graph, one per variable and the conflict's confirmation
+    # (fresh solves of up to confirm_subsets one-smaller subsets, then one multi-start solve);
     # dropping an end of the chain leaves one component, dropping an inner variable splits it
     # and known parts are not re-solved
-    assert dl.stats.solves <= len(nlp) + 2
+    assert dl.stats.solves <= len(nlp) + 1 + min(len(dl[0].variables), nlp.config.confirm_subsets) + 1
     assert qx.stats.solves <= dl.stats.solves
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from gtsam_fnlp import FactoredNLP, FeasibilityOracle, find_conflicts, verify_conflict
+from gtsam_fnlp import FactoredNLP, FeasibilityOracle, SolverConfig, find_conflicts, verify_conflict
 from gtsam_fnlp.factors import custom_factor, read_vector
 from tests.planted import iso, point2_chain_with_chords
 
@@ -85,3 +85,12 @@ def test_screening_finds_the_planted_conflicts() -> None:
     nlp, planted = point2_chain_with_chords()
     found = find_conflicts(nlp, method="quickxplain", max_conflicts=5)
     assert {c.variables for c in found} == planted
+
+
+def test_fresh_subset_starts_keep_the_result_and_cost_solves() -> None:
+    nlp, planted = point2_chain_with_chords()
+    plain = find_conflicts(nlp, method="quickxplain", max_conflicts=5)
+    stronger = FeasibilityOracle(nlp, config=SolverConfig(confirm_subsets=2), screen=True)
+    found = find_conflicts(nlp, method="quickxplain", max_conflicts=5, oracle=stronger)
+    assert {c.variables for c in found} == planted
+    assert found.stats.solves > plain.stats.solves  # each confirmation solved two one-smaller subsets afresh

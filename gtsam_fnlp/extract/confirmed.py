@@ -13,9 +13,14 @@ SCREENED_ATTEMPTS = 3  # reductions on provisional answers before one on full an
 def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int]) -> frozenset[int] | None:
     """A minimal conflict within G[candidates], its infeasibility confirmed; None if G[candidates] is feasible.
 
-    Each failed confirmation leaves a certified feasible set behind, which steers the next
-    reduction elsewhere; after `SCREENED_ATTEMPTS` the reduction runs without screening.
+    G[candidates] itself is first checked by a full solve (restarts included), so a whole set
+    that only looked infeasible to one run is not reduced for nothing. Each failed confirmation
+    leaves a certified feasible set behind, which steers the next reduction elsewhere; after
+    `SCREENED_ATTEMPTS` the reduction runs without screening.
     """
+    with oracle.strict():
+        if oracle.is_feasible(candidates):
+            return None
     for _ in range(SCREENED_ATTEMPTS if oracle.screen else 0):
         conflict = reduce(oracle, candidates)
         if oracle.confirm(conflict):
