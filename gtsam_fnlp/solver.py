@@ -123,6 +123,12 @@ class ChiSquareCriterion:
         return 0.5 * self.threshold(nlp, factors) if factors else 0.0
 
 
+class Sampler(Protocol):
+    """Domain restarts: a start for G[keys] (a `gtsam.Values` holding at least `keys`) drawn with `rng`."""
+
+    def __call__(self, nlp: FactoredNLP, keys: Sequence[int], rng: np.random.Generator) -> gtsam.Values: ...
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     """How the oracle solves and judges a subgraph. Frozen: share it freely."""
@@ -136,6 +142,7 @@ class SolverConfig:
     confirm_restarts: int = 30  # restarts before a conflict's infeasibility is confirmed (once per conflict)
     confirm_subsets: int = 0  # one-smaller subsets solved afresh as confirmation starts (stronger, slower)
     perturbation: float = 0.5  # tangent-space std of restart r's perturbation is r × this
+    sampler: Sampler | None = None  # a domain's restarts: every even restart draws its start from it
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
     seed: int = 0
@@ -281,6 +288,8 @@ def solve_component(
     for run in range(1 + config.restarts) if runs is None else runs:
         if isinstance(run, gtsam.Values):
             start_values, run = run.extract(keys), 1
+        elif run > 0 and config.sampler is not None and run % 2 == 0:
+            start_values = config.sampler(nlp, keys, _seed_for(config, keys, run)).extract(keys)
         elif run > 0:
             rng = _seed_for(config, keys, run)
             start_values = perturbed(initial, keys, run * config.perturbation, rng)

@@ -68,7 +68,11 @@ class _NLPWriter:
 
 
 def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:
-    """The Factored-NLP of `actions` in `scene`; raises `InvalidSequenceError` on a bad plan."""
+    """The Factored-NLP of `actions` in `scene`; raises `InvalidSequenceError` on a bad plan.
+
+    `SolverConfig(sampler=manip_factors.restarts.restart_sampler)` takes every other restart
+    from other IK branches and grasp faces (an option; see that module).
+    """
     frames = simulate(scene, actions)
     T = len(actions)
     keys = Keys(tuple(r.name for r in scene.robots), tuple(o.name for o in scene.objects))

@@ -7,6 +7,7 @@ import numpy as np
 
 from gtsam_fnlp import FactoredNLP, FeasibilityOracle, SolverConfig, find_conflicts, verify_conflict
 from gtsam_fnlp.factors import custom_factor, read_vector
+from gtsam_fnlp.solver import solve_component
 from tests.planted import iso, point2_chain_with_chords
 
 
@@ -94,3 +95,19 @@ def test_fresh_subset_starts_keep_the_result_and_cost_solves() -> None:
     found = find_conflicts(nlp, method="quickxplain", max_conflicts=5, oracle=stronger)
     assert {c.variables for c in found} == planted
     assert found.stats.solves > plain.stats.solves  # each confirmation solved two one-smaller subsets afresh
+
+
+def test_a_domain_sampler_starts_every_even_restart() -> None:
+    nlp = _nlp(_stuck_at_start(1))
+    drawn: list[int] = []
+
+    def at_a_root(nlp: FactoredNLP, keys, rng) -> gtsam.Values:
+        drawn.append(len(keys))
+        v = gtsam.Values()
+        v.insert(1, np.array([3.0]))
+        return v
+
+    config = SolverConfig(sampler=at_a_root)
+    assert not solve_component(nlp, [1], config, runs=(0,)).feasible and not drawn
+    result = solve_component(nlp, [1], config, runs=(2,))
+    assert result.feasible and result.iterations == 0 and drawn == [1]
