@@ -194,8 +194,20 @@ def box_bodies(shape: coal.Box, pose: gtsam.Pose3, variable: bool = True) -> Bod
 
 
 def robot_bodies(robot: Robot, q: np.ndarray) -> Bodies:
-    """A robot's collision primitives at q, grouped by link; gradient w.r.t. q."""
-    arm, state = robot.arm, robot.arm.collision_state(q)
+    """A robot's collision primitives at q, grouped by link; gradient w.r.t. q.
+
+    Memoised with the arm's state at q, per robot: every collision factor of q_t shares it.
+    """
+    state = robot.arm.collision_state(q)
+    bodies = state.placed.get(robot.base_key)
+    if bodies is None:
+        bodies = state.placed[robot.base_key] = _placed_bodies(robot, state)
+    return bodies
+
+
+def _placed_bodies(robot: Robot, state) -> Bodies:
+    """The arm's primitives at `state`, moved to the world by the robot's base."""
+    arm = robot.arm
     Rb, tb = robot.base.rotation().matrix(), robot.base.translation()
 
     def grad(i: int, p: np.ndarray, n: np.ndarray) -> np.ndarray:

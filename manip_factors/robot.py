@@ -99,6 +99,7 @@ class ArmState:
     rotations: np.ndarray
     translations: np.ndarray
     jacobian: np.ndarray
+    placed: dict = field(default_factory=dict, compare=False, repr=False)  # base pose bytes -> world-frame bodies
 
 
 def _load_arm_model() -> tuple[pin.Model, pin.GeometryModel]:
@@ -207,3 +208,8 @@ class Robot:
 
     base: gtsam.Pose3
     arm: PandaArm = field(default_factory=panda_arm, repr=False, compare=False)
+
+    @functools.cached_property
+    def base_key(self) -> bytes:
+        """The exact bytes of the base pose: the key of per-base memos (an id could be reused)."""
+        return np.asarray(self.base.matrix()).tobytes()

@@ -328,3 +328,15 @@ def test_ik_solves_reachable_and_fails_far_target() -> None:
     assert solve_ik(ARM.gripper_pose(q_target)) < 1e-4
     far = translation(3.0, 0.0, 0.0, base=ARM.gripper_pose(READY_Q))
     assert solve_ik(far) > 1.0
+
+
+def test_robot_bodies_memo_is_keyed_by_the_base_pose() -> None:
+    """Two robots at the same q but different bases share the arm state, never the world-frame bodies."""
+    a = Robot(gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, 0.0])))
+    b = Robot(gtsam.Pose3(gtsam.Rot3.Yaw(0.5), np.array([1.0, 0.0, 0.0])))
+    q = READY_Q.copy()
+    first, second = C.robot_bodies(a, q), C.robot_bodies(b, q)
+    assert C.robot_bodies(a, q) is first  # served from the memo
+    assert not np.allclose(first.translations, second.translations)
+    again = Robot(gtsam.Pose3(b.base))  # a new object with b's base: the same bodies
+    assert np.array_equal(C.robot_bodies(again, q).translations, second.translations)
