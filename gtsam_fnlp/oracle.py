@@ -120,12 +120,9 @@ class FeasibilityOracle:
             return not self.is_feasible(s)
         if self.known(s) is True:
             return False
-        if self._known.get(s) is False or any(i <= s for i in self._infeasible):
-            return True
         components = sorted(self.nlp.connected_components(s), key=len)
-        for c in components:
-            if self._known.get(c) is False or any(i <= c for i in self._infeasible):
-                return True
+        if any(i <= c for c in (s, *components) for i in self._infeasible):  # a full answer already says so
+            return True
         for c in components:
             if self.known(c) is not True and not self._solve(c, full=True):
                 return True

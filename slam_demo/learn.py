@@ -28,12 +28,12 @@ import gtsam
 import numpy as np
 from torch import nn
 
-from gnn.train import train
+from gnn.train import TrainResult, train
 from gtsam_fnlp import find_conflicts, verify_conflict
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.records import GraphRecord
 from slam_demo.io import LOOP_CLOSURE, ODOMETRY, Edge, PoseGraph, relative_error
-from slam_demo.nlp import build_nlp, closure_key
+from slam_demo.nlp import build_nlp, closure_key, is_closure_key
 from slam_demo.noise import calibrated
 from slam_demo.outliers import inject_outliers, optimised
 from slam_demo.pipeline import prepare
@@ -146,7 +146,7 @@ def train_model(records: Sequence[GraphRecord], seed: int = 0, epochs: int = 30,
     return train_result(records, seed, epochs, **options).model
 
 
-def train_result(records: Sequence[GraphRecord], seed: int = 0, epochs: int = 30, **options: Any):  # -> TrainResult
+def train_result(records: Sequence[GraphRecord], seed: int = 0, epochs: int = 30, **options: Any) -> TrainResult:
     """`gnn.train.train(records, arch="gnn", ...)`: the model with its history and metrics."""
     return train(list(records), arch="gnn", epochs=epochs, seed=seed, **options)
 
@@ -159,7 +159,7 @@ def _one(nlp: FactoredNLP, method: str, **options: Any) -> dict[str, Any]:
     if found:
         c = found[0]
         row["size"] = len(c.variables)
-        row["closures"] = sorted(int(gtsam.Symbol(k).index()) for k in c.variables if gtsam.Symbol(k).chr() == ord("c"))
+        row["closures"] = sorted(int(gtsam.Symbol(k).index()) for k in c.variables if is_closure_key(k))
         row["verified"] = bool(verify_conflict(nlp, c.variables, witnesses=found.oracle).ok)
     return row
 

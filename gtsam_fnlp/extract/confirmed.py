@@ -25,9 +25,5 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
         conflict = reduce(oracle, candidates)
         if oracle.confirm(conflict):
             return conflict
-        if not oracle.confirm(candidates):
-            return None
     with oracle.strict():
-        if oracle.is_feasible(candidates):
-            return None
         return reduce(oracle, candidates)
