@@ -6,6 +6,7 @@ Datasets are read with `gtsam_fnlp.dataset.load_dataset(dir)` (imported when a c
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,20 @@ def _percent(x: float | None) -> str:
     return "—" if x is None or math.isnan(x) else f"{100 * x:.1f}"
 
 
+def parse_config(items: list[str]) -> dict[str, Any]:
+    """`KEY=VALUE` pairs into a config dict; values read as JSON (numbers, true/false), else kept as text."""
+    config: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise FnlpError(f"--config expects KEY=VALUE, got {item!r}")
+        try:
+            config[key] = json.loads(value)
+        except json.JSONDecodeError:
+            config[key] = value
+    return config
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     import torch
 
@@ -43,7 +58,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     records = load_records(args.data, args.partial)
     log(f"training {args.arch} on {len(records)} records from {', '.join(args.data)}")
     result = train(
-        records, args.arch, args.epochs, args.seed, batch_size=args.batch_size, lr=args.lr,
+        records, args.arch, args.epochs, args.seed, config=parse_config(args.config), batch_size=args.batch_size, lr=args.lr,
         val_fraction=args.val_fraction, patience=args.patience, out=args.out, progress=True, device=args.device,
     )
     m = {k: v for k, v in result.metrics.items() if k != "history"}
@@ -92,6 +107,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--val-fraction", type=float, default=0.1)
     p.add_argument("--patience", type=int, default=10, help="epochs without a better validation loss before stopping")
+    p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
+                   help="model size, repeatable: for the GNN rounds (K), hidden (n_z), message (n_mu), width")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")

@@ -264,3 +264,25 @@ def test_train_and_evaluate_commands_print_one_json_document(records, tmp_path: 
     for row in doc.values():
         assert {"acc_feasible", "acc_infeasible", "found_ratio", "minimal_ratio"} <= set(row)
         assert all(row[k] is None or 0.0 <= row[k] <= 1.0 for k in ("acc_feasible", "acc_infeasible", "found_ratio"))
+
+
+def test_train_config_sets_the_model_size_and_refuses_unknown_keys(records, tmp_path: Path, capsys) -> None:
+    from gnn.cli import parse_config
+    from gnn.predict import load_model
+    from gtsam_fnlp.dataset import DatasetWriter
+    from manip_factors.datagen import SCHEMA
+
+    assert parse_config(["rounds=6", "residual=false", "name=x"]) == {"rounds": 6, "residual": False, "name": "x"}
+    with pytest.raises(FnlpError, match="KEY=VALUE"):
+        parse_config(["rounds"])
+    d = str(tmp_path / "d")
+    DatasetWriter(d, {"test": "gnn config"}, len(records), len(records), SCHEMA).write(0, list(records))
+    out = tmp_path / "k3.pt"
+    args = _cli(["train", "--data", d, "--out", str(out), "--epochs", "1", "--config", "rounds=3", "--config", "hidden=16"])
+    assert args.func(args) == 0
+    model = load_model(out)
+    assert model.config.rounds == 3 and model.config.hidden == 16
+    args = _cli(["train", "--data", d, "--out", str(tmp_path / "bad.pt"), "--epochs", "1", "--config", "layers=3"])
+    with pytest.raises(ModelMismatchError, match="bad gnn config"):
+        args.func(args)
+    assert not (tmp_path / "bad.pt").exists()

@@ -1,0 +1,114 @@
+"""Tables I-III as markdown, next to the paper's, from the JSON that `fnlp evaluate` and `fnlp bench` wrote.
+
+    python bench/tables.py out/r3        # reads eval_{set}.json and bench_{set}.json there
+
+Nothing here computes a result: it only lays out what the commands in
+`bench/reproduce_tables.sh` measured, beside the numbers printed in the paper.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+SETS = ("train", "blocks", "robots", "actions")
+TITLES = {"train": "Train", "blocks": "+Blocks", "robots": "+Robots", "actions": "+Actions"}
+ARCHS = ("gnn", "mlp", "mlp_seq")
+
+# The paper's Tables I-III (Ortiz-Haro et al., ICRA 2023), for comparison only.
+PAPER_TABLE1 = {
+    "gnn": ((94.7, 95.4), (96.1, 95.2), (95.7, 95.3), (94.6, 94.1)),
+    "mlp": ((93.0, 82.2), (93.4, 80.8), (93.0, 80.8), (91.0, 48.0)),
+    "mlp_seq": ((83.5, 88.1), (82.3, 88.8), (82.1, 88.8), (74.0, 75.3)),
+}
+PAPER_TABLE2 = {
+    "gnn": ((71.2, 54.1), (58.9, 33.3), (70.2, 55.3), (57.1, 41.9)),
+    "mlp": ((58.5, 54.6), (34.5, 53.2), (55.2, 37.6), (22.1, 35.5)),
+    "mlp_seq": ((65.7, 26.0), (28.6, 21.2), (61.3, 9.5), (36.3, 11.0)),
+}
+PAPER_TABLE3 = {
+    "gnn+e": ((1.57, 2.25), (1.44, 2.09), (1.66, 2.14), (1.50, 2.19)),
+    "gnn+g1": ((1, 1), (1, 1), (1, 1), (1, 1)),
+    "oracle": ((0.83, 0.97), (0.62, 0.79), (0.83, 0.84), (0.71, 0.86)),
+    "expert": ((3.66, 4.32), (3.13, 5.06), (4.33, 4.62), (3.33, 4.56)),
+    "quickxplain": ((3.50, 64.1), (3.30, 163), (3.50, 66.5), (3.83, 128)),
+}
+
+
+def pct(x: float | None) -> str:
+    return "—" if x is None else f"{100 * x:.1f}"
+
+
+def num(x: float | None) -> str:
+    return "—" if x is None else f"{x:.2f}"
+
+
+def load(folder: Path, stem: str) -> dict[str, dict[str, Any]]:
+    """{set: document} for the sets whose `{stem}_{set}.json` exists."""
+    return {s: json.loads(p.read_text()) for s in SETS if (p := folder / f"{stem}_{s}.json").exists()}
+
+
+def table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+
+
+def table1_2(evals: dict[str, dict[str, Any]]) -> str:
+    sets = [s for s in SETS if s in evals]
+    header = [""] + [TITLES[s] for s in sets]
+    t1, t2 = [], []
+    for arch in ARCHS:
+        if not any(arch in evals[s] for s in sets):
+            continue
+        ours1, ours2 = [arch], [arch]
+        for s in sets:
+            r = evals[s].get(arch)
+            ours1.append("—" if r is None else f"({pct(r['acc_feasible'])}, {pct(r['acc_infeasible'])})")
+            ours2.append("—" if r is None else f"({pct(r['found_ratio'])}, {pct(r['minimal_ratio'])})")
+        t1 += [ours1, [f"paper {arch}"] + [str(PAPER_TABLE1[arch][SETS.index(s)]) for s in sets]]
+        t2 += [ours2, [f"paper {arch}"] + [str(PAPER_TABLE2[arch][SETS.index(s)]) for s in sets]]
+    counts = ["records / conflicts"] + [
+        f"{evals[s][next(iter(evals[s]))]['counts']['records']} / {evals[s][next(iter(evals[s]))]['counts']['conflicts']}"
+        for s in sets
+    ]
+    return (
+        "Table I — accuracy (feasible, infeasible variables), %\n\n" + table(header, t1 + [counts])
+        + "\n\nTable II — (found / total, minimal / found), %\n\n" + table(header, t2)
+    )
+
+
+def table3(benches: dict[str, dict[str, Any]]) -> str:
+    sets = [s for s in SETS if s in benches]
+    header = [""] + [TITLES[s] for s in sets]
+    methods = [m for m in PAPER_TABLE3 if any(m in benches[s] for s in sets)]
+    rows = []
+    for m in methods:
+        row = [m]
+        for s in sets:
+            r = benches[s].get(m)
+            row.append("—" if r is None else f"({num(r['solves_rel'])}, {num(r['seconds_rel'])})")
+        rows += [row, [f"paper {m}"] + [str(PAPER_TABLE3[m][SETS.index(s)]) for s in sets]]
+    absolute = ["GNN+g1 solves / s"] + [
+        f"{benches[s]['gnn+g1']['solves']} / {benches[s]['gnn+g1']['seconds']:.1f}" if "gnn+g1" in benches[s] else "—"
+        for s in sets
+    ]
+    return "Table III — (solves, seconds) relative to GNN+g1\n\n" + table(header, rows + [absolute])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("folder", type=Path)
+    args = ap.parse_args()
+    evals, benches = load(args.folder, "eval"), load(args.folder, "bench")
+    parts = []
+    if evals:
+        parts.append(table1_2(evals))
+    if benches:
+        parts.append(table3(benches))
+    print("\n\n".join(parts) if parts else f"no eval_*.json or bench_*.json in {args.folder}")
+
+
+if __name__ == "__main__":
+    main()
