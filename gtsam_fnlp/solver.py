@@ -141,7 +141,8 @@ class SolverConfig:
     restarts: int = 2  # extra LM runs from perturbed initial values when the first fails
     confirm_restarts: int = 30  # restarts before a conflict's infeasibility is confirmed (once per conflict)
     confirm_subsets: int = 0  # one-smaller subsets solved afresh as confirmation starts (stronger, slower)
-    perturbation: float = 0.5  # tangent-space std of restart r's perturbation is r × this
+    perturbation: float = 0.5  # tangent-space std of restart r's perturbation: a multiple of this
+    perturbation_cycle: int = 3  # restart r's std: 1..k × perturbation, repeated (k = 0: r × perturbation)
     sampler: Sampler | None = None  # a domain's restarts: every even restart draws its start from it
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
@@ -213,6 +214,16 @@ def _run_lm(
     return optimizer.values(), optimizer.iterations()
 
 
+def restart_scale(config: SolverConfig, run: int) -> float:
+    """The perturbation std of restart `run` >= 1: growing with r, or cycling through 1..k multiples.
+
+    Linear growth turns late restarts of a long confirmation into random noise (std 15 at r = 30
+    for joint angles and rotations); a cycle keeps drawing fresh starts at useful scales.
+    """
+    k = config.perturbation_cycle
+    return config.perturbation * (run if k <= 0 else 1 + (run - 1) % k)
+
+
 def _seed_for(config: SolverConfig, keys: Sequence[int], run: int) -> np.random.Generator:
     """The generator of restart `run` on these keys: the same whichever runs came before it."""
     digest = zlib.crc32(np.asarray(sorted(keys), dtype=np.int64).tobytes())
@@ -265,7 +276,7 @@ def solve_component(
     """LM (plus restarts) on G[chosen] as one problem; `chosen` should be connected.
 
     The first run starts from `warm` (a warm start holding every key; default: the NLP's
-    initial values); restart r perturbs the NLP's own initial values by r × perturbation,
+    initial values); restart r perturbs the NLP's own initial values by `restart_scale(config, r)`,
     with a generator seeded by the keys, so a run is the same whenever it is asked for.
     `runs` lists the runs to try in order until one succeeds (default 0..restarts): an int is
     run r, a `gtsam.Values` a start of its own (holding every key; a restart's iteration cap).
@@ -292,7 +303,7 @@ def solve_component(
             start_values = config.sampler(nlp, keys, _seed_for(config, keys, run)).extract(keys)
         elif run > 0:
             rng = _seed_for(config, keys, run)
-            start_values = perturbed(initial, keys, run * config.perturbation, rng)
+            start_values = perturbed(initial, keys, restart_scale(config, run), rng)
         else:
             start_values = first
         result, used = _run_lm(graph, start_values, params, config, run)

@@ -3,27 +3,35 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from contextlib import nullcontext
 
 from gtsam_fnlp.oracle import FeasibilityOracle
 
 Reducer = Callable[[FeasibilityOracle, Sequence[int]], frozenset[int]]
-SCREENED_ATTEMPTS = 3  # reductions on provisional answers before one on full answers only
+SCREENED_ATTEMPTS = 3  # reductions on provisional answers,
+STRICT_ATTEMPTS = 2  # then reductions on full answers only; every one's result is confirmed
 
 
 def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int]) -> frozenset[int] | None:
     """A minimal conflict within G[candidates], its infeasibility confirmed; None if G[candidates] is feasible.
 
     G[candidates] itself is first checked by a full solve (restarts included), so a whole set
-    that only looked infeasible to one run is not reduced for nothing. Each failed confirmation
-    leaves a certified feasible set behind, which steers the next reduction elsewhere; after
-    `SCREENED_ATTEMPTS` the reduction runs without screening.
+    that only looked infeasible to one run is not reduced for nothing. Each reduction's result
+    is confirmed (`FeasibilityOracle.confirm`); a failed confirmation leaves a certified feasible
+    set behind, which steers the next reduction elsewhere. After `SCREENED_ATTEMPTS` the
+    reductions run on full answers only. If no attempt is confirmed, G[candidates] is confirmed
+    itself: None when it is feasible after all, else the last conflict (infeasible by full
+    answers, not confirmed).
     """
     with oracle.strict():
         if oracle.is_feasible(candidates):
             return None
-    for _ in range(SCREENED_ATTEMPTS if oracle.screen else 0):
-        conflict = reduce(oracle, candidates)
+    if not oracle.screen:
+        return reduce(oracle, candidates)
+    conflict = frozenset(candidates)
+    for attempt in range(SCREENED_ATTEMPTS + STRICT_ATTEMPTS):
+        with oracle.strict() if attempt >= SCREENED_ATTEMPTS else nullcontext():
+            conflict = reduce(oracle, candidates)
         if oracle.confirm(conflict):
             return conflict
-    with oracle.strict():
-        return reduce(oracle, candidates)
+    return conflict if oracle.confirm(candidates) else None
