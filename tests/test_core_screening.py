@@ -111,3 +111,30 @@ def test_a_domain_sampler_starts_every_even_restart() -> None:
     assert not solve_component(nlp, [1], config, runs=(0,)).feasible and not drawn
     result = solve_component(nlp, [1], config, runs=(2,))
     assert result.feasible and result.iterations == 0 and drawn == [1]
+
+
+def _bump(key: int) -> gtsam.CustomFactor:
+    """1 - 2 exp(-(x-1)²) = 0 (roots 1 ± 0.83): flat at the start x = 1 and far away, where LM stalls."""
+
+    def residual(x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        e = np.exp(-((x[0] - 1.0) ** 2))
+        return np.array([1.0 - 2.0 * e]), [np.array([[4.0 * (x[0] - 1.0) * e]])]
+
+    return custom_factor("Bump", [key], [read_vector], [1], residual, iso(1))
+
+
+def test_late_restarts_keep_a_useful_scale() -> None:
+    from dataclasses import replace
+
+    from gtsam_fnlp.solver import restart_scale
+
+    nlp = _nlp(_bump(1))
+    cycled = SolverConfig()
+    linear = replace(cycled, perturbation_cycle=0)
+    assert [restart_scale(cycled, r) for r in range(1, 8)] == [0.5, 1.0, 1.5, 0.5, 1.0, 1.5, 0.5]
+    assert [restart_scale(linear, r) for r in (1, 2, 30)] == [0.5, 1.0, 15.0]
+    assert not solve_component(nlp, [1], cycled, runs=[0]).feasible  # stuck at the start
+    late = range(10, 31)
+    wins = {name: sum(solve_component(nlp, [1], c, runs=[r]).feasible for r in late)
+            for name, c in (("cycled", cycled), ("linear", linear))}
+    assert wins["cycled"] >= len(late) // 3 and wins["cycled"] > 2 * wins["linear"]
