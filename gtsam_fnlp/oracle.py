@@ -58,6 +58,7 @@ class FeasibilityOracle:
         self._feasible: list[frozenset[int]] = []
         self._infeasible: list[frozenset[int]] = []  # confirmed by the full solve
         self._provisional: dict[frozenset[int], None] = {}  # infeasible by the first run alone (ordered set)
+        self._confirmed: list[frozenset[int]] = []  # infeasible by a confirmation's multi-start solve
 
     def known(self, variables: Iterable[int]) -> bool | None:
         """The answer if it follows from earlier solves, else None.
@@ -121,7 +122,8 @@ class FeasibilityOracle:
         if self.known(s) is True:
             return False
         components = sorted(self.nlp.connected_components(s), key=len)
-        if any(i <= c for c in (s, *components) for i in self._infeasible):  # a full answer already says so
+        settled = self._infeasible if self.config.confirm_accepts_full else self._confirmed
+        if any(i <= c for c in (s, *components) for i in settled):  # a full answer / a confirmation says so
             return True
         for c in components:
             if self.known(c) is not True and not self._solve(c, full=True):
@@ -145,8 +147,9 @@ class FeasibilityOracle:
         Screening: run 0 only; with `full` (a confirmation) one multi-start solve: LM from the
         witness of each one-smaller subset (a start that satisfies all but one variable's
         constraints) and from fresh solutions of `confirm_subsets` of them, then runs
-        0..confirm_restarts, skipping a run 0 that already
-        failed on this very set.
+        0..confirm_restarts, skipping the runs that already failed on this very set. `confirm`
+        accepts a set without solving when such a confirmation (or, with the config's
+        `confirm_accepts_full`, any full answer) already holds one of its subsets infeasible.
         """
         if not self.screen:
             if component in self._provisional:  # run 0 already failed here: only the restarts are left
@@ -167,8 +170,13 @@ class FeasibilityOracle:
                 start = gtsam.Values(self.nlp.values)
                 start.update(witness)
                 starts.append(start)
-        first = 1 if component in self._provisional else 0
-        return self._run(component, [*starts, *range(first, 1 + self.config.confirm_restarts)])
+        # Skip the runs that already failed on this very set: run 0 (screened) or 0..restarts (a full answer).
+        first = 1 + self.config.restarts if self._known.get(component) is False else int(component in self._provisional)
+        runs = [*starts, *range(first, 1 + self.config.confirm_restarts)]
+        feasible = bool(runs) and self._run(component, runs)  # no run left: the full answer is all there is
+        if not feasible:
+            self._confirmed.append(component)
+        return feasible
 
     def _fresh_witness(self, subset: frozenset[int]) -> gtsam.Values | None:
         """A solution of a connected G[subset] found from the initial values (a full solve, counted).

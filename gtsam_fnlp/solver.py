@@ -140,9 +140,13 @@ class SolverConfig:
     stall_decrease: float = 1e-3  # (relative) over the last stall_window iterations
     restarts: int = 2  # extra LM runs from perturbed initial values when the first fails
     confirm_restarts: int = 30  # restarts before a conflict's infeasibility is confirmed (once per conflict)
+    # A full answer (LM plus `restarts`) on a subset stands in for the confirmation. Off, every
+    # returned conflict gets the multi-start solve: on Train NLPs labelling took about 4x longer
+    # and bench/bench_labels.py's attack still proved as many conflicts feasible.
+    confirm_accepts_full: bool = True
     confirm_subsets: int = 0  # one-smaller subsets solved afresh as confirmation starts (stronger, slower)
     perturbation: float = 0.5  # tangent-space std of restart r's perturbation: a multiple of this
-    perturbation_cycle: int = 3  # restart r's std: 1..k × perturbation, repeated (k = 0: r × perturbation)
+    perturbation_cycle: int = 0  # 0: restart r's std is r × perturbation; k > 0: 1..k × perturbation, repeated
     sampler: Sampler | None = None  # a domain's restarts: every even restart draws its start from it
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
@@ -217,8 +221,10 @@ def _run_lm(
 def restart_scale(config: SolverConfig, run: int) -> float:
     """The perturbation std of restart `run` >= 1: growing with r, or cycling through 1..k multiples.
 
-    Linear growth turns late restarts of a long confirmation into random noise (std 15 at r = 30
-    for joint angles and rotations); a cycle keeps drawing fresh starts at useful scales.
+    Linear growth (the default) turns late restarts of a long confirmation into random noise
+    (std 15 at r = 30 for joint angles and rotations); a cycle keeps drawing fresh starts at
+    useful scales. On 36 labelled Train conflicts, 30 cycled restarts proved feasible 18 of the
+    20 that bench/bench_labels.py's attack proves feasible, and none of the other 16.
     """
     k = config.perturbation_cycle
     return config.perturbation * (run if k <= 0 else 1 + (run - 1) % k)

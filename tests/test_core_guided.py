@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -20,8 +22,12 @@ def test_good_scores_cost_few_solves(reduce: str) -> None:
     nlp, planted = two_disjoint_conflicts()
     guided = find_conflicts(nlp, method="guided", scores=perfect_scores(nlp, planted), reduce=reduce)
     assert guided[0].variables == frozenset({1}) and verify_conflict(nlp, guided[0].variables).ok
-    # the smallest candidate is the conflict: its screening solve and its confirmation, nothing to reduce
+    # the smallest candidate is the conflict: its screening solve and its full solve, which stands
+    # in for the confirmation; nothing to reduce. Without that stand-in the confirmation is a third.
     assert guided.stats.solves == 2
+    nlp.config = replace(nlp.config, confirm_accepts_full=False)
+    again = find_conflicts(nlp, method="guided", scores=perfect_scores(nlp, planted), reduce=reduce)
+    assert again[0].variables == frozenset({1}) and again.stats.solves == 3
     nlp, planted = point2_chain_with_chords()
     first = {frozenset({3, 4, 5, 6})}
     guided = find_conflicts(nlp, method="guided", scores=perfect_scores(nlp, first), reduce=reduce)

@@ -129,8 +129,8 @@ def test_late_restarts_keep_a_useful_scale() -> None:
     from gtsam_fnlp.solver import restart_scale
 
     nlp = _nlp(_bump(1))
-    cycled = SolverConfig()
-    linear = replace(cycled, perturbation_cycle=0)
+    linear = SolverConfig()
+    cycled = replace(linear, perturbation_cycle=3)
     assert [restart_scale(cycled, r) for r in range(1, 8)] == [0.5, 1.0, 1.5, 0.5, 1.0, 1.5, 0.5]
     assert [restart_scale(linear, r) for r in (1, 2, 30)] == [0.5, 1.0, 15.0]
     assert not solve_component(nlp, [1], cycled, runs=[0]).feasible  # stuck at the start
