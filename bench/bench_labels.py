@@ -8,6 +8,7 @@ error; a conflict that survives is infeasible as far as LM can tell. Also report
 whole plans the default solve calls infeasible that the 40-restart solve finds feasible.
 
     python bench/bench_labels.py --setting train --n 8 --seed 5000 --max-conflicts 3 --json
+    python bench/bench_labels.py --data data/r3/train_test --json     # the labels of a dataset
 """
 
 from __future__ import annotations
@@ -73,15 +74,42 @@ def run(setting: str, n: int, seed: int, max_conflicts: int) -> dict:
     }
 
 
+def attack_dataset(folder: str, limit: int = 0) -> dict:
+    """The attack on the labelled conflicts of an existing dataset (no relabelling): fake share by position and size."""
+    from gnn.bench import rebuild
+    from gtsam_fnlp.dataset import load_dataset
+
+    records = load_dataset(folder, allow_partial=True)
+    records = [r for r in records if r.conflicts][: limit or None]
+    rows = []
+    for r in records:
+        nlp = rebuild(r)
+        for position, c in enumerate(r.conflicts):
+            rows.append({"seed": r.meta.get("seed"), "position": position, "size": len(c),
+                         "fake": fake(nlp, frozenset(nlp.keys[i] for i in c))})
+            print(f"[attack] {rows[-1]}", file=sys.stderr, flush=True)
+    share = lambda rs: sum(x["fake"] for x in rs) / len(rs) if rs else None  # noqa: E731
+    return {
+        "data": folder, "nlps": len(records), "conflicts": len(rows), "fake_conflicts": sum(x["fake"] for x in rows),
+        "fake_share": share(rows),
+        "fake_share_by_position": {p: share([x for x in rows if x["position"] == p]) for p in sorted({x["position"] for x in rows})},
+        "fake_share_size_le_8": share([x for x in rows if x["size"] <= 8]),
+        "fake_share_size_gt_8": share([x for x in rows if x["size"] > 8]),
+        "rows": rows,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--setting", default="train")
     ap.add_argument("--n", type=int, default=8)
     ap.add_argument("--seed", type=int, default=5000)
     ap.add_argument("--max-conflicts", type=int, default=3)
+    ap.add_argument("--data", default=None, help="attack the labels of this dataset instead of labelling afresh")
+    ap.add_argument("--limit", type=int, default=0, help="with --data: the first N infeasible NLPs (0: all)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    out = run(args.setting, args.n, args.seed, args.max_conflicts)
+    out = attack_dataset(args.data, args.limit) if args.data else run(args.setting, args.n, args.seed, args.max_conflicts)
     if args.json:
         print(json.dumps(out, indent=1))
     else:
