@@ -49,7 +49,7 @@ def main() -> None:
         per_setting.setdefault(r["setting"], []).extend([r["seconds_per_nlp"]] * r["nlps"])
     hours = sum(PAPER_SIZE[s] * sum(v) / len(v) for s, v in per_setting.items() if s in PAPER_SIZE and v) / 3600
     doc = {"sets": rows, "paper_size_worker_hours": hours, "paper_size_hours_on_workers": hours / args.workers,
-           "workers": args.workers, "settings_measured": sorted(per_setting)}
+           "workers": args.workers, "settings_measured": sorted(s for s, v in per_setting.items() if v)}
     if args.json:
         print(json.dumps(doc, indent=2))
         return
