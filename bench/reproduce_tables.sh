@@ -2,13 +2,14 @@
 # Tables I-III from the sets of bench/reproduce_data.sh: train the GNN and both baselines on
 # Train (same data, same budget, seed 0), evaluate them on the four held-out sets, run Table III.
 #   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r3, out/r3)
-# Env: ROUNDS (GNN K, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
+# Env: ROUNDS (GNN K, default 8), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
 #      METHODS, PARTIAL=1 to use the finished shards of a Train set still being generated.
 set -euo pipefail
 DATA=${1:-data/r3}
 OUT=${2:-out/r3}
 FNLP=${FNLP:-.venv/bin/fnlp}
 ROUNDS=${ROUNDS:-8}
+BATCH=${BATCH:-8}
 BENCH_LIMIT=${BENCH_LIMIT:-0}
 METHODS=${METHODS:-quickxplain,expert,gnn+g1,gnn+e,oracle}
 PART=${PARTIAL:+--partial}
@@ -17,14 +18,21 @@ TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more 2>/dev/null)
 for arch in gnn mlp mlp_seq; do
   cfg=(); [ "$arch" = gnn ] && cfg=(--config "rounds=$ROUNDS")
   [ -f "$OUT/$arch.pt" ] || "$FNLP" train --data $TRAIN_DIRS $PART --out "$OUT/$arch.pt" --arch "$arch" \
-      --epochs 300 --patience 30 --seed 0 "${cfg[@]}" --json > "$OUT/train_$arch.json.tmp" && mv "$OUT/train_$arch.json.tmp" "$OUT/train_$arch.json"
+      --epochs 300 --patience 30 --seed 0 --batch-size "$BATCH" "${cfg[@]}" --json > "$OUT/train_$arch.json.tmp" && mv "$OUT/train_$arch.json.tmp" "$OUT/train_$arch.json"
 done
 for s in train blocks robots actions; do
   "$FNLP" evaluate --data "$DATA/${s}_test" --model "$OUT/gnn.pt" --model "$OUT/mlp.pt" --model "$OUT/mlp_seq.pt" \
       --json > "$OUT/eval_$s.json.tmp" && mv "$OUT/eval_$s.json.tmp" "$OUT/eval_$s.json"
 done
+bench() {  # Table III on one held-out set; every method on each NLP in this one process
+  [ -f "$OUT/bench_$1.json" ] || { "$FNLP" bench --data "$DATA/${1}_test" --model "$OUT/gnn.pt" --methods "$METHODS" \
+      --limit "$BENCH_LIMIT" --png "$OUT/bench_$1.png" --json > "$OUT/bench_$1.json.tmp" 2> "$OUT/bench_$1.log" \
+      && mv "$OUT/bench_$1.json.tmp" "$OUT/bench_$1.json"; }
+}
+JOBS=${JOBS:-2}  # sets benchmarked side by side (one per core)
 for s in train blocks robots actions; do
-  [ -f "$OUT/bench_$s.json" ] || "$FNLP" bench --data "$DATA/${s}_test" --model "$OUT/gnn.pt" --methods "$METHODS" \
-      --limit "$BENCH_LIMIT" --png "$OUT/bench_$s.png" --json > "$OUT/bench_$s.json.tmp" && mv "$OUT/bench_$s.json.tmp" "$OUT/bench_$s.json"
+  bench "$s" &
+  while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n; done
 done
+wait
 .venv/bin/python bench/tables.py "$OUT" | tee "$OUT/tables.md"
