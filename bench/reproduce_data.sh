@@ -6,7 +6,7 @@ set -euo pipefail
 ROOT=${1:-data/r3}
 FNLP=${FNLP:-.venv/bin/fnlp}
 TEST_N=${TEST_N:-16}
-TRAIN_N=${TRAIN_N:-300}
+TRAIN_N=${TRAIN_N:-160}
 gen() { nice -n 5 "$FNLP" generate --max-conflicts 3 --workers 2 --no-progress --json "$@"; }
 gen --setting train   --n "$TEST_N"  --seed 4000000 --out "$ROOT/train_test" --shard-size 4
 gen --setting blocks  --n "$TEST_N"  --seed 1000000 --out "$ROOT/blocks_test"  --shard-size 4

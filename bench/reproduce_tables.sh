@@ -14,7 +14,7 @@ BENCH_LIMIT=${BENCH_LIMIT:-0}
 METHODS=${METHODS:-quickxplain,expert,gnn+g1,gnn+e,oracle}
 PART=${PARTIAL:+--partial}
 mkdir -p "$OUT"
-TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more 2>/dev/null)
+TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more 2>/dev/null || true)
 for arch in gnn mlp mlp_seq; do
   cfg=(); [ "$arch" = gnn ] && cfg=(--config "rounds=$ROUNDS")
   [ -f "$OUT/$arch.pt" ] || "$FNLP" train --data $TRAIN_DIRS $PART --out "$OUT/$arch.pt" --arch "$arch" \
@@ -35,4 +35,4 @@ for s in train blocks robots actions; do
   while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n; done
 done
 wait
-.venv/bin/python bench/tables.py "$OUT" | tee "$OUT/tables.md"
+"${PYTHON:-.venv/bin/python}" bench/tables.py "$OUT" | tee "$OUT/tables.md"
