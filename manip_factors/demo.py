@@ -95,6 +95,11 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
     return report
 
 
+def _relative(base: float, seconds: float) -> str:
+    """'2.1x faster than' or '3.4x slower than': a ratio a reader takes in at a glance."""
+    return f"{base / seconds:.1f}x faster than" if seconds <= base else f"{seconds / base:.1f}x slower than"
+
+
 def _text(report: dict) -> str:
     lines = ["plan:"] + [f"  {i}. {a}" for i, a in enumerate(report["plan"], 1)]
     lines.append(f"Factored-NLP: {report['nlp']['variables']} variables, {report['nlp']['constraints']} constraints")
@@ -108,7 +113,7 @@ def _text(report: dict) -> str:
         if "unavailable" in r:
             lines.append(f"{method:>12}: unavailable ({r['unavailable']})")
             continue
-        rel = f"  ({base['seconds'] / r['seconds']:.1f}x faster than quickxplain)" if base and method != "quickxplain" else ""
+        rel = f"  ({_relative(base['seconds'], r['seconds'])} quickxplain)" if base and method != "quickxplain" else ""
         lines.append(f"{method:>12}: {r['solves']:4d} NLPs solved, {r['seconds'] * 1e3:8.1f} ms{rel}")
     lines.append(f"\nrecording: {report['recording']}  (open with: rerun {report['recording']})")
     return "\n".join(lines)
