@@ -120,8 +120,11 @@ def _cmd(args: argparse.Namespace) -> int:
     lines = [f"{result['nlps']} infeasible NLPs; relative to gnn+g1 (solves, seconds):"]
     for label, s in result["methods"].items():
         rel = f"({s['solves_rel']:.2f}, {s['seconds_rel']:.2f})" if s["solves_rel"] is not None else ""
-        lines.append(f"{label:>12}: {s['solves']:6d} solves {s['seconds']:9.2f} s  {rel}")
-    doc = {k: {kk: v[kk] for kk in ("solves", "seconds", "solves_rel", "seconds_rel")} for k, v in result["methods"].items()}
+        missed = f"  missed {s['missed']}" if s["missed"] else ""
+        lines.append(f"{label:>12}: {s['solves']:6d} solves {s['seconds']:9.2f} s  {rel}{missed}")
+    # the four keys, and "missed": NLPs on which the method returned no conflict
+    keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed")
+    doc = {k: {kk: v[kk] for kk in keys} for k, v in result["methods"].items()}
     emit(args, doc, "\n".join(lines))
     return 0
 

@@ -32,5 +32,5 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
     assert main(["bench", "--data", str(tmp_path / "d"), "--model", str(path), "--methods", "quickxplain,gnn+g1",
                  "--json", "--png", str(tmp_path / "b.png")]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel"}
+    assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed"}
     assert (tmp_path / "b.png").stat().st_size > 0
