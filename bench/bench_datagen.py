@@ -18,9 +18,8 @@ import sys
 import tempfile
 import time
 
-from manip_factors.datagen import PAPER_SETTINGS, generate
-
-PAPER_SIZE = {"train": 4800, "blocks": 500, "robots": 500, "actions": 500}
+from gtsam_fnlp.dataset import labelling_cost
+from manip_factors.datagen import PAPER_SETTINGS, PAPER_SIZE, generate, paper_size_hours
 
 
 def measure(setting: str, n: int, seed: int, max_conflicts: int, workers: int, backend: str = "local") -> dict:
@@ -30,13 +29,10 @@ def measure(setting: str, n: int, seed: int, max_conflicts: int, workers: int, b
         manifest = generate(setting, n, seed, out, workers=workers, backend=backend, max_conflicts=max_conflicts,
                             shard_size=max(n, 1), progress=False)
         wall = time.perf_counter() - start
-    shards = list(manifest["shards"].values())
-    records = max(manifest["records"], 1)
+    cost = labelling_cost(manifest)
     return {
-        "setting": setting, "n": n, "workers": workers, "backend": backend, "wall_s": wall,
-        "nlps_per_s": n / wall, "solves_per_nlp": sum(s["solves"] for s in shards) / records,
-        "label_s_per_nlp": sum(s["seconds"] for s in shards) / records,
-        "feasible": sum(s["feasible"] for s in shards), "conflicts": sum(s["conflicts"] for s in shards),
+        "setting": setting, "n": n, "workers": workers, "backend": backend, "wall_s": wall, "nlps_per_s": n / wall,
+        **{k: cost[k] for k in ("solves_per_nlp", "label_s_per_nlp", "feasible", "conflicts")},
         "skipped": manifest["skipped"],
     }
 
@@ -66,7 +62,7 @@ def main() -> None:
     speedup = {b: next(r["nlps_per_s"] for r in scaling if r["backend"] == b and r["workers"] == 2)
                / next(r["nlps_per_s"] for r in scaling if r["backend"] == b and r["workers"] == 1) for b in backends}
     label = {r["setting"]: r["label_s_per_nlp"] for r in per_setting}
-    serial = sum(PAPER_SIZE[s] * label[s] for s in label if s in PAPER_SIZE)
+    serial = paper_size_hours(label) * 3600
     estimate = {"nlps": {s: PAPER_SIZE[s] for s in label if s in PAPER_SIZE}, "serial_hours": serial / 3600,
                 "two_worker_hours": serial / speedup["local"] / 3600, "max_conflicts": args.max_conflicts}
     doc = {"per_setting": per_setting, "scaling": scaling, "speedup_2_workers": speedup, "paper_size_estimate": estimate}

@@ -15,26 +15,14 @@ import json
 from pathlib import Path
 from typing import Any
 
-from gtsam_fnlp.dataset import read_manifest
-
-PAPER_SIZE = {"train": 4800, "blocks": 500, "robots": 500, "actions": 500}
+from gtsam_fnlp.dataset import labelling_cost, read_manifest
+from manip_factors.datagen import paper_size_hours
 
 
 def stats(folder: str | Path) -> dict[str, Any]:
     m = read_manifest(folder)
-    shards = list(m["shards"].values())
-    n = sum(s["count"] - len(s["skipped"]) for s in shards)
-    return {
-        "folder": str(folder),
-        "setting": m["params"]["setting"],
-        "code_version": m.get("code_version"),
-        "nlps": n,
-        "feasible": sum(s["feasible"] for s in shards),
-        "conflicts": sum(s["conflicts"] for s in shards),
-        "solves_per_nlp": sum(s["solves"] for s in shards) / max(n, 1),
-        "seconds_per_nlp": sum(s["seconds"] for s in shards) / max(n, 1),
-        "complete": m.get("complete", False),
-    }
+    return {"folder": str(folder), "setting": m["params"]["setting"], "code_version": m.get("code_version"),
+            **labelling_cost(m), "complete": m.get("complete", False)}
 
 
 def main() -> None:
@@ -44,19 +32,21 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rows = [stats(f) for f in args.folders]
-    per_setting: dict[str, list[float]] = {}
-    for r in rows:
-        per_setting.setdefault(r["setting"], []).extend([r["seconds_per_nlp"]] * r["nlps"])
-    hours = sum(PAPER_SIZE[s] * sum(v) / len(v) for s, v in per_setting.items() if s in PAPER_SIZE and v) / 3600
+    seconds: dict[str, float] = {}  # per setting, NLP-weighted over its folders
+    for setting in {r["setting"] for r in rows}:
+        mine = [r for r in rows if r["setting"] == setting and r["nlps"]]
+        if mine:
+            seconds[setting] = sum(r["label_s_per_nlp"] * r["nlps"] for r in mine) / sum(r["nlps"] for r in mine)
+    hours = paper_size_hours(seconds)
     doc = {"sets": rows, "paper_size_worker_hours": hours, "paper_size_hours_on_workers": hours / args.workers,
-           "workers": args.workers, "settings_measured": sorted(s for s, v in per_setting.items() if v)}
+           "workers": args.workers, "settings_measured": sorted(seconds)}
     if args.json:
         print(json.dumps(doc, indent=2))
         return
     print(f"{'folder':34} {'NLPs':>5} {'feas':>4} {'confl':>5} {'solves/NLP':>10} {'s/NLP':>7}")
     for r in rows:
         print(f"{r['folder']:34} {r['nlps']:5d} {r['feasible']:4d} {r['conflicts']:5d} "
-              f"{r['solves_per_nlp']:10.1f} {r['seconds_per_nlp']:7.1f}")
+              f"{r['solves_per_nlp']:10.1f} {r['label_s_per_nlp']:7.1f}")
     print(f"paper-size sets ({', '.join(doc['settings_measured'])} measured): {hours:.1f} worker-hours, "
           f"{doc['paper_size_hours_on_workers']:.1f} h on {args.workers} workers")
 

@@ -225,6 +225,20 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     return doc
 
 
+def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
+    """What labelling the finished shards cost, from a manifest: NLPs, feasible, conflicts, solves and seconds per NLP."""
+    shards = list(manifest["shards"].values())
+    records = manifest.get("records", sum(s["count"] - len(s["skipped"]) for s in shards))
+    per = max(records, 1)
+    return {
+        "nlps": records,
+        "feasible": sum(s["feasible"] for s in shards),
+        "conflicts": sum(s["conflicts"] for s in shards),
+        "solves_per_nlp": sum(s["solves"] for s in shards) / per,
+        "label_s_per_nlp": sum(s["seconds"] for s in shards) / per,
+    }
+
+
 def schema_of(manifest: dict[str, Any]) -> Schema:
     s = manifest["schema"]
     return Schema(tuple(s["variable_kinds"]), tuple(s["constraint_kinds"]), int(s["feature_dim"]))

@@ -29,10 +29,11 @@ class FeasibilityOracle:
     An infeasible one is LM failing from the initial values and from `restarts` perturbed
     ones. With `screen=True` the oracle answers from the first run alone and keeps that
     infeasible answer *provisional*; `confirm` runs `confirm_restarts` restarts on a conflict
-    before it is returned. Extractors then narrow down on cheap answers (most of a search's
-    solves are infeasible, and restarts made up two thirds of their cost) while each conflict
-    they return is checked harder than any single answer could afford: infeasible after
-    1 + `confirm_restarts` runs, and minimal by certified feasible answers.
+    before it is returned, unless a full answer on it or a subset already exists and the config's
+    `confirm_accepts_full` (the default) lets that stand in. Extractors then narrow down on cheap
+    answers (most of a search's solves are infeasible, and restarts made up two thirds of their
+    cost); each conflict they return is infeasible by at least a full answer and minimal by
+    certified feasible answers.
     """
 
     def __init__(

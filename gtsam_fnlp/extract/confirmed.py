@@ -28,7 +28,6 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
             return None
     if not oracle.screen:
         return reduce(oracle, candidates)
-    conflict = frozenset(candidates)
     for attempt in range(SCREENED_ATTEMPTS + STRICT_ATTEMPTS):
         with oracle.strict() if attempt >= SCREENED_ATTEMPTS else nullcontext():
             conflict = reduce(oracle, candidates)
