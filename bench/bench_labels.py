@@ -2,7 +2,8 @@
 
 A labelled conflict is *fake* when an independent, stronger search finds G[C] feasible after
 all: LM with 40 restarts from another seed, or LM on C started from a fresh full solve of each
-one-smaller subset C \\ {v} (a start that already satisfies everything but v's constraints).
+one-smaller subset C \\ {v} (a start that already satisfies everything but v's constraints),
+or (with --local) 20 local restarts from another seed (`SolverConfig.restart_hops`).
 Feasible answers are certified by the criterion, so a fake conflict is a proven labelling
 error; a conflict that survives is infeasible as far as LM can tell. Also reports the share of
 whole plans the default solve calls infeasible that the 40-restart solve finds feasible.
@@ -28,12 +29,13 @@ from manip_factors.datagen import label_nlp
 from manip_factors.generate import random_problem
 
 CHECK = SolverConfig(restarts=40, seed=777)
+LOCAL_CHECK = SolverConfig(restarts=20, seed=777, restart_hops=1, perturbation_cycle=3)
 
 
-def fake(nlp: FactoredNLP, conflict: frozenset[int]) -> bool:
-    """True when the independent search proves G[conflict] feasible."""
+def fake(nlp: FactoredNLP, conflict: frozenset[int], local: bool = False) -> bool:
+    """True when the independent search (with `local`, local restarts too) proves G[conflict] feasible."""
     keys = sorted(conflict)
-    if solve(nlp, keys, CHECK).feasible:
+    if solve(nlp, keys, CHECK).feasible or (local and solve(nlp, keys, LOCAL_CHECK).feasible):
         return True
     for v in keys:
         rest = solve(nlp, [k for k in keys if k != v], nlp.config)
@@ -45,7 +47,7 @@ def fake(nlp: FactoredNLP, conflict: frozenset[int]) -> bool:
     return False
 
 
-def run(setting: str, n: int, seed: int, max_conflicts: int) -> dict:
+def run(setting: str, n: int, seed: int, max_conflicts: int, local: bool = False) -> dict:
     rows = []
     for i in range(n):
         scene, actions = random_problem(setting, seed + i)
@@ -55,7 +57,7 @@ def run(setting: str, n: int, seed: int, max_conflicts: int) -> dict:
         start = time.perf_counter()
         found, oracle = label_nlp(nlp, max_conflicts)
         seconds = time.perf_counter() - start
-        fakes = [fake(nlp, c) for c, _ in found]
+        fakes = [fake(nlp, c, local) for c, _ in found]
         rows.append({"seed": seed + i, "variables": len(nlp), "plan_feasible": plan_feasible,
                      "plan_strong_feasible": plan_strong, "conflicts": len(found), "fake": sum(fakes),
                      "sizes": [len(c) for c, _ in found], "solves": oracle.solves, "seconds": round(seconds, 2)})
@@ -74,7 +76,7 @@ def run(setting: str, n: int, seed: int, max_conflicts: int) -> dict:
     }
 
 
-def attack_dataset(folder: str, limit: int = 0) -> dict:
+def attack_dataset(folder: str, limit: int = 0, local: bool = False) -> dict:
     """The attack on the labelled conflicts of an existing dataset (no relabelling): fake share by position and size."""
     from gnn.bench import rebuild
     from gtsam_fnlp.dataset import load_dataset
@@ -86,11 +88,11 @@ def attack_dataset(folder: str, limit: int = 0) -> dict:
         nlp = rebuild(r)
         for position, c in enumerate(r.conflicts):
             rows.append({"seed": r.meta.get("seed"), "position": position, "size": len(c),
-                         "fake": fake(nlp, frozenset(nlp.keys[i] for i in c))})
+                         "fake": fake(nlp, frozenset(nlp.keys[i] for i in c), local)})
             print(f"[attack] {rows[-1]}", file=sys.stderr, flush=True)
     share = lambda rs: sum(x["fake"] for x in rs) / len(rs) if rs else None  # noqa: E731
     return {
-        "data": folder, "nlps": len(records), "conflicts": len(rows), "fake_conflicts": sum(x["fake"] for x in rows),
+        "data": folder, "local": local, "nlps": len(records), "conflicts": len(rows), "fake_conflicts": sum(x["fake"] for x in rows),
         "fake_share": share(rows),
         "fake_share_by_position": {p: share([x for x in rows if x["position"] == p]) for p in sorted({x["position"] for x in rows})},
         "fake_share_size_le_8": share([x for x in rows if x["size"] <= 8]),
@@ -107,9 +109,11 @@ def main() -> None:
     ap.add_argument("--max-conflicts", type=int, default=3)
     ap.add_argument("--data", default=None, help="attack the labels of this dataset instead of labelling afresh")
     ap.add_argument("--limit", type=int, default=0, help="with --data: the first N infeasible NLPs (0: all)")
+    ap.add_argument("--local", action="store_true", help="attack with 20 local restarts as well")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    out = attack_dataset(args.data, args.limit) if args.data else run(args.setting, args.n, args.seed, args.max_conflicts)
+    out = (attack_dataset(args.data, args.limit, args.local) if args.data
+           else run(args.setting, args.n, args.seed, args.max_conflicts, args.local))
     if args.json:
         print(json.dumps(out, indent=1))
     else:

@@ -169,6 +169,20 @@ class FactoredNLP:
         """Indices of the constraints that read variable `key`."""
         return self._constraints_of[key]
 
+    def neighborhood(self, seeds: Iterable[int], hops: int, within: Iterable[int] | None = None) -> list[int]:
+        """The variables at most `hops` constraints away from `seeds` (sorted), walking only inside `within`."""
+        inside = set(self.variables if within is None else within)
+        reached = {k for k in seeds if k in inside}
+        frontier = set(reached)
+        for _ in range(hops):
+            frontier = {
+                k for v in frontier for ci in self._constraints_of.get(v, ())
+                if all(kk in inside for kk in self.constraints[ci].keys)  # a constraint of G[within]
+                for k in self.constraints[ci].keys if k not in reached
+            }
+            reached |= frontier
+        return sorted(reached)
+
     def induced_constraints(self, variables: Iterable[int] | None = None) -> list[int]:
         """Constraints of G[X']: those whose every variable is in X' (paper §III-A)."""
         if variables is None:

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import gtsam
 
 from gtsam_fnlp.conflicts import ConflictStats
-from gtsam_fnlp.solver import solve_component
+from gtsam_fnlp.solver import SolveResult, solve_component
 
 if TYPE_CHECKING:
     from gtsam_fnlp.nlp import FactoredNLP
@@ -60,6 +60,7 @@ class FeasibilityOracle:
         self._infeasible: list[frozenset[int]] = []  # confirmed by the full solve
         self._provisional: dict[frozenset[int], None] = {}  # infeasible by the first run alone (ordered set)
         self._confirmed: list[frozenset[int]] = []  # infeasible by a confirmation's multi-start solve
+        self._stuck: dict[frozenset[int], SolveResult] = {}  # best failed result per set (local restarts only)
 
     def known(self, variables: Iterable[int]) -> bool | None:
         """The answer if it follows from earlier solves, else None.
@@ -207,7 +208,9 @@ class FeasibilityOracle:
         An infeasible result is a full answer unless it came from run 0 alone while screening.
         """
         clock = time.perf_counter()
-        result = solve_component(self.nlp, sorted(component), self.config, self._start, runs)
+        result = solve_component(self.nlp, sorted(component), self.config, self._start, runs, self._stuck.get(component))
+        if not result.feasible and self.config.restart_hops is not None:
+            self._stuck[component] = result
         if result.feasible or runs != (0,):
             self.record(component, result.feasible)
         else:

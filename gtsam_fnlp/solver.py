@@ -147,6 +147,9 @@ class SolverConfig:
     confirm_subsets: int = 0  # one-smaller subsets solved afresh as confirmation starts (stronger, slower)
     perturbation: float = 0.5  # tangent-space std of restart r's perturbation: a multiple of this
     perturbation_cycle: int = 0  # 0: restart r's std is r × perturbation; k > 0: 1..k × perturbation, repeated
+    # None: a restart perturbs every variable of the set; h >= 0: only those within h hops of the best
+    # run's worst constraint (0: that constraint's own variables), the rest kept at that run's values.
+    restart_hops: int | None = None
     sampler: Sampler | None = None  # a domain's restarts: every even restart draws its start from it
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
@@ -278,6 +281,7 @@ def solve_component(
     config: SolverConfig,
     warm: gtsam.Values | None = None,
     runs: Sequence[int | gtsam.Values] | None = None,
+    stuck: SolveResult | None = None,
 ) -> SolveResult:
     """LM (plus restarts) on G[chosen] as one problem; `chosen` should be connected.
 
@@ -287,6 +291,13 @@ def solve_component(
     `runs` lists the runs to try in order until one succeeds (default 0..restarts): an int is
     run r, a `gtsam.Values` a start of its own (holding every key; a restart's iteration cap).
     The oracle screens with run 0 alone and confirms a conflict with witness starts and restarts.
+
+    Local restarts (`config.restart_hops` not None): a restart re-draws only the variables within that
+    many hops of the best run's worst constraint (from the initial values, perturbed) and keeps the
+    rest where the best run left them; `stuck`, a failed result on this very set from an earlier
+    call, is the best run to begin with. On a large set a global restart breaks far more than it
+    mends: measured on remainders of 84-96 variables, 30 global restarts never succeeded where
+    run 0 had failed.
     """
     start = time.perf_counter()
     factors = nlp.induced_constraints(chosen)
@@ -301,12 +312,18 @@ def solve_component(
     params = _lm_params(config, config.criterion.sufficient_error(nlp, factors))
 
     best: tuple[Verdict, float, gtsam.Values] | None = None
+    if stuck is not None and not stuck.feasible and stuck.worst_constraint is not None:
+        best = (Verdict(False, stuck.worst_constraint, stuck.worst_score), stuck.error, stuck.values)
     iterations = used_runs = 0
     for run in range(1 + config.restarts) if runs is None else runs:
         if isinstance(run, gtsam.Values):
             start_values, run = run.extract(keys), 1
         elif run > 0 and config.sampler is not None and run % 2 == 0:
             start_values = config.sampler(nlp, keys, _seed_for(config, keys, run)).extract(keys)
+        elif run > 0 and config.restart_hops is not None and best is not None and best[0].worst_constraint is not None:
+            around = nlp.neighborhood(nlp.constraints[best[0].worst_constraint].keys, config.restart_hops, keys)
+            start_values = best[2].extract(keys)
+            start_values.update(perturbed(initial, around, restart_scale(config, run), _seed_for(config, keys, run)).extract(around))
         elif run > 0:
             rng = _seed_for(config, keys, run)
             start_values = perturbed(initial, keys, restart_scale(config, run), rng)

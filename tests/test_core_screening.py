@@ -138,3 +138,49 @@ def test_late_restarts_keep_a_useful_scale() -> None:
     wins = {name: sum(solve_component(nlp, [1], c, runs=[r]).feasible for r in late)
             for name, c in (("cycled", cycled), ("linear", linear))}
     assert wins["cycled"] >= len(late) // 3 and wins["cycled"] > 2 * wins["linear"]
+
+
+def _narrow(key: int) -> gtsam.CustomFactor:
+    """1 - 2 exp(-(x-2)²/0.02) = 0 (roots 2 ± 0.118): a narrow basin in a flat plain where LM stalls."""
+
+    def residual(x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        e = np.exp(-((x[0] - 2.0) ** 2) / 0.02)
+        return np.array([1.0 - 2.0 * e]), [np.array([[200.0 * (x[0] - 2.0) * e]])]
+
+    return custom_factor("Narrow", [key], [read_vector], [1], residual, iso(1))
+
+
+def _loose_link(a: int, b: int) -> gtsam.CustomFactor:
+    """|x_a - x_b| <= 100 as a hinge: always satisfied, it only joins the two into one component."""
+
+    def residual(xa: np.ndarray, xb: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        return np.zeros(1), [np.zeros((1, 1)), np.zeros((1, 1))]
+
+    return custom_factor("Link", [a, b], [read_vector, read_vector], [1, 1], residual, iso(1))
+
+
+def test_local_restarts_mend_one_part_and_leave_the_rest() -> None:
+    """x1 is stuck at its start; x2..x6 sit on narrow roots that a global restart knocks off."""
+    from dataclasses import replace
+
+    factors = [_stuck_at_start(1), *(_narrow(k) for k in range(2, 7)), *(_loose_link(k, k + 1) for k in range(1, 6))]
+    g = gtsam.NonlinearFactorGraph()
+    for f in factors:
+        g.push_back(f)
+    v = gtsam.Values()
+    v.insert(1, np.array([1.0]))
+    for k in range(2, 7):
+        v.insert(k, np.array([2.0 + 0.1177]))
+    nlp = FactoredNLP.from_gtsam(g, v)
+    keys = list(range(1, 7))
+    assert nlp.neighborhood([1], 0, keys) == [1] and nlp.neighborhood([1], 2, keys) == [1, 2, 3]
+    assert nlp.neighborhood([1], 2, [1, 3]) == [1]  # no walk through a constraint outside G[within]
+    config = SolverConfig(perturbation_cycle=3)
+    stuck = solve_component(nlp, keys, config, runs=[0])
+    assert not stuck.feasible and stuck.worst_constraint == 0
+    runs = list(range(1, 11))
+    assert not solve_component(nlp, keys, config, runs=runs).feasible  # ten global restarts: none lands
+    local = solve_component(nlp, keys, replace(config, restart_hops=0), runs=runs, stuck=stuck)
+    assert local.feasible
+    for k in range(2, 7):  # the narrow roots were never touched
+        assert abs(local.values.atVector(k)[0] - stuck.values.atVector(k)[0]) < 1e-6
