@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
 # The labelled sets behind the shipped model and Tables I-III, at this session's scale
 # (the paper-size commands are in the README). Resumable: rerun to continue.
-#   bash bench/reproduce_data.sh [ROOT]   (default data/r3)
+#   bash bench/reproduce_data.sh [ROOT]   (default data/r5)
+# One conflict per NLP (MAX_CONFLICTS=1): under this oracle the later conflicts of the hitting-set
+# tree were 75-80 % provably feasible (bench/bench_labels.py --local), the first ones about 30 %.
 set -euo pipefail
-ROOT=${1:-data/r3}
+ROOT=${1:-data/r5}
+MAX_CONFLICTS=${MAX_CONFLICTS:-1}
 FNLP=${FNLP:-.venv/bin/fnlp}
 TEST_N=${TEST_N:-16}
 TRAIN_N=${TRAIN_N:-160}
-gen() { nice -n 5 "$FNLP" generate --max-conflicts 3 --workers 2 --no-progress --json "$@"; }
+gen() { nice -n 5 "$FNLP" generate --max-conflicts "$MAX_CONFLICTS" --workers 2 --no-progress --json "$@"; }
 gen --setting train   --n "$TEST_N"  --seed 4000000 --out "$ROOT/train_test" --shard-size 4
 gen --setting blocks  --n "$TEST_N"  --seed 1000000 --out "$ROOT/blocks_test"  --shard-size 4
 gen --setting robots  --n "$TEST_N"  --seed 2000000 --out "$ROOT/robots_test"  --shard-size 4
