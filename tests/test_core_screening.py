@@ -159,10 +159,8 @@ def _loose_link(a: int, b: int) -> gtsam.CustomFactor:
     return custom_factor("Link", [a, b], [read_vector, read_vector], [1, 1], residual, iso(1))
 
 
-def test_local_restarts_mend_one_part_and_leave_the_rest() -> None:
+def _one_stuck_five_narrow() -> FactoredNLP:
     """x1 is stuck at its start; x2..x6 sit on narrow roots that a global restart knocks off."""
-    from dataclasses import replace
-
     factors = [_stuck_at_start(1), *(_narrow(k) for k in range(2, 7)), *(_loose_link(k, k + 1) for k in range(1, 6))]
     g = gtsam.NonlinearFactorGraph()
     for f in factors:
@@ -171,7 +169,13 @@ def test_local_restarts_mend_one_part_and_leave_the_rest() -> None:
     v.insert(1, np.array([1.0]))
     for k in range(2, 7):
         v.insert(k, np.array([2.0 + 0.1177]))
-    nlp = FactoredNLP.from_gtsam(g, v)
+    return FactoredNLP.from_gtsam(g, v)
+
+
+def test_local_restarts_mend_one_part_and_leave_the_rest() -> None:
+    from dataclasses import replace
+
+    nlp = _one_stuck_five_narrow()
     keys = list(range(1, 7))
     assert nlp.neighborhood([1], 0, keys) == [1] and nlp.neighborhood([1], 2, keys) == [1, 2, 3]
     assert nlp.neighborhood([1], 2, [1, 3]) == [1]  # no walk through a constraint outside G[within]
@@ -184,3 +188,14 @@ def test_local_restarts_mend_one_part_and_leave_the_rest() -> None:
     assert local.feasible
     for k in range(2, 7):  # the narrow roots were never touched
         assert abs(local.values.atVector(k)[0] - stuck.values.atVector(k)[0]) < 1e-6
+
+
+def test_the_oracle_hands_a_screened_failure_to_the_local_restarts() -> None:
+    nlp = _one_stuck_five_narrow()
+    nlp.config = SolverConfig(restarts=10, perturbation_cycle=3, restart_hops=0)
+    oracle = FeasibilityOracle(nlp, screen=True)
+    keys = list(range(1, 7))
+    assert not oracle.is_feasible(keys)  # screened: run 0 alone
+    with oracle.strict():
+        assert oracle.is_feasible(keys)  # restarts 1..10 around x1, from run 0's values
+    assert oracle.solves == 2
