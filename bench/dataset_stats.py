@@ -1,6 +1,6 @@
 """What labelling a dataset cost, from its manifest: per folder NLPs, conflicts, solves and seconds per NLP.
 
-    python bench/dataset_stats.py data/r3/*  [--json]
+    python bench/dataset_stats.py data/r5/*  [--json]
 
 Reads only `manifest.json` (each shard's summed labelling solves and seconds, as `fnlp generate`
 wrote them), so it works on a set still being generated. The paper-size estimate scales each

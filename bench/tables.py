@@ -1,6 +1,6 @@
 """Tables I-III as markdown, next to the paper's, from the JSON that `fnlp evaluate` and `fnlp bench` wrote.
 
-    python bench/tables.py out/r3        # reads eval_{set}.json and bench_{set}.json there
+    python bench/tables.py out/r5        # reads eval_{set}.json and bench_{set}.json there
 
 Nothing here computes a result: it only lays out what the commands in
 `bench/reproduce_tables.sh` measured, beside the numbers printed in the paper.
