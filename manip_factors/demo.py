@@ -22,7 +22,7 @@ from manip_factors.describe import conflict_by_step, describe_conflict, headline
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
 
 DEFAULT_RRD = "out/demo.rrd"
-METHODS = ("quickxplain", "expert", "gnn+g1")
+METHODS = ("quickxplain", "expert", "gnn+g1", "gnn+e")
 # demo label -> (find_conflicts method, options); "gnn+g1" is Alg. 1 with the shipped GNN and the deletion filter
 METHOD_OPTIONS = {"gnn+g1": ("gnn", {"reduce": "deletion"}), "gnn+e": ("gnn", {"reduce": "expert"})}
 
