@@ -76,8 +76,12 @@ def run(setting: str, n: int, seed: int, max_conflicts: int, local: bool = False
     }
 
 
-def attack_dataset(folder: str, limit: int = 0, local: bool = False) -> dict:
-    """The attack on the labelled conflicts of an existing dataset (no relabelling): fake share by position and size."""
+def attack_dataset(folder: str, limit: int = 0, local: bool = False, plans: bool = False) -> dict:
+    """The attack on the labelled conflicts of an existing dataset (no relabelling): fake share by position and size.
+
+    With `plans`, each whole plan labelled infeasible is also solved with 20 local restarts: one
+    found feasible is an NLP whose every label is wrong.
+    """
     from gnn.bench import rebuild
     from gtsam_fnlp.dataset import load_dataset
 
@@ -90,8 +94,14 @@ def attack_dataset(folder: str, limit: int = 0, local: bool = False) -> dict:
             rows.append({"seed": r.meta.get("seed"), "position": position, "size": len(c),
                          "fake": fake(nlp, frozenset(nlp.keys[i] for i in c), local)})
             print(f"[attack] {rows[-1]}", file=sys.stderr, flush=True)
+    feasible_plans = []
+    for r in records if plans else []:
+        if solve(rebuild(r), None, LOCAL_CHECK).feasible:
+            feasible_plans.append(r.meta.get("seed"))
+        print(f"[plans] {r.meta.get('seed')}: feasible={r.meta.get('seed') in feasible_plans}", file=sys.stderr, flush=True)
     share = lambda rs: sum(x["fake"] for x in rs) / len(rs) if rs else None  # noqa: E731
     return {
+        "plans_feasible_after_all": feasible_plans if plans else None,
         "data": folder, "local": local, "nlps": len(records), "conflicts": len(rows), "fake_conflicts": sum(x["fake"] for x in rows),
         "fake_share": share(rows),
         "fake_share_by_position": {p: share([x for x in rows if x["position"] == p]) for p in sorted({x["position"] for x in rows})},
@@ -110,9 +120,10 @@ def main() -> None:
     ap.add_argument("--data", default=None, help="attack the labels of this dataset instead of labelling afresh")
     ap.add_argument("--limit", type=int, default=0, help="with --data: the first N infeasible NLPs (0: all)")
     ap.add_argument("--local", action="store_true", help="attack with 20 local restarts as well")
+    ap.add_argument("--plans", action="store_true", help="with --data: also solve each infeasible-labelled whole plan")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    out = (attack_dataset(args.data, args.limit, args.local) if args.data
+    out = (attack_dataset(args.data, args.limit, args.local, args.plans) if args.data
            else run(args.setting, args.n, args.seed, args.max_conflicts, args.local))
     if args.json:
         print(json.dumps(out, indent=1))
