@@ -321,9 +321,11 @@ def solve_component(
         elif run > 0 and config.sampler is not None and run % 2 == 0:
             start_values = config.sampler(nlp, keys, _seed_for(config, keys, run)).extract(keys)
         elif run > 0 and config.restart_hops is not None and best is not None and best[0].worst_constraint is not None:
-            around = nlp.neighborhood(nlp.constraints[best[0].worst_constraint].keys, config.restart_hops, keys)
+            worst = nlp.constraints[best[0].worst_constraint]
+            around = nlp.neighborhood(worst.keys, config.restart_hops, keys)
+            redrawn = perturbed(initial, around, restart_scale(config, run), _seed_for(config, keys, run))
             start_values = best[2].extract(keys)
-            start_values.update(perturbed(initial, around, restart_scale(config, run), _seed_for(config, keys, run)).extract(around))
+            start_values.update(redrawn.extract(around))
         elif run > 0:
             rng = _seed_for(config, keys, run)
             start_values = perturbed(initial, keys, restart_scale(config, run), rng)

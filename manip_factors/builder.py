@@ -67,8 +67,9 @@ class _NLPWriter:
         self.constraints.append(Constraint(index, kind, keys, f"{label}@{step}", meta=meta))
 
 
-# Local restarts (one hop around the worst constraint): on 16 held-out Train NLPs labelled infeasible,
-# 20 of them proved 3 whole plans feasible, where global restarts had failed (see README, labels).
+# Local restarts (one hop around the worst constraint). With three conflicts per NLP they cut the
+# provably fake labels of the held-out Train set from 21 of 36 to 17 of 31 and labelling time by 15 %
+# (bench/bench_labels.py --local; gnn/models/MODEL_CARD.md).
 SOLVER = SolverConfig(restart_hops=1)
 
 
