@@ -87,22 +87,21 @@ def attack_dataset(folder: str, limit: int = 0, local: bool = False, plans: bool
 
     records = load_dataset(folder, allow_partial=True)
     records = [r for r in records if r.conflicts][: limit or None]
-    rows = []
+    rows, feasible_plans = [], []
     for r in records:
         nlp = rebuild(r)
         for position, c in enumerate(r.conflicts):
             rows.append({"seed": r.meta.get("seed"), "position": position, "size": len(c),
                          "fake": fake(nlp, frozenset(nlp.keys[i] for i in c), local)})
             print(f"[attack] {rows[-1]}", file=sys.stderr, flush=True)
-    feasible_plans = []
-    for r in records if plans else []:
-        if solve(rebuild(r), None, LOCAL_CHECK).feasible:
+        if plans and solve(nlp, None, LOCAL_CHECK).feasible:
             feasible_plans.append(r.meta.get("seed"))
-        print(f"[plans] {r.meta.get('seed')}: feasible={r.meta.get('seed') in feasible_plans}", file=sys.stderr, flush=True)
+            print(f"[plans] {r.meta.get('seed')}: feasible after all", file=sys.stderr, flush=True)
     share = lambda rs: sum(x["fake"] for x in rs) / len(rs) if rs else None  # noqa: E731
     return {
         "plans_feasible_after_all": feasible_plans if plans else None,
-        "data": folder, "local": local, "nlps": len(records), "conflicts": len(rows), "fake_conflicts": sum(x["fake"] for x in rows),
+        "data": folder, "local": local, "nlps": len(records), "conflicts": len(rows),
+        "fake_conflicts": sum(x["fake"] for x in rows),
         "fake_share": share(rows),
         "fake_share_by_position": {p: share([x for x in rows if x["position"] == p]) for p in sorted({x["position"] for x in rows})},
         "fake_share_size_le_8": share([x for x in rows if x["size"] <= 8]),

@@ -2,8 +2,8 @@
 # The labelled sets behind the shipped model and Tables I-III, at this session's scale
 # (the paper-size commands are in the README). Resumable: rerun to continue.
 #   bash bench/reproduce_data.sh [ROOT]   (default data/r5)
-# One conflict per NLP (MAX_CONFLICTS=1): under this oracle the later conflicts of the hitting-set
-# tree were 75-80 % provably feasible (bench/bench_labels.py --local), the first ones about 30 %.
+# One conflict per NLP (MAX_CONFLICTS=1): under this oracle 80-83 % of the hitting-set tree's second
+# and third conflicts were provably feasible, the first ones 31-40 % (bench/bench_labels.py --local on data/r3).
 set -euo pipefail
 ROOT=${1:-data/r5}
 MAX_CONFLICTS=${MAX_CONFLICTS:-1}

@@ -175,11 +175,8 @@ class FactoredNLP:
         reached = {k for k in seeds if k in inside}
         frontier = set(reached)
         for _ in range(hops):
-            frontier = {
-                k for v in frontier for ci in self._constraints_of.get(v, ())
-                if all(kk in inside for kk in self.constraints[ci].keys)  # a constraint of G[within]
-                for k in self.constraints[ci].keys if k not in reached
-            }
+            edges = (self.constraints[ci].keys for v in frontier for ci in self._constraints_of.get(v, ()))
+            frontier = {k for keys in edges if inside.issuperset(keys) for k in keys} - reached  # edges of G[within]
             reached |= frontier
         return sorted(reached)
 

@@ -296,8 +296,8 @@ def solve_component(
     many hops of the best run's worst constraint (from the initial values, perturbed) and keeps the
     rest where the best run left them; `stuck`, a failed result on this very set from an earlier
     call, is the best run to begin with. On a large set a global restart breaks far more than it
-    mends: measured on remainders of 84-96 variables, 30 global restarts never succeeded where
-    run 0 had failed.
+    mends: on Train NLPs less one variable (59-95 variables; an ad-hoc measurement), 30 cycled
+    global restarts never succeeded where run 0 had failed.
     """
     start = time.perf_counter()
     factors = nlp.induced_constraints(chosen)
@@ -313,7 +313,8 @@ def solve_component(
 
     best: tuple[Verdict, float, gtsam.Values] | None = None
     if stuck is not None and not stuck.feasible and stuck.worst_constraint is not None:
-        best = (Verdict(False, stuck.worst_constraint, stuck.worst_score), stuck.error, stuck.values)
+        # a copy: the values returned below get the free keys inserted, and `stuck` stays the caller's
+        best = (Verdict(False, stuck.worst_constraint, stuck.worst_score), stuck.error, stuck.values.extract(keys))
     iterations = used_runs = 0
     for run in range(1 + config.restarts) if runs is None else runs:
         if isinstance(run, gtsam.Values):

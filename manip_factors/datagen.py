@@ -42,6 +42,8 @@ PAPER_SIZE = {"train": 4800, "blocks": 500, "robots": 500, "actions": 500}  # NL
 def paper_size_hours(label_s_per_nlp: dict[str, float]) -> float:
     """Worker-hours to label the paper-size sets of the settings given, at these seconds per NLP."""
     return sum(PAPER_SIZE[s] * t for s, t in label_s_per_nlp.items() if s in PAPER_SIZE) / 3600
+
+
 def label_nlp(nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert") -> tuple[list, FeasibilityOracle]:
     """Up to `max_conflicts` minimal conflicts (with their stats) and the oracle that found them."""
     from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
