@@ -44,13 +44,19 @@ def paper_size_hours(label_s_per_nlp: dict[str, float]) -> float:
     return sum(PAPER_SIZE[s] * t for s, t in label_s_per_nlp.items() if s in PAPER_SIZE) / 3600
 
 
-def label_nlp(nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert") -> tuple[list, FeasibilityOracle]:
-    """Up to `max_conflicts` minimal conflicts (with their stats) and the oracle that found them."""
+def label_nlp(
+    nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert", search_first: bool = True
+) -> tuple[list, FeasibilityOracle]:
+    """Up to `max_conflicts` minimal conflicts (with their stats) and the oracle that found them.
+
+    `search_first` (Expert only): the plan is known infeasible from an infeasible prefix, so the
+    whole plan is solved only when no prefix is (`manip_factors.expert.expert_reducer`).
+    """
     from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
     from manip_factors.expert import expert_reducer
 
     oracle = FeasibilityOracle(nlp, screen=True)
-    reduce = expert_reducer(nlp) if reducer == "expert" else quickxplain
+    reduce = expert_reducer(nlp, search_first) if reducer == "expert" else quickxplain
     return enumerate_conflicts(oracle, nlp.keys, reduce, max_conflicts), oracle
 
 

@@ -1,7 +1,8 @@
 """The Expert extractor: the paper's heuristic baseline, exploiting the plan's temporal structure.
 
 1. Prefix search: the shortest infeasible prefix of keyframes 0..t* (binary search). A
-   conflict of the prefix must reach keyframe t*, since 0..t*-1 is feasible.
+   conflict of the prefix must reach keyframe t*, since 0..t*-1 is feasible. The whole plan
+   is solved only if no shorter prefix it tries is infeasible.
 2. Cheap relaxation: only the entities that act at t* (the robot, the object, its old and
    new parent) over keyframes 0..t*; if that small subgraph is already infeasible, work in it.
 3. Reduce with QuickXplain, latest keyframes first, so the split keeps the recent variables
@@ -18,25 +19,38 @@ from typing import Any
 from gtsam_fnlp import FactoredNLP, FeasibilityOracle
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
+from gtsam_fnlp.extract.confirmed import Reducer, SearchFirst
 
 
 def _step(nlp: FactoredNLP, key: int) -> int:
     return int(nlp.variables[key].meta.get("step", 0))
 
 
-def expert_reducer(nlp: FactoredNLP):
-    """A reducer over `nlp`'s variables that uses their keyframe and entity metadata."""
+def expert_reducer(nlp: FactoredNLP, search_first: bool = True) -> Reducer:
+    """A reducer over `nlp`'s variables that uses their keyframe and entity metadata.
 
-    def reduce(oracle: FeasibilityOracle, candidates: Sequence[int]) -> frozenset[int]:
+    With `search_first` it searches the prefixes before the whole plan: an infeasible prefix
+    makes the plan infeasible, so the plan itself (the largest, slowest solve) is solved only
+    when every proper prefix the search tries is feasible, and None means the plan is feasible.
+    Without, it is a plain reducer whose caller checks the whole plan first (the baseline of
+    bench/bench_label_speed.py).
+    """
+
+    def search(oracle: FeasibilityOracle, candidates: Sequence[int]) -> frozenset[int] | None:
         steps = sorted({_step(nlp, k) for k in candidates})
-        lo, hi = 0, len(steps) - 1  # invariant: prefix up to steps[hi] is infeasible
+        lo, hi = 0, len(steps) - 1  # the shortest infeasible prefix ends at or before steps[hi]
+        proven = False  # whether the prefix up to steps[hi] was found infeasible
         while lo < hi:
             mid = (lo + hi) // 2
             prefix = [k for k in candidates if _step(nlp, k) <= steps[mid]]
             if oracle.is_feasible(prefix):
                 lo = mid + 1
             else:
-                hi = mid
+                hi, proven = mid, True
+        if not proven:
+            with oracle.strict():  # the whole set, as a general reducer's caller checks it
+                if oracle.is_feasible(candidates):
+                    return None
         t_star = steps[hi]
         prefix = [k for k in candidates if _step(nlp, k) <= t_star]
         actors = _actors_at(nlp, prefix, t_star)
@@ -46,7 +60,9 @@ def expert_reducer(nlp: FactoredNLP):
         latest_first = sorted(prefix, key=lambda k: -_step(nlp, k))
         return quickxplain(oracle, latest_first)
 
-    return reduce
+    if search_first:
+        return SearchFirst(search)
+    return lambda oracle, candidates: search(oracle, candidates)
 
 
 def _actors_at(nlp: FactoredNLP, keys: Sequence[int], t: int) -> set[str]:

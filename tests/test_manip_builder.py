@@ -11,6 +11,7 @@ from gtsam_fnlp import FactoredNLP, find_conflicts, verify_conflict
 from gtsam_fnlp.rerun_log import recording_summary, recording_texts
 from manip_factors.actions import Action, InvalidSequenceError
 from manip_factors.builder import build_nlp
+from manip_factors.datagen import label_nlp
 from manip_factors.describe import describe_conflict, headline
 from manip_factors.features import FEATURE_DIM
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
@@ -78,6 +79,22 @@ def test_expert_conflicts_are_minimal_and_cheaper() -> None:
     assert verify_conflict(nlp, expert[0].variables).ok
     assert expert[0].stats.solves > 0 and expert.stats.seconds > 0
     assert expert.stats.solves <= qx.stats.solves
+
+
+def test_expert_search_first_labels_without_solving_the_whole_plan() -> None:
+    # the place at step 2 is out of reach; step 3 comes after it
+    plan = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3"), Action("pick", "r2", "b2")]
+    nlp = build_nlp(two_arm_scene(), plan)
+    whole = frozenset(nlp.keys)
+    found, oracle = label_nlp(nlp, 1)
+    baseline, baseline_oracle = label_nlp(build_nlp(two_arm_scene(), plan), 1, search_first=False)
+    assert [c for c, _ in found] == [c for c, _ in baseline]
+    assert verify_conflict(nlp, found[0][0]).ok
+    assert whole not in oracle._known and whole not in oracle._provisional  # never solved
+    assert whole in baseline_oracle._known
+    assert oracle.solves < baseline_oracle.solves
+    feasible, _ = label_nlp(build_nlp(two_arm_scene(), FEASIBLE_PLANS["pick_place"]), 1)
+    assert feasible == []
 
 
 def test_features_have_no_time_index_nor_identity() -> None:

@@ -1,0 +1,74 @@
+"""Labelling cost of the Expert with and without its search-first prefix search, in one process.
+
+The baseline checks the whole plan before reducing (runs 0..restarts on the largest graph);
+search-first lets an infeasible prefix stand for the plan. Each NLP is labelled by both,
+in alternating order so drifts of this shared machine's load fall on both alike. Reports
+seconds and solves per NLP, their ratios, and whether the two give the same conflicts.
+
+    python bench/bench_label_speed.py [--settings train robots] [--n 8] [--seed 4000000] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from manip_factors.builder import build_nlp
+from manip_factors.datagen import PAPER_SETTINGS, label_nlp
+from manip_factors.generate import random_problem
+
+VARIANTS = {"whole_first": False, "search_first": True}
+
+
+def label_once(setting: str, seed: int, max_conflicts: int, search_first: bool) -> dict:
+    """Seconds, solves and conflicts of labelling NLP `seed` once, from a freshly built NLP."""
+    nlp = build_nlp(*random_problem(setting, seed))
+    start = time.perf_counter()
+    found, oracle = label_nlp(nlp, max_conflicts, search_first=search_first)
+    return {"seconds": time.perf_counter() - start, "solves": oracle.solves,
+            "conflicts": sorted(sorted(c) for c, _ in found)}
+
+
+def compare(setting: str, n: int, seed: int, max_conflicts: int) -> dict:
+    """Both variants on NLPs seed..seed+n-1 of `setting`."""
+    totals = {v: {"seconds": 0.0, "solves": 0} for v in VARIANTS}
+    same = 0
+    for i in range(n):
+        order = list(VARIANTS) if i % 2 == 0 else list(VARIANTS)[::-1]
+        runs = {v: label_once(setting, seed + i, max_conflicts, VARIANTS[v]) for v in order}
+        for v, r in runs.items():
+            totals[v]["seconds"] += r["seconds"]
+            totals[v]["solves"] += r["solves"]
+        same += runs["whole_first"]["conflicts"] == runs["search_first"]["conflicts"]
+    base, new = totals["whole_first"], totals["search_first"]
+    return {
+        "setting": setting, "n": n, "seed": seed, "max_conflicts": max_conflicts,
+        **{f"{v}_s_per_nlp": totals[v]["seconds"] / n for v in VARIANTS},
+        **{f"{v}_solves_per_nlp": totals[v]["solves"] / n for v in VARIANTS},
+        "speedup": base["seconds"] / new["seconds"], "same_conflicts": same,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--settings", nargs="*", default=list(PAPER_SETTINGS))
+    ap.add_argument("--n", type=int, default=8, help="NLPs per setting")
+    ap.add_argument("--seed", type=int, default=4000000, help="NLP i uses seed + i")
+    ap.add_argument("--max-conflicts", type=int, default=1)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    rows = [compare(s, args.n, args.seed, args.max_conflicts) for s in args.settings]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return
+    print(f"{'setting':8} {'n':>3} {'whole-first s/NLP':>17} {'search-first s/NLP':>18} {'speed-up':>8} "
+          f"{'solves/NLP':>13} same")
+    for r in rows:
+        print(f"{r['setting']:8} {r['n']:3d} {r['whole_first_s_per_nlp']:17.2f} {r['search_first_s_per_nlp']:18.2f} "
+              f"{r['speedup']:7.2f}x {r['whole_first_solves_per_nlp']:6.1f}->{r['search_first_solves_per_nlp']:<5.1f} "
+              f"{r['same_conflicts']}/{r['n']}")
+
+
+if __name__ == "__main__":
+    main()
