@@ -251,8 +251,10 @@ def shard_range(k: int, n: int, shard_size: int) -> range:
 class DatasetWriter:
     """Creates or resumes a dataset folder; shards are written whole, the manifest after each.
 
-    `params` identify the dataset (what generated it); resuming with other params, size or
-    schema is refused. A shard is done when the manifest lists it and its checksum matches.
+    `params` identify the dataset (what generated it); resuming with other params, shard size
+    or schema is refused. Another `n` resizes it: item i does not depend on n, so every finished
+    shard whose range is the same under the new n is kept (growing a set labels only the new
+    items). A shard is done when the manifest lists it and its checksum matches.
     """
 
     def __init__(self, folder: str | Path, params: dict[str, Any], n: int, shard_size: int, schema: Schema,
@@ -267,13 +269,17 @@ class DatasetWriter:
         if (self.folder / MANIFEST).exists():
             old = read_manifest(self.folder)
             for key, value in fresh.items():
-                if json.loads(json.dumps(old[key])) != json.loads(json.dumps(value)):
+                if key != "n" and json.loads(json.dumps(old[key])) != json.loads(json.dumps(value)):
                     raise FileFormatError(f"{self.folder}: holds a dataset with other {key} ({old[key]!r}, "
                                           f"this run: {value!r}); use another --out or the same command")
-            self.manifest = old
-            self.manifest["shards"] = {k: s for k, s in old["shards"].items() if self._intact(int(k), s)}
+            self.manifest = {**old, "n": n}
+            # a shrink sets the shards past the new n aside, listed and untouched, so a later grow re-adopts them
+            listed = {**old.get("set_aside", {}), **old["shards"]}
+            intact = {k: s for k, s in listed.items() if self._intact(int(k), s)}
+            self.manifest["shards"] = {k: s for k, s in intact.items() if self._same_range(int(k), s)}
+            self.manifest["set_aside"] = {k: s for k, s in intact.items() if k not in self.manifest["shards"]}
         else:
-            self.manifest = {**fresh, "code_version": code_version, "shards": {}}
+            self.manifest = {**fresh, "code_version": code_version, "shards": {}, "set_aside": {}}
         self.manifest["code_version"] = code_version
         self.schema = schema
         self._save()
@@ -284,6 +290,11 @@ class DatasetWriter:
 
     def range(self, k: int) -> range:
         return shard_range(k, self.manifest["n"], self.manifest["shard_size"])
+
+    def _same_range(self, k: int, entry: dict[str, Any]) -> bool:
+        """Shard k, as written, covers exactly its range under the current n."""
+        r = self.range(k)
+        return k < self.num_shards and entry["first"] == r.start and entry["count"] + len(entry["skipped"]) == len(r)
 
     def _intact(self, k: int, entry: dict[str, Any]) -> bool:
         path = self.folder / entry["file"]
@@ -300,6 +311,7 @@ class DatasetWriter:
         if len(records) + len(skipped) != len(r):
             raise ValueError(f"shard {k} covers {len(r)} items, got {len(records)} records + {len(skipped)} skipped")
         path = self.folder / shard_name(k)
+        self.manifest.get("set_aside", {}).pop(str(k), None)  # its file is about to be replaced
         atomic_write(path, encode_shard(records, self.schema, r.start))
         self.manifest["shards"][str(k)] = {"file": path.name, "first": r.start, "count": len(records),
                                            "skipped": list(skipped), "sha256": sha256(path), **(summary or {})}

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from gtsam_fnlp import verify_conflict
-from gtsam_fnlp.dataset import MANIFEST, Schema, encode_shard, load_dataset, read_shard, sha256
+from gtsam_fnlp.dataset import MANIFEST, Schema, encode_shard, load_dataset, read_manifest, read_shard, sha256
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.io import FORMAT, from_document
 from gtsam_fnlp.records import GraphRecord
@@ -96,6 +96,19 @@ def test_rerun_with_other_parameters_is_refused(reference: Path, tmp_path: Path)
     shutil.copytree(reference, tmp_path / "d")
     with pytest.raises(FileFormatError, match="other params"):
         generate(out=tmp_path / "d", workers=1, progress=False, **{**ARGS, "seed": 0})
+
+
+def test_rerun_with_other_n_keeps_every_shard_it_can(reference: Path, tmp_path: Path) -> None:
+    d = tmp_path / "d"
+    shutil.copytree(reference, d)
+    hashes = {k: s["sha256"] for k, s in read_manifest(d)["shards"].items()}
+    shrunk = generate(out=d, workers=1, progress=False, **{**ARGS, "n": 2})  # no solve: shards 0-1 are done
+    assert shrunk["complete"] and shrunk["records"] == 2 and sorted(shrunk["set_aside"]) == ["2", "3"]
+    assert [r.meta["seed"] for r in load_dataset(d)] == [22, 23]
+    grown = generate(out=d, workers=1, progress=False, **{**ARGS, "n": 5})  # labels only item 4
+    assert {k: s["sha256"] for k, s in grown["shards"].items() if k != "4"} == hashes
+    assert not grown["set_aside"] and grown["records"] == 5
+    assert [comparable(r) for r in load_dataset(d)[:4]] == [comparable(r) for r in load_dataset(reference)]
 
 
 def test_corrupt_or_foreign_shard_is_refused(reference: Path, tmp_path: Path) -> None:
