@@ -1,7 +1,8 @@
-"""Labelling cost of the Expert with and without its search-first prefix search, in one process.
+"""Labelling cost of the Expert with the plan's restarts first or only when no prefix is infeasible, in one process.
 
-The baseline checks the whole plan before reducing (runs 0..restarts on the largest graph);
-search-first lets an infeasible prefix stand for the plan. Each NLP is labelled by both,
+Both screen the whole plan with one LM run. The baseline (whole-first) then gives it its
+restarts before reducing, as for a general reducer; prefix-first lets an infeasible prefix
+stand for the plan and restarts it only if no prefix is infeasible. Each NLP is labelled by both,
 in alternating order so drifts of this shared machine's load fall on both alike. Reports
 seconds and solves per NLP, their ratios, and whether the two give the same conflicts.
 
@@ -18,14 +19,14 @@ from manip_factors.builder import build_nlp
 from manip_factors.datagen import PAPER_SETTINGS, label_nlp
 from manip_factors.generate import random_problem
 
-VARIANTS = {"whole_first": False, "search_first": True}
+VARIANTS = {"whole_first": True, "prefix_first": False}
 
 
-def label_once(setting: str, seed: int, max_conflicts: int, search_first: bool) -> dict:
+def label_once(setting: str, seed: int, max_conflicts: int, whole_first: bool) -> dict:
     """Seconds, solves and conflicts of labelling NLP `seed` once, from a freshly built NLP."""
     nlp = build_nlp(*random_problem(setting, seed))
     start = time.perf_counter()
-    found, oracle = label_nlp(nlp, max_conflicts, search_first=search_first)
+    found, oracle = label_nlp(nlp, max_conflicts, whole_first=whole_first)
     return {"seconds": time.perf_counter() - start, "solves": oracle.solves,
             "conflicts": sorted(sorted(c) for c, _ in found)}
 
@@ -40,8 +41,8 @@ def compare(setting: str, n: int, seed: int, max_conflicts: int) -> dict:
         for v, r in runs.items():
             totals[v]["seconds"] += r["seconds"]
             totals[v]["solves"] += r["solves"]
-        same += runs["whole_first"]["conflicts"] == runs["search_first"]["conflicts"]
-    base, new = totals["whole_first"], totals["search_first"]
+        same += runs["whole_first"]["conflicts"] == runs["prefix_first"]["conflicts"]
+    base, new = totals["whole_first"], totals["prefix_first"]
     return {
         "setting": setting, "n": n, "seed": seed, "max_conflicts": max_conflicts,
         **{f"{v}_s_per_nlp": totals[v]["seconds"] / n for v in VARIANTS},
@@ -62,11 +63,11 @@ def main() -> None:
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    print(f"{'setting':8} {'n':>3} {'whole-first s/NLP':>17} {'search-first s/NLP':>18} {'speed-up':>8} "
+    print(f"{'setting':8} {'n':>3} {'whole-first s/NLP':>17} {'prefix-first s/NLP':>18} {'speed-up':>8} "
           f"{'solves/NLP':>13} same")
     for r in rows:
-        print(f"{r['setting']:8} {r['n']:3d} {r['whole_first_s_per_nlp']:17.2f} {r['search_first_s_per_nlp']:18.2f} "
-              f"{r['speedup']:7.2f}x {r['whole_first_solves_per_nlp']:6.1f}->{r['search_first_solves_per_nlp']:<5.1f} "
+        print(f"{r['setting']:8} {r['n']:3d} {r['whole_first_s_per_nlp']:17.2f} {r['prefix_first_s_per_nlp']:18.2f} "
+              f"{r['speedup']:7.2f}x {r['whole_first_solves_per_nlp']:6.1f}->{r['prefix_first_solves_per_nlp']:<5.1f} "
               f"{r['same_conflicts']}/{r['n']}")
 
 

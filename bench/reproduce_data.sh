@@ -10,9 +10,13 @@ MAX_CONFLICTS=${MAX_CONFLICTS:-1}
 FNLP=${FNLP:-.venv/bin/fnlp}
 TEST_N=${TEST_N:-16}
 TRAIN_N=${TRAIN_N:-160}
+TRAIN_MORE_N=${TRAIN_MORE_N:-1000}  # Train NLPs TRAIN_N.. (seeds continue the first set's), read with it by training
 gen() { nice -n 5 "$FNLP" generate --max-conflicts "$MAX_CONFLICTS" --workers 2 --no-progress --json "$@"; }
 gen --setting train   --n "$TEST_N"  --seed 4000000 --out "$ROOT/train_test" --shard-size 4
 gen --setting blocks  --n "$TEST_N"  --seed 1000000 --out "$ROOT/blocks_test"  --shard-size 4
 gen --setting robots  --n "$TEST_N"  --seed 2000000 --out "$ROOT/robots_test"  --shard-size 4
 gen --setting actions --n "$TEST_N"  --seed 3000000 --out "$ROOT/actions_test" --shard-size 4
 gen --setting train   --n "$TRAIN_N" --seed 0       --out "$ROOT/train"        --shard-size 10
+if [ "$TRAIN_MORE_N" -gt 0 ]; then
+  gen --setting train --n "$TRAIN_MORE_N" --seed "$TRAIN_N" --out "$ROOT/train_more" --shard-size 20
+fi

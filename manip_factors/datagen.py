@@ -45,18 +45,18 @@ def paper_size_hours(label_s_per_nlp: dict[str, float]) -> float:
 
 
 def label_nlp(
-    nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert", search_first: bool = True
+    nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert", whole_first: bool = True
 ) -> tuple[list, FeasibilityOracle]:
     """Up to `max_conflicts` minimal conflicts (with their stats) and the oracle that found them.
 
-    `search_first` (Expert only): the plan is known infeasible from an infeasible prefix, so the
-    whole plan is solved only when no prefix is (`manip_factors.expert.expert_reducer`).
+    `whole_first` (Expert only; the default): the plan's restarts before the prefix search, not
+    only when no prefix is infeasible (`manip_factors.expert.expert_reducer`).
     """
     from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
     from manip_factors.expert import expert_reducer
 
     oracle = FeasibilityOracle(nlp, screen=True)
-    reduce = expert_reducer(nlp, search_first) if reducer == "expert" else quickxplain
+    reduce = expert_reducer(nlp, whole_first) if reducer == "expert" else quickxplain
     return enumerate_conflicts(oracle, nlp.keys, reduce, max_conflicts), oracle
 
 

@@ -1,8 +1,8 @@
 """The Expert extractor: the paper's heuristic baseline, exploiting the plan's temporal structure.
 
 1. Prefix search: the shortest infeasible prefix of keyframes 0..t* (binary search). A
-   conflict of the prefix must reach keyframe t*, since 0..t*-1 is feasible. The whole plan
-   is solved only if no shorter prefix it tries is infeasible.
+   conflict of the prefix must reach keyframe t*, since 0..t*-1 is feasible. An infeasible
+   prefix makes the plan infeasible, so the plan gets its restarts only if no prefix is.
 2. Cheap relaxation: only the entities that act at t* (the robot, the object, its old and
    new parent) over keyframes 0..t*; if that small subgraph is already infeasible, work in it.
 3. Reduce with QuickXplain, latest keyframes first, so the split keeps the recent variables
@@ -19,21 +19,21 @@ from typing import Any
 from gtsam_fnlp import FactoredNLP, FeasibilityOracle
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
-from gtsam_fnlp.extract.confirmed import Reducer, SearchFirst
+from gtsam_fnlp.extract.confirmed import Reducer, SelfChecking
 
 
 def _step(nlp: FactoredNLP, key: int) -> int:
     return int(nlp.variables[key].meta.get("step", 0))
 
 
-def expert_reducer(nlp: FactoredNLP, search_first: bool = True) -> Reducer:
+def expert_reducer(nlp: FactoredNLP, whole_first: bool = True) -> Reducer:
     """A reducer over `nlp`'s variables that uses their keyframe and entity metadata.
 
-    With `search_first` it searches the prefixes before the whole plan: an infeasible prefix
-    makes the plan infeasible, so the plan itself (the largest, slowest solve) is solved only
-    when every proper prefix the search tries is feasible, and None means the plan is feasible.
-    Without, it is a plain reducer whose caller checks the whole plan first (the baseline of
-    bench/bench_label_speed.py).
+    By default a plain reducer: its caller gives the whole plan its restarts first. Without
+    `whole_first` it is `SelfChecking`: an infeasible prefix makes the plan infeasible, so the
+    plan's restarts (the largest solves of a labelling) run only when no prefix the search tries
+    is infeasible. That labels 1.2-1.6x faster on three settings, but a plan that only a restart
+    solves then gets a conflict inside a feasible plan (bench/bench_label_speed.py), so it is off.
     """
 
     def search(oracle: FeasibilityOracle, candidates: Sequence[int]) -> frozenset[int] | None:
@@ -48,7 +48,7 @@ def expert_reducer(nlp: FactoredNLP, search_first: bool = True) -> Reducer:
             else:
                 hi, proven = mid, True
         if not proven:
-            with oracle.strict():  # the whole set, as a general reducer's caller checks it
+            with oracle.strict():  # no prefix is infeasible: the full check a general reducer's caller makes
                 if oracle.is_feasible(candidates):
                     return None
         t_star = steps[hi]
@@ -60,9 +60,9 @@ def expert_reducer(nlp: FactoredNLP, search_first: bool = True) -> Reducer:
         latest_first = sorted(prefix, key=lambda k: -_step(nlp, k))
         return quickxplain(oracle, latest_first)
 
-    if search_first:
-        return SearchFirst(search)
-    return lambda oracle, candidates: search(oracle, candidates)
+    if whole_first:
+        return lambda oracle, candidates: search(oracle, candidates)
+    return SelfChecking(search)
 
 
 def _actors_at(nlp: FactoredNLP, keys: Sequence[int], t: int) -> set[str]:

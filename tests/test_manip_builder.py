@@ -81,19 +81,19 @@ def test_expert_conflicts_are_minimal_and_cheaper() -> None:
     assert expert.stats.solves <= qx.stats.solves
 
 
-def test_expert_search_first_labels_without_solving_the_whole_plan() -> None:
+def test_prefix_first_expert_labels_without_restarting_the_whole_plan() -> None:
     # the place at step 2 is out of reach; step 3 comes after it
     plan = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3"), Action("pick", "r2", "b2")]
     nlp = build_nlp(two_arm_scene(), plan)
     whole = frozenset(nlp.keys)
-    found, oracle = label_nlp(nlp, 1)
-    baseline, baseline_oracle = label_nlp(build_nlp(two_arm_scene(), plan), 1, search_first=False)
+    found, oracle = label_nlp(nlp, 1, whole_first=False)
+    baseline, baseline_oracle = label_nlp(build_nlp(two_arm_scene(), plan), 1)
     assert [c for c, _ in found] == [c for c, _ in baseline]
     assert verify_conflict(nlp, found[0][0]).ok
-    assert whole not in oracle._known and whole not in oracle._provisional  # never solved
+    assert whole in oracle._provisional and whole not in oracle._known  # screened by one run, never restarted
     assert whole in baseline_oracle._known
     assert oracle.solves < baseline_oracle.solves
-    feasible, _ = label_nlp(build_nlp(two_arm_scene(), FEASIBLE_PLANS["pick_place"]), 1)
+    feasible, _ = label_nlp(build_nlp(two_arm_scene(), FEASIBLE_PLANS["pick_place"]), 1, whole_first=False)
     assert feasible == []
 
 

@@ -12,13 +12,14 @@ Reducer = Callable[[FeasibilityOracle, Sequence[int]], frozenset[int]]
 
 
 @dataclass(frozen=True)
-class SearchFirst:
-    """A reducer that also decides feasibility: it may be given a set not known infeasible.
+class SelfChecking:
+    """A reducer that makes the full check of the whole set itself, and only when it must.
 
-    `search(oracle, candidates)` returns a minimal conflict, or None when G[candidates] is
-    feasible, and solves the whole set only when no smaller set it tries is infeasible (a
-    domain's temporal prefixes, say). Callers then skip their own check of the whole set,
-    which on a manipulation plan is the largest and slowest solve of a labelling.
+    Callers screen G[candidates] with one LM run as for any reducer, but skip the full check
+    (the restarts) that a general reducer needs before it starts. `search(oracle, candidates)`
+    returns a minimal conflict, or None when G[candidates] is feasible; it runs the full check
+    only if no smaller set it tries is infeasible (a domain's temporal prefixes, say). On a
+    manipulation plan those restarts are the largest solves of a labelling.
     """
 
     search: Callable[[FeasibilityOracle, Sequence[int]], frozenset[int] | None]
@@ -38,10 +39,10 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
     set behind, which steers the next reduction elsewhere. After `SCREENED_ATTEMPTS` the
     reductions run on full answers only. If no attempt is confirmed, G[candidates] is confirmed
     itself: None when it is feasible after all, else the last conflict (infeasible by full
-    answers, not confirmed). A `SearchFirst` reducer replaces the first check: None from it
+    answers, not confirmed). A `SelfChecking` reducer replaces that full check: None from it
     means G[candidates] is feasible.
     """
-    if not isinstance(reduce, SearchFirst):
+    if not isinstance(reduce, SelfChecking):
         with oracle.strict():
             if oracle.is_feasible(candidates):
                 return None

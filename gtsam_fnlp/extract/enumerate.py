@@ -6,7 +6,7 @@ from collections import deque
 from collections.abc import Sequence
 
 from gtsam_fnlp.conflicts import ConflictStats
-from gtsam_fnlp.extract.confirmed import Reducer, SearchFirst, reduce_confirmed
+from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed
 from gtsam_fnlp.oracle import FeasibilityOracle
 
 
@@ -22,7 +22,7 @@ def enumerate_conflicts(
     already found (reuse it, no solve), feasible (a leaf), or reduced to a new conflict,
     which cannot contain a found one because it misses a variable of each. Each node's
     children remove one more variable of its conflict. Returns each conflict with the
-    solves spent since the previous one. A `SearchFirst` reducer is given G[X∖R] unsolved.
+    solves spent since the previous one.
     """
     order = list(candidates)
     found: list[tuple[frozenset[int], ConflictStats]] = []
@@ -37,7 +37,7 @@ def enumerate_conflicts(
         hit = next((c for c, _ in found if not (c & removed)), None)
         if hit is None:
             rest = [k for k in order if k not in removed]
-            if not isinstance(reduce, SearchFirst) and oracle.is_feasible(rest):
+            if oracle.is_feasible(rest):
                 continue
             hit = reduce_confirmed(oracle, reduce, rest)
             if hit is None:  # a provisional answer: G[rest] is feasible after all
