@@ -1,8 +1,7 @@
 """The Expert extractor: the paper's heuristic baseline, exploiting the plan's temporal structure.
 
 1. Prefix search: the shortest infeasible prefix of keyframes 0..t* (binary search). A
-   conflict of the prefix must reach keyframe t*, since 0..t*-1 is feasible. An infeasible
-   prefix makes the plan infeasible, so the plan gets its restarts only if no prefix is.
+   conflict of the prefix must reach keyframe t*, since 0..t*-1 is feasible.
 2. Cheap relaxation: only the entities that act at t* (the robot, the object, its old and
    new parent) over keyframes 0..t*; if that small subgraph is already infeasible, work in it.
 3. Reduce with QuickXplain, latest keyframes first, so the split keeps the recent variables

@@ -26,6 +26,8 @@ class SelfChecking:
 
     def __call__(self, oracle: FeasibilityOracle, candidates: Sequence[int]) -> frozenset[int] | None:
         return self.search(oracle, candidates)
+
+
 SCREENED_ATTEMPTS = 3  # reductions on provisional answers,
 STRICT_ATTEMPTS = 2  # then reductions on full answers only; every one's result is confirmed
 
