@@ -8,9 +8,9 @@ set -euo pipefail
 ROOT=${1:-data/r5}
 MAX_CONFLICTS=${MAX_CONFLICTS:-1}
 FNLP=${FNLP:-.venv/bin/fnlp}
-TEST_N=${TEST_N:-16}
+TEST_N=${TEST_N:-48}
 TRAIN_N=${TRAIN_N:-160}
-TRAIN_MORE_N=${TRAIN_MORE_N:-1000}  # Train NLPs TRAIN_N.. (seeds continue the first set's), read with it by training
+TRAIN_MORE_N=${TRAIN_MORE_N:-620}  # Train NLPs TRAIN_N.. (seeds continue the first set's), read with it by training
 gen() { nice -n 5 "$FNLP" generate --max-conflicts "$MAX_CONFLICTS" --workers 2 --no-progress --json "$@"; }
 gen --setting train   --n "$TEST_N"  --seed 4000000 --out "$ROOT/train_test" --shard-size 4
 gen --setting blocks  --n "$TEST_N"  --seed 1000000 --out "$ROOT/blocks_test"  --shard-size 4

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Tables I-III from the sets of bench/reproduce_data.sh: train the GNN and both baselines on
 # Train (same data, same budget, seed 0), evaluate them on the four held-out sets, run Table III.
-#   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r5, out/r5)
+#   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r5, out/r6)
 # Env: ROUNDS (GNN K, default 8), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
 #      METHODS, PARTIAL=1 to use the finished shards of a Train set still being generated.
 set -euo pipefail
 DATA=${1:-data/r5}
-OUT=${2:-out/r5}
+OUT=${2:-out/r6}
 FNLP=${FNLP:-.venv/bin/fnlp}
 ROUNDS=${ROUNDS:-8}
 BATCH=${BATCH:-8}
@@ -17,8 +17,9 @@ mkdir -p "$OUT"
 TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more 2>/dev/null || true)
 for arch in gnn mlp mlp_seq; do
   cfg=(); [ "$arch" = gnn ] && cfg=(--config "rounds=$ROUNDS")
-  [ -f "$OUT/$arch.pt" ] || "$FNLP" train --data $TRAIN_DIRS $PART --out "$OUT/$arch.pt" --arch "$arch" \
-      --epochs 300 --patience 30 --seed 0 --batch-size "$BATCH" "${cfg[@]}" --json > "$OUT/train_$arch.json.tmp" && mv "$OUT/train_$arch.json.tmp" "$OUT/train_$arch.json"
+  [ -f "$OUT/$arch.pt" ] || { "$FNLP" train --data $TRAIN_DIRS $PART --out "$OUT/$arch.pt" --arch "$arch" \
+      --epochs 300 --patience 30 --seed 0 --batch-size "$BATCH" "${cfg[@]}" --json > "$OUT/train_$arch.json.tmp" \
+      && mv "$OUT/train_$arch.json.tmp" "$OUT/train_$arch.json"; }
 done
 for s in train blocks robots actions; do
   "$FNLP" evaluate --data "$DATA/${s}_test" --model "$OUT/gnn.pt" --model "$OUT/mlp.pt" --model "$OUT/mlp_seq.pt" \
