@@ -59,7 +59,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     log(f"training {args.arch} on {len(records)} records from {', '.join(args.data)}")
     result = train(
         records, args.arch, args.epochs, args.seed, config=parse_config(args.config), batch_size=args.batch_size, lr=args.lr,
-        val_fraction=args.val_fraction, patience=args.patience, out=args.out, progress=True, device=args.device,
+        val_fraction=args.val_fraction, patience=args.patience, select=args.select, out=args.out, progress=True, device=args.device,
     )
     m = {k: v for k, v in result.metrics.items() if k != "history"}
     doc = {"model": str(args.out), "curve": str(Path(args.out).with_suffix(".png")), **m}
@@ -106,7 +106,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--val-fraction", type=float, default=0.1)
-    p.add_argument("--patience", type=int, default=10, help="epochs without a better validation loss before stopping")
+    p.add_argument("--patience", type=int, default=10, help="epochs without a better validation score before stopping")
+    p.add_argument("--select", choices=("loss", "accuracy"), default="loss",
+                   help="validation score that picks the epoch: weighted BCE, or the mean of the two accuracies")
     p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
                    help="model size, repeatable: for the GNN rounds (K), hidden (n_z), message (n_mu), width")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")

@@ -94,6 +94,16 @@ def plot_curve(history: Sequence[dict[str, float]], path: str | Path, title: str
     plt.close(fig)
 
 
+def _minus_mean_accuracy(row: dict[str, Any]) -> float:
+    """Minus the mean of the validation accuracies (lower is better; train loss without validation)."""
+    accs = [row.get("val_acc_feasible"), row.get("val_acc_infeasible")]
+    accs = [a for a in accs if a is not None]
+    return -sum(accs) / len(accs) if accs else row["train_loss"]
+
+
+SELECTIONS = {"loss": lambda row: row.get("val_loss", row["train_loss"]), "accuracy": _minus_mean_accuracy}
+
+
 def train(
     records: Sequence[GraphRecord],
     arch: str = "gnn",
@@ -105,6 +115,7 @@ def train(
     lr: float = 1e-3,
     val_fraction: float = 0.1,
     patience: int = 10,
+    select: str = "loss",
     out: str | Path | None = None,
     curve: str | Path | None = None,
     progress: bool = False,
@@ -113,10 +124,14 @@ def train(
     """Train `arch` on `records`; keep the weights of the best validation loss.
 
     With `out`, writes the checkpoint there and the training curve next to it (or at `curve`).
-    Stops after `patience` epochs without a better validation loss.
+    `select` is the validation score that picks the epoch: "loss" (the weighted BCE) or
+    "accuracy" (the mean of the feasible and infeasible accuracies, Table I's two numbers), which
+    weighted BCE on noisy labels can disagree with. Stops after `patience` epochs without a better one.
     """
     if arch not in ARCHS:
         raise ModelMismatchError(f"unknown architecture {arch!r}; known: {', '.join(ARCHS)}")
+    if select not in SELECTIONS:
+        raise ValueError(f"unknown selection {select!r}; known: {', '.join(SELECTIONS)}")
     if not records:
         raise ModelMismatchError("no records to train on")
     torch.manual_seed(seed)
@@ -153,7 +168,7 @@ def train(
         if val_batches:
             row.update({f"val_{k}": v for k, v in evaluate_batches(model, val_batches, weights).items()})
         history.append(row)
-        score = row.get("val_loss", row["train_loss"])
+        score = SELECTIONS[select](row)
         if score < best - 1e-6:
             best, best_state, best_epoch, waited = score, copy.deepcopy(model.state_dict()), epoch, 0
         else:
@@ -175,6 +190,7 @@ def train(
         "parameters": sum(p.numel() for p in model.parameters()),
         "class_weights": list(weights),
         "batch_size": batch_size,
+        "select": select,
         "lr": lr,
         "device": device,
         "seconds": time.perf_counter() - start,

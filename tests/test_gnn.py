@@ -186,6 +186,16 @@ def test_training_is_deterministic_from_the_seed(records) -> None:
         assert torch.equal(x, y), k
 
 
+def test_selection_by_accuracy_keeps_the_epoch_of_the_best_mean_accuracy(records) -> None:
+    result = train(records, "gnn", epochs=6, seed=3, config=SMALL_GNN, val_fraction=0.3, select="accuracy",
+                   patience=6)
+    means = [(h["val_acc_feasible"] + h["val_acc_infeasible"]) / 2 for h in result.history]
+    assert result.metrics["select"] == "accuracy"
+    assert result.metrics["best_epoch"] == 1 + means.index(max(means))  # the first of the best, ties kept
+    with pytest.raises(ValueError, match="unknown selection 'f1'"):
+        train(records, "gnn", epochs=1, config=SMALL_GNN, select="f1")
+
+
 @pytest.mark.parametrize("arch", ["gnn", "mlp_seq"])
 def test_checkpoint_round_trip(records, tmp_path: Path, arch: str) -> None:
     config = SMALL_GNN if arch == "gnn" else SMALL_MLP
