@@ -13,22 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
-from manip_factors.builder import build_nlp
-from manip_factors.datagen import PAPER_SETTINGS, label_nlp
-from manip_factors.generate import random_problem
+from manip_factors.datagen import PAPER_SETTINGS, label_problem
 
 VARIANTS = {"whole_first": True, "prefix_first": False}
-
-
-def label_once(setting: str, seed: int, max_conflicts: int, whole_first: bool) -> dict:
-    """Seconds, solves and conflicts of labelling NLP `seed` once, from a freshly built NLP."""
-    nlp = build_nlp(*random_problem(setting, seed))
-    start = time.perf_counter()
-    found, oracle = label_nlp(nlp, max_conflicts, whole_first=whole_first)
-    return {"seconds": time.perf_counter() - start, "solves": oracle.solves,
-            "conflicts": sorted(sorted(c) for c, _ in found)}
 
 
 def compare(setting: str, n: int, seed: int, max_conflicts: int) -> dict:
@@ -37,11 +25,11 @@ def compare(setting: str, n: int, seed: int, max_conflicts: int) -> dict:
     same = 0
     for i in range(n):
         order = list(VARIANTS) if i % 2 == 0 else list(VARIANTS)[::-1]
-        runs = {v: label_once(setting, seed + i, max_conflicts, VARIANTS[v]) for v in order}
-        for v, r in runs.items():
-            totals[v]["seconds"] += r["seconds"]
-            totals[v]["solves"] += r["solves"]
-        same += runs["whole_first"]["conflicts"] == runs["prefix_first"]["conflicts"]
+        runs = {v: label_problem(setting, seed + i, max_conflicts, whole_first=VARIANTS[v]) for v in order}
+        for v, record in runs.items():
+            totals[v]["seconds"] += record.meta["seconds"]  # labelling only, as `fnlp generate` counts it
+            totals[v]["solves"] += record.meta["solves"]
+        same += runs["whole_first"].conflicts == runs["prefix_first"].conflicts
     base, new = totals["whole_first"], totals["prefix_first"]
     return {
         "setting": setting, "n": n, "seed": seed, "max_conflicts": max_conflicts,

@@ -60,7 +60,9 @@ def label_nlp(
     return enumerate_conflicts(oracle, nlp.keys, reduce, max_conflicts), oracle
 
 
-def label_problem(setting: str, seed: int, max_conflicts: int, reducer: str = "expert") -> GraphRecord:
+def label_problem(
+    setting: str, seed: int, max_conflicts: int, reducer: str = "expert", whole_first: bool = True
+) -> GraphRecord:
     """The labelled record of NLP `seed` of `setting`; raises on a problem the generator cannot make."""
     from manip_factors.builder import build_nlp
     from manip_factors.features import pose7
@@ -69,7 +71,7 @@ def label_problem(setting: str, seed: int, max_conflicts: int, reducer: str = "e
     scene, actions = random_problem(setting, seed)
     nlp = build_nlp(scene, actions)
     start = time.perf_counter()
-    found, oracle = label_nlp(nlp, max_conflicts, reducer)
+    found, oracle = label_nlp(nlp, max_conflicts, reducer, whole_first)
     seconds = time.perf_counter() - start
     params = {r.name: pose7(r.pose3).tolist() for r in scene.robots}
     params.update({o.name: pose7(scene.start_pose(o.name)).tolist() for o in scene.objects})

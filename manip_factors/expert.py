@@ -59,9 +59,7 @@ def expert_reducer(nlp: FactoredNLP, whole_first: bool = True) -> Reducer:
         latest_first = sorted(prefix, key=lambda k: -_step(nlp, k))
         return quickxplain(oracle, latest_first)
 
-    if whole_first:
-        return lambda oracle, candidates: search(oracle, candidates)
-    return SelfChecking(search)
+    return search if whole_first else SelfChecking(search)
 
 
 def _actors_at(nlp: FactoredNLP, keys: Sequence[int], t: int) -> set[str]:
