@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.errors import FnlpError, UnsettledConflictError
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.records import GraphRecord
 
@@ -68,8 +68,13 @@ def run_bench(
             if method == "oracle":
                 options["label"] = [nlp.keys[i] for i in record.conflicts[0]]
             start = time.perf_counter()
-            found = find_conflicts(nlp, method=method, **options)
-            row[label] = {"solves": found.stats.solves, "seconds": time.perf_counter() - start, "found": len(found)}
+            try:
+                found = find_conflicts(nlp, method=method, **options)
+                solves, count = found.stats.solves, len(found)
+            except UnsettledConflictError as err:  # counted as missed; its solves are lost with the oracle
+                print(f"bench: {label} on NLP {record.meta.get('seed')}: {err}", file=sys.stderr)
+                solves, count = 0, 0
+            row[label] = {"solves": solves, "seconds": time.perf_counter() - start, "found": count}
         rows.append(row)
     summary = {}
     for label in methods:

@@ -19,3 +19,7 @@ class JacobianShapeError(FnlpError):
 
 class FileFormatError(FnlpError):
     """A saved Factored-NLP (or dataset file) is corrupt or of another format version."""
+
+
+class UnsettledConflictError(FnlpError):
+    """LM calls a set infeasible, yet every minimal conflict reduced from it was then solved feasible."""

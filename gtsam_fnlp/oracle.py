@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import gtsam
 
 from gtsam_fnlp.conflicts import ConflictStats
-from gtsam_fnlp.solver import SolveResult, solve_component
+from gtsam_fnlp.solver import SolveResult, solve_component, verification_starts
 
 if TYPE_CHECKING:
     from gtsam_fnlp.nlp import FactoredNLP
@@ -61,6 +61,7 @@ class FeasibilityOracle:
         self._provisional: dict[frozenset[int], None] = {}  # infeasible by the first run alone (ordered set)
         self._confirmed: list[frozenset[int]] = []  # infeasible by a confirmation's multi-start solve
         self._stuck: dict[frozenset[int], SolveResult] = {}  # best failed result per set (local restarts only)
+        self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
 
     def known(self, variables: Iterable[int]) -> bool | None:
         """The answer if it follows from earlier solves, else None.
@@ -87,6 +88,11 @@ class FeasibilityOracle:
         self._known[s] = feasible
         (self._feasible if feasible else self._infeasible).append(s)
         self._provisional.pop(s, None)
+        if feasible:  # a certified answer overturns every infeasible one on S or a subset of it
+            self._infeasible = [i for i in self._infeasible if not i <= s]
+            self._confirmed = [i for i in self._confirmed if not i <= s]
+            for p in [p for p in self._provisional if p <= s]:
+                del self._provisional[p]
 
     def is_feasible(self, variables: Iterable[int]) -> bool:
         """G[S] is feasible iff each connected component is; each unknown component is one solve."""
@@ -129,6 +135,25 @@ class FeasibilityOracle:
             return True
         for c in components:
             if self.known(c) is not True and not self._solve(c, full=True):
+                return True
+        self.record(s, True)
+        return False
+
+    def verify(self, variables: Iterable[int]) -> bool:
+        """True iff G[S], answered infeasible, also fails the config's `verify_restarts` global restarts.
+
+        Called on a conflict before an extractor returns it. False means G[S] is feasible after
+        all: the answer and its witness are kept, so the next reduction looks elsewhere. With no
+        verification restarts configured, True for any set not known feasible.
+        """
+        s = frozenset(variables)
+        if self.known(s) is True:
+            return False
+        if self.config.verify_restarts <= 0 or s in self._verified:
+            return True
+        for c in sorted(self.nlp.connected_components(s), key=len):
+            if self.known(c) is not True and not self._run(c, verification_starts(self.nlp, sorted(c), self.config)):
+                self._verified.add(s)
                 return True
         self.record(s, True)
         return False

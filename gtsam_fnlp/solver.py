@@ -151,6 +151,11 @@ class SolverConfig:
     # run's worst constraint (0: that constraint's own variables), the rest kept at that run's values.
     restart_hops: int | None = None
     sampler: Sampler | None = None  # a domain's restarts: every even restart draws its start from it
+    # Global restarts a conflict must also fail before an extractor returns it (`FeasibilityOracle.verify`):
+    # every variable perturbed by r × perturbation, r = 1..n, from a seed stream of their own. Local
+    # restarts keep most of a failed run and miss solutions far from it: 12 of these proved 8 of the 11
+    # labelled Train conflicts feasible that bench/bench_labels.py's attack proves feasible (0: off).
+    verify_restarts: int = 0
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
     seed: int = 0
@@ -233,10 +238,30 @@ def restart_scale(config: SolverConfig, run: int) -> float:
     return config.perturbation * (run if k <= 0 else 1 + (run - 1) % k)
 
 
-def _seed_for(config: SolverConfig, keys: Sequence[int], run: int) -> np.random.Generator:
-    """The generator of restart `run` on these keys: the same whichever runs came before it."""
+def _seed_for(config: SolverConfig, keys: Sequence[int], run: int, stream: int = 0) -> np.random.Generator:
+    """The generator of restart `run` on these keys: the same whichever runs came before it.
+
+    `stream` > 0 gives another family of generators (the verification's) for the same runs.
+    """
     digest = zlib.crc32(np.asarray(sorted(keys), dtype=np.int64).tobytes())
-    return np.random.default_rng([config.seed, digest, run])
+    return np.random.default_rng([config.seed, digest, run] + ([stream] if stream else []))
+
+
+_VERIFY_STREAM = 1
+
+
+def verification_starts(nlp: FactoredNLP, keys: Sequence[int], config: SolverConfig) -> list[gtsam.Values]:
+    """The `config.verify_restarts` global starts of G[keys]: the initial values, every key perturbed.
+
+    Seeded by the keys on a stream apart from the restarts', so a conflict's verification is the
+    same whenever it is asked for and does not repeat a start its solves already tried.
+    """
+    keys = sorted(keys)
+    initial = nlp.values.extract(keys)
+    return [
+        perturbed(initial, keys, config.perturbation * run, _seed_for(config, keys, run, _VERIFY_STREAM))
+        for run in range(1, config.verify_restarts + 1)
+    ]
 
 
 def solve(

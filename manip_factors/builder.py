@@ -69,8 +69,9 @@ class _NLPWriter:
 
 # Local restarts (one hop around the worst constraint). With three conflicts per NLP they cut the
 # provably fake labels of the held-out Train set from 21 of 36 to 17 of 31 and labelling time by 15 %
-# (bench/bench_labels.py --local; gnn/models/MODEL_CARD.md).
-SOLVER = SolverConfig(restart_hops=1)
+# (bench/bench_labels.py --local; gnn/models/MODEL_CARD.md). A conflict must then also fail 12 global
+# restarts (`verify_restarts`): local restarts miss the solutions far from a failed run.
+SOLVER = SolverConfig(restart_hops=1, verify_restarts=12)
 
 
 def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:

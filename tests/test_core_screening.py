@@ -199,3 +199,33 @@ def test_the_oracle_hands_a_screened_failure_to_the_local_restarts() -> None:
     with oracle.strict():
         assert oracle.is_feasible(keys)  # restarts 1..10 around x1, from run 0's values
     assert oracle.solves == 2
+
+
+def test_verification_refutes_a_wrong_infeasible_answer_and_the_search_moves_on() -> None:
+    from gtsam_fnlp.extract import quickxplain
+    from gtsam_fnlp.extract.confirmed import reduce_confirmed
+
+    # x1 is feasible (a root at 3 or -1), x2 never is; x1's infeasible answer is planted, as a run that
+    # failed everywhere would leave it. Global restarts move x1 off its stationary start.
+    for restarts, expected in ((0, {1}), (4, {2})):
+        nlp = _nlp(_stuck_at_start(1), _never(2))
+        nlp.config = SolverConfig(restarts=0, verify_restarts=restarts)
+        oracle = FeasibilityOracle(nlp, screen=True)
+        oracle.record([1], False)
+        assert reduce_confirmed(oracle, quickxplain, [1, 2]) == frozenset(expected)
+    assert oracle.known([1]) is True and oracle.witness([1]) is not None  # refuted, with its witness
+    assert oracle.known([1, 3]) is None  # the overturned answer no longer decides supersets
+    solves = oracle.solves
+    assert oracle.verify([2]) and oracle.solves == solves  # a verified conflict is not solved again
+
+
+def test_verification_starts_are_seeded_by_the_keys_apart_from_the_restarts() -> None:
+    from gtsam_fnlp.solver import verification_starts
+
+    nlp = _nlp(_never(1), _never(2))
+    config = SolverConfig(verify_restarts=3)
+    a, b = verification_starts(nlp, [1, 2], config), verification_starts(nlp, [2, 1], config)
+    assert len(a) == 3 and all(x.equals(y, 1e-12) for x, y in zip(a, b))
+    assert not a[0].equals(nlp.values.extract([1, 2]), 1e-6)
+    other = verification_starts(nlp, [1, 2], SolverConfig(verify_restarts=3, seed=1))
+    assert not any(x.equals(y, 1e-6) for x, y in zip(a, other))  # the user's seed drives them

@@ -6,6 +6,7 @@ from collections.abc import Callable, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass
 
+from gtsam_fnlp.errors import UnsettledConflictError
 from gtsam_fnlp.oracle import FeasibilityOracle
 
 Reducer = Callable[[FeasibilityOracle, Sequence[int]], frozenset[int]]
@@ -29,32 +30,37 @@ class SelfChecking:
 
 
 SCREENED_ATTEMPTS = 3  # reductions on provisional answers,
-STRICT_ATTEMPTS = 2  # then reductions on full answers only; every one's result is confirmed
+STRICT_ATTEMPTS = 2  # then reductions on full answers only; every one's result is confirmed and verified
 
 
 def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int]) -> frozenset[int] | None:
-    """A minimal conflict within G[candidates], its infeasibility confirmed; None if G[candidates] is feasible.
+    """A minimal conflict within G[candidates], confirmed and verified; None if G[candidates] is feasible.
 
     G[candidates] itself is first checked by a full solve (restarts included), so a whole set
     that only looked infeasible to one run is not reduced for nothing. Each reduction's result
-    is confirmed (`FeasibilityOracle.confirm`); a failed confirmation leaves a certified feasible
-    set behind, which steers the next reduction elsewhere. After `SCREENED_ATTEMPTS` the
-    reductions run on full answers only. If no attempt is confirmed, G[candidates] is confirmed
-    itself: None when it is feasible after all, else the last conflict (infeasible by full
-    answers, not confirmed). A `SelfChecking` reducer replaces that full check: None from it
-    means G[candidates] is feasible.
+    is confirmed (`FeasibilityOracle.confirm`) and verified (`FeasibilityOracle.verify`); a failed
+    check leaves a certified feasible set behind, which steers the next reduction elsewhere.
+    After `SCREENED_ATTEMPTS` (none without screening) the reductions run on full answers only.
+    If no attempt survives, G[candidates] is confirmed itself: None when it is feasible after
+    all, else `UnsettledConflictError` (12 global restarts of a whole Train plan, ad hoc, solved
+    none of three such plans, so the whole set is not verified). A `SelfChecking` reducer replaces the first full check:
+    None from it means G[candidates] is feasible.
     """
     if not isinstance(reduce, SelfChecking):
         with oracle.strict():
             if oracle.is_feasible(candidates):
                 return None
-    if not oracle.screen:
-        return reduce(oracle, candidates)
-    for attempt in range(SCREENED_ATTEMPTS + STRICT_ATTEMPTS):
-        with oracle.strict() if attempt >= SCREENED_ATTEMPTS else nullcontext():
+    attempts = (SCREENED_ATTEMPTS if oracle.screen else 0) + STRICT_ATTEMPTS
+    for attempt in range(attempts):
+        with oracle.strict() if attempt >= attempts - STRICT_ATTEMPTS else nullcontext():
             conflict = reduce(oracle, candidates)
         if conflict is None:  # a certified feasible answer on the whole set
             return None
-        if oracle.confirm(conflict):
+        if oracle.confirm(conflict) and oracle.verify(conflict):
             return conflict
-    return conflict if oracle.confirm(candidates) else None
+    if not oracle.confirm(candidates):
+        return None
+    raise UnsettledConflictError(
+        f"G[{len(candidates)} variables] is infeasible to LM, but each of the {attempts} minimal conflicts "
+        "reduced from it was then solved feasible (confirmation or verification restarts)"
+    )

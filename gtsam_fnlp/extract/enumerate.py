@@ -6,6 +6,7 @@ from collections import deque
 from collections.abc import Sequence
 
 from gtsam_fnlp.conflicts import ConflictStats
+from gtsam_fnlp.errors import UnsettledConflictError
 from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed
 from gtsam_fnlp.oracle import FeasibilityOracle
 
@@ -39,7 +40,12 @@ def enumerate_conflicts(
             rest = [k for k in order if k not in removed]
             if oracle.is_feasible(rest):
                 continue
-            hit = reduce_confirmed(oracle, reduce, rest)
+            try:
+                hit = reduce_confirmed(oracle, reduce, rest)
+            except UnsettledConflictError:
+                if not found:
+                    raise
+                break  # keep the conflicts already found; this branch of the tree cannot be settled
             if hit is None:  # a provisional answer: G[rest] is feasible after all
                 continue
             now = oracle.stats()

@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from gtsam_fnlp.conflicts import ConflictStats
+from gtsam_fnlp.errors import UnsettledConflictError
 from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.oracle import FeasibilityOracle
@@ -48,7 +49,12 @@ def guided_conflicts(
             if oracle.is_feasible(g):
                 continue
             ordered = [k for k in nlp.keys if k in g]
-            conflict = reduce_confirmed(oracle, reduce, ordered)
+            try:
+                conflict = reduce_confirmed(oracle, reduce, ordered)
+            except UnsettledConflictError:
+                if everything:  # the whole graph: no candidate is left to try
+                    raise
+                continue  # no conflict of G[g] survived its checks; a larger δ tries other sets
             if conflict is None:  # a provisional answer: G[g] is feasible after all
                 continue
             now = oracle.stats()
