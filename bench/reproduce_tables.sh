@@ -11,7 +11,7 @@ FNLP=${FNLP:-.venv/bin/fnlp}
 ROUNDS=${ROUNDS:-8}
 BATCH=${BATCH:-8}
 BENCH_LIMIT=${BENCH_LIMIT:-0}
-METHODS=${METHODS:-quickxplain,expert,gnn+g1,gnn+e,oracle}
+METHODS=${METHODS:-quickxplain,expert,gnn+g1,gnn+e,gnn+g1c,gnn+ec,oracle}
 PART=${PARTIAL:+--partial}
 mkdir -p "$OUT"
 TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more 2>/dev/null || true)

@@ -27,9 +27,12 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "gnn+g1": ("gnn", {"reduce": "deletion"}),
     "gnn+g2": ("gnn", {"reduce": "quickxplain"}),
     "gnn+e": ("gnn", {"reduce": "expert"}),
+    # δ starting at the model's even-odds score instead of the paper's 0.5 (gnn.method.even_odds_delta)
+    "gnn+g1c": ("gnn", {"reduce": "deletion", "calibrated": True}),
+    "gnn+ec": ("gnn", {"reduce": "expert", "calibrated": True}),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
-DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+e,oracle"
+DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+e,gnn+g1c,gnn+ec,oracle"
 
 
 def rebuild(record: GraphRecord) -> FactoredNLP:

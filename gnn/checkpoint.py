@@ -75,4 +75,6 @@ def load_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
     except RuntimeError as err:
         raise ModelMismatchError(f"{path}: weights do not fit the {doc['arch']} config it names ({err})") from err
     model.eval()
+    if "class_weights" in doc["metrics"]:  # the training loss's weights (infeasible, feasible)
+        model.class_weights = tuple(float(w) for w in doc["metrics"]["class_weights"])
     return model, doc

@@ -41,6 +41,17 @@ def resolve_model(model: nn.Module | str | Path | None) -> nn.Module:
     return _cached_model(str(path.resolve()))
 
 
+def even_odds_delta(model: nn.Module) -> float:
+    """The score at which a model trained with class weights (w_inf, w_feas) gives a variable even odds.
+
+    Weighted BCE makes the score's odds the posterior odds times w_feas / w_inf, so 0.5 is the
+    even-odds point only of an unweighted model; with the balanced weights of `fnlp train`
+    (infeasible variables are rare) it is w_feas / (w_inf + w_feas), about 0.09 for the shipped model.
+    """
+    w_inf, w_feas = getattr(model, "class_weights", (1.0, 1.0))
+    return w_feas / (w_inf + w_feas)
+
+
 def gnn_method(
     nlp: FactoredNLP,
     oracle: FeasibilityOracle,
@@ -48,9 +59,20 @@ def gnn_method(
     model: nn.Module | str | Path | None = None,
     reduce: str = "quickxplain",
     rounds: int | None = None,
+    calibrated: bool = False,
     **options: Any,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
-    """Alg. 1: model scores → thresholded candidates → Solve → Reduce."""
-    p = scores(resolve_model(model), nlp, rounds=rounds)
+    """Alg. 1: model scores → thresholded candidates → Solve → Reduce.
+
+    The paper starts δ at 0.5; `calibrated` starts it at the model's even-odds score instead
+    (`even_odds_delta`), so the first candidates hold only the variables more likely infeasible than
+    not: small sets, whose feasible answers are cheap, grown by δ_r until one is infeasible.
+    """
+    m = resolve_model(model)
+    if calibrated:
+        if "delta" in options:
+            raise TypeError("calibrated=True sets delta; pass one or the other")
+        options["delta"] = even_odds_delta(m)
+    p = scores(m, nlp, rounds=rounds)
     by_key = dict(zip(nlp.keys, (float(v) for v in p)))
     return guided_conflicts(nlp, oracle, by_key, reducer(reduce, nlp), max_conflicts, **options)

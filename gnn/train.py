@@ -146,6 +146,7 @@ def train(
     model.finish_observing()
     y_train = torch.from_numpy(np.concatenate([r.labels for r in train_set]))
     weights = class_weights(y_train)
+    model.class_weights = weights  # the score's even-odds point depends on them (gnn.method.even_odds_delta)
     val_batches = [model.collate(c).to(device) for c in chunks(val_set, batch_size)]
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
 

@@ -204,6 +204,7 @@ def test_checkpoint_round_trip(records, tmp_path: Path, arch: str) -> None:
     assert doc["arch"] == arch and doc["feature_dim"] == records[0].features.shape[1]
     assert Vocabulary.from_dict(doc["vocabulary"]) == result.model.vocab
     assert doc["metrics"]["best_epoch"] == result.metrics["best_epoch"]
+    assert model.class_weights == result.model.class_weights == tuple(result.metrics["class_weights"])
     for p, q in zip(predict(model, records), predict(result.model, records)):
         np.testing.assert_array_equal(p, q)
 

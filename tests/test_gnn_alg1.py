@@ -27,3 +27,20 @@ def test_gnn_methods_give_minimal_conflicts_with_a_random_model() -> None:
         found = find_conflicts(infeasible, method="gnn", model=model, reduce=reduce)
         assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok, reduce
     assert find_conflicts(feasible, method="gnn", model=model).feasible
+
+
+def test_the_calibrated_threshold_starts_at_the_even_odds_score() -> None:
+    import pytest
+
+    from gnn.method import even_odds_delta
+
+    infeasible = build_nlp(two_arm_scene(), [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")])
+    model = random_gnn([infeasible])
+    assert even_odds_delta(model) == 0.5  # untrained, unweighted: the paper's start
+    model.class_weights = (7.5, 0.5)  # as `fnlp train` weighs rare infeasible variables
+    assert even_odds_delta(model) == pytest.approx(0.0625)
+    for reduce in ("deletion", "expert"):
+        found = find_conflicts(infeasible, method="gnn", model=model, reduce=reduce, calibrated=True)
+        assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok, reduce
+    with pytest.raises(TypeError, match="calibrated"):
+        find_conflicts(infeasible, method="gnn", model=model, calibrated=True, delta=0.3)
