@@ -22,9 +22,14 @@ from manip_factors.describe import conflict_by_step, describe_conflict, headline
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
 
 DEFAULT_RRD = "out/demo.rrd"
-METHODS = ("quickxplain", "expert", "gnn+g1", "gnn+e")
-# demo label -> (find_conflicts method, options); "gnn+g1" is Alg. 1 with the shipped GNN and the deletion filter
-METHOD_OPTIONS = {"gnn+g1": ("gnn", {"reduce": "deletion"}), "gnn+e": ("gnn", {"reduce": "expert"})}
+METHODS = ("quickxplain", "expert", "gnn+g1", "gnn+e", "gnn+g1c")
+# demo label -> (find_conflicts method, options); "gnn+g1" is Alg. 1 with the shipped GNN and the deletion
+# filter, "gnn+g1c" the same with δ starting at the model's even-odds score (gnn.method.even_odds_delta)
+METHOD_OPTIONS = {
+    "gnn+g1": ("gnn", {"reduce": "deletion"}),
+    "gnn+e": ("gnn", {"reduce": "expert"}),
+    "gnn+g1c": ("gnn", {"reduce": "deletion", "calibrated": True}),
+}
 
 
 def demo_scene() -> tuple[Scene, list[Action]]:
