@@ -82,19 +82,30 @@ def table1_2(evals: dict[str, dict[str, Any]]) -> str:
 def table3(benches: dict[str, dict[str, Any]]) -> str:
     sets = [s for s in SETS if s in benches]
     header = [""] + [TITLES[s] for s in sets]
-    methods = [m for m in PAPER_TABLE3 if any(m in benches[s] for s in sets)]
-    rows = []
+    seen = [m for s in sets for m in benches[s]]
+    methods = [m for m in PAPER_TABLE3 if m in seen] + [m for m in dict.fromkeys(seen) if m not in PAPER_TABLE3]
+    rows, speedups = [], []
     for m in methods:
         row = [m]
         for s in sets:
             r = benches[s].get(m)
             row.append("—" if r is None else f"({num(r['solves_rel'])}, {num(r['seconds_rel'])})")
-        rows += [row, [f"paper {m}"] + [str(PAPER_TABLE3[m][SETS.index(s)]) for s in sets]]
+        rows.append(row)
+        if m in PAPER_TABLE3:  # methods of our own (gnn+g1c, gnn+ec) have no paper row
+            rows.append([f"paper {m}"] + [str(PAPER_TABLE3[m][SETS.index(s)]) for s in sets])
+        speedups.append([m] + [
+            f"{benches[s]['quickxplain']['seconds'] / benches[s][m]['seconds']:.2f}x"
+            if m in benches[s] and "quickxplain" in benches[s] and benches[s][m]["seconds"] else "—"
+            for s in sets
+        ])
     absolute = ["GNN+g1 solves / s"] + [
         f"{benches[s]['gnn+g1']['solves']} / {benches[s]['gnn+g1']['seconds']:.1f}" if "gnn+g1" in benches[s] else "—"
         for s in sets
     ]
-    return "Table III — (solves, seconds) relative to GNN+g1\n\n" + table(header, rows + [absolute])
+    return (
+        "Table III — (solves, seconds) relative to GNN+g1\n\n" + table(header, rows + [absolute])
+        + "\n\nSpeed-up over QuickXplain (its seconds / the method's)\n\n" + table(header, speedups)
+    )
 
 
 def main() -> None:
