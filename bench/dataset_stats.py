@@ -3,7 +3,8 @@
     python bench/dataset_stats.py data/r5/*  [--json]
 
 Reads only `manifest.json` (each shard's summed labelling solves and seconds, as `fnlp generate`
-wrote them), so it works on a set still being generated. The paper-size estimate scales each
+wrote them), so it works on a set still being generated. Seconds per NLP include the time spent
+on skipped NLPs where the manifest records it (sets labelled since skips carry their seconds). The paper-size estimate scales each
 setting's seconds per NLP to the paper's counts (4800 Train, 500 per evaluation setting) and
 divides by the worker count given (an upper bound on the speed-up).
 """
@@ -43,9 +44,9 @@ def main() -> None:
     if args.json:
         print(json.dumps(doc, indent=2))
         return
-    print(f"{'folder':34} {'NLPs':>5} {'feas':>4} {'confl':>5} {'solves/NLP':>10} {'s/NLP':>7}")
+    print(f"{'folder':34} {'NLPs':>5} {'skip':>4} {'feas':>4} {'confl':>5} {'solves/NLP':>10} {'s/NLP':>7}")
     for r in rows:
-        print(f"{r['folder']:34} {r['nlps']:5d} {r['feasible']:4d} {r['conflicts']:5d} "
+        print(f"{r['folder']:34} {r['nlps']:5d} {r['skipped']:4d} {r['feasible']:4d} {r['conflicts']:5d} "
               f"{r['solves_per_nlp']:10.1f} {r['label_s_per_nlp']:7.1f}")
     print(f"paper-size sets ({', '.join(doc['settings_measured'])} measured): {hours:.1f} worker-hours, "
           f"{doc['paper_size_hours_on_workers']:.1f} h on {args.workers} workers")

@@ -226,16 +226,21 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
 
 
 def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
-    """What labelling the finished shards cost, from a manifest: NLPs, feasible, conflicts, solves and seconds per NLP."""
+    """What labelling the finished shards cost, from a manifest: NLPs, feasible, conflicts, solves and seconds per NLP.
+
+    Seconds per NLP are worker seconds per *labelled* NLP, the time spent on skipped NLPs included
+    (where the manifest has it), so they price a dataset of a given size; solves are the records' own.
+    """
     shards = list(manifest["shards"].values())
     records = manifest.get("records", sum(s["count"] - len(s["skipped"]) for s in shards))
     per = max(records, 1)
     return {
         "nlps": records,
+        "skipped": sum(len(s.get("skipped", ())) for s in shards),
         "feasible": sum(s["feasible"] for s in shards),
         "conflicts": sum(s["conflicts"] for s in shards),
         "solves_per_nlp": sum(s["solves"] for s in shards) / per,
-        "label_s_per_nlp": sum(s["seconds"] for s in shards) / per,
+        "label_s_per_nlp": sum(s["seconds"] + s.get("skipped_seconds", 0.0) for s in shards) / per,
     }
 
 

@@ -102,10 +102,12 @@ Result = tuple[int, GraphRecord | None, dict[str, Any] | None]  # index, record 
 def work(job: Job) -> Result:
     """One unit of work, for any backend: label NLP `index`, or say why it was skipped."""
     index, setting, seed, max_conflicts, reducer = job
+    start = time.perf_counter()
     try:
         return index, label_problem(setting, seed, max_conflicts, reducer), None
-    except (RuntimeError, FnlpError) as err:  # generator gave up; builder refused the plan
-        return index, None, {"index": index, "seed": seed, "reason": f"{type(err).__name__}: {err}"}
+    except (RuntimeError, FnlpError) as err:  # generator gave up; builder refused the plan; no conflict settled
+        return index, None, {"index": index, "seed": seed, "reason": f"{type(err).__name__}: {err}",
+                             "seconds": round(time.perf_counter() - start, 3)}
 
 
 def _warm() -> None:
@@ -203,6 +205,7 @@ def _flush(writer: DatasetWriter, k: int, results: dict[int, Result]) -> None:
         "conflicts": sum(len(r.conflicts) for r in records),
         "solves": sum(r.meta["solves"] for r in records),
         "seconds": round(sum(r.meta["seconds"] for r in records), 3),
+        "skipped_seconds": round(sum(s.get("seconds", 0.0) for s in skipped), 3),
     }
     writer.write(k, records, skipped, summary)
 

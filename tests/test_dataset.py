@@ -173,3 +173,18 @@ def test_local_ray_matches_local(reference: Path, tmp_path: Path) -> None:
                            "--backend", "ray", "--workers", "2"], cwd=ROOT, env=env, capture_output=True, timeout=180)
     assert proc.returncode == 0, proc.stderr.decode()[-2000:]
     same(reference, tmp_path)
+
+
+def test_skipped_nlps_are_listed_and_their_time_is_counted(reference: Path, tmp_path: Path) -> None:
+    from gtsam_fnlp.dataset import DatasetWriter, labelling_cost
+    from manip_factors.datagen import _flush
+
+    record = load_dataset(reference)[0]
+    writer = DatasetWriter(tmp_path / "d", {"setting": "tiny"}, 2, 2, SCHEMA)
+    skip = {"index": 1, "seed": 23, "reason": "UnsettledConflictError: no conflict survived", "seconds": 5.0}
+    _flush(writer, 0, {0: (0, record, None), 1: (1, None, skip)})
+    manifest = read_manifest(tmp_path / "d")
+    assert manifest["records"] == 1 and manifest["skipped"] == 1 and manifest["shards"]["0"]["skipped"] == [skip]
+    cost = labelling_cost(manifest)
+    assert cost["skipped"] == 1 and cost["label_s_per_nlp"] == pytest.approx(record.meta["seconds"] + 5.0, abs=1e-3)
+    assert [r.meta["seed"] for r in load_dataset(tmp_path / "d")] == [record.meta["seed"]]
