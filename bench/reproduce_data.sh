@@ -1,11 +1,15 @@
 #!/usr/bin/env bash
-# The labelled sets behind the shipped model and Tables I-III, at this session's scale
-# (the paper-size commands are in the README). Resumable: rerun to continue.
-#   bash bench/reproduce_data.sh [ROOT]   (default data/r5)
+# The labelled sets of Tables I-III at this machine's scale (the paper-size commands are in the
+# README). Resumable: rerun to continue.
+#   bash bench/reproduce_data.sh [ROOT]   (default data/r8)
 # One conflict per NLP (MAX_CONFLICTS=1): under this oracle 80-83 % of the hitting-set tree's second
 # and third conflicts were provably feasible, the first ones 31-40 % (bench/bench_labels.py --local on data/r3).
+# Since commit c69afe6 every conflict is verified (SolverConfig.verify_restarts) and an NLP with no
+# conflict that survives is skipped. The shipped model's sets (data/r5) were labelled before that, at
+# 9fce56b and earlier; this script at HEAD makes the verified sets (data/r8: TRAIN_N=0 TRAIN_MORE_N=0
+# gives the four held-out sets alone).
 set -euo pipefail
-ROOT=${1:-data/r5}
+ROOT=${1:-data/r8}
 MAX_CONFLICTS=${MAX_CONFLICTS:-1}
 FNLP=${FNLP:-.venv/bin/fnlp}
 TEST_N=${TEST_N:-48}
@@ -16,7 +20,9 @@ gen --setting train   --n "$TEST_N"  --seed 4000000 --out "$ROOT/train_test" --s
 gen --setting blocks  --n "$TEST_N"  --seed 1000000 --out "$ROOT/blocks_test"  --shard-size 4
 gen --setting robots  --n "$TEST_N"  --seed 2000000 --out "$ROOT/robots_test"  --shard-size 4
 gen --setting actions --n "$TEST_N"  --seed 3000000 --out "$ROOT/actions_test" --shard-size 4
-gen --setting train   --n "$TRAIN_N" --seed 0       --out "$ROOT/train"        --shard-size 10
+if [ "$TRAIN_N" -gt 0 ]; then
+  gen --setting train --n "$TRAIN_N" --seed 0 --out "$ROOT/train" --shard-size 10
+fi
 if [ "$TRAIN_MORE_N" -gt 0 ]; then
   gen --setting train --n "$TRAIN_MORE_N" --seed "$TRAIN_N" --out "$ROOT/train_more" --shard-size 20
 fi

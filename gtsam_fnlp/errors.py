@@ -23,3 +23,7 @@ class FileFormatError(FnlpError):
 
 class UnsettledConflictError(FnlpError):
     """LM calls a set infeasible, yet every minimal conflict reduced from it was then solved feasible."""
+
+
+class SolveBudgetError(FnlpError):
+    """A `FeasibilityOracle` was asked for one more solve than its `max_solves` allows."""

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import gtsam
 
 from gtsam_fnlp.conflicts import ConflictStats
+from gtsam_fnlp.errors import SolveBudgetError
 from gtsam_fnlp.solver import SolveResult, solve_component, verification_starts
 
 if TYPE_CHECKING:
@@ -43,8 +44,10 @@ class FeasibilityOracle:
         infer: bool = True,
         warm_start: bool = False,
         screen: bool = False,
+        max_solves: int | None = None,
     ) -> None:
         self.nlp = nlp
+        self.max_solves = max_solves  # a budget: the solve after the last one allowed raises SolveBudgetError
         self.config = config or nlp.config
         self.infer = infer
         self.screen = screen and self.config.confirm_restarts > 0  # without restarts run 0 is the full solve
@@ -205,6 +208,11 @@ class FeasibilityOracle:
             self._confirmed.append(component)
         return feasible
 
+    def _spend(self) -> None:
+        """Raise `SolveBudgetError` if one more solve would exceed `max_solves`."""
+        if self.max_solves is not None and self.solves >= self.max_solves:
+            raise SolveBudgetError(f"the budget of {self.max_solves} solves is spent")
+
     def _fresh_witness(self, subset: frozenset[int]) -> gtsam.Values | None:
         """A solution of a connected G[subset] found from the initial values (a full solve, counted).
 
@@ -215,6 +223,7 @@ class FeasibilityOracle:
         """
         if len(subset) == 0 or len(self.nlp.connected_components(subset)) != 1:
             return None
+        self._spend()
         clock = time.perf_counter()
         result = solve_component(self.nlp, sorted(subset), self.config)
         if result.runs == 0:
@@ -232,6 +241,7 @@ class FeasibilityOracle:
 
         An infeasible result is a full answer unless it came from run 0 alone while screening.
         """
+        self._spend()
         clock = time.perf_counter()
         result = solve_component(self.nlp, sorted(component), self.config, self._start, runs, self._stuck.get(component))
         if not result.feasible and self.config.restart_hops is not None:

@@ -45,23 +45,26 @@ def paper_size_hours(label_s_per_nlp: dict[str, float]) -> float:
 
 
 def label_nlp(
-    nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert", whole_first: bool = True
+    nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert", whole_first: bool = True,
+    max_solves: int | None = None,
 ) -> tuple[list, FeasibilityOracle]:
     """Up to `max_conflicts` minimal conflicts (with their stats) and the oracle that found them.
 
     `whole_first` (Expert only; the default): the plan's restarts before the prefix search, not
-    only when no prefix is infeasible (`manip_factors.expert.expert_reducer`).
+    only when no prefix is infeasible (`manip_factors.expert.expert_reducer`). `max_solves`: the
+    labelling's budget; `SolveBudgetError` when it is spent before a first conflict (or feasibility).
     """
     from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
     from manip_factors.expert import expert_reducer
 
-    oracle = FeasibilityOracle(nlp, screen=True)
+    oracle = FeasibilityOracle(nlp, screen=True, max_solves=max_solves)
     reduce = expert_reducer(nlp, whole_first) if reducer == "expert" else quickxplain
     return enumerate_conflicts(oracle, nlp.keys, reduce, max_conflicts), oracle
 
 
 def label_problem(
-    setting: str, seed: int, max_conflicts: int, reducer: str = "expert", whole_first: bool = True
+    setting: str, seed: int, max_conflicts: int, reducer: str = "expert", whole_first: bool = True,
+    max_solves: int | None = None,
 ) -> GraphRecord:
     """The labelled record of NLP `seed` of `setting`; raises on a problem the generator cannot make."""
     from manip_factors.builder import build_nlp
@@ -71,7 +74,7 @@ def label_problem(
     scene, actions = random_problem(setting, seed)
     nlp = build_nlp(scene, actions)
     start = time.perf_counter()
-    found, oracle = label_nlp(nlp, max_conflicts, reducer, whole_first)
+    found, oracle = label_nlp(nlp, max_conflicts, reducer, whole_first, max_solves)
     seconds = time.perf_counter() - start
     params = {r.name: pose7(r.pose3).tolist() for r in scene.robots}
     params.update({o.name: pose7(scene.start_pose(o.name)).tolist() for o in scene.objects})
@@ -95,17 +98,17 @@ def label_problem(
     return GraphRecord.from_nlp(nlp, [c for c, _ in found], meta=meta)
 
 
-Job = tuple[int, str, int, int, str]  # index, setting, seed, max_conflicts, reducer
+Job = tuple[int, str, int, int, str, int]  # index, setting, seed, max_conflicts, reducer, max_solves (0: none)
 Result = tuple[int, GraphRecord | None, dict[str, Any] | None]  # index, record or None, skip reason
 
 
 def work(job: Job) -> Result:
     """One unit of work, for any backend: label NLP `index`, or say why it was skipped."""
-    index, setting, seed, max_conflicts, reducer = job
+    index, setting, seed, max_conflicts, reducer, max_solves = job
     start = time.perf_counter()
     try:
-        return index, label_problem(setting, seed, max_conflicts, reducer), None
-    except (RuntimeError, FnlpError) as err:  # generator gave up; builder refused the plan; no conflict settled
+        return index, label_problem(setting, seed, max_conflicts, reducer, max_solves=max_solves or None), None
+    except (RuntimeError, FnlpError) as err:  # generator gave up; builder refused the plan; no conflict settled; budget
         return index, None, {"index": index, "seed": seed, "reason": f"{type(err).__name__}: {err}",
                              "seconds": round(time.perf_counter() - start, 3)}
 
@@ -161,8 +164,13 @@ BACKENDS = {"local": run_local, "ray": run_ray}
 
 
 def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1, backend: str = "local",
-             max_conflicts: int = 10, shard_size: int = 25, reducer: str = "expert", progress: bool = True) -> dict[str, Any]:
-    """Generate (or finish) the dataset in `out`; returns its manifest."""
+             max_conflicts: int = 10, shard_size: int = 25, reducer: str = "expert", progress: bool = True,
+             max_solves: int = 0) -> dict[str, Any]:
+    """Generate (or finish) the dataset in `out`; returns its manifest.
+
+    `max_solves` > 0 caps the solves of one NLP's labelling: an NLP that needs more is skipped
+    (named in the manifest), which removes the long tail of plans LM cannot settle.
+    """
     from tqdm import tqdm
 
     from gtsam_fnlp.dataset import code_version
@@ -171,11 +179,15 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
         raise FnlpError(f"unknown setting {setting!r}; known: {', '.join(SETTINGS)}")
     if max_conflicts < 1:
         raise FnlpError(f"--max-conflicts must be >= 1, got {max_conflicts}")
+    if max_solves < 0:
+        raise FnlpError(f"--max-solves must be >= 0 (0: no budget), got {max_solves}")
     params = {"setting": setting, "seed": seed, "max_conflicts": max_conflicts, "reducer": reducer,
               "generator": "manip_factors.generate.random_problem", "seed_rule": "NLP i uses seed + i"}
+    if max_solves:  # only when set, so the datasets made before the option resume as they were
+        params["max_solves"] = max_solves
     writer = DatasetWriter(out, params, n, shard_size, SCHEMA, code_version())
     pending = writer.pending()
-    jobs = [(i, setting, seed + i, max_conflicts, reducer) for k in pending for i in writer.range(k)]
+    jobs = [(i, setting, seed + i, max_conflicts, reducer, max_solves) for k in pending for i in writer.range(k)]
     buffers: dict[int, dict[int, Result]] = {k: {} for k in pending}
     bar = tqdm(total=n, initial=n - len(jobs), unit="NLP", file=sys.stderr, disable=not progress,
                desc=f"{setting} {Path(out).name}", smoothing=0.05)
@@ -214,7 +226,7 @@ def _cmd(args: argparse.Namespace) -> int:
     from gtsam_fnlp.cli import emit
 
     manifest = generate(args.setting, args.n, args.seed, args.out, args.workers, args.backend, args.max_conflicts,
-                        args.shard_size, args.reducer, progress=not args.no_progress)
+                        args.shard_size, args.reducer, progress=not args.no_progress, max_solves=args.max_solves)
     shards = manifest["shards"].values()
     doc = {
         "out": str(args.out),
@@ -247,6 +259,8 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--shard-size", type=int, default=25, help="NLPs per shard (the unit of resumption)")
     p.add_argument("--reducer", choices=("expert", "quickxplain"), default="expert",
                    help="single-conflict reducer inside the hitting-set tree")
+    p.add_argument("--max-solves", type=int, default=0,
+                   help="skip an NLP whose labelling needs more solves than this (0: no budget)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(func=_cmd)

@@ -188,3 +188,16 @@ def test_skipped_nlps_are_listed_and_their_time_is_counted(reference: Path, tmp_
     cost = labelling_cost(manifest)
     assert cost["skipped"] == 1 and cost["label_s_per_nlp"] == pytest.approx(record.meta["seconds"] + 5.0, abs=1e-3)
     assert [r.meta["seed"] for r in load_dataset(tmp_path / "d")] == [record.meta["seed"]]
+
+
+def test_a_solve_budget_skips_exactly_the_nlps_that_need_more(reference: Path, tmp_path: Path) -> None:
+    full = load_dataset(reference)
+    budget = sorted(r.meta["solves"] for r in full)[1]
+    manifest = generate(out=tmp_path / "b", workers=1, progress=False, max_solves=budget, **ARGS)
+    kept = load_dataset(tmp_path / "b")
+    assert [comparable(r) for r in kept] == [comparable(r) for r in full if r.meta["solves"] <= budget]
+    skips = [s for e in manifest["shards"].values() for s in e["skipped"]]
+    assert len(skips) == sum(r.meta["solves"] > budget for r in full) > 0
+    assert all(s["reason"].startswith("SolveBudgetError") and s["seconds"] > 0 for s in skips)
+    assert manifest["params"]["max_solves"] == budget
+    assert "max_solves" not in read_manifest(reference)["params"]  # unset, the parameters are as before

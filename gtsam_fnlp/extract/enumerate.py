@@ -6,7 +6,7 @@ from collections import deque
 from collections.abc import Sequence
 
 from gtsam_fnlp.conflicts import ConflictStats
-from gtsam_fnlp.errors import UnsettledConflictError
+from gtsam_fnlp.errors import SolveBudgetError, UnsettledConflictError
 from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed
 from gtsam_fnlp.oracle import FeasibilityOracle
 
@@ -42,10 +42,10 @@ def enumerate_conflicts(
                 continue
             try:
                 hit = reduce_confirmed(oracle, reduce, rest)
-            except UnsettledConflictError:
+            except (UnsettledConflictError, SolveBudgetError):
                 if not found:
                     raise
-                break  # keep the conflicts already found; this branch of the tree cannot be settled
+                break  # keep the conflicts already found: unsettled here, or out of solves
             if hit is None:  # a provisional answer: G[rest] is feasible after all
                 continue
             now = oracle.stats()
