@@ -15,7 +15,8 @@ FNLP=${FNLP:-.venv/bin/fnlp}
 TEST_N=${TEST_N:-48}
 TRAIN_N=${TRAIN_N:-160}
 TRAIN_MORE_N=${TRAIN_MORE_N:-620}  # Train NLPs TRAIN_N.. (seeds continue the first set's), read with it by training
-gen() { nice -n 5 "$FNLP" generate --max-conflicts "$MAX_CONFLICTS" --workers 2 --no-progress --json "$@"; }
+MAX_SOLVES=${MAX_SOLVES:-0}  # a per-NLP labelling budget (fnlp generate --max-solves); data/r8 was made without one
+gen() { nice -n 5 "$FNLP" generate --max-conflicts "$MAX_CONFLICTS" --max-solves "$MAX_SOLVES" --workers 2 --no-progress --json "$@"; }
 gen --setting train   --n "$TEST_N"  --seed 4000000 --out "$ROOT/train_test" --shard-size 4
 gen --setting blocks  --n "$TEST_N"  --seed 1000000 --out "$ROOT/blocks_test"  --shard-size 4
 gen --setting robots  --n "$TEST_N"  --seed 2000000 --out "$ROOT/robots_test"  --shard-size 4
