@@ -42,9 +42,9 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
     check leaves a certified feasible set behind, which steers the next reduction elsewhere.
     After `SCREENED_ATTEMPTS` (none without screening) the reductions run on full answers only.
     If no attempt survives, G[candidates] is confirmed itself: None when it is feasible after
-    all, else `UnsettledConflictError` (12 global restarts of a whole Train plan, ad hoc, solved
-    none of three such plans, so the whole set is not verified). A `SelfChecking` reducer replaces the first full check:
-    None from it means G[candidates] is feasible.
+    all, else `UnsettledConflictError`. (The whole set is not verified: 12 global restarts of a
+    whole Train plan solved none of three such plans, ad hoc.) A `SelfChecking` reducer replaces
+    the first full check: None from it means G[candidates] is feasible.
     """
     if not isinstance(reduce, SelfChecking):
         with oracle.strict():
