@@ -21,6 +21,7 @@ from typing import Any
 
 from gtsam_fnlp import FeasibilityOracle
 from gtsam_fnlp.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of
+from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.records import GraphRecord
 
 
@@ -45,7 +46,7 @@ def verify_dataset(src: str | Path, dst: str | Path, workers: int = 1) -> dict[s
 
     src, manifest = Path(src), read_manifest(src)
     if not manifest.get("complete"):
-        raise SystemExit(f"{src}: incomplete dataset; finish it first")
+        raise FileFormatError(f"{src}: incomplete dataset; finish it first")
     schema = schema_of(manifest)
     params = {**manifest["params"], "verified_from": str(src)}
     writer = DatasetWriter(dst, params, manifest["n"], manifest["shard_size"], schema, code_version())

@@ -17,6 +17,7 @@ from typing import Any
 
 from gtsam_fnlp.errors import FnlpError, UnsettledConflictError
 from gtsam_fnlp.nlp import FactoredNLP
+from gtsam_fnlp.oracle import FeasibilityOracle
 from gtsam_fnlp.records import GraphRecord
 
 # method label -> (find_conflicts method, its options)
@@ -70,14 +71,14 @@ def run_bench(
                 options["model"] = model
             if method == "oracle":
                 options["label"] = [nlp.keys[i] for i in record.conflicts[0]]
+            oracle = FeasibilityOracle(nlp, screen=True)  # find_conflicts' own; held here so a failure's solves count
             start = time.perf_counter()
             try:
-                found = find_conflicts(nlp, method=method, **options)
-                solves, count = found.stats.solves, len(found)
-            except UnsettledConflictError as err:  # counted as missed; its solves are lost with the oracle
+                count = len(find_conflicts(nlp, method=method, oracle=oracle, **options))
+            except UnsettledConflictError as err:  # counted as missed
                 print(f"bench: {label} on NLP {record.meta.get('seed')}: {err}", file=sys.stderr)
-                solves, count = 0, 0
-            row[label] = {"solves": solves, "seconds": time.perf_counter() - start, "found": count}
+                count = 0
+            row[label] = {"solves": oracle.solves, "seconds": time.perf_counter() - start, "found": count}
         rows.append(row)
     summary = {}
     for label in methods:
