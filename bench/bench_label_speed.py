@@ -1,62 +1,94 @@
-"""Labelling cost of the Expert with the plan's restarts first or only when no prefix is infeasible, in one process.
+"""Labelling cost of variants of the labeller against a baseline, on the same NLPs in one process.
 
-Both screen the whole plan with one LM run. The baseline (whole-first) then gives it its
-restarts before reducing, as for a general reducer; prefix-first lets an infeasible prefix
-stand for the plan and restarts it only if no prefix is infeasible. Each NLP is labelled by both,
-in alternating order so drifts of this shared machine's load fall on both alike. Reports
-seconds and solves per NLP, their ratios, and whether the two give the same conflicts.
+A variant changes how `fnlp generate` labels: the Expert's order (the plan's restarts first, or
+only when no prefix is infeasible) or the manipulation solver's settings (its stall rule, say).
+Each NLP is labelled by every variant, in rotating order so drifts of this shared machine's
+load fall on all alike. Reports seconds and solves per NLP (skipped NLPs cost their time, as in
+`fnlp generate`), NLPs skipped, the speed-up over the first variant, and how many NLPs got the
+same conflicts as under it.
 
-    python bench/bench_label_speed.py [--settings train robots] [--n 8] [--seed 4000000] [--json]
+    python bench/bench_label_speed.py [--variants default prefix_first] [--settings train blocks]
+        [--n 8] [--seed 4000000] [--max-solves 100] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import time
+from typing import Any
 
+from gtsam_fnlp.errors import FnlpError
+from manip_factors.builder import SOLVER
 from manip_factors.datagen import PAPER_SETTINGS, label_problem
 
-VARIANTS = {"whole_first": True, "prefix_first": False}
+# name -> (whole_first, overrides of manip_factors.builder.SOLVER)
+VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
+    "default": (True, {}),  # manip_factors.builder.SOLVER as it is
+    "prefix_first": (False, {}),
+    "stall_10_0.1pct": (True, {"stall_window": 10, "stall_decrease": 1e-3}),  # the core's stall rule
+    "stall_5_2pct": (True, {"stall_window": 5, "stall_decrease": 0.02}),
+    "stall_3_2pct": (True, {"stall_window": 3, "stall_decrease": 0.02}),
+}
 
 
-def compare(setting: str, n: int, seed: int, max_conflicts: int) -> dict:
-    """Both variants on NLPs seed..seed+n-1 of `setting`."""
-    totals = {v: {"seconds": 0.0, "solves": 0} for v in VARIANTS}
-    same = 0
+def _label(setting: str, seed: int, max_conflicts: int, variant: str, max_solves: int | None) -> tuple[Any, float, int]:
+    """(the conflicts, or why the NLP was skipped), labelling seconds, solves; a skip costs its time too."""
+    whole_first, overrides = VARIANTS[variant]
+    config = dataclasses.replace(SOLVER, **overrides)
+    start = time.perf_counter()
+    try:
+        record = label_problem(setting, seed, max_conflicts, whole_first=whole_first, max_solves=max_solves,
+                               config=config)
+    except (RuntimeError, FnlpError) as err:  # as `fnlp generate`: unsettled, over budget, no plan: skipped, and paid for
+        return type(err).__name__, time.perf_counter() - start, 0
+    return record.conflicts, record.meta["seconds"], record.meta["solves"]
+
+
+def compare(setting: str, n: int, seed: int, max_conflicts: int, variants: list[str],
+            max_solves: int | None = None) -> dict:
+    """Every variant on NLPs seed..seed+n-1 of `setting`; the first is the baseline."""
+    totals = {v: {"seconds": 0.0, "solves": 0, "skipped": 0, "same": 0} for v in variants}
     for i in range(n):
-        order = list(VARIANTS) if i % 2 == 0 else list(VARIANTS)[::-1]
-        runs = {v: label_problem(setting, seed + i, max_conflicts, whole_first=VARIANTS[v]) for v in order}
-        for v, record in runs.items():
-            totals[v]["seconds"] += record.meta["seconds"]  # labelling only, as `fnlp generate` counts it
-            totals[v]["solves"] += record.meta["solves"]
-        same += runs["whole_first"].conflicts == runs["prefix_first"].conflicts
-    base, new = totals["whole_first"], totals["prefix_first"]
+        order = variants[i % len(variants):] + variants[:i % len(variants)]
+        runs = {v: _label(setting, seed + i, max_conflicts, v, max_solves) for v in order}
+        for v, (outcome, seconds, solves) in runs.items():
+            totals[v]["seconds"] += seconds  # labelling only, as `fnlp generate` counts it
+            totals[v]["solves"] += solves
+            totals[v]["skipped"] += isinstance(outcome, str)
+            totals[v]["same"] += outcome == runs[variants[0]][0]
+    base = totals[variants[0]]["seconds"]
     return {
-        "setting": setting, "n": n, "seed": seed, "max_conflicts": max_conflicts,
-        **{f"{v}_s_per_nlp": totals[v]["seconds"] / n for v in VARIANTS},
-        **{f"{v}_solves_per_nlp": totals[v]["solves"] / n for v in VARIANTS},
-        "speedup": base["seconds"] / new["seconds"], "same_conflicts": same,
+        "setting": setting, "n": n, "seed": seed, "max_conflicts": max_conflicts, "max_solves": max_solves,
+        "variants": {
+            v: {"s_per_nlp": t["seconds"] / n, "solves_per_nlp": t["solves"] / n, "skipped": t["skipped"],
+                "same_as_baseline": t["same"], "speedup": base / t["seconds"]}
+            for v, t in totals.items()
+        },
     }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variants", nargs="+", default=["default", "prefix_first"], choices=list(VARIANTS),
+                    help="the first is the baseline")
     ap.add_argument("--settings", nargs="*", default=list(PAPER_SETTINGS))
     ap.add_argument("--n", type=int, default=8, help="NLPs per setting")
     ap.add_argument("--seed", type=int, default=4000000, help="NLP i uses seed + i")
     ap.add_argument("--max-conflicts", type=int, default=1)
+    ap.add_argument("--max-solves", type=int, default=None, help="a labelling budget, as fnlp generate --max-solves")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    rows = [compare(s, args.n, args.seed, args.max_conflicts) for s in args.settings]
+    rows = [compare(s, args.n, args.seed, args.max_conflicts, args.variants, args.max_solves) for s in args.settings]
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    print(f"{'setting':8} {'n':>3} {'whole-first s/NLP':>17} {'prefix-first s/NLP':>18} {'speed-up':>8} "
-          f"{'solves/NLP':>13} same")
+    print(f"{'setting':8} {'variant':16} {'s/NLP':>6} {'speed-up':>8} {'solves/NLP':>10} {'skipped':>7} same")
     for r in rows:
-        print(f"{r['setting']:8} {r['n']:3d} {r['whole_first_s_per_nlp']:17.2f} {r['prefix_first_s_per_nlp']:18.2f} "
-              f"{r['speedup']:7.2f}x {r['whole_first_solves_per_nlp']:6.1f}->{r['prefix_first_solves_per_nlp']:<5.1f} "
-              f"{r['same_conflicts']}/{r['n']}")
+        for v, m in r["variants"].items():
+            print(f"{r['setting']:8} {v:16} {m['s_per_nlp']:6.2f} {m['speedup']:7.2f}x {m['solves_per_nlp']:10.1f} "
+                  f"{m['skipped']:7d} {m['same_as_baseline']}/{r['n']}")
 
 
 if __name__ == "__main__":

@@ -71,7 +71,13 @@ class _NLPWriter:
 # provably fake labels of the held-out Train set from 21 of 36 to 17 of 31 and labelling time by 15 %
 # (bench/bench_labels.py --local; gnn/models/MODEL_CARD.md). A conflict must then also fail 12 global
 # restarts (`verify_restarts`): local restarts miss the solutions far from a failed run.
-SOLVER = SolverConfig(restart_hops=1, verify_restarts=12)
+#
+# Stall rule: a run stops when its error fell by less than 2 % over the last 5 iterations (the core's
+# default is 0.1 % over 10). On 1292 LM runs of Train and +Blocks labellings, every run that reached
+# the criterion had fallen by at least 7.5 % over every 5 iterations; runs that fail spend most of
+# their iterations on a plateau. It labelled 20 of 20 NLPs with the very same conflicts, 1.58x
+# (Train) and 1.33x (+Blocks) faster (bench/bench_label_speed.py --variants stall_10_0.1pct stall_5_2pct).
+SOLVER = SolverConfig(restart_hops=1, verify_restarts=12, stall_window=5, stall_decrease=0.02)
 
 
 def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:

@@ -20,7 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from gtsam_fnlp import FactoredNLP, FeasibilityOracle
+from gtsam_fnlp import FactoredNLP, FeasibilityOracle, SolverConfig
 from gtsam_fnlp.dataset import DatasetWriter, Schema
 from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.records import GraphRecord
@@ -64,15 +64,18 @@ def label_nlp(
 
 def label_problem(
     setting: str, seed: int, max_conflicts: int, reducer: str = "expert", whole_first: bool = True,
-    max_solves: int | None = None,
+    max_solves: int | None = None, config: SolverConfig | None = None,
 ) -> GraphRecord:
-    """The labelled record of NLP `seed` of `setting`; raises on a problem the generator cannot make."""
+    """The labelled record of NLP `seed` of `setting`; raises on a problem the generator cannot make.
+
+    `config`: the solver of the labelling (default `manip_factors.builder.SOLVER`), for benchmarks.
+    """
     from manip_factors.builder import build_nlp
     from manip_factors.features import pose7
     from manip_factors.generate import random_problem
 
     scene, actions = random_problem(setting, seed)
-    nlp = build_nlp(scene, actions)
+    nlp = build_nlp(scene, actions, config)
     start = time.perf_counter()
     found, oracle = label_nlp(nlp, max_conflicts, reducer, whole_first, max_solves)
     seconds = time.perf_counter() - start
