@@ -236,7 +236,10 @@ def collision(a: Bodies, b: Bodies, margin: float = COLLISION_MARGIN) -> Result:
     """
     diff = a.translations[:, None] - b.translations[None]
     gap = np.sqrt((diff * diff).sum(-1)) - a.radius[:, None] - b.radius[None]  # lower bound on each pair's distance
-    candidates = np.argwhere(gap < margin).tolist()
+    near = gap < margin
+    if not near.any():  # the common case: every row inactive, no exact distance needed
+        return _inactive(a.rows, [side.dim for side in (a, b) if side.dim])
+    candidates = np.argwhere(near).tolist()
     g, J_a, J_b = np.zeros(a.rows), np.zeros((a.rows, a.dim)), np.zeros((a.rows, b.dim))
     for r, (i, j, c) in _closest_per_row(a, b, candidates).items():
         g[r] = margin - c.distance
