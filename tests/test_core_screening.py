@@ -229,3 +229,40 @@ def test_verification_starts_are_seeded_by_the_keys_apart_from_the_restarts() ->
     assert not a[0].equals(nlp.values.extract([1, 2]), 1e-6)
     other = verification_starts(nlp, [1, 2], SolverConfig(verify_restarts=3, seed=1))
     assert not any(x.equals(y, 1e-6) for x, y in zip(a, other))  # the user's seed drives them
+
+
+def _unsettled_setup(*extra: gtsam.CustomFactor) -> tuple[FactoredNLP, FeasibilityOracle]:
+    """x1..x3 each feasible but stuck at the start; the whole of them planted infeasible, as LM would leave it.
+
+    Every conflict a reduction finds among them is refuted by verification, and the planted answer
+    on the whole set stands, so the set is infeasible to the oracle yet has no conflict that survives.
+    """
+    nlp = _nlp(*(_stuck_at_start(k) for k in (1, 2, 3)), _loose_link(1, 2), _loose_link(2, 3), *extra)
+    nlp.config = SolverConfig(restarts=0, verify_restarts=4)
+    oracle = FeasibilityOracle(nlp)
+    oracle.record([1, 2, 3], False)
+    return nlp, oracle
+
+
+def test_an_unsettled_candidate_is_passed_over_and_the_whole_graph_raises() -> None:
+    import pytest
+
+    from gtsam_fnlp.errors import UnsettledConflictError
+    from gtsam_fnlp.extract import quickxplain
+    from gtsam_fnlp.extract.guided import guided_conflicts
+
+    nlp, oracle = _unsettled_setup()
+    scores = {1: 0.1, 2: 0.1, 3: 0.9}  # {1, 2} is the first candidate; {1, 2, 3} comes only at the end
+    with pytest.raises(UnsettledConflictError):
+        guided_conflicts(nlp, oracle, scores, quickxplain)
+    assert oracle.known([1]) is True and oracle.known([2]) is True  # the first candidate's conflicts, refuted
+    assert oracle.known([3]) is True  # Alg. 1 went on past the unsettled candidate to the whole graph
+
+
+def test_the_hitting_set_tree_keeps_its_conflicts_when_a_branch_is_unsettled() -> None:
+    from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
+
+    nlp, oracle = _unsettled_setup(_never(0))  # {0} is a real conflict, reduced first; without x0 the rest is unsettled
+    found = enumerate_conflicts(oracle, nlp.keys, quickxplain, max_conflicts=3)
+    assert [c for c, _ in found] == [frozenset({0})]
+    assert oracle.known([1]) is True  # the branch without x4 was reduced, and its conflicts refuted
