@@ -182,13 +182,12 @@ class FeasibilityOracle:
         `confirm_accepts_full`, any full answer) already holds one of its subsets infeasible.
         """
         if not self.screen:
-            nearest = self._nearest_witness(component) if self.config.full_from_witness else []
-            if component in self._provisional:  # run 0 already failed here: only the other runs are left
-                if not self.config.restarts and not nearest:
+            if component in self._provisional:  # run 0 already failed here: only the restarts are left
+                if not self.config.restarts:
                     self.record(component, False)
                     return False
-                return self._run(component, [*nearest, *range(1, 1 + self.config.restarts)])
-            return self._run(component, None if not nearest else [0, *nearest, *range(1, 1 + self.config.restarts)])
+                return self._run(component, range(1, 1 + self.config.restarts))
+            return self._run(component, None)
         if not full:
             return self._run(component, (0,))
         members = sorted(component)
@@ -208,23 +207,6 @@ class FeasibilityOracle:
         if not feasible:
             self._confirmed.append(component)
         return feasible
-
-    def _nearest_witness(self, component: frozenset[int]) -> list[gtsam.Values]:
-        """A start from the solution of the solved feasible set that shares most variables with `component`.
-
-        Empty when no solved set shares any. The shared variables start at that solution (G of them
-        is feasible there), the others at the initial values.
-        """
-        best, overlap = None, 0
-        for f, values in self._witnesses.items():
-            shared = len(f & component)
-            if shared > overlap:
-                best, overlap = (f, values), shared
-        if best is None:
-            return []
-        start = gtsam.Values(self.nlp.values)
-        start.update(best[1].extract(sorted(best[0] & component)))
-        return [start]
 
     def _spend(self) -> None:
         """Raise `SolveBudgetError` if one more solve would exceed `max_solves`."""

@@ -156,10 +156,6 @@ class SolverConfig:
     # restarts keep most of a failed run and miss solutions far from it: 12 of these proved 8 of the 11
     # labelled Train conflicts feasible that bench/bench_labels.py's attack proves feasible (0: off).
     verify_restarts: int = 0
-    # A full answer (LM plus `restarts`) also starts LM from the solution of the known feasible set
-    # that covers most of the set being solved, the initial values elsewhere, after run 0 fails: a
-    # deletion or QuickXplain step one variable away from a solved set then starts next to a solution.
-    full_from_witness: bool = False
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
     seed: int = 0

@@ -266,13 +266,3 @@ def test_the_hitting_set_tree_keeps_its_conflicts_when_a_branch_is_unsettled() -
     found = enumerate_conflicts(oracle, nlp.keys, quickxplain, max_conflicts=3)
     assert [c for c, _ in found] == [frozenset({0})]
     assert oracle.known([1]) is True  # the branch without x4 was reduced, and its conflicts refuted
-
-
-def test_a_full_answer_can_start_from_the_solved_set_nearest_to_it() -> None:
-    for flag in (False, True):
-        nlp = _nlp(_stuck_at_start(1), _loose_link(1, 2))
-        nlp.config = SolverConfig(restarts=0, verify_restarts=4, full_from_witness=flag)
-        oracle = FeasibilityOracle(nlp)
-        assert not oracle.verify([1])  # global restarts solve x1 alone: its solution becomes a witness
-        # From the initial values x1 is stuck; from x1's solution (x2 at its start) G[{1, 2}] is solved.
-        assert oracle.is_feasible([1, 2]) is flag
