@@ -30,6 +30,7 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "stall_10_0.1pct": (True, {"stall_window": 10, "stall_decrease": 1e-3}),  # the core's stall rule
     "stall_5_2pct": (True, {"stall_window": 5, "stall_decrease": 0.02}),
     "stall_3_2pct": (True, {"stall_window": 3, "stall_decrease": 0.02}),
+    "screened_1": (True, {"screened_attempts": 1}),  # one reduction on provisional answers, not three
 }
 
 

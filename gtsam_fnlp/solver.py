@@ -156,6 +156,10 @@ class SolverConfig:
     # restarts keep most of a failed run and miss solutions far from it: 12 of these proved 8 of the 11
     # labelled Train conflicts feasible that bench/bench_labels.py's attack proves feasible (0: off).
     verify_restarts: int = 0
+    # Reductions an extractor tries before it calls a set unsettled (`reduce_confirmed`): first on
+    # provisional answers (while screening), then on full answers only; each result is confirmed and verified.
+    screened_attempts: int = 3
+    strict_attempts: int = 2
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
     seed: int = 0

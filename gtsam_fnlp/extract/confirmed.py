@@ -29,10 +29,6 @@ class SelfChecking:
         return self.search(oracle, candidates)
 
 
-SCREENED_ATTEMPTS = 3  # reductions on provisional answers,
-STRICT_ATTEMPTS = 2  # then reductions on full answers only; every one's result is confirmed and verified
-
-
 def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int]) -> frozenset[int] | None:
     """A minimal conflict within G[candidates], confirmed and verified; None if G[candidates] is feasible.
 
@@ -40,7 +36,8 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
     that only looked infeasible to one run is not reduced for nothing. Each reduction's result
     is confirmed (`FeasibilityOracle.confirm`) and verified (`FeasibilityOracle.verify`); a failed
     check leaves a certified feasible set behind, which steers the next reduction elsewhere.
-    After `SCREENED_ATTEMPTS` (none without screening) the reductions run on full answers only.
+    After the config's `screened_attempts` (none without screening), `strict_attempts` reductions run on
+    full answers only.
     If no attempt survives, G[candidates] is confirmed itself: None when it is feasible after
     all, else `UnsettledConflictError`. (The whole set is not verified: 12 global restarts of a
     whole Train plan solved none of three such plans, ad hoc.) A `SelfChecking` reducer replaces
@@ -50,9 +47,10 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
         with oracle.strict():
             if oracle.is_feasible(candidates):
                 return None
-    attempts = (SCREENED_ATTEMPTS if oracle.screen else 0) + STRICT_ATTEMPTS
+    strict = oracle.config.strict_attempts
+    attempts = (oracle.config.screened_attempts if oracle.screen else 0) + strict
     for attempt in range(attempts):
-        with oracle.strict() if attempt >= attempts - STRICT_ATTEMPTS else nullcontext():
+        with oracle.strict() if attempt >= attempts - strict else nullcontext():
             conflict = reduce(oracle, candidates)
         if conflict is None:  # a certified feasible answer on the whole set
             return None
