@@ -1,21 +1,21 @@
 #!/usr/bin/env bash
 # The labelled sets of Tables I-III at this machine's scale (the paper-size commands are in the
 # README). Resumable: rerun to continue.
-#   bash bench/reproduce_data.sh [ROOT]   (default data/r8)
+#   bash bench/reproduce_data.sh [ROOT]   (default data/r9: the shipped model's sets)
 # One conflict per NLP (MAX_CONFLICTS=1): under this oracle 80-83 % of the hitting-set tree's second
 # and third conflicts were provably feasible, the first ones 31-40 % (bench/bench_labels.py --local on data/r3).
-# Since commit c69afe6 every conflict is verified (SolverConfig.verify_restarts) and an NLP with no
-# conflict that survives is skipped. The shipped model's sets (data/r5) were labelled before that, at
-# 9fce56b and earlier; this script at HEAD makes the verified sets (data/r8: TRAIN_N=0 TRAIN_MORE_N=0
-# gives the four held-out sets alone).
+# Every conflict is verified (SolverConfig.verify_restarts, since c69afe6); an NLP with no conflict that
+# survives, or that needs more than MAX_SOLVES solves, is skipped. data/r9 was made with these defaults at
+# commit f4b025f (the labelling has not changed since); data/r8 (MAX_SOLVES=0,
+# TRAIN_N=0 TRAIN_MORE_N=0) and data/r5 (before verification, at 9fce56b) came before it.
 set -euo pipefail
-ROOT=${1:-data/r8}
+ROOT=${1:-data/r9}
 MAX_CONFLICTS=${MAX_CONFLICTS:-1}
 FNLP=${FNLP:-.venv/bin/fnlp}
 TEST_N=${TEST_N:-48}
 TRAIN_N=${TRAIN_N:-160}
-TRAIN_MORE_N=${TRAIN_MORE_N:-620}  # Train NLPs TRAIN_N.. (seeds continue the first set's), read with it by training
-MAX_SOLVES=${MAX_SOLVES:-0}  # a per-NLP labelling budget (fnlp generate --max-solves); data/r8 was made without one
+TRAIN_MORE_N=${TRAIN_MORE_N:-1040}  # Train NLPs TRAIN_N.. (seeds continue the first set's), read with it by training
+MAX_SOLVES=${MAX_SOLVES:-100}  # a per-NLP labelling budget (fnlp generate --max-solves); 0: none (data/r8 was made without one)
 gen() { nice -n 5 "$FNLP" generate --max-conflicts "$MAX_CONFLICTS" --max-solves "$MAX_SOLVES" --workers 2 --no-progress --json "$@"; }
 gen --setting train   --n "$TEST_N"  --seed 4000000 --out "$ROOT/train_test" --shard-size 4
 gen --setting blocks  --n "$TEST_N"  --seed 1000000 --out "$ROOT/blocks_test"  --shard-size 4
