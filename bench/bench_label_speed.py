@@ -16,12 +16,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import time
 from typing import Any
 
-from gtsam_fnlp.errors import FnlpError
 from manip_factors.builder import SOLVER
-from manip_factors.datagen import PAPER_SETTINGS, label_problem
+from manip_factors.datagen import PAPER_SETTINGS, label_or_skip
 
 # name -> (whole_first, overrides of manip_factors.builder.SOLVER)
 VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
@@ -35,15 +33,12 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
 
 
 def _label(setting: str, seed: int, max_conflicts: int, variant: str, max_solves: int | None) -> tuple[Any, float, int]:
-    """(the conflicts, or why the NLP was skipped), labelling seconds, solves; a skip costs its time too."""
+    """(the conflicts, or why the NLP was skipped), labelling seconds, solves; a skip costs its time, as in `fnlp generate`."""
     whole_first, overrides = VARIANTS[variant]
-    config = dataclasses.replace(SOLVER, **overrides)
-    start = time.perf_counter()
-    try:
-        record = label_problem(setting, seed, max_conflicts, whole_first=whole_first, max_solves=max_solves,
-                               config=config)
-    except (RuntimeError, FnlpError) as err:  # as `fnlp generate`: unsettled, over budget, no plan: skipped, and paid for
-        return type(err).__name__, time.perf_counter() - start, 0
+    record, skip = label_or_skip(setting, seed, max_conflicts, whole_first=whole_first, max_solves=max_solves,
+                                 config=dataclasses.replace(SOLVER, **overrides))
+    if record is None:
+        return skip["reason"].split(":")[0], skip["seconds"], 0
     return record.conflicts, record.meta["seconds"], record.meta["solves"]
 
 

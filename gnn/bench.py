@@ -17,7 +17,6 @@ from typing import Any
 
 from gtsam_fnlp.errors import FnlpError, UnsettledConflictError
 from gtsam_fnlp.nlp import FactoredNLP
-from gtsam_fnlp.oracle import FeasibilityOracle
 from gtsam_fnlp.records import GraphRecord
 
 # method label -> (find_conflicts method, its options)
@@ -52,7 +51,7 @@ def run_bench(
     """Per method: summed solves and seconds over the infeasible records, and per-NLP rows."""
     from tqdm import tqdm
 
-    from gtsam_fnlp import find_conflicts
+    from gtsam_fnlp.registry import default_oracle, find_conflicts
 
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
@@ -71,7 +70,7 @@ def run_bench(
                 options["model"] = model
             if method == "oracle":
                 options["label"] = [nlp.keys[i] for i in record.conflicts[0]]
-            oracle = FeasibilityOracle(nlp, screen=True)  # find_conflicts' own; held here so a failure's solves count
+            oracle = default_oracle(nlp)  # held here, so that a failure's solves count too
             start = time.perf_counter()
             try:
                 count = len(find_conflicts(nlp, method=method, oracle=oracle, **options))

@@ -123,6 +123,14 @@ def available_methods() -> list[str]:
     return sorted(set(_METHODS) | set(_entry_points()))
 
 
+def default_oracle(nlp: FactoredNLP) -> FeasibilityOracle:
+    """The oracle `find_conflicts` makes when given none: screening, with the NLP's own config.
+
+    Make it yourself and pass it as `oracle=` to keep its solve count when the call raises.
+    """
+    return FeasibilityOracle(nlp, screen=True)
+
+
 def find_conflicts(
     nlp: FactoredNLP,
     method: str = "quickxplain",
@@ -140,7 +148,7 @@ def find_conflicts(
     if max_conflicts < 1:
         raise ValueError(f"max_conflicts must be >= 1, got {max_conflicts}")
     extractor = get_method(method)
-    oracle = oracle or FeasibilityOracle(nlp, screen=True)
+    oracle = oracle or default_oracle(nlp)
     before = oracle.stats()
     start = time.perf_counter()
     found = extractor(nlp, oracle, max_conflicts, **options)

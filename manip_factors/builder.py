@@ -76,7 +76,8 @@ class _NLPWriter:
 # default is 0.1 % over 10). On 1292 LM runs of Train and +Blocks labellings, every run that reached
 # the criterion had fallen by at least 7.5 % over every 5 iterations; runs that fail spend most of
 # their iterations on a plateau. It labelled 20 of 20 NLPs with the very same conflicts, 1.58x
-# (Train) and 1.33x (+Blocks) faster (bench/bench_label_speed.py --variants stall_10_0.1pct stall_5_2pct).
+# (Train) and 1.33x (+Blocks) faster (bench/bench_label_speed.py --variants stall_10_0.1pct stall_5_2pct
+# --settings train blocks --n 10 --max-solves 100).
 SOLVER = SolverConfig(restart_hops=1, verify_restarts=12, stall_window=5, stall_decrease=0.02)
 
 

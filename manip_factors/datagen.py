@@ -105,15 +105,20 @@ Job = tuple[int, str, int, int, str, int]  # index, setting, seed, max_conflicts
 Result = tuple[int, GraphRecord | None, dict[str, Any] | None]  # index, record or None, skip reason
 
 
+def label_or_skip(setting: str, seed: int, max_conflicts: int, **options: Any) -> tuple[GraphRecord | None, dict[str, Any] | None]:
+    """`label_problem`, or why NLP `seed` was skipped and the seconds spent on it (a skip costs its time too)."""
+    start = time.perf_counter()
+    try:
+        return label_problem(setting, seed, max_conflicts, **options), None
+    except (RuntimeError, FnlpError) as err:  # generator gave up; builder refused the plan; no conflict settled; budget
+        return None, {"seed": seed, "reason": f"{type(err).__name__}: {err}", "seconds": round(time.perf_counter() - start, 3)}
+
+
 def work(job: Job) -> Result:
     """One unit of work, for any backend: label NLP `index`, or say why it was skipped."""
     index, setting, seed, max_conflicts, reducer, max_solves = job
-    start = time.perf_counter()
-    try:
-        return index, label_problem(setting, seed, max_conflicts, reducer, max_solves=max_solves or None), None
-    except (RuntimeError, FnlpError) as err:  # generator gave up; builder refused the plan; no conflict settled; budget
-        return index, None, {"index": index, "seed": seed, "reason": f"{type(err).__name__}: {err}",
-                             "seconds": round(time.perf_counter() - start, 3)}
+    record, skip = label_or_skip(setting, seed, max_conflicts, reducer=reducer, max_solves=max_solves or None)
+    return index, record, None if skip is None else {"index": index, **skip}
 
 
 def _warm() -> None:
