@@ -59,6 +59,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     log(f"training {args.arch} on {len(records)} records from {', '.join(args.data)}")
     result = train(
         records, args.arch, args.epochs, args.seed, config=parse_config(args.config), batch_size=args.batch_size, lr=args.lr,
+        weight_decay=args.weight_decay,
         val_fraction=args.val_fraction, patience=args.patience, select=args.select, out=args.out, progress=True, device=args.device,
     )
     m = {k: v for k, v in result.metrics.items() if k != "history"}
@@ -105,6 +106,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--weight-decay", type=float, default=0.0, help="AdamW's decoupled weight decay (0: plain Adam)")
     p.add_argument("--val-fraction", type=float, default=0.1)
     p.add_argument("--patience", type=int, default=10, help="epochs without a better validation score before stopping")
     p.add_argument("--select", choices=("loss", "accuracy"), default="loss",

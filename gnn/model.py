@@ -29,13 +29,15 @@ from gnn.batch import Batch, Vocabulary, collate
 from gtsam_fnlp.records import GraphRecord
 
 
-def mlp(sizes: Sequence[int]) -> nn.Sequential:
-    """Linear layers with ReLU between them (none after the last)."""
+def mlp(sizes: Sequence[int], dropout: float = 0.0) -> nn.Sequential:
+    """Linear layers with ReLU (and dropout, when > 0) between them, none after the last."""
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
         layers.append(nn.Linear(a, b))
         if i < len(sizes) - 2:
             layers.append(nn.ReLU())
+            if dropout > 0:
+                layers.append(nn.Dropout(dropout))
     return nn.Sequential(*layers)
 
 
@@ -78,6 +80,7 @@ class GNNConfig:
     width: int = 128  # hidden layer of the encoder, Message, Update and Classifier MLPs
     rounds: int = 4  # K
     residual: bool = True  # z' = z + Update([agg, z]): extra rounds at inference then refine, not overwrite
+    dropout: float = 0.0  # on the hidden layer of the Message, Update and Classifier MLPs, in training only
 
 
 class GNN(nn.Module):
@@ -91,9 +94,11 @@ class GNN(nn.Module):
         c = self.config
         self.normalize = Standardizer(vocab.feature_dim)
         self.encoder = mlp([vocab.feature_dim, c.width, c.hidden])
-        self.messages = nn.ModuleList(mlp([a * c.hidden, c.width, a * c.message]) for _, a in vocab.edge_types)
-        self.update = mlp([c.message + c.hidden, c.width, c.hidden])
-        self.classifier = mlp([c.hidden, c.width, 1])
+        self.messages = nn.ModuleList(
+            mlp([a * c.hidden, c.width, a * c.message], c.dropout) for _, a in vocab.edge_types
+        )
+        self.update = mlp([c.message + c.hidden, c.width, c.hidden], c.dropout)
+        self.classifier = mlp([c.hidden, c.width, 1], c.dropout)
 
     def collate(self, records: Sequence[GraphRecord]) -> Batch:
         return collate(records, self.vocab)

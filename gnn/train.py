@@ -113,6 +113,7 @@ def train(
     config: dict[str, Any] | None = None,
     batch_size: int = 32,
     lr: float = 1e-3,
+    weight_decay: float = 0.0,
     val_fraction: float = 0.1,
     patience: int = 10,
     select: str = "loss",
@@ -126,7 +127,8 @@ def train(
     With `out`, writes the checkpoint there and the training curve next to it (or at `curve`).
     `select` is the validation score that picks the epoch: "loss" (the weighted BCE) or
     "accuracy" (the mean of the feasible and infeasible accuracies, Table I's two numbers), which
-    weighted BCE on noisy labels can disagree with. Stops after `patience` epochs without a better one.
+    weighted BCE on noisy labels can disagree with. `weight_decay` is AdamW's (decoupled; 0 is
+    plain Adam). Stops after `patience` epochs without a better one.
     """
     if arch not in ARCHS:
         raise ModelMismatchError(f"unknown architecture {arch!r}; known: {', '.join(ARCHS)}")
@@ -148,7 +150,7 @@ def train(
     weights = class_weights(y_train)
     model.class_weights = weights  # the score's even-odds point depends on them (gnn.method.even_odds_delta)
     val_batches = [model.collate(c).to(device) for c in chunks(val_set, batch_size)]
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
 
     history: list[dict[str, Any]] = []
     best, best_state, best_epoch, waited = float("inf"), copy.deepcopy(model.state_dict()), 0, 0
@@ -193,6 +195,7 @@ def train(
         "batch_size": batch_size,
         "select": select,
         "lr": lr,
+        "weight_decay": weight_decay,
         "device": device,
         "seconds": time.perf_counter() - start,
         **{k: v for k, v in best_row.items() if k != "epoch"},

@@ -209,6 +209,22 @@ def test_checkpoint_round_trip(records, tmp_path: Path, arch: str) -> None:
         np.testing.assert_array_equal(p, q)
 
 
+def test_dropout_and_weight_decay_train_and_round_trip(records, tmp_path: Path) -> None:
+    config = {**SMALL_GNN, "dropout": 0.3}
+    result = train(records, "gnn", epochs=3, seed=0, config=config, val_fraction=0.3, weight_decay=0.05,
+                   out=tmp_path / "m.pt")
+    assert result.metrics["weight_decay"] == 0.05
+    assert any(isinstance(m, torch.nn.Dropout) for m in result.model.modules())
+    model, doc = load_checkpoint(tmp_path / "m.pt")
+    assert doc["config"]["dropout"] == 0.3
+    first = predict(model, records)
+    for p, q, r in zip(first, predict(model, records), predict(result.model, records)):  # eval mode: no dropout
+        np.testing.assert_array_equal(p, q)
+        np.testing.assert_array_equal(p, r)
+    plain = train(records, "gnn", epochs=3, seed=0, config=config, val_fraction=0.3)
+    assert plain.history != result.history  # the decay changed the weights
+
+
 def test_mismatched_data_and_bad_files_are_clear_errors(records, tmp_path: Path) -> None:
     torch.manual_seed(0)
     model = build_model("gnn", Vocabulary.from_records(records), SMALL_GNN)
