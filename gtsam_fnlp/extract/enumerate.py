@@ -23,7 +23,8 @@ def enumerate_conflicts(
     already found (reuse it, no solve), feasible (a leaf), or reduced to a new conflict,
     which cannot contain a found one because it misses a variable of each. Each node's
     children remove one more variable of its conflict. Returns each conflict with the
-    solves spent since the previous one.
+    solves spent since the previous one. An unsettled branch or a spent solve budget raises only
+    before the first conflict; after it, the search stops and keeps what it found.
     """
     order = list(candidates)
     found: list[tuple[frozenset[int], ConflictStats]] = []
@@ -38,14 +39,14 @@ def enumerate_conflicts(
         hit = next((c for c, _ in found if not (c & removed)), None)
         if hit is None:
             rest = [k for k in order if k not in removed]
-            if oracle.is_feasible(rest):
-                continue
             try:
+                if oracle.is_feasible(rest):
+                    continue
                 hit = reduce_confirmed(oracle, reduce, rest)
             except (UnsettledConflictError, SolveBudgetError):
                 if not found:
                     raise
-                break  # keep the conflicts already found: unsettled here, or out of solves
+                break  # keep the conflicts already found: unsettled here, or out of solves (in a check or a reduction)
             if hit is None:  # a provisional answer: G[rest] is feasible after all
                 continue
             now = oracle.stats()
