@@ -12,6 +12,7 @@ against it and refuses a corrupt or foreign-schema file with a `FileFormatError`
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import io
 import json
@@ -29,6 +30,7 @@ from gtsam_fnlp.records import GraphRecord
 
 FORMAT = "gtsam-fnlp-dataset/1"
 MANIFEST = "manifest.json"
+LOCK = ".writer.lock"  # flock'ed by the one live writer of a folder; the kernel drops it when that process dies
 ARRAYS = {  # name -> (dtype kind, ndim)
     "num_variables": ("i", 1),
     "num_constraints": ("i", 1),
@@ -253,6 +255,25 @@ def shard_range(k: int, n: int, shard_size: int) -> range:
     return range(k * shard_size, min((k + 1) * shard_size, n))
 
 
+def _lock_folder(folder: Path) -> Any:
+    """An exclusive lock on `folder` for this writer: two writers would clear each other's temporary
+    files and overwrite each other's manifest, so a second one is refused while the first lives."""
+    handle = open(folder / LOCK, "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "another process"
+        handle.close()
+        raise FileFormatError(f"{folder}: another writer ({holder}) is generating this dataset; "
+                              "stop it or wait for it, then rerun to resume") from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"pid {os.getpid()}")
+    handle.flush()
+    return handle
+
+
 class DatasetWriter:
     """Creates or resumes a dataset folder; shards are written whole, the manifest after each.
 
@@ -268,6 +289,7 @@ class DatasetWriter:
             raise ValueError(f"need n >= 0 and shard_size >= 1, got {n}, {shard_size}")
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
+        self._lock = _lock_folder(self.folder)
         for stale in self.folder.glob(".*.tmp-*"):
             stale.unlink()  # left by a killed writer; never a finished file
         fresh = {"format": FORMAT, "params": params, "n": n, "shard_size": shard_size, "schema": schema.to_dict()}
@@ -288,6 +310,11 @@ class DatasetWriter:
         self.manifest["code_version"] = code_version
         self.schema = schema
         self._save()
+
+    def close(self) -> None:
+        """Let another writer open the folder (also done when this process ends, however it ends)."""
+        if not self._lock.closed:
+            self._lock.close()
 
     @property
     def num_shards(self) -> int:

@@ -213,6 +213,7 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
                 _flush(writer, k, buffers.pop(k))
     finally:
         bar.close()
+        writer.close()
     return writer.manifest
 
 

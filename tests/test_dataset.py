@@ -175,6 +175,24 @@ def test_local_ray_matches_local(reference: Path, tmp_path: Path) -> None:
     same(reference, tmp_path)
 
 
+def test_a_second_writer_of_a_folder_is_refused_while_the_first_lives(reference: Path, tmp_path: Path) -> None:
+    from gtsam_fnlp.dataset import DatasetWriter
+
+    record = load_dataset(reference)[0]
+    first = DatasetWriter(tmp_path / "d", {"setting": "tiny"}, 2, 1, SCHEMA)
+    first.write(0, [record])
+    with pytest.raises(FileFormatError, match=rf"another writer \(pid {os.getpid()}\) is generating"):
+        DatasetWriter(tmp_path / "d", {"setting": "tiny"}, 2, 1, SCHEMA)
+    busy = subprocess.run([sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(tmp_path / "d")],
+                          cwd=ROOT, capture_output=True, timeout=120)  # another process, the CLI's message
+    assert busy.returncode != 0 and b"another writer" in busy.stderr
+    assert read_manifest(tmp_path / "d")["shards"]["0"]["count"] == 1  # the live writer's work is untouched
+    first.close()
+    second = DatasetWriter(tmp_path / "d", {"setting": "tiny"}, 2, 1, SCHEMA)  # resumes once the first is gone
+    assert second.pending() == [1]
+    second.close()
+
+
 def test_skipped_nlps_are_listed_and_their_time_is_counted(reference: Path, tmp_path: Path) -> None:
     from gtsam_fnlp.dataset import DatasetWriter, labelling_cost
     from manip_factors.datagen import _flush
