@@ -199,16 +199,18 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
     buffers: dict[int, dict[int, Result]] = {k: {} for k in pending}
     bar = tqdm(total=n, initial=n - len(jobs), unit="NLP", file=sys.stderr, disable=not progress,
                desc=f"{setting} {Path(out).name}", smoothing=0.05)
-    solves = labelled = 0
+    solves = kept = skipped = 0
     try:
         for result in BACKENDS[backend](jobs, workers):
             index, record = result[0], result[1]
             k = index // shard_size
             buffers[k][index] = result
-            solves += record.meta["solves"] if record is not None else 0
-            labelled += 1
+            if record is None:
+                skipped += 1
+            else:
+                solves, kept = solves + record.meta["solves"], kept + 1
             bar.update(1)
-            bar.set_postfix(solves_per_nlp=f"{solves / labelled:.1f}", refresh=False)
+            bar.set_postfix(solves_per_kept=f"{solves / max(kept, 1):.1f}", skipped=skipped, refresh=False)
             if len(buffers[k]) == len(writer.range(k)):
                 _flush(writer, k, buffers.pop(k))
     finally:
