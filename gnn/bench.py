@@ -74,6 +74,9 @@ def run_bench(
             start = time.perf_counter()
             try:
                 count = len(find_conflicts(nlp, method=method, oracle=oracle, **options))
+                if method == "oracle" and count == 0:  # the label was solved feasible: a certificate, not a miss of LM
+                    print(f"bench: oracle on NLP {record.meta.get('seed')}: the labelled conflict was solved "
+                          "feasible (the label is wrong)", file=sys.stderr)
             except UnsettledConflictError as err:  # counted as missed
                 print(f"bench: {label} on NLP {record.meta.get('seed')}: {err}", file=sys.stderr)
                 count = 0
