@@ -10,7 +10,8 @@ Labels list only the conflicts the labeller found (it may stop at max_conflicts)
 `is_minimal(record, variables)` oracle, a component containing no labelled conflict is also
 checked, and counts as found and minimal when it is an unlabelled minimal conflict.
 minimal_ratio = minimal / found components. Ratios are fractions in [0, 1], None when their
-denominator is 0.
+denominator is 0. `auc` is threshold-free: the chance that an infeasible variable scores below a
+feasible one (ties count half), so models trained with other class weights compare fairly.
 """
 
 from __future__ import annotations
@@ -44,6 +45,20 @@ def _ratio(a: int, b: int) -> float | None:
     return a / b if b else None
 
 
+def ranking_auc(p_feasible: np.ndarray, infeasible: np.ndarray) -> float | None:
+    """ROC AUC of 1 - p for telling infeasible variables from feasible ones (Mann–Whitney, ties half)."""
+    p = np.asarray(p_feasible, dtype=np.float64)
+    infeasible = np.asarray(infeasible, dtype=bool)
+    n_inf, n_feas = int(infeasible.sum()), int((~infeasible).sum())
+    if not n_inf or not n_feas:
+        return None
+    values, inverse = np.unique(-p, return_inverse=True)  # ascending 1 - p; equal scores share a rank
+    counts = np.bincount(inverse, minlength=len(values))
+    mid_rank = np.cumsum(counts) - (counts - 1) / 2.0  # average 1-based rank of each tie group
+    rank_sum = mid_rank[inverse[infeasible]].sum()
+    return float((rank_sum - n_inf * (n_inf + 1) / 2.0) / (n_inf * n_feas))
+
+
 def table_metrics(
     records: Sequence[GraphRecord], probs: Sequence[np.ndarray], delta: float = 0.5, is_minimal: IsMinimal | None = None
 ) -> dict[str, Any]:
@@ -71,6 +86,7 @@ def table_metrics(
         "acc_infeasible": float(np.mean(p[infeas] < delta)) if infeas.any() else None,
         "found_ratio": _ratio(found, total),
         "minimal_ratio": _ratio(minimal, found_components),
+        "auc": ranking_auc(p, infeas),
         "counts": {
             "records": len(records),
             "variables": int(y.size),

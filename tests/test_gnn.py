@@ -251,6 +251,20 @@ def test_mismatched_data_and_bad_files_are_clear_errors(records, tmp_path: Path)
         train([bare], "mlp", epochs=1)
 
 
+def test_ranking_auc_counts_pairs_with_ties_as_half() -> None:
+    from gnn.evaluate import ranking_auc
+
+    rng = np.random.default_rng(0)
+    p = rng.choice([0.1, 0.3, 0.5, 0.7, 0.9], size=60)  # many ties
+    infeasible = rng.random(60) < 0.3
+    pairs = [(a, b) for a in p[infeasible] for b in p[~infeasible]]
+    brute = np.mean([1.0 if a < b else 0.5 if a == b else 0.0 for a, b in pairs])
+    assert ranking_auc(p, infeasible) == pytest.approx(brute)
+    assert ranking_auc(np.array([0.1, 0.9]), np.array([True, False])) == 1.0
+    assert ranking_auc(np.array([0.9, 0.1]), np.array([True, False])) == 0.0
+    assert ranking_auc(np.array([0.4, 0.6]), np.array([False, False])) is None
+
+
 def test_components_and_table_ii_counts() -> None:
     # 0-1-2 a chain, 3 alone (unary only), 4-5 a pair; labelled conflicts {0,1} and {4,5}
     rec = chain_record([("P", (0, 1)), ("P", (1, 2)), ("U", (3,)), ("P", (4, 5))], 6, conflicts=[(0, 1), (4, 5)])
