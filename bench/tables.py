@@ -58,17 +58,19 @@ def table(header: list[str], rows: list[list[str]]) -> str:
 def table1_2(evals: dict[str, dict[str, Any]]) -> str:
     sets = [s for s in SETS if s in evals]
     header = [""] + [TITLES[s] for s in sets]
-    t1, t2 = [], []
+    t1, t2, auc = [], [], []
     for arch in ARCHS:
         if not any(arch in evals[s] for s in sets):
             continue
-        ours1, ours2 = [arch], [arch]
+        ours1, ours2, ours_auc = [arch], [arch], [arch]
         for s in sets:
             r = evals[s].get(arch)
             ours1.append("—" if r is None else f"({pct(r['acc_feasible'])}, {pct(r['acc_infeasible'])})")
             ours2.append("—" if r is None else f"({pct(r['found_ratio'])}, {pct(r['minimal_ratio'])})")
+            ours_auc.append("—" if r is None else pct(r.get("auc")))  # evaluations before session 8 have none
         t1 += [ours1, [f"paper {arch}"] + [str(PAPER_TABLE1[arch][SETS.index(s)]) for s in sets]]
         t2 += [ours2, [f"paper {arch}"] + [str(PAPER_TABLE2[arch][SETS.index(s)]) for s in sets]]
+        auc.append(ours_auc)
     counts = ["records / conflicts"] + [
         f"{evals[s][next(iter(evals[s]))]['counts']['records']} / {evals[s][next(iter(evals[s]))]['counts']['conflicts']}"
         for s in sets
@@ -76,6 +78,8 @@ def table1_2(evals: dict[str, dict[str, Any]]) -> str:
     return (
         "Table I — accuracy (feasible, infeasible variables), %\n\n" + table(header, t1 + [counts])
         + "\n\nTable II — (found / total, minimal / found), %\n\n" + table(header, t2)
+        + "\n\nAUC of telling infeasible from feasible variables (threshold-free; not in the paper), %\n\n"
+        + table(header, auc)
     )
 
 
