@@ -60,6 +60,7 @@ def gnn_method(
     reduce: str = "quickxplain",
     rounds: int | None = None,
     calibrated: bool = False,
+    by_score: bool = False,
     **options: Any,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: model scores → thresholded candidates → Solve → Reduce.
@@ -67,12 +68,18 @@ def gnn_method(
     The paper starts δ at 0.5; `calibrated` starts it at the model's even-odds score instead
     (`even_odds_delta`), so the first candidates hold only the variables more likely infeasible than
     not: small sets, whose feasible answers are cheap, grown by δ_r until one is infeasible.
+    `by_score` hands each candidate to the reducer ordered by score: the deletion filter drops the
+    likely feasible variables first, QuickXplain and the Expert keep the likely infeasible ones.
     """
     m = resolve_model(model)
     if calibrated:
         if "delta" in options:
             raise TypeError("calibrated=True sets delta; pass one or the other")
         options["delta"] = even_odds_delta(m)
+    if by_score:
+        if "order" in options:
+            raise TypeError("by_score=True sets order; pass one or the other")
+        options["order"] = "score_reversed" if reduce == "deletion" else "score"
     p = scores(m, nlp, rounds=rounds)
     by_key = dict(zip(nlp.keys, (float(v) for v in p)))
     return guided_conflicts(nlp, oracle, by_key, reducer(reduce, nlp), max_conflicts, **options)

@@ -65,3 +65,28 @@ def test_labelled_oracle_is_one_solve_plus_a_reduce() -> None:
         find_conflicts(nlp, method="oracle")
     with pytest.raises(ValueError, match="scores lack"):
         find_conflicts(nlp, method="guided", scores={1: 0.5})
+
+
+@pytest.mark.parametrize("order", ["graph", "score", "score_reversed"])
+def test_the_reducer_gets_each_candidate_in_the_asked_order(order: str) -> None:
+    from gtsam_fnlp import FeasibilityOracle
+    from gtsam_fnlp.extract import quickxplain
+    from gtsam_fnlp.extract.guided import guided_conflicts
+
+    nlp, planted = point2_chain_with_chords()
+    rng = np.random.default_rng(7)
+    scores = {k: float(rng.uniform()) for k in nlp.keys}
+    seen: list[list[int]] = []
+
+    def recording(oracle, candidates):
+        seen.append(list(candidates))
+        return quickxplain(oracle, candidates)
+
+    found = guided_conflicts(nlp, FeasibilityOracle(nlp, screen=True), scores, recording, max_conflicts=3, order=order)
+    assert found and all(c in planted for c, _ in found) and seen
+    for candidates in seen:
+        keys = sorted(candidates, key=nlp.keys.index) if order == "graph" else sorted(
+            candidates, key=lambda k: scores[k], reverse=order == "score_reversed")
+        assert candidates == keys
+    with pytest.raises(ValueError, match="unknown order 'random'"):
+        guided_conflicts(nlp, FeasibilityOracle(nlp), scores, recording, order="random")

@@ -24,9 +24,11 @@ def test_gnn_methods_give_minimal_conflicts_with_a_random_model() -> None:
     feasible = build_nlp(two_arm_scene(), FEASIBLE_PLANS["stack"])
     model = random_gnn([infeasible, feasible])
     for reduce in ("deletion", "quickxplain", "expert"):
-        found = find_conflicts(infeasible, method="gnn", model=model, reduce=reduce)
-        assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok, reduce
+        for by_score in (False, True):
+            found = find_conflicts(infeasible, method="gnn", model=model, reduce=reduce, by_score=by_score)
+            assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok, (reduce, by_score)
     assert find_conflicts(feasible, method="gnn", model=model).feasible
+    assert find_conflicts(feasible, method="gnn", model=model, by_score=True).feasible
 
 
 def test_the_calibrated_threshold_starts_at_the_even_odds_score() -> None:

@@ -21,6 +21,7 @@ from gtsam_fnlp.oracle import FeasibilityOracle
 
 DELTA_START = 0.5
 DELTA_RATE = 1.2
+ORDERS = ("graph", "score", "score_reversed")
 
 
 def guided_conflicts(
@@ -31,10 +32,18 @@ def guided_conflicts(
     max_conflicts: int = 1,
     delta: float = DELTA_START,
     delta_rate: float = DELTA_RATE,
+    order: str = "graph",
 ) -> list[tuple[frozenset[int], ConflictStats]]:
-    """Alg. 1: minimal conflicts of `nlp` found from score-thresholded candidates."""
+    """Alg. 1: minimal conflicts of `nlp` found from score-thresholded candidates.
+
+    `order` is how a candidate's variables reach the reducer: "graph" (the NLP's own order),
+    "score" (most likely infeasible first: what QuickXplain and the Expert keep from) or
+    "score_reversed" (most likely feasible first: what the deletion filter drops first).
+    """
     if delta_rate <= 1.0:
         raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
+    if order not in ORDERS:
+        raise ValueError(f"unknown order {order!r}; known: {', '.join(ORDERS)}")
     found: list[tuple[frozenset[int], ConflictStats]] = []
     last = oracle.stats()
     everything = False
@@ -49,6 +58,8 @@ def guided_conflicts(
             if oracle.is_feasible(g):
                 continue
             ordered = [k for k in nlp.keys if k in g]
+            if order != "graph":  # stable: ties keep the graph's order
+                ordered.sort(key=lambda k: scores[k], reverse=order == "score_reversed")
             try:
                 conflict = reduce_confirmed(oracle, reduce, ordered)
             except UnsettledConflictError:
