@@ -30,9 +30,10 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     # δ starting at the model's even-odds score instead of the paper's 0.5 (gnn.method.even_odds_delta)
     "gnn+g1c": ("gnn", {"reduce": "deletion", "calibrated": True}),
     "gnn+ec": ("gnn", {"reduce": "expert", "calibrated": True}),
-    # each candidate handed to the reducer ordered by the model's score (gnn.method.gnn_method's by_score)
-    "gnn+g1s": ("gnn", {"reduce": "deletion", "by_score": True}),
-    "gnn+g1cs": ("gnn", {"reduce": "deletion", "calibrated": True, "by_score": True}),
+    # the deletion filter gets each candidate ordered by the model's score by default (gnn_method's
+    # by_score); these keep the graph's order, or order the Expert's candidates too
+    "gnn+g1o": ("gnn", {"reduce": "deletion", "by_score": False}),
+    "gnn+g1co": ("gnn", {"reduce": "deletion", "calibrated": True, "by_score": False}),
     "gnn+ecs": ("gnn", {"reduce": "expert", "calibrated": True, "by_score": True}),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }

@@ -60,7 +60,7 @@ def gnn_method(
     reduce: str = "quickxplain",
     rounds: int | None = None,
     calibrated: bool = False,
-    by_score: bool = False,
+    by_score: bool | None = None,
     **options: Any,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: model scores → thresholded candidates → Solve → Reduce.
@@ -70,12 +70,16 @@ def gnn_method(
     not: small sets, whose feasible answers are cheap, grown by δ_r until one is infeasible.
     `by_score` hands each candidate to the reducer ordered by score: the deletion filter drops the
     likely feasible variables first, QuickXplain and the Expert keep the likely infeasible ones.
+    By default it is on for the deletion filter only, where it measured faster on every held-out
+    set (README: *Methods*); with the Expert it was faster but missed one NLP more.
     """
     m = resolve_model(model)
     if calibrated:
         if "delta" in options:
             raise TypeError("calibrated=True sets delta; pass one or the other")
         options["delta"] = even_odds_delta(m)
+    if by_score is None:
+        by_score = reduce == "deletion" and "order" not in options
     if by_score:
         if "order" in options:
             raise TypeError("by_score=True sets order; pass one or the other")
