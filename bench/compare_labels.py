@@ -44,7 +44,8 @@ def compare(a: str | Path, b: str | Path, partial: bool = False) -> dict[str, An
         if x.num_variables != y.num_variables:
             raise ValueError(f"seed {s}: {x.num_variables} variables in {a}, {y.num_variables} in {b}: not the same NLP")
         if not np.array_equal(x.labels, y.labels):
-            kept = [sorted(c) in [sorted(d) for d in y.conflicts] for c in x.conflicts]
+            in_b = {frozenset(d) for d in y.conflicts}
+            kept = [frozenset(c) in in_b for c in x.conflicts]
             changed.append({"seed": s, "conflicts": [len(x.conflicts), len(y.conflicts)],
                             "infeasible_variables": [int((x.labels == 0).sum()), int((y.labels == 0).sum())],
                             "a_conflicts_in_b": kept})

@@ -78,11 +78,10 @@ def gnn_method(
         if "delta" in options:
             raise TypeError("calibrated=True sets delta; pass one or the other")
         options["delta"] = even_odds_delta(m)
-    if by_score is None:
-        by_score = reduce == "deletion" and "order" not in options
-    if by_score:
-        if "order" in options:
+    if "order" in options:
+        if by_score:
             raise TypeError("by_score=True sets order; pass one or the other")
+    elif by_score or (by_score is None and reduce == "deletion"):
         options["order"] = "score_reversed" if reduce == "deletion" else "score"
     p = scores(m, nlp, rounds=rounds)
     by_key = dict(zip(nlp.keys, (float(v) for v in p)))

@@ -21,7 +21,7 @@ import zipfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -255,7 +255,7 @@ def shard_range(k: int, n: int, shard_size: int) -> range:
     return range(k * shard_size, min((k + 1) * shard_size, n))
 
 
-def _lock_folder(folder: Path) -> Any:
+def _lock_folder(folder: Path) -> IO[str]:
     """An exclusive lock on `folder` for this writer: two writers would clear each other's temporary
     files and overwrite each other's manifest, so a second one is refused while the first lives."""
     handle = open(folder / LOCK, "a+")
