@@ -88,10 +88,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         key = model.arch if model.arch not in doc else f"{model.arch}:{path}"
         log(f"evaluating {key} ({path}) on {len(records)} records")
         doc[key] = evaluate(model, records, args.delta, oracle, args.rounds)
-    lines = [f"{'':10} {'acc feas':>9} {'acc infeas':>10} {'found':>7} {'minimal':>8} {'AUC':>6}"]
+    width = max(10, *(len(key) for key in doc))  # a long key (`gnn:PATH`) widens the first column
+    lines = [f"{'':{width}} {'acc feas':>9} {'acc infeas':>10} {'found':>7} {'minimal':>8} {'AUC':>6}"]
     for key, r in doc.items():
         cells = (r["acc_feasible"], r["acc_infeasible"], r["found_ratio"], r["minimal_ratio"], r["auc"])
-        lines.append(f"{key:10} " + " ".join(f"{_percent(c):>{w}}" for c, w in zip(cells, (9, 10, 7, 8, 6))))
+        lines.append(f"{key:{width}} " + " ".join(f"{_percent(c):>{w}}" for c, w in zip(cells, (9, 10, 7, 8, 6))))
     emit(args, doc, "\n".join(lines))
     return 0
 

@@ -305,6 +305,11 @@ def test_train_and_evaluate_commands_print_one_json_document(records, tmp_path: 
     for row in doc.values():
         assert {"acc_feasible", "acc_infeasible", "found_ratio", "minimal_ratio"} <= set(row)
         assert all(row[k] is None or 0.0 <= row[k] <= 1.0 for k in ("acc_feasible", "acc_infeasible", "found_ratio"))
+    gnn = models[1]  # the same model twice: the second row's key is `gnn:PATH`, longer than the first column
+    args = _cli(["evaluate", "--data", d, "--model", gnn, "--model", gnn])
+    assert args.func(args) == 0
+    lines = capsys.readouterr().out.splitlines()[-3:]
+    assert lines[2].startswith(f"gnn:{gnn} ") and len({len(line) for line in lines}) == 1  # the columns line up
 
 
 def test_train_config_sets_the_model_size_and_refuses_unknown_keys(records, tmp_path: Path, capsys) -> None:
