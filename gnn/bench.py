@@ -50,10 +50,29 @@ def rebuild(record: GraphRecord) -> FactoredNLP:
     return from_document({"format": FORMAT, "graph": None, "builder": builder})
 
 
+def model_labels(methods: Sequence[str], models: dict[str, Any]) -> list[tuple[str, str, Any]]:
+    """(row label, method label, model) per run: with several models each GNN method runs once per model,
+    labelled `METHOD@NAME`; the other methods run once."""
+    runs: list[tuple[str, str, Any]] = []
+    for label in methods:
+        if METHODS[label][0] != "gnn":
+            runs.append((label, label, None))
+        elif len(models) <= 1:
+            runs.append((label, label, next(iter(models.values()), None)))
+        else:
+            runs.extend((f"{label}@{name}", label, model) for name, model in models.items())
+    return runs
+
+
 def run_bench(
-    records: Sequence[GraphRecord], methods: Sequence[str], model: Any = None, progress: bool = True
+    records: Sequence[GraphRecord], methods: Sequence[str], model: Any = None, progress: bool = True,
+    models: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Per method: summed solves and seconds over the infeasible records, and per-NLP rows."""
+    """Per method: summed solves and seconds over the infeasible records, and per-NLP rows.
+
+    `models` (name -> checkpoint or module) A/Bs several models on the same NLPs in one process: the GNN
+    methods run once per model (`gnn+g1@NAME`), the others once; the first model's gnn+g1 is the base.
+    """
     from tqdm import tqdm
 
     from gtsam_fnlp.registry import default_oracle, find_conflicts
@@ -61,6 +80,9 @@ def run_bench(
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise FnlpError(f"unknown bench method(s) {unknown}; known: {', '.join(METHODS)}")
+    if models is not None and model is not None:
+        raise FnlpError("give run_bench either model or models, not both")
+    runs = model_labels(methods, models if models is not None else {"model": model})
     infeasible = [r for r in records if r.conflicts]
     if not infeasible:
         raise FnlpError("the dataset holds no infeasible NLP to benchmark on")
@@ -68,11 +90,11 @@ def run_bench(
     for record in tqdm(infeasible, desc="bench", unit="NLP", disable=not progress, file=sys.stderr):
         nlp = rebuild(record)
         row: dict[str, Any] = {"variables": len(nlp), "seed": record.meta.get("seed")}
-        for label in methods:
-            method, options = METHODS[label]
+        for label, method_label, run_model in runs:
+            method, options = METHODS[method_label]
             options = dict(options)
             if method == "gnn":
-                options["model"] = model
+                options["model"] = run_model
             if method == "oracle":
                 options["label"] = [nlp.keys[i] for i in record.conflicts[0]]
             oracle = default_oracle(nlp)  # held here, so that a failure's solves count too
@@ -88,13 +110,13 @@ def run_bench(
             row[label] = {"solves": oracle.solves, "seconds": time.perf_counter() - start, "found": count}
         rows.append(row)
     summary = {}
-    for label in methods:
+    for label, _, _ in runs:
         summary[label] = {
             "solves": sum(r[label]["solves"] for r in rows),
             "seconds": sum(r[label]["seconds"] for r in rows),
             "missed": sum(r[label]["found"] == 0 for r in rows),
         }
-    base = summary.get("gnn+g1")
+    base = summary.get("gnn+g1") or summary.get(next((label for label, m, _ in runs if m == "gnn+g1"), ""))
     for label, s in summary.items():
         s["solves_rel"] = s["solves"] / base["solves"] if base and base["solves"] else None
         s["seconds_rel"] = s["seconds"] / base["seconds"] if base and base["seconds"] else None
@@ -130,14 +152,22 @@ def _cmd(args: argparse.Namespace) -> int:
     records = load_dataset(args.data, allow_partial=args.partial)
     if args.limit:
         records = [r for r in records if r.conflicts][: args.limit]
-    result = run_bench(records, args.methods.split(","), model=args.model)
+    models = args.model or [None]
+    if len(models) > 1:
+        names = [Path(m).stem for m in models]
+        if len(set(names)) < len(names):
+            raise FnlpError(f"--model files must have distinct names to label their rows; got {names}")
+        result = run_bench(records, args.methods.split(","), models=dict(zip(names, models)))
+    else:
+        result = run_bench(records, args.methods.split(","), model=models[0])
     if args.png:
         plot(result, args.png)
     lines = [f"{result['nlps']} infeasible NLPs; relative to gnn+g1 (solves, seconds):"]
+    width = max(12, *(len(label) for label in result["methods"]))
     for label, s in result["methods"].items():
         rel = f"({s['solves_rel']:.2f}, {s['seconds_rel']:.2f})" if s["solves_rel"] is not None else ""
         missed = f"  missed {s['missed']}" if s["missed"] else ""
-        lines.append(f"{label:>12}: {s['solves']:6d} solves {s['seconds']:9.2f} s  {rel}{missed}")
+        lines.append(f"{label:>{width}}: {s['solves']:6d} solves {s['seconds']:9.2f} s  {rel}{missed}")
     # the issue's four keys, and "missed": NLPs on which the method returned no conflict
     keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed")
     doc = {k: {kk: v[kk] for kk in keys} for k, v in result["methods"].items()}
@@ -149,7 +179,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `fnlp bench`."""
     p = subparsers.add_parser("bench", help="Table III: NLPs solved and time to one minimal conflict, per method")
     p.add_argument("--data", required=True, metavar="DIR", help="a dataset folder (fnlp generate)")
-    p.add_argument("--model", default=None, help="GNN checkpoint (default: the shipped one)")
+    p.add_argument("--model", action="append", default=None,
+                   help="GNN checkpoint (default: the shipped one); repeat it to A/B models on the same NLPs (rows METHOD@FILE-STEM)")
     p.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated, of: {', '.join(METHODS)}")
     p.add_argument("--limit", type=int, default=0, help="only the first N infeasible NLPs (0: all)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")

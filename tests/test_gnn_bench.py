@@ -34,3 +34,21 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
     doc = json.loads(capsys.readouterr().out)
     assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed"}
     assert (tmp_path / "b.png").stat().st_size > 0
+
+
+def test_bench_ab_of_two_models_runs_each_gnn_method_per_model_and_the_rest_once(tmp_path, capsys) -> None:
+    generate(out=tmp_path / "d", setting="tiny", n=4, seed=22, max_conflicts=1, shard_size=2, progress=False)
+    records = load_dataset(tmp_path / "d")
+    paths = []
+    for seed, name in ((0, "a"), (1, "b")):
+        torch.manual_seed(seed)
+        paths.append(tmp_path / f"{name}.pt")
+        save_checkpoint(paths[-1], build_model("gnn", Vocabulary.from_records(records)).eval())
+    argv = ["bench", "--data", str(tmp_path / "d"), "--model", str(paths[0]), "--model", str(paths[1]),
+            "--methods", "quickxplain,gnn+g1,gnn+e", "--json"]
+    assert main(argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc) == {"quickxplain", "gnn+g1@a", "gnn+g1@b", "gnn+e@a", "gnn+e@b"}
+    assert doc["gnn+g1@a"]["solves_rel"] == 1.0 and all(row["missed"] == 0 for row in doc.values())
+    same = ["bench", "--data", str(tmp_path / "d"), "--model", str(paths[0]), "--model", str(tmp_path / "x" / "a.pt")]
+    assert main(same) != 0 and "distinct names" in capsys.readouterr().err
