@@ -38,7 +38,7 @@ def _label(setting: str, seed: int, max_conflicts: int, variant: str, max_solves
     record, skip = label_or_skip(setting, seed, max_conflicts, whole_first=whole_first, max_solves=max_solves,
                                  config=dataclasses.replace(SOLVER, **overrides))
     if record is None:
-        return skip["reason"].split(":")[0], skip["seconds"], 0
+        return skip["error"], skip["seconds"], 0
     return record.conflicts, record.meta["seconds"], record.meta["solves"]
 
 

@@ -48,6 +48,10 @@ def main() -> None:
     for r in rows:
         print(f"{r['folder']:34} {r['nlps']:5d} {r['skipped']:4d} {r['feasible']:4d} {r['conflicts']:5d} "
               f"{r['solves_per_nlp']:10.1f} {r['label_s_per_nlp']:7.1f}")
+        total = r["kept_seconds"] + sum(e["seconds"] for e in r["skipped_by_error"].values())
+        for error, e in sorted(r["skipped_by_error"].items()):
+            print(f"{'':34}   skipped by {error}: {e['nlps']} NLPs, {e['seconds']:.0f} s "
+                  f"({100 * e['seconds'] / max(total, 1e-9):.0f} % of the folder's labelling time)")
     print(f"paper-size sets ({', '.join(doc['settings_measured'])} measured): {hours:.1f} worker-hours, "
           f"{doc['paper_size_hours_on_workers']:.1f} h on {args.workers} workers")
 

@@ -236,6 +236,12 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
     shards = list(manifest["shards"].values())
     records = manifest.get("records", sum(s["count"] - len(s["skipped"]) for s in shards))
     per = max(records, 1)
+    by_error: dict[str, dict[str, float]] = {}  # why NLPs were skipped: how many, and the seconds they took
+    for skip in (k for s in shards for k in s.get("skipped", ())):
+        error = skip.get("error") or str(skip.get("reason", "")).split(":")[0] or "unknown"  # older skips: the reason's prefix
+        row = by_error.setdefault(error, {"nlps": 0, "seconds": 0.0})
+        row["nlps"] += 1
+        row["seconds"] += float(skip.get("seconds", 0.0))
     return {
         "nlps": records,
         "skipped": sum(len(s.get("skipped", ())) for s in shards),
@@ -243,6 +249,8 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
         "conflicts": sum(s["conflicts"] for s in shards),
         "solves_per_nlp": sum(s["solves"] for s in shards) / per,
         "label_s_per_nlp": sum(s["seconds"] + s.get("skipped_seconds", 0.0) for s in shards) / per,
+        "kept_seconds": sum(s["seconds"] for s in shards),
+        "skipped_by_error": by_error,
     }
 
 

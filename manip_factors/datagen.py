@@ -106,12 +106,16 @@ Result = tuple[int, GraphRecord | None, dict[str, Any] | None]  # index, record 
 
 
 def label_or_skip(setting: str, seed: int, max_conflicts: int, **options: Any) -> tuple[GraphRecord | None, dict[str, Any] | None]:
-    """`label_problem`, or why NLP `seed` was skipped and the seconds spent on it (a skip costs its time too)."""
+    """`label_problem`, or why NLP `seed` was skipped (the error's type and message) and the seconds spent on it.
+
+    A skip costs its time too. Manifests written before the "error" field have the type as the reason's prefix.
+    """
     start = time.perf_counter()
     try:
         return label_problem(setting, seed, max_conflicts, **options), None
     except (RuntimeError, FnlpError) as err:  # generator gave up; builder refused the plan; no conflict settled; budget
-        return None, {"seed": seed, "reason": f"{type(err).__name__}: {err}", "seconds": round(time.perf_counter() - start, 3)}
+        return None, {"seed": seed, "error": type(err).__name__, "reason": f"{type(err).__name__}: {err}",
+                      "seconds": round(time.perf_counter() - start, 3)}
 
 
 def work(job: Job) -> Result:

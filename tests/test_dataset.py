@@ -205,6 +205,10 @@ def test_skipped_nlps_are_listed_and_their_time_is_counted(reference: Path, tmp_
     assert manifest["records"] == 1 and manifest["skipped"] == 1 and manifest["shards"]["0"]["skipped"] == [skip]
     cost = labelling_cost(manifest)
     assert cost["skipped"] == 1 and cost["label_s_per_nlp"] == pytest.approx(record.meta["seconds"] + 5.0, abs=1e-3)
+    # an older skip (no "error" field) is grouped by its reason's prefix, a new one by its field
+    assert cost["skipped_by_error"] == {"UnsettledConflictError": {"nlps": 1, "seconds": 5.0}}
+    manifest["shards"]["0"]["skipped"].append({**skip, "error": "SolveBudgetError", "seconds": 2.0})
+    assert labelling_cost(manifest)["skipped_by_error"]["SolveBudgetError"] == {"nlps": 1, "seconds": 2.0}
     assert [r.meta["seed"] for r in load_dataset(tmp_path / "d")] == [record.meta["seed"]]
 
 
@@ -233,6 +237,6 @@ def test_a_solve_budget_skips_exactly_the_nlps_that_need_more(reference: Path, t
     assert any(r.meta["solves"] > budget and r.meta["seed"] in kept for r in full)  # a budget spent after a conflict
     skips = [s for e in manifest["shards"].values() for s in e["skipped"]]
     assert len(skips) == sum(not settles_within(r) for r in full) > 0
-    assert all(s["reason"].startswith("SolveBudgetError") and s["seconds"] > 0 for s in skips)
+    assert all(s["error"] == "SolveBudgetError" and s["reason"].startswith("SolveBudgetError") and s["seconds"] > 0 for s in skips)
     assert manifest["params"]["max_solves"] == budget
     assert "max_solves" not in read_manifest(reference)["params"]  # unset, the parameters are as before
