@@ -223,18 +223,43 @@ class FeasibilityOracle:
         """
         if len(subset) == 0 or len(self.nlp.connected_components(subset)) != 1:
             return None
+        result = self._solve_if_feasible(subset, None)
+        return None if result is None else result.values
+
+    def solve_from(self, variables: Iterable[int], solved: Iterable[int]) -> bool:
+        """True iff LM from the solution known for G[solved] (the other variables at their initial values) solves G[S].
+
+        One run per unknown component of S, counted. Only a success is recorded: one start failing says
+        nothing that restarts have not. False also when no solution of G[solved] is known.
+        """
+        s = frozenset(variables)
+        if self.known(s) is True:
+            return True
+        witness = self.witness(solved)
+        if witness is None:
+            return False
+        start = gtsam.Values(self.nlp.values)
+        start.update(witness)
+        for c in sorted(self.nlp.connected_components(s), key=len):
+            if self.known(c) is not True and self._solve_if_feasible(c, [start]) is None:
+                return False
+        self.record(s, True)
+        return True
+
+    def _solve_if_feasible(self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None) -> SolveResult | None:
+        """LM `runs` on a connected G[component], counted; a feasible result is recorded with its witness, else None."""
         self._spend()
         clock = time.perf_counter()
-        result = solve_component(self.nlp, sorted(subset), self.config)
+        result = solve_component(self.nlp, sorted(component), self.config, runs=runs)
         if result.runs == 0:
-            return None
+            return None if runs is None else result  # no constraint: feasible, but not a fresh witness
         self.seconds += time.perf_counter() - clock
         self.solves += 1
         if not result.feasible:
             return None
-        self.record(subset, True)
-        self._witnesses[subset] = result.values
-        return result.values
+        self.record(component, True)
+        self._witnesses[component] = result.values
+        return result
 
     def _run(self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None) -> bool:
         """One solve: LM `runs` (see `solve_component`) on G[component], counted and remembered.

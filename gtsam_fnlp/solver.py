@@ -160,6 +160,11 @@ class SolverConfig:
     # provisional answers (while screening), then on full answers only; each result is confirmed and verified.
     screened_attempts: int = 3
     strict_attempts: int = 2
+    # After a reduction's conflict is refuted, one LM run on the whole set from that conflict's solution
+    # (the other variables at their initial values; `FeasibilityOracle.solve_from`). On 12 Train plans that
+    # the labeller skipped as unsettled it solved 4, which are then labelled feasible; on 12 labelled ones it
+    # changed no conflict and cost 3 solves (bench/bench_label_speed.py's variant "no_retry" turns it off).
+    retry_from_refuted: bool = True
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
     seed: int = 0

@@ -266,3 +266,43 @@ def test_the_hitting_set_tree_keeps_its_conflicts_when_a_branch_is_unsettled() -
     found = enumerate_conflicts(oracle, nlp.keys, quickxplain, max_conflicts=3)
     assert [c for c, _ in found] == [frozenset({0})]
     assert oracle.known([1]) is True  # the branch without x4 was reduced, and its conflicts refuted
+
+
+def _equal(a: int, b: int) -> gtsam.CustomFactor:
+    """x_b - x_a = 0."""
+    return custom_factor(
+        "Equal", [a, b], [read_vector, read_vector], [1, 1],
+        lambda xa, xb: (np.array([xb[0] - xa[0]]), [np.array([[-1.0]]), np.array([[1.0]])]), iso(1),
+    )
+
+
+def test_a_refuted_conflicts_solution_leads_lm_to_one_of_the_whole_set() -> None:
+    """x1 = x2, each stuck at its start: LM fails on the pair and on each one; verification refutes {x1};
+    from its root LM pulls x2 along, so the pair is feasible. Without the retry (and without screening's
+    multi-start confirmation, which would start from that root too) the pair stays unsettled."""
+    import dataclasses
+
+    import pytest
+
+    from gtsam_fnlp.errors import UnsettledConflictError
+
+    nlp = _nlp(_stuck_at_start(1), _stuck_at_start(2), _equal(1, 2))
+    nlp.config = SolverConfig(restarts=0, verify_restarts=4)
+    found = find_conflicts(nlp, method="quickxplain", oracle=FeasibilityOracle(nlp))
+    assert found.feasible and found.oracle.known([1, 2]) is True
+    solution = found.oracle.witness([1, 2])
+    assert nlp.config.criterion.judge(nlp, list(range(nlp.graph.size())), solution).feasible  # a certificate
+    assert found.oracle.solve_from([1, 2], [1]) and found.oracle.solve_from([1, 2], [3]) is True  # known: no solve
+    nlp.config = dataclasses.replace(nlp.config, retry_from_refuted=False)
+    with pytest.raises(UnsettledConflictError):
+        find_conflicts(nlp, method="quickxplain", oracle=FeasibilityOracle(nlp))
+
+
+def test_solve_from_needs_a_known_solution_and_records_only_a_success() -> None:
+    nlp = _nlp(_stuck_at_start(1), _stuck_at_start(2), _equal(1, 2))
+    nlp.config = SolverConfig(restarts=0)
+    oracle = FeasibilityOracle(nlp)
+    assert oracle.solve_from([1, 2], [1]) is False and oracle.solves == 0  # no solution of G[{x1}] known yet
+    assert not oracle.is_feasible([2])  # stuck: one solve, infeasible
+    oracle.record([2], True)  # as if a restart had solved it, without a witness
+    assert oracle.solve_from([1, 2], [2]) is False and oracle.solves == 1 and oracle.known([1, 2]) is None

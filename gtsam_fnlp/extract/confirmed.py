@@ -37,7 +37,8 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
     is confirmed (`FeasibilityOracle.confirm`) and verified (`FeasibilityOracle.verify`); a failed
     check leaves a certified feasible set behind, which steers the next reduction elsewhere.
     After the config's `screened_attempts` (none without screening), `strict_attempts` reductions run on
-    full answers only.
+    full answers only. After each refuted conflict, with the config's `retry_from_refuted`, LM starts
+    on the whole set from that conflict's solution: None if it solves it.
     If no attempt survives, G[candidates] is confirmed itself: None when it is feasible after
     all, else `UnsettledConflictError`. (The whole set is not verified: 12 global restarts of a
     whole Train plan solved none of three such plans, ad hoc.) A `SelfChecking` reducer replaces
@@ -56,6 +57,8 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
             return None
         if oracle.confirm(conflict) and oracle.verify(conflict):
             return conflict
+        if oracle.config.retry_from_refuted and oracle.solve_from(candidates, conflict):
+            return None  # the refuted conflict's solution led LM to one of the whole set
     if not oracle.confirm(candidates):
         return None
     raise UnsettledConflictError(
