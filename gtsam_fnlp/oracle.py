@@ -224,7 +224,7 @@ class FeasibilityOracle:
         if len(subset) == 0 or len(self.nlp.connected_components(subset)) != 1:
             return None
         result = self._solve_if_feasible(subset, None)
-        return None if result is None else result.values
+        return None if result is None or result.runs == 0 else result.values  # no constraint: no witness
 
     def solve_from(self, variables: Iterable[int], solved: Iterable[int]) -> bool:
         """True iff LM from the solution known for G[solved] (the other variables at their initial values) solves G[S].
@@ -247,12 +247,15 @@ class FeasibilityOracle:
         return True
 
     def _solve_if_feasible(self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None) -> SolveResult | None:
-        """LM `runs` on a connected G[component], counted; a feasible result is recorded with its witness, else None."""
+        """LM `runs` on a connected G[component], counted; a feasible result is recorded with its witness, else None.
+
+        A component with no constraint is feasible without a solve: its result has `runs == 0`.
+        """
         self._spend()
         clock = time.perf_counter()
         result = solve_component(self.nlp, sorted(component), self.config, runs=runs)
         if result.runs == 0:
-            return None if runs is None else result  # no constraint: feasible, but not a fresh witness
+            return result
         self.seconds += time.perf_counter() - clock
         self.solves += 1
         if not result.feasible:
