@@ -16,7 +16,7 @@ import gtsam
 
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.errors import SolveBudgetError
-from gtsam_fnlp.solver import SolveResult, solve_component, verification_starts
+from gtsam_fnlp.solver import SolveResult, solve_component, verification_count, verification_starts
 
 if TYPE_CHECKING:
     from gtsam_fnlp.nlp import FactoredNLP
@@ -143,7 +143,7 @@ class FeasibilityOracle:
         return False
 
     def verify(self, variables: Iterable[int]) -> bool:
-        """True iff G[S], answered infeasible, also fails the config's `verify_restarts` global restarts.
+        """True iff G[S], answered infeasible, also fails the config's global verification restarts (`verification_count`).
 
         Called on a conflict before an extractor returns it. False means G[S] is feasible after
         all: the answer and its witness are kept, so the next reduction looks elsewhere. With no
@@ -152,7 +152,7 @@ class FeasibilityOracle:
         s = frozenset(variables)
         if self.known(s) is True:
             return False
-        if self.config.verify_restarts <= 0 or s in self._verified:
+        if verification_count(self.config, len(s)) <= 0 or s in self._verified:
             return True
         for c in sorted(self.nlp.connected_components(s), key=len):
             if self.known(c) is not True and not self._run(c, verification_starts(self.nlp, sorted(c), self.config)):

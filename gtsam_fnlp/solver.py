@@ -156,6 +156,12 @@ class SolverConfig:
     # restarts keep most of a failed run and miss solutions far from it: 12 of these proved 8 of the 11
     # labelled Train conflicts feasible that bench/bench_labels.py's attack proves feasible (0: off).
     verify_restarts: int = 0
+    # More global verification restarts for a conflict of more than `large_conflict` variables (0: no more).
+    # LM's false "infeasible" answers grow with the set: on the held-out Train set's ten-conflict labels the
+    # 40-restart attack of bench/bench_labels.py proved 14 of 19 conflicts over 8 variables feasible, and
+    # none of the 35 smaller ones.
+    verify_restarts_large: int = 0
+    large_conflict: int = 8
     # Reductions an extractor tries before it calls a set unsettled (`reduce_confirmed`): first on
     # provisional answers (while screening), then on full answers only; each result is confirmed and verified.
     screened_attempts: int = 3
@@ -259,8 +265,15 @@ def _seed_for(config: SolverConfig, keys: Sequence[int], run: int, stream: int =
 _VERIFY_STREAM = 1
 
 
+def verification_count(config: SolverConfig, size: int) -> int:
+    """Global verification restarts for a set of `size` variables: `verify_restarts`, more for a large one."""
+    if size > config.large_conflict:
+        return max(config.verify_restarts, config.verify_restarts_large)
+    return config.verify_restarts
+
+
 def verification_starts(nlp: FactoredNLP, keys: Sequence[int], config: SolverConfig) -> list[gtsam.Values]:
-    """The `config.verify_restarts` global starts of G[keys]: the initial values, every key perturbed.
+    """The `verification_count` global starts of G[keys]: the initial values, every key perturbed.
 
     Seeded by the keys on a stream apart from the restarts', so a conflict's verification is the
     same whenever it is asked for and does not repeat a start its solves already tried.
@@ -269,7 +282,7 @@ def verification_starts(nlp: FactoredNLP, keys: Sequence[int], config: SolverCon
     initial = nlp.values.extract(keys)
     return [
         perturbed(initial, keys, config.perturbation * run, _seed_for(config, keys, run, _VERIFY_STREAM))
-        for run in range(1, config.verify_restarts + 1)
+        for run in range(1, verification_count(config, len(keys)) + 1)
     ]
 
 

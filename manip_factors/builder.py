@@ -70,7 +70,8 @@ class _NLPWriter:
 # Local restarts (one hop around the worst constraint). With three conflicts per NLP they cut the
 # provably fake labels of the held-out Train set from 21 of 36 to 17 of 31 and labelling time by 15 %
 # (bench/bench_labels.py --local; gnn/models/MODEL_CARD.md). A conflict must then also fail 12 global
-# restarts (`verify_restarts`): local restarts miss the solutions far from a failed run.
+# restarts (`verify_restarts`): local restarts miss the solutions far from a failed run. A conflict of
+# more than 8 variables must fail 40 (`verify_restarts_large`): those were most of the fake labels left.
 #
 # Stall rule: a run stops when its error fell by less than 2 % over the last 5 iterations (the core's
 # default is 0.1 % over 10). On 1292 LM runs of Train and +Blocks labellings, every run that reached
@@ -78,7 +79,7 @@ class _NLPWriter:
 # their iterations on a plateau. It labelled 20 of 20 NLPs with the very same conflicts, 1.58x
 # (Train) and 1.33x (+Blocks) faster (bench/bench_label_speed.py --variants stall_10_0.1pct stall_5_2pct
 # --settings train blocks --n 10 --max-solves 100).
-SOLVER = SolverConfig(restart_hops=1, verify_restarts=12, stall_window=5, stall_decrease=0.02)
+SOLVER = SolverConfig(restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02)
 
 
 def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:

@@ -306,3 +306,16 @@ def test_solve_from_needs_a_known_solution_and_records_only_a_success() -> None:
     assert not oracle.is_feasible([2])  # stuck: one solve, infeasible
     oracle.record([2], True)  # as if a restart had solved it, without a witness
     assert oracle.solve_from([1, 2], [2]) is False and oracle.solves == 1 and oracle.known([1, 2]) is None
+
+
+def test_a_large_conflict_gets_more_verification_restarts_and_the_small_ones_first() -> None:
+    from gtsam_fnlp.solver import verification_count, verification_starts
+
+    nlp = _nlp(*(_never(k) for k in range(1, 5)))
+    config = SolverConfig(verify_restarts=3, verify_restarts_large=7, large_conflict=3)
+    assert [verification_count(config, n) for n in (1, 3, 4)] == [3, 3, 7]
+    assert verification_count(SolverConfig(verify_restarts=3), 100) == 3  # no large count set: as for any set
+    large = verification_starts(nlp, [1, 2, 3, 4], config)
+    plain = verification_starts(nlp, [1, 2, 3, 4], SolverConfig(verify_restarts=3))
+    assert len(large) == 7 and all(a.equals(b, 1e-12) for a, b in zip(large, plain))  # the same first three
+    assert len(verification_starts(nlp, [1, 2, 3], config)) == 3
