@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -204,23 +207,47 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
     bar = tqdm(total=n, initial=n - len(jobs), unit="NLP", file=sys.stderr, disable=not progress,
                desc=f"{setting} {Path(out).name}", smoothing=0.05)
     solves = kept = skipped = 0
+    results = BACKENDS[backend](jobs, workers)
     try:
-        for result in BACKENDS[backend](jobs, workers):
-            index, record = result[0], result[1]
-            k = index // shard_size
-            buffers[k][index] = result
-            if record is None:
-                skipped += 1
-            else:
-                solves, kept = solves + record.meta["solves"], kept + 1
-            bar.update(1)
-            bar.set_postfix(solves_per_kept=f"{solves / max(kept, 1):.1f}", skipped=skipped, refresh=False)
-            if len(buffers[k]) == len(writer.range(k)):
-                _flush(writer, k, buffers.pop(k))
+        with _terminate_as_interrupt():
+            for result in results:
+                index, record = result[0], result[1]
+                k = index // shard_size
+                buffers[k][index] = result
+                if record is None:
+                    skipped += 1
+                else:
+                    solves, kept = solves + record.meta["solves"], kept + 1
+                bar.update(1)
+                bar.set_postfix(solves_per_kept=f"{solves / max(kept, 1):.1f}", skipped=skipped, refresh=False)
+                if len(buffers[k]) == len(writer.range(k)):
+                    _flush(writer, k, buffers.pop(k))
     finally:
+        results.close()  # a generator: closing it ends the backend's pool, whose workers are terminated
         bar.close()
         writer.close()
     return writer.manifest
+
+
+@contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """Within the block a SIGTERM (`kill PID`) stops the run as Ctrl-C does: the pool's workers end with it.
+
+    Without this the worker processes of a killed run live on, labelling for nobody. Finished shards are
+    kept either way. Only the main thread can take signals; elsewhere this does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _flush(writer: DatasetWriter, k: int, results: dict[int, Result]) -> None:

@@ -87,6 +87,51 @@ def test_resume_after_kill_loses_nothing(reference: Path, tmp_path: Path) -> Non
     same(reference, out)
 
 
+def _children(pid: int) -> list[int]:
+    """Live (not zombie) processes whose parent is `pid`, from /proc."""
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process table from /proc")
+def test_a_terminated_run_ends_its_workers_and_resumes(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "terminated"
+    proc = run_cli(out, "--workers", "2")
+    deadline, workers = time.monotonic() + 60, []
+    while time.monotonic() < deadline and proc.poll() is None:
+        workers = workers or [k for k in _children(proc.pid) if k]
+        manifest = out / MANIFEST
+        if manifest.exists() and json.loads(manifest.read_text())["shards"]:
+            break
+        time.sleep(0.02)
+    workers = _children(proc.pid) or workers
+    assert len(workers) >= 2, "the run should have its pool of workers by now"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) == 130
+    assert "interrupted" in proc.stderr.read().decode()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.05)
+    assert not any(_alive(w) for w in workers), "a worker of the terminated run is still labelling"
+    proc = run_cli(out)
+    assert proc.wait(timeout=120) == 0, proc.stderr.read().decode()
+    same(reference, out)
+
+
 def test_worker_count_does_not_change_the_result(reference: Path, tmp_path: Path) -> None:
     generate(out=tmp_path, workers=2, progress=False, **ARGS)
     same(reference, tmp_path)
