@@ -1,5 +1,12 @@
 """Copy a labelled dataset, keeping only the records whose every conflict survives verification.
 
+With `--drop-conflicts` a record keeps the conflicts that survive and loses only the refuted ones
+(it is skipped when none survives): for a set labelled with several conflicts per NLP, where the
+later and larger conflicts are the ones verification refutes. Verification is today's
+(`SolverConfig.verify_restarts`, and `verify_restarts_large` for a conflict over `large_conflict`
+variables), so it can also clean a set labelled before a stronger verification. `--partial` reads
+the finished shards of a set still being labelled (DST is then partial too).
+
 `fnlp generate` now verifies each conflict before it keeps it (`SolverConfig.verify_restarts`:
 global restarts on top of the confirmation). A set labelled before that may hold conflicts that
 verification proves feasible; this writes DST with those records moved to the manifest's
@@ -13,6 +20,7 @@ a skipped one, which this does not do.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import multiprocessing as mp
 import sys
@@ -25,41 +33,78 @@ from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.records import GraphRecord
 
 
-def refuted(record: GraphRecord) -> dict[str, Any] | None:
-    """Why the record's label is wrong (a conflict solved feasible by verification), or None."""
+def refuted_conflicts(record: GraphRecord, first_only: bool = True) -> list[int]:
+    """Positions of the record's conflicts that verification solves feasible (with `first_only`, the first such)."""
     from gnn.bench import rebuild
 
     if not record.conflicts:
-        return None
+        return []
     nlp = rebuild(record)
     oracle = FeasibilityOracle(nlp, screen=True)
+    wrong = []
     for j, conflict in enumerate(record.conflicts):
         if not oracle.verify(nlp.keys[i] for i in conflict):
-            return {"seed": record.meta.get("seed"), "reason": f"conflict {j} ({len(conflict)} variables) solved "
-                    f"feasible by {nlp.config.verify_restarts} verification restarts"}
-    return None
+            wrong.append(j)
+            if first_only:
+                break
+    return wrong
 
 
-def verify_dataset(src: str | Path, dst: str | Path, workers: int = 1) -> dict[str, Any]:
+def _reason(record: GraphRecord, j: int) -> dict[str, Any]:
+    n = len(record.conflicts[j])
+    return {"seed": record.meta.get("seed"), "error": "RefutedLabel",
+            "reason": f"RefutedLabel: conflict {j} ({n} variables) solved feasible by verification restarts"}
+
+
+def refuted(record: GraphRecord) -> dict[str, Any] | None:
+    """Why the record's label is wrong (a conflict solved feasible by verification), or None."""
+    wrong = refuted_conflicts(record)
+    return _reason(record, wrong[0]) if wrong else None
+
+
+def without_refuted(record: GraphRecord) -> tuple[GraphRecord | None, dict[str, Any] | None]:
+    """The record without its refuted conflicts (their positions in meta["refuted_conflicts"]), or why none survives."""
+    wrong = refuted_conflicts(record, first_only=False)
+    if not wrong:
+        return record, None
+    kept = [c for j, c in enumerate(record.conflicts) if j not in wrong]
+    if not kept:
+        return None, _reason(record, wrong[0])
+    meta = {**record.meta, "refuted_conflicts": wrong}
+    return dataclasses.replace(record, conflicts=kept, meta=meta), None
+
+
+def _whole_record(record: GraphRecord) -> tuple[GraphRecord | None, dict[str, Any] | None]:
+    why = refuted(record)
+    return (record, None) if why is None else (None, why)
+
+
+def verify_dataset(src: str | Path, dst: str | Path, workers: int = 1, drop_conflicts: bool = False,
+                   partial: bool = False) -> dict[str, Any]:
     """Write DST from SRC (resumable: finished shards of DST are kept); returns DST's manifest."""
     from tqdm import tqdm
 
     src, manifest = Path(src), read_manifest(src)
-    if not manifest.get("complete"):
-        raise FileFormatError(f"{src}: incomplete dataset; finish it first")
+    if not manifest.get("complete") and not partial:
+        raise FileFormatError(f"{src}: incomplete dataset; finish it first (or pass --partial)")
     schema = schema_of(manifest)
-    params = {**manifest["params"], "verified_from": str(src)}
+    params = {**manifest["params"], "verified_from": str(src), **({"drop_conflicts": True} if drop_conflicts else {})}
     writer = DatasetWriter(dst, params, manifest["n"], manifest["shard_size"], schema, code_version())
+    check = without_refuted if drop_conflicts else _whole_record
     pool = mp.get_context("spawn").Pool(workers) if workers > 1 else None
     bar = tqdm(total=manifest["n"], unit="NLP", file=sys.stderr, desc=f"verify {src.name}")
     try:
         for k in writer.pending():
-            entry = manifest["shards"][str(k)]
+            entry = manifest["shards"].get(str(k))
+            if entry is None:  # not labelled yet in a partial SRC
+                continue
             records = read_shard(src / entry["file"], schema, entry["first"], entry["count"])
-            reasons = list(pool.imap(refuted, records)) if pool else [refuted(r) for r in records]
-            kept = [r for r, why in zip(records, reasons) if why is None]
-            skipped = list(entry.get("skipped", [])) + [why for why in reasons if why is not None]
-            writer.write(k, kept, skipped)
+            results = list(pool.imap(check, records)) if pool else [check(r) for r in records]
+            kept = [r for r, _ in results if r is not None]
+            skipped = list(entry.get("skipped", [])) + [why for _, why in results if why is not None]
+            summary = {key: entry[key] for key in ("solves", "seconds", "skipped_seconds") if key in entry}
+            summary.update(feasible=sum(bool(r.feasible) for r in kept), conflicts=sum(len(r.conflicts) for r in kept))
+            writer.write(k, kept, skipped, summary)
             bar.update(len(records) + len(entry.get("skipped", [])))
     finally:
         bar.close()
@@ -73,8 +118,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("src")
     p.add_argument("dst")
     p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--drop-conflicts", action="store_true", help="keep a record's surviving conflicts, drop the refuted ones")
+    p.add_argument("--partial", action="store_true", help="the finished shards of a set still being labelled")
     args = p.parse_args(argv)
-    m = verify_dataset(args.src, args.dst, args.workers)
+    m = verify_dataset(args.src, args.dst, args.workers, args.drop_conflicts, args.partial)
     print(json.dumps({"dst": args.dst, "records": m["records"], "skipped": m["skipped"]}))
     return 0
 

@@ -285,3 +285,31 @@ def test_a_solve_budget_skips_exactly_the_nlps_that_need_more(reference: Path, t
     assert all(s["error"] == "SolveBudgetError" and s["reason"].startswith("SolveBudgetError") and s["seconds"] > 0 for s in skips)
     assert manifest["params"]["max_solves"] == budget
     assert "max_solves" not in read_manifest(reference)["params"]  # unset, the parameters are as before
+
+
+def test_verify_labels_drops_a_refuted_conflict_or_the_whole_record(reference: Path, tmp_path: Path) -> None:
+    """A planted wrong label (a one-variable 'conflict' that is feasible) is refuted by verification:
+    --drop-conflicts keeps the record with its real conflict; the default skips the record."""
+    import dataclasses
+
+    from gtsam_fnlp.dataset import DatasetWriter
+
+    records = load_dataset(reference)
+    first = records[0]
+    free = next(i for i in range(first.num_variables) if all(i not in c for c in first.conflicts))
+    planted = dataclasses.replace(first, conflicts=[*first.conflicts, [free]])
+    src = tmp_path / "src"
+    writer = DatasetWriter(src, {"test": "verify_labels"}, len(records), len(records), SCHEMA)
+    writer.write(0, [planted, *records[1:]])
+    writer.close()
+    script = ROOT / "bench" / "verify_labels.py"
+    for flag, dst in ((["--drop-conflicts"], tmp_path / "dropped"), ([], tmp_path / "whole")):
+        done = subprocess.run([sys.executable, str(script), str(src), str(dst), *flag], cwd=ROOT,
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+    dropped = load_dataset(tmp_path / "dropped")
+    assert [r.conflicts for r in dropped] == [r.conflicts for r in records]  # the real conflicts all survive
+    assert dropped[0].meta["refuted_conflicts"] == [len(first.conflicts)]
+    whole = read_manifest(tmp_path / "whole")
+    assert whole["records"] == len(records) - 1
+    assert [s["error"] for s in whole["shards"]["0"]["skipped"]] == ["RefutedLabel"]
