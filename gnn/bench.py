@@ -99,22 +99,30 @@ def run_bench(
                 options["label"] = [nlp.keys[i] for i in record.conflicts[0]]
             oracle = default_oracle(nlp)  # held here, so that a failure's solves count too
             start = time.perf_counter()
+            certified = False  # the method proved the whole NLP feasible: its infeasible label is wrong
             try:
-                count = len(find_conflicts(nlp, method=method, oracle=oracle, **options))
+                found = find_conflicts(nlp, method=method, oracle=oracle, **options)
+                count = len(found)
                 if method == "oracle" and count == 0:  # the label was solved feasible: a certificate, not a miss of LM
                     print(f"bench: oracle on NLP {record.meta.get('seed')}: the labelled conflict was solved "
                           "feasible (the label is wrong)", file=sys.stderr)
+                elif count == 0:
+                    certified = True
+                    print(f"bench: {label} on NLP {record.meta.get('seed')}: the whole NLP was solved feasible "
+                          "(its infeasible label is wrong)", file=sys.stderr)
             except UnsettledConflictError as err:  # counted as missed
                 print(f"bench: {label} on NLP {record.meta.get('seed')}: {err}", file=sys.stderr)
                 count = 0
-            row[label] = {"solves": oracle.solves, "seconds": time.perf_counter() - start, "found": count}
+            row[label] = {"solves": oracle.solves, "seconds": time.perf_counter() - start, "found": count,
+                          "certified_feasible": certified}
         rows.append(row)
     summary = {}
     for label, _, _ in runs:
         summary[label] = {
             "solves": sum(r[label]["solves"] for r in rows),
             "seconds": sum(r[label]["seconds"] for r in rows),
-            "missed": sum(r[label]["found"] == 0 for r in rows),
+            "missed": sum(r[label]["found"] == 0 and not r[label]["certified_feasible"] for r in rows),
+            "certified_feasible": sum(r[label]["certified_feasible"] for r in rows),
         }
     base = summary.get("gnn+g1") or summary.get(next((label for label, m, _ in runs if m == "gnn+g1"), ""))
     for label, s in summary.items():
@@ -167,9 +175,12 @@ def _cmd(args: argparse.Namespace) -> int:
     for label, s in result["methods"].items():
         rel = f"({s['solves_rel']:.2f}, {s['seconds_rel']:.2f})" if s["solves_rel"] is not None else ""
         missed = f"  missed {s['missed']}" if s["missed"] else ""
+        if s["certified_feasible"]:
+            missed += f"  proved {s['certified_feasible']} labelled-infeasible NLP(s) feasible"
         lines.append(f"{label:>{width}}: {s['solves']:6d} solves {s['seconds']:9.2f} s  {rel}{missed}")
-    # the four keys, and "missed": NLPs on which the method returned no conflict
-    keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed")
+    # the four keys; "missed": NLPs on which the method found no conflict and no certificate;
+    # "certified_feasible": NLPs labelled infeasible that the method solved feasible (a wrong label)
+    keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible")
     doc = {k: {kk: v[kk] for kk in keys} for k, v in result["methods"].items()}
     emit(args, doc, "\n".join(lines))
     return 0

@@ -32,7 +32,7 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
     assert main(["bench", "--data", str(tmp_path / "d"), "--model", str(path), "--methods", "quickxplain,gnn+g1",
                  "--json", "--png", str(tmp_path / "b.png")]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed"}
+    assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible"}
     assert (tmp_path / "b.png").stat().st_size > 0
 
 
@@ -52,3 +52,16 @@ def test_bench_ab_of_two_models_runs_each_gnn_method_per_model_and_the_rest_once
     assert doc["gnn+g1@a"]["solves_rel"] == 1.0 and all(row["missed"] == 0 for row in doc.values())
     same = ["bench", "--data", str(tmp_path / "d"), "--model", str(paths[0]), "--model", str(tmp_path / "x" / "a.pt")]
     assert main(same) != 0 and "distinct names" in capsys.readouterr().err
+
+
+def test_a_method_that_proves_a_labelled_infeasible_nlp_feasible_is_not_counted_as_a_miss(tmp_path) -> None:
+    import dataclasses
+
+    generate(out=tmp_path / "d", setting="tiny", n=4, seed=22, max_conflicts=1, shard_size=2, progress=False)
+    feasible = next(r for r in load_dataset(tmp_path / "d") if r.feasible)
+    wrong = dataclasses.replace(feasible, conflicts=[[0]], feasible=False)  # a planted wrong label
+    torch.manual_seed(0)
+    model = build_model("gnn", Vocabulary.from_records([wrong])).eval()
+    result = run_bench([wrong], ["quickxplain", "gnn+g1"], model=model, progress=False)
+    for label in ("quickxplain", "gnn+g1"):
+        assert result["methods"][label]["certified_feasible"] == 1 and result["methods"][label]["missed"] == 0
