@@ -315,7 +315,12 @@ class DatasetWriter:
             self.manifest["set_aside"] = {k: s for k, s in intact.items() if k not in self.manifest["shards"]}
         else:
             self.manifest = {**fresh, "code_version": code_version, "shards": {}, "set_aside": {}}
+        # every writer's code in order, as a resumed set may mix them (each shard names its own); then the latest's
+        history = self.manifest.setdefault("code_versions", [self.manifest.get("code_version", code_version)])
+        if history[-1] != code_version:
+            history.append(code_version)
         self.manifest["code_version"] = code_version
+        self.code_version = code_version
         self.schema = schema
         self._save()
 
@@ -354,7 +359,8 @@ class DatasetWriter:
         self.manifest.get("set_aside", {}).pop(str(k), None)  # its file is about to be replaced
         atomic_write(path, encode_shard(records, self.schema, r.start))
         self.manifest["shards"][str(k)] = {"file": path.name, "first": r.start, "count": len(records),
-                                           "skipped": list(skipped), "sha256": sha256(path), **(summary or {})}
+                                           "skipped": list(skipped), "sha256": sha256(path),
+                                           "code_version": self.code_version, **(summary or {})}
         self._save()
 
     def _save(self) -> None:

@@ -313,3 +313,18 @@ def test_verify_labels_drops_a_refuted_conflict_or_the_whole_record(reference: P
     whole = read_manifest(tmp_path / "whole")
     assert whole["records"] == len(records) - 1
     assert [s["error"] for s in whole["shards"]["0"]["skipped"]] == ["RefutedLabel"]
+
+
+def test_a_set_resumed_by_other_code_names_every_writers_code_and_each_shards(reference: Path, tmp_path: Path) -> None:
+    from gtsam_fnlp.dataset import DatasetWriter
+
+    records = load_dataset(reference)
+    first = DatasetWriter(tmp_path / "d", {"test": "versions"}, 2, 1, SCHEMA, "0.1.0+gaaaaaaa")
+    first.write(0, records[:1])
+    first.close()
+    second = DatasetWriter(tmp_path / "d", {"test": "versions"}, 2, 1, SCHEMA, "0.1.0+gbbbbbbb")
+    second.write(1, records[1:2])
+    second.close()
+    manifest = read_manifest(tmp_path / "d")
+    assert manifest["code_versions"] == ["0.1.0+gaaaaaaa", "0.1.0+gbbbbbbb"] and manifest["code_version"] == "0.1.0+gbbbbbbb"
+    assert [manifest["shards"][k]["code_version"] for k in ("0", "1")] == ["0.1.0+gaaaaaaa", "0.1.0+gbbbbbbb"]
