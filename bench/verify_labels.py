@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import multiprocessing as mp
 import sys
@@ -33,50 +34,33 @@ from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.records import GraphRecord
 
 
-def refuted_conflicts(record: GraphRecord, first_only: bool = True) -> list[int]:
-    """Positions of the record's conflicts that verification solves feasible (with `first_only`, the first such)."""
+def check_record(record: GraphRecord, drop_conflicts: bool = False) -> tuple[GraphRecord | None, dict[str, Any] | None]:
+    """The record as verification leaves it, or None and why it is skipped.
+
+    By default any refuted conflict skips the record (verification stops at the first); with
+    `drop_conflicts` only the refuted conflicts go (their positions in meta["refuted_conflicts"]) and
+    the record is skipped when none survives.
+    """
     from gnn.bench import rebuild
 
     if not record.conflicts:
-        return []
+        return record, None
     nlp = rebuild(record)
     oracle = FeasibilityOracle(nlp, screen=True)
     wrong = []
     for j, conflict in enumerate(record.conflicts):
         if not oracle.verify(nlp.keys[i] for i in conflict):
             wrong.append(j)
-            if first_only:
+            if not drop_conflicts:
                 break
-    return wrong
-
-
-def _reason(record: GraphRecord, j: int) -> dict[str, Any]:
-    n = len(record.conflicts[j])
-    return {"seed": record.meta.get("seed"), "error": "RefutedLabel",
-            "reason": f"RefutedLabel: conflict {j} ({n} variables) solved feasible by verification restarts"}
-
-
-def refuted(record: GraphRecord) -> dict[str, Any] | None:
-    """Why the record's label is wrong (a conflict solved feasible by verification), or None."""
-    wrong = refuted_conflicts(record)
-    return _reason(record, wrong[0]) if wrong else None
-
-
-def without_refuted(record: GraphRecord) -> tuple[GraphRecord | None, dict[str, Any] | None]:
-    """The record without its refuted conflicts (their positions in meta["refuted_conflicts"]), or why none survives."""
-    wrong = refuted_conflicts(record, first_only=False)
     if not wrong:
         return record, None
-    kept = [c for j, c in enumerate(record.conflicts) if j not in wrong]
+    kept = [c for j, c in enumerate(record.conflicts) if j not in wrong] if drop_conflicts else []
     if not kept:
-        return None, _reason(record, wrong[0])
-    meta = {**record.meta, "refuted_conflicts": wrong}
-    return dataclasses.replace(record, conflicts=kept, meta=meta), None
-
-
-def _whole_record(record: GraphRecord) -> tuple[GraphRecord | None, dict[str, Any] | None]:
-    why = refuted(record)
-    return (record, None) if why is None else (None, why)
+        n = len(record.conflicts[wrong[0]])
+        return None, {"seed": record.meta.get("seed"), "error": "RefutedLabel",
+                      "reason": f"RefutedLabel: conflict {wrong[0]} ({n} variables) solved feasible by verification restarts"}
+    return dataclasses.replace(record, conflicts=kept, meta={**record.meta, "refuted_conflicts": wrong}), None
 
 
 def verify_dataset(src: str | Path, dst: str | Path, workers: int = 1, drop_conflicts: bool = False,
@@ -90,7 +74,7 @@ def verify_dataset(src: str | Path, dst: str | Path, workers: int = 1, drop_conf
     schema = schema_of(manifest)
     params = {**manifest["params"], "verified_from": str(src), **({"drop_conflicts": True} if drop_conflicts else {})}
     writer = DatasetWriter(dst, params, manifest["n"], manifest["shard_size"], schema, code_version())
-    check = without_refuted if drop_conflicts else _whole_record
+    check = functools.partial(check_record, drop_conflicts=drop_conflicts)
     pool = mp.get_context("spawn").Pool(workers) if workers > 1 else None
     bar = tqdm(total=manifest["n"], unit="NLP", file=sys.stderr, desc=f"verify {src.name}")
     try:

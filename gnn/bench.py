@@ -124,7 +124,7 @@ def run_bench(
             "missed": sum(r[label]["found"] == 0 and not r[label]["certified_feasible"] for r in rows),
             "certified_feasible": sum(r[label]["certified_feasible"] for r in rows),
         }
-    base = summary.get("gnn+g1") or summary.get(next((label for label, m, _ in runs if m == "gnn+g1"), ""))
+    base = summary.get(next((label for label, m, _ in runs if m == "gnn+g1"), ""))  # the first model's gnn+g1
     for label, s in summary.items():
         s["solves_rel"] = s["solves"] / base["solves"] if base and base["solves"] else None
         s["seconds_rel"] = s["seconds"] / base["seconds"] if base and base["seconds"] else None
@@ -160,14 +160,11 @@ def _cmd(args: argparse.Namespace) -> int:
     records = load_dataset(args.data, allow_partial=args.partial)
     if args.limit:
         records = [r for r in records if r.conflicts][: args.limit]
-    models = args.model or [None]
-    if len(models) > 1:
-        names = [Path(m).stem for m in models]
-        if len(set(names)) < len(names):
-            raise FnlpError(f"--model files must have distinct names to label their rows; got {names}")
-        result = run_bench(records, args.methods.split(","), models=dict(zip(names, models)))
-    else:
-        result = run_bench(records, args.methods.split(","), model=models[0])
+    models = args.model or [None]  # None: the shipped model
+    names = [Path(m).stem if m else "shipped" for m in models]
+    if len(set(names)) < len(names):
+        raise FnlpError(f"--model files must have distinct names to label their rows; got {names}")
+    result = run_bench(records, args.methods.split(","), models=dict(zip(names, models)))
     if args.png:
         plot(result, args.png)
     lines = [f"{result['nlps']} infeasible NLPs; relative to gnn+g1 (solves, seconds):"]

@@ -320,7 +320,6 @@ class DatasetWriter:
         if history[-1] != code_version:
             history.append(code_version)
         self.manifest["code_version"] = code_version
-        self.code_version = code_version
         self.schema = schema
         self._save()
 
@@ -360,7 +359,7 @@ class DatasetWriter:
         atomic_write(path, encode_shard(records, self.schema, r.start))
         self.manifest["shards"][str(k)] = {"file": path.name, "first": r.start, "count": len(records),
                                            "skipped": list(skipped), "sha256": sha256(path),
-                                           "code_version": self.code_version, **(summary or {})}
+                                           "code_version": self.manifest["code_version"], **(summary or {})}
         self._save()
 
     def _save(self) -> None:

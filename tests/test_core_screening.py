@@ -299,13 +299,13 @@ def test_a_refuted_conflicts_solution_leads_lm_to_one_of_the_whole_set() -> None
 
 
 def test_solve_from_needs_a_known_solution_and_records_only_a_success() -> None:
-    nlp = _nlp(_stuck_at_start(1), _stuck_at_start(2), _equal(1, 2))
-    nlp.config = SolverConfig(restarts=0)
+    nlp = _nlp(_stuck_at_start(1), _never(2), _equal(1, 2))
+    nlp.config = SolverConfig(restarts=2)
     oracle = FeasibilityOracle(nlp)
     assert oracle.solve_from([1, 2], [1]) is False and oracle.solves == 0  # no solution of G[{x1}] known yet
-    assert not oracle.is_feasible([2])  # stuck: one solve, infeasible
-    oracle.record([2], True)  # as if a restart had solved it, without a witness
-    assert oracle.solve_from([1, 2], [2]) is False and oracle.solves == 1 and oracle.known([1, 2]) is None
+    assert oracle.is_feasible([1]) and oracle.solves == 1  # a restart reaches a root: a witness
+    assert oracle.solve_from([1, 2], [1]) is False and oracle.solves == 2  # x2² + 1 = 0 fails from any start
+    assert oracle.known([1, 2]) is None  # the failed run is not taken as an answer
 
 
 def test_a_large_conflict_gets_more_verification_restarts_and_the_small_ones_first() -> None:
