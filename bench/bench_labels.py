@@ -33,16 +33,21 @@ LOCAL_CHECK = SolverConfig(restarts=20, seed=777, restart_hops=1, perturbation_c
 
 
 def fake(nlp: FactoredNLP, conflict: frozenset[int], local: bool = False) -> bool:
-    """True when the independent search (with `local`, local restarts too) proves G[conflict] feasible."""
+    """True when the independent search (with `local`, local restarts too) proves G[conflict] feasible.
+
+    Every solve of the attack uses GTSAM's fixed-factor LM damping, whatever the labeller's, so an
+    attack on labels made with other LM settings is the same attack.
+    """
     keys = sorted(conflict)
     if solve(nlp, keys, CHECK).feasible or (local and solve(nlp, keys, LOCAL_CHECK).feasible):
         return True
+    subsets = replace(nlp.config, adaptive_lambda=False, diagonal_damping=False)
     for v in keys:
-        rest = solve(nlp, [k for k in keys if k != v], nlp.config)
+        rest = solve(nlp, [k for k in keys if k != v], subsets)
         if rest.feasible:
             start = gtsam.Values(nlp.values)
             start.update(rest.values)
-            if solve_component(nlp, keys, replace(nlp.config, restarts=0), start).feasible:
+            if solve_component(nlp, keys, replace(subsets, restarts=0), start).feasible:
                 return True
     return False
 

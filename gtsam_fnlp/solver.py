@@ -173,6 +173,11 @@ class SolverConfig:
     retry_from_refuted: bool = True
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
+    # LM's damping: GTSAM's default is a fixed factor 10 on lambda and lambda * I. With `adaptive_lambda`
+    # lambda follows the gain ratio of each step (Nielsen's rule); with `diagonal_damping` it scales
+    # diag(JᵀJ) (Marquardt's), so joint angles and poses of different scales are damped alike.
+    adaptive_lambda: bool = False
+    diagonal_damping: bool = False
     seed: int = 0
 
 
@@ -208,6 +213,8 @@ def _lm_params(config: SolverConfig, error_tol: float) -> gtsam.LevenbergMarquar
     params.setErrorTol(error_tol)
     params.setlambdaInitial(config.lambda_initial)
     params.setlambdaUpperBound(config.lambda_upper_bound)
+    params.setUseFixedLambdaFactor(not config.adaptive_lambda)
+    params.setDiagonalDamping(config.diagonal_damping)
     return params
 
 
