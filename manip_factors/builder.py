@@ -79,7 +79,17 @@ class _NLPWriter:
 # their iterations on a plateau. It labelled 20 of 20 NLPs with the very same conflicts, 1.58x
 # (Train) and 1.33x (+Blocks) faster (bench/bench_label_speed.py --variants stall_10_0.1pct stall_5_2pct
 # --settings train blocks --n 10 --max-solves 100).
-SOLVER = SolverConfig(restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02)
+#
+# Damping: lambda follows each step's gain ratio (Nielsen's rule, `adaptive_lambda`) instead of GTSAM's
+# fixed factor of 10. Labelling 8 NLPs of each setting both ways in one process took 1.30-2.05x less time,
+# with 5 NLPs skipped instead of 7 (bench/bench_label_speed.py --variants lm_fixed lm_adaptive
+# lm_adaptive_diagonal --n 8 --max-solves 100; Marquardt's diagonal damping on top helped less: 1.14-1.51x).
+# The labels are as trustworthy: bench/bench_labels.py --local --plans proves 3 of 33 held-out Train conflicts
+# feasible (3 of 34 with the fixed factor) and 4 of 19 +Blocks ones (5 of 19).
+SOLVER = SolverConfig(
+    restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
+    adaptive_lambda=True,
+)
 
 
 def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:
