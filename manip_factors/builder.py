@@ -85,7 +85,7 @@ class _NLPWriter:
 # with 5 NLPs skipped instead of 7 (bench/bench_label_speed.py --variants lm_fixed lm_adaptive
 # lm_adaptive_diagonal --n 8 --max-solves 100; Marquardt's diagonal damping on top helped less: 1.14-1.51x).
 # The labels are as trustworthy: bench/bench_labels.py --local --plans proves 3 of 33 held-out Train conflicts
-# feasible (3 of 34 with the fixed factor) and 4 of 19 +Blocks ones (5 of 19).
+# feasible (3 of 34 with the fixed factor) and 6 of 19 +Blocks ones (5 of 19).
 SOLVER = SolverConfig(
     restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
     adaptive_lambda=True,
