@@ -8,7 +8,8 @@
 # survives, or that needs more than MAX_SOLVES solves, is skipped. data/r9 was made with these defaults at
 # commit f4b025f (the labelling did not change until 5c1b573; since session 9 a conflict over 8 variables
 # must fail 40 verification restarts and a refuted conflict's solution restarts the whole set, so HEAD
-# makes slightly different sets, e.g. data/r13 with TRAIN_N=0 TRAIN_MORE_N=0); data/r8 (MAX_SOLVES=0,
+# makes slightly different sets, e.g. data/r13 with TRAIN_N=0 TRAIN_MORE_N=0; since session 10 LM's damping
+# is adaptive, data/r14 with TRAIN_N=0 TRAIN_MORE_N=0); data/r8 (MAX_SOLVES=0,
 # TRAIN_N=0 TRAIN_MORE_N=0) and data/r5 (before verification, at 9fce56b) came before it.
 set -euo pipefail
 ROOT=${1:-data/r9}
