@@ -81,9 +81,10 @@ class _NLPWriter:
 # --settings train blocks --n 10 --max-solves 100).
 #
 # Damping: lambda follows each step's gain ratio (Nielsen's rule, `adaptive_lambda`) instead of GTSAM's
-# fixed factor of 10. Labelling 8 NLPs of each setting both ways in one process took 1.30-2.05x less time,
-# with 5 NLPs skipped instead of 7 (bench/bench_label_speed.py --variants lm_fixed lm_adaptive
-# lm_adaptive_diagonal --n 8 --max-solves 100; Marquardt's diagonal damping on top helped less: 1.14-1.51x).
+# fixed factor of 10. Labelling 16 NLPs of each setting both ways in one process took 1.25x (Train), 3.2x
+# (+Blocks), 1.5x (+Robots) and 4.1x (+Actions) less time, with 8 NLPs skipped instead of 13
+# (bench/bench_label_speed.py --variants lm_fixed lm_adaptive --n 8 --max-solves 100 at --seed 4000000 and
+# 5000000; Marquardt's diagonal damping on top, lm_adaptive_diagonal, helped less on the first seeds).
 # The labels are as trustworthy: bench/bench_labels.py --local --plans proves 3 of 33 held-out Train conflicts
 # feasible (3 of 34 with the fixed factor) and 6 of 19 +Blocks ones (5 of 19).
 SOLVER = SolverConfig(
