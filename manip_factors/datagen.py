@@ -267,8 +267,10 @@ def _flush(writer: DatasetWriter, k: int, results: dict[int, Result]) -> None:
 def _cmd(args: argparse.Namespace) -> int:
     from gtsam_fnlp.cli import emit
 
+    start = time.perf_counter()
     manifest = generate(args.setting, args.n, args.seed, args.out, args.workers, args.backend, args.max_conflicts,
                         args.shard_size, args.reducer, progress=not args.no_progress, max_solves=args.max_solves)
+    wall = time.perf_counter() - start
     shards = manifest["shards"].values()
     doc = {
         "out": str(args.out),
@@ -277,11 +279,14 @@ def _cmd(args: argparse.Namespace) -> int:
         "feasible": sum(s["feasible"] for s in shards),
         "conflicts": sum(s["conflicts"] for s in shards),
         "solves": sum(s["solves"] for s in shards),
-        "seconds": sum(s["seconds"] for s in shards),
+        "seconds": sum(s["seconds"] for s in shards),  # worker seconds of the kept NLPs' labellings, all runs
+        "skipped_seconds": sum(s.get("skipped_seconds", 0.0) for s in shards),
+        "wall_seconds": round(wall, 3),  # this run's, resumed work not counted
         "complete": manifest["complete"],
     }
     emit(args, doc, f"{args.out}: {doc['records']} NLPs ({doc['feasible']} feasible, {doc['conflicts']} conflicts, "
-                    f"{doc['skipped']} skipped), {doc['solves']} solves in {doc['seconds']:.1f} s of labelling")
+                    f"{doc['skipped']} skipped), {doc['solves']} solves in {doc['seconds']:.1f} worker-s of labelling "
+                    f"(+{doc['skipped_seconds']:.1f} on skipped NLPs); this run {doc['wall_seconds']:.1f} s")
     return 0
 
 

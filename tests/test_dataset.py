@@ -220,6 +220,17 @@ def test_local_ray_matches_local(reference: Path, tmp_path: Path) -> None:
     same(reference, tmp_path)
 
 
+def test_the_summary_tells_this_runs_wall_time_from_the_sets_labelling_seconds(reference: Path, tmp_path: Path) -> None:
+    shutil.copytree(reference, tmp_path / "d")
+    proc = subprocess.run([sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(tmp_path / "d"), "--json"],
+                          cwd=ROOT, capture_output=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr.decode()[-2000:]
+    doc = json.loads(proc.stdout)
+    # a resume of a finished set labels nothing: its wall time is not the set's labelling seconds
+    assert doc["complete"] and doc["seconds"] > 0 and doc["skipped_seconds"] >= 0
+    assert 0 <= doc["wall_seconds"] < doc["seconds"]
+
+
 def test_a_second_writer_of_a_folder_is_refused_while_the_first_lives(reference: Path, tmp_path: Path) -> None:
     from gtsam_fnlp.dataset import DatasetWriter
 
