@@ -29,6 +29,7 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "stall_5_2pct": (True, {"stall_window": 5, "stall_decrease": 0.02}),
     "stall_3_2pct": (True, {"stall_window": 3, "stall_decrease": 0.02}),
     "screened_1": (True, {"screened_attempts": 1}),  # one reduction on provisional answers, not three
+    "restart_cap_20": (True, {"restart_iterations": 20}),  # restarts stop at 20 iterations, not 30
     "attempts_1_1": (True, {"screened_attempts": 1, "strict_attempts": 1}),  # one of each, not three and two
     "no_retry": (True, {"retry_from_refuted": False}),  # no whole-set retry from a refuted conflict's solution
     "verify_12_all": (True, {"verify_restarts_large": 0}),  # 12 verification restarts for large conflicts too, not 40
