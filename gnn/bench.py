@@ -101,8 +101,7 @@ def run_bench(
             start = time.perf_counter()
             certified = False  # the method proved the whole NLP feasible: its infeasible label is wrong
             try:
-                found = find_conflicts(nlp, method=method, oracle=oracle, **options)
-                count = len(found)
+                count = len(find_conflicts(nlp, method=method, oracle=oracle, **options))
                 if method == "oracle" and count == 0:  # the label was solved feasible: a certificate, not a miss of LM
                     print(f"bench: oracle on NLP {record.meta.get('seed')}: the labelled conflict was solved "
                           "feasible (the label is wrong)", file=sys.stderr)

@@ -247,9 +247,11 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
         "skipped": sum(len(s.get("skipped", ())) for s in shards),
         "feasible": sum(s["feasible"] for s in shards),
         "conflicts": sum(s["conflicts"] for s in shards),
+        "solves": sum(s["solves"] for s in shards),
         "solves_per_nlp": sum(s["solves"] for s in shards) / per,
         "label_s_per_nlp": sum(s["seconds"] + s.get("skipped_seconds", 0.0) for s in shards) / per,
         "kept_seconds": sum(s["seconds"] for s in shards),
+        "skipped_seconds": sum(s.get("skipped_seconds", 0.0) for s in shards),
         "skipped_by_error": by_error,
     }
 

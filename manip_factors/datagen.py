@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from gtsam_fnlp import FactoredNLP, FeasibilityOracle, SolverConfig
-from gtsam_fnlp.dataset import DatasetWriter, Schema
+from gtsam_fnlp.dataset import DatasetWriter, Schema, labelling_cost
 from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.features import FEATURE_DIM
@@ -271,16 +271,16 @@ def _cmd(args: argparse.Namespace) -> int:
     manifest = generate(args.setting, args.n, args.seed, args.out, args.workers, args.backend, args.max_conflicts,
                         args.shard_size, args.reducer, progress=not args.no_progress, max_solves=args.max_solves)
     wall = time.perf_counter() - start
-    shards = manifest["shards"].values()
+    cost = labelling_cost(manifest)
     doc = {
         "out": str(args.out),
         "records": manifest["records"],
         "skipped": manifest["skipped"],
-        "feasible": sum(s["feasible"] for s in shards),
-        "conflicts": sum(s["conflicts"] for s in shards),
-        "solves": sum(s["solves"] for s in shards),
-        "seconds": sum(s["seconds"] for s in shards),  # worker seconds of the kept NLPs' labellings, all runs
-        "skipped_seconds": sum(s.get("skipped_seconds", 0.0) for s in shards),
+        "feasible": cost["feasible"],
+        "conflicts": cost["conflicts"],
+        "solves": cost["solves"],
+        "seconds": cost["kept_seconds"],  # worker seconds of the kept NLPs' labellings, all runs
+        "skipped_seconds": cost["skipped_seconds"],
         "wall_seconds": round(wall, 3),  # this run's, resumed work not counted
         "complete": manifest["complete"],
     }
