@@ -5,10 +5,12 @@ only when no prefix is infeasible) or the manipulation solver's settings (its st
 Each NLP is labelled by every variant, in rotating order so drifts of this shared machine's
 load fall on all alike. Reports seconds and solves per NLP (skipped NLPs cost their time, as in
 `fnlp generate`), NLPs skipped, the speed-up over the first variant, and how many NLPs got the
-same conflicts as under it.
+same conflicts as under it. With --attack every variant's conflicts also face the independent
+search of bench/bench_labels.py (local restarts included): a variant that labels faster but
+proves fewer refutations makes more fake labels, and that count is the price of its speed.
 
     python bench/bench_label_speed.py [--variants default prefix_first] [--settings train blocks]
-        [--n 8] [--seed 4000000] [--max-solves 100] [--json]
+        [--n 8] [--seed 4000000] [--max-solves 100] [--attack] [--json]
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "lm_adaptive": (True, {"adaptive_lambda": True, "diagonal_damping": False}),  # Nielsen's lambda rule
     "lm_diagonal": (True, {"adaptive_lambda": False, "diagonal_damping": True}),  # Marquardt's diagonal damping
     "lm_adaptive_diagonal": (True, {"adaptive_lambda": True, "diagonal_damping": True}),  # both
+    "screened_only": (True, {"strict_attempts": 0}),  # three reductions on provisional answers, none on full ones
+    "confirm_10": (True, {"confirm_restarts": 10}),  # a conflict's confirmation: its witness starts and 10 restarts, not 30
+    "confirm_3": (True, {"confirm_restarts": 3}),  # ... and 3
 }
 
 
@@ -50,10 +55,21 @@ def _label(setting: str, seed: int, max_conflicts: int, variant: str, max_solves
     return record.conflicts, record.meta["seconds"], record.meta["solves"]
 
 
+def _fake_count(setting: str, seed: int, conflicts: list[list[int]]) -> int:
+    """How many of NLP `seed`'s labelled conflicts (variable indices, as a record's) the independent attack proves feasible."""
+    from bench_labels import fake  # a sibling script: bench/ is on sys.path when this one runs
+
+    from manip_factors.builder import build_nlp
+    from manip_factors.generate import random_problem
+
+    nlp = build_nlp(*random_problem(setting, seed))
+    return sum(fake(nlp, frozenset(nlp.keys[i] for i in c), local=True) for c in conflicts)
+
+
 def compare(setting: str, n: int, seed: int, max_conflicts: int, variants: list[str],
-            max_solves: int | None = None) -> dict:
+            max_solves: int | None = None, attack: bool = False) -> dict:
     """Every variant on NLPs seed..seed+n-1 of `setting`; the first is the baseline."""
-    totals = {v: {"seconds": 0.0, "solves": 0, "skipped": 0, "same": 0} for v in variants}
+    totals = {v: {"seconds": 0.0, "solves": 0, "skipped": 0, "same": 0, "conflicts": 0, "fake": 0} for v in variants}
     for i in range(n):
         order = variants[i % len(variants):] + variants[:i % len(variants)]
         runs = {v: _label(setting, seed + i, max_conflicts, v, max_solves) for v in order}
@@ -62,12 +78,17 @@ def compare(setting: str, n: int, seed: int, max_conflicts: int, variants: list[
             totals[v]["solves"] += solves
             totals[v]["skipped"] += isinstance(outcome, str)
             totals[v]["same"] += outcome == runs[variants[0]][0]
+            if not isinstance(outcome, str):
+                totals[v]["conflicts"] += len(outcome)
+                if attack and outcome:
+                    totals[v]["fake"] += _fake_count(setting, seed + i, outcome)
     base = totals[variants[0]]["seconds"]
     return {
         "setting": setting, "n": n, "seed": seed, "max_conflicts": max_conflicts, "max_solves": max_solves,
         "variants": {
             v: {"s_per_nlp": t["seconds"] / n, "solves_per_nlp": t["solves"] / n, "skipped": t["skipped"],
-                "same_as_baseline": t["same"], "speedup": base / t["seconds"]}
+                "same_as_baseline": t["same"], "speedup": base / t["seconds"], "conflicts": t["conflicts"],
+                **({"fake": t["fake"]} if attack else {})}
             for v, t in totals.items()
         },
     }
@@ -82,17 +103,20 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=4000000, help="NLP i uses seed + i")
     ap.add_argument("--max-conflicts", type=int, default=1)
     ap.add_argument("--max-solves", type=int, default=None, help="a labelling budget, as fnlp generate --max-solves")
+    ap.add_argument("--attack", action="store_true", help="count each variant's conflicts that bench_labels.py proves feasible")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    rows = [compare(s, args.n, args.seed, args.max_conflicts, args.variants, args.max_solves) for s in args.settings]
+    rows = [compare(s, args.n, args.seed, args.max_conflicts, args.variants, args.max_solves, args.attack)
+            for s in args.settings]
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    print(f"{'setting':8} {'variant':16} {'s/NLP':>6} {'speed-up':>8} {'solves/NLP':>10} {'skipped':>7} same")
+    print(f"{'setting':8} {'variant':16} {'s/NLP':>6} {'speed-up':>8} {'solves/NLP':>10} {'skipped':>7} same  fake")
     for r in rows:
         for v, m in r["variants"].items():
+            fakes = f"{m['fake']}/{m['conflicts']}" if "fake" in m else "-"
             print(f"{r['setting']:8} {v:16} {m['s_per_nlp']:6.2f} {m['speedup']:7.2f}x {m['solves_per_nlp']:10.1f} "
-                  f"{m['skipped']:7d} {m['same_as_baseline']}/{r['n']}")
+                  f"{m['skipped']:7d} {m['same_as_baseline']}/{r['n']}  {fakes}")
 
 
 if __name__ == "__main__":

@@ -64,6 +64,25 @@ def model_labels(methods: Sequence[str], models: dict[str, Any]) -> list[tuple[s
     return runs
 
 
+def _prepared(runs: list[tuple[str, str, Any]], nlp: FactoredNLP) -> tuple[list[tuple[str, str, Any]], float]:
+    """The runs with each GNN method's model loaded and warmed up on `nlp`, and the seconds that took.
+
+    Loading (torch's import, the checkpoint, the first forward pass) is a once-per-process cost that
+    would otherwise fall inside the first GNN method's first extraction; it is reported apart.
+    """
+    if not any(METHODS[m][0] == "gnn" for _, m, _ in runs):
+        return runs, 0.0
+    from gnn.method import prepare_model
+
+    loaded: dict[Any, Any] = {}  # the model as given (a path, a module or None: the shipped one) -> the warmed module
+    seconds = 0.0
+    for _, method_label, model in runs:
+        if METHODS[method_label][0] == "gnn" and model not in loaded:
+            loaded[model], took = prepare_model(model, nlp)
+            seconds += took
+    return [(label, m, loaded.get(model, model)) for label, m, model in runs], seconds
+
+
 def run_bench(
     records: Sequence[GraphRecord], methods: Sequence[str], model: Any = None, progress: bool = True,
     models: dict[str, Any] | None = None,
@@ -86,6 +105,7 @@ def run_bench(
     infeasible = [r for r in records if r.conflicts]
     if not infeasible:
         raise FnlpError("the dataset holds no infeasible NLP to benchmark on")
+    runs, model_seconds = _prepared(runs, rebuild(infeasible[0]))
     rows: list[dict[str, Any]] = []
     for record in tqdm(infeasible, desc="bench", unit="NLP", disable=not progress, file=sys.stderr):
         nlp = rebuild(record)
@@ -127,7 +147,7 @@ def run_bench(
     for label, s in summary.items():
         s["solves_rel"] = s["solves"] / base["solves"] if base and base["solves"] else None
         s["seconds_rel"] = s["seconds"] / base["seconds"] if base and base["seconds"] else None
-    return {"nlps": len(rows), "methods": summary, "rows": rows}
+    return {"nlps": len(rows), "methods": summary, "rows": rows, "model_seconds": model_seconds}
 
 
 def plot(result: dict[str, Any], path: str | Path) -> None:
@@ -174,6 +194,9 @@ def _cmd(args: argparse.Namespace) -> int:
         if s["certified_feasible"]:
             missed += f"  proved {s['certified_feasible']} labelled-infeasible NLP(s) feasible"
         lines.append(f"{label:>{width}}: {s['solves']:6d} solves {s['seconds']:9.2f} s  {rel}{missed}")
+    if result["model_seconds"]:  # stderr, so that --json's stdout stays one {method: ...} document
+        print(f"bench: loading and warming up the model took {result['model_seconds']:.2f} s, once, before any "
+              "method was timed", file=sys.stderr)
     # the issue's four keys; "missed": NLPs on which the method found no conflict and no certificate;
     # "certified_feasible": NLPs labelled infeasible that the method solved feasible (a wrong label)
     keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible")

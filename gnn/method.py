@@ -10,6 +10,7 @@ conflict however wrong the model is. `reduce` is "quickxplain" (GNN+g2), "deleti
 from __future__ import annotations
 
 import functools
+import time
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,19 @@ def resolve_model(model: nn.Module | str | Path | None) -> nn.Module:
     if not path.exists():
         raise FnlpError(f"no GNN model at {path}; train one with `fnlp train` or pass model=")
     return _cached_model(str(path.resolve()))
+
+
+def prepare_model(model: nn.Module | str | Path | None, nlp: FactoredNLP) -> tuple[nn.Module, float]:
+    """The model, loaded and run once on `nlp`, and the seconds that took: what Alg. 1 pays once per process.
+
+    A first call imports torch, reads the checkpoint and warms torch's kernels (about 1.4 s here, against
+    tens of ms for a later call); a benchmark that times each extraction calls this first, so that no
+    method's time holds that one-off cost, and reports it apart.
+    """
+    start = time.perf_counter()
+    m = resolve_model(model)
+    scores(m, nlp)
+    return m, time.perf_counter() - start
 
 
 def even_odds_delta(model: nn.Module) -> float:

@@ -13,7 +13,7 @@ import math
 import time
 from pathlib import Path
 
-from gtsam_fnlp import find_conflicts
+from gtsam_fnlp import FactoredNLP, find_conflicts
 from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.cli import emit, log
 from manip_factors.actions import Action
@@ -67,6 +67,7 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
     nlp = build_nlp(scene, actions)
     results = {}
     first = None
+    model_seconds = _load_model(nlp) if any(METHOD_OPTIONS.get(m, (m,))[0] == "gnn" for m in methods) else None
     for method in methods:
         name, options = METHOD_OPTIONS.get(method, (method, {}))
         start = time.perf_counter()
@@ -97,7 +98,22 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
         }
         report["recording"] = str(path)
     report["methods"] = results
+    if model_seconds is not None:
+        report["model_load_seconds"] = model_seconds
     return report
+
+
+def _load_model(nlp: FactoredNLP) -> float | None:
+    """Load and warm up the shipped GNN before any method is timed; its seconds (once per process), or None without it.
+
+    Otherwise torch's import and the first forward pass (about 1.4 s) would be charged to the first GNN method.
+    """
+    try:
+        from gnn.method import prepare_model
+
+        return prepare_model(None, nlp)[1]
+    except FnlpError:  # no shipped model in this checkout: the GNN methods report it themselves
+        return None
 
 
 def _relative(base: float, seconds: float) -> str:
@@ -120,6 +136,9 @@ def _text(report: dict) -> str:
             continue
         rel = f"  ({_relative(base['seconds'], r['seconds'])} quickxplain)" if base and method != "quickxplain" else ""
         lines.append(f"{method:>12}: {r['solves']:4d} NLPs solved, {r['seconds'] * 1e3:8.1f} ms{rel}")
+    if "model_load_seconds" in report:
+        lines.append(f"{'':>12}  (the GNN's model load and warm-up, {report['model_load_seconds'] * 1e3:.0f} ms, is paid once "
+                     "per process and counted in no method)")
     lines.append(f"\nrecording: {report['recording']}  (open with: rerun {report['recording']})")
     return "\n".join(lines)
 

@@ -31,9 +31,28 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
     save_checkpoint(path, model)
     assert main(["bench", "--data", str(tmp_path / "d"), "--model", str(path), "--methods", "quickxplain,gnn+g1",
                  "--json", "--png", str(tmp_path / "b.png")]) == 0
-    doc = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert "loading and warming up the model took" in captured.err  # paid before any method's clock starts
     assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible"}
     assert (tmp_path / "b.png").stat().st_size > 0
+
+
+def test_each_model_is_loaded_once_before_the_clock_and_handed_to_its_methods(tmp_path) -> None:
+    from torch import nn
+
+    from gnn.bench import _prepared, rebuild
+
+    generate(out=tmp_path / "d", setting="tiny", n=2, seed=22, max_conflicts=1, shard_size=2, progress=False)
+    records = load_dataset(tmp_path / "d")
+    torch.manual_seed(0)
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, build_model("gnn", Vocabulary.from_records(records)).eval())
+    runs = [("quickxplain", "quickxplain", None), ("gnn+g1", "gnn+g1", str(path)), ("gnn+e", "gnn+e", str(path))]
+    prepared, seconds = _prepared(runs, rebuild(records[0]))
+    assert seconds > 0 and prepared[0] == runs[0]
+    assert isinstance(prepared[1][2], nn.Module) and prepared[1][2] is prepared[2][2]  # one load for both methods
+    assert _prepared(runs[:1], rebuild(records[0])) == (runs[:1], 0.0)  # no GNN method: nothing to load
 
 
 def test_bench_ab_of_two_models_runs_each_gnn_method_per_model_and_the_rest_once(tmp_path, capsys) -> None:
