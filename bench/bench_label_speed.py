@@ -31,6 +31,7 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "stall_5_2pct": (True, {"stall_window": 5, "stall_decrease": 0.02}),
     "stall_3_2pct": (True, {"stall_window": 3, "stall_decrease": 0.02}),
     "screened_1": (True, {"screened_attempts": 1}),  # one reduction on provisional answers, not three
+    "screened_2": (True, {"screened_attempts": 2}),  # two
     "restart_cap_20": (True, {"restart_iterations": 20}),  # restarts stop at 20 iterations, not 30
     "attempts_1_1": (True, {"screened_attempts": 1, "strict_attempts": 1}),  # one of each, not three and two
     "no_retry": (True, {"retry_from_refuted": False}),  # no whole-set retry from a refuted conflict's solution
@@ -39,7 +40,8 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "lm_adaptive": (True, {"adaptive_lambda": True, "diagonal_damping": False}),  # Nielsen's lambda rule
     "lm_diagonal": (True, {"adaptive_lambda": False, "diagonal_damping": True}),  # Marquardt's diagonal damping
     "lm_adaptive_diagonal": (True, {"adaptive_lambda": True, "diagonal_damping": True}),  # both
-    "screened_only": (True, {"strict_attempts": 0}),  # three reductions on provisional answers, none on full ones
+    "screened_only": (True, {"strict_attempts": 0}),  # no reduction on full answers (SOLVER's since session 11)
+    "strict_2": (True, {"strict_attempts": 2}),  # ... two (SOLVER's before session 11)
     "confirm_10": (True, {"confirm_restarts": 10}),  # a conflict's confirmation: its witness starts and 10 restarts, not 30
     "confirm_3": (True, {"confirm_restarts": 3}),  # ... and 3
 }

@@ -87,9 +87,16 @@ class _NLPWriter:
 # 5000000; Marquardt's diagonal damping on top, lm_adaptive_diagonal, helped less on the first seeds).
 # The labels are as trustworthy: bench/bench_labels.py --local --plans proves 3 of 33 held-out Train conflicts
 # feasible (3 of 34 with the fixed factor) and 6 of 19 +Blocks ones (5 of 19).
+#
+# No strict reductions (`strict_attempts=0`): after three screened reductions whose conflicts were all
+# refuted, a plan is unsettled and skipped, not reduced twice more on full answers (each solve with its
+# restarts). Labelling 80 NLPs both ways with the independent attack on every conflict (bench/bench_label_speed.py
+# --variants default screened_only --n 10 --max-solves 100 --attack, --seed 6000000 and 7000000): 1.3-2.9x
+# less time per setting; 26 conflicts with 1 proved fake against 31 with 5: of the 5 conflicts only the strict
+# reductions found, 4 were fake.
 SOLVER = SolverConfig(
     restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
-    adaptive_lambda=True,
+    adaptive_lambda=True, strict_attempts=0,
 )
 
 
@@ -114,7 +121,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
 
     def var(key: int, kind: str, cls: VarClass, name: str, value, step: int, entity: str, data: dict) -> None:
         values.insert(key, value)
-        z = features(cls, **data)
+        z = features(cls, initial=value, **data)
         variables.append(Variable(key, kind, z, f"{name}@{step}", {"step": step, "entity": entity}))
 
     poses = plan_poses(scene, frames, robots)

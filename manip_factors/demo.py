@@ -82,6 +82,8 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
         if conflicts and first is not None and conflicts[0].variables != first.variables:
             results[method]["note"] = "found a different minimal conflict"
     report: dict = {"plan": [str(a) for a in actions], "nlp": {"variables": len(nlp), "constraints": len(nlp.constraints)}}
+    if all("unavailable" in r for r in results.values()):
+        raise FnlpError("no method could run: " + "; ".join(f"{m}: {r['unavailable']}" for m, r in results.items()))
     report["feasible"] = first is None
     if first is not None:
         solved = nlp.solve(first.variables)

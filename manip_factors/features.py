@@ -1,6 +1,6 @@
 """Initial feature vectors z⁰ of manipulation variables (paper §V-B).
 
-z⁰ = [one-hot semantic class (6) | class data, zero-padded] of fixed size FEATURE_DIM. The
+z⁰ = [one-hot semantic class (6) | class data, zero-padded | initial value x⁰] of fixed size FEATURE_DIM. The
 class data is what the variable's unary constraints and its geometry say — never a time
 index nor an entity identity, so the GNN generalises to more objects, robots and steps:
 
@@ -12,6 +12,11 @@ index nor an entity identity, so the GNN generalises to more objects, robots and
 | rel_grasp   | x[o]@t, just grasped (Grasp)               | box size (3)                           |
 | rel_place   | x[o]@t, just placed (Pos)                  | box size (3), support size (3), support pose if a table (7) |
 | rel_equal   | x[o]@t, parent unchanged (Equal)           | —                                      |
+
+The last INITIAL_DIM entries are the variable's initial value x⁰, the start LM is given (a pose as
+xyz + quaternion wxyz, a configuration's joint angles): the plan's own guess of where each thing is
+at each step (`manip_factors.warmstart`), so a message over a robot and an object it must reach sees
+both where they stand, one hop apart, not only at the ends of a chain of Equal and Kin constraints.
 """
 
 from __future__ import annotations
@@ -23,7 +28,9 @@ import numpy as np
 
 VarClass = Literal["robot", "rel_ref", "abs", "rel_grasp", "rel_place", "rel_equal"]
 CLASSES: tuple[VarClass, ...] = ("robot", "rel_ref", "abs", "rel_grasp", "rel_place", "rel_equal")
-FEATURE_DIM = 6 + 13
+DATA_DIM = 13  # the longest class data: rel_place's sizes and support pose
+INITIAL_DIM = 7  # x⁰: a pose (7) or a Panda configuration (7 joints)
+FEATURE_DIM = 6 + DATA_DIM + INITIAL_DIM
 
 
 def pose7(pose: gtsam.Pose3) -> np.ndarray:
@@ -37,13 +44,21 @@ def features(
     pose: gtsam.Pose3 | None = None,
     size: tuple[float, float, float] | None = None,
     support_size: tuple[float, float, float] | None = None,
+    initial: gtsam.Pose3 | np.ndarray | None = None,
 ) -> np.ndarray:
-    """z⁰ of one variable: its class one-hot, then size, support size and pose where given."""
+    """z⁰ of one variable: its class one-hot, then size, support size and pose where given, then x⁰."""
     z = np.zeros(FEATURE_DIM)
     z[CLASSES.index(cls)] = 1.0
     data = [np.asarray(v, dtype=np.float64) for v in (size, support_size) if v is not None]
     if pose is not None:
         data.append(pose7(pose))
     flat = np.concatenate(data) if data else np.zeros(0)
+    if flat.size > DATA_DIM:
+        raise ValueError(f"{cls} data has {flat.size} entries; z⁰ holds {DATA_DIM}")
     z[6 : 6 + flat.size] = flat
+    if initial is not None:
+        x0 = pose7(initial) if isinstance(initial, gtsam.Pose3) else np.asarray(initial, dtype=np.float64).ravel()
+        if x0.size > INITIAL_DIM:
+            raise ValueError(f"an initial value of {x0.size} entries; z⁰ holds {INITIAL_DIM}")
+        z[6 + DATA_DIM : 6 + DATA_DIM + x0.size] = x0
     return z

@@ -39,6 +39,12 @@ def test_bad_file_is_a_clear_error(tmp_path, capsys) -> None:
     assert "not valid JSON" in capsys.readouterr().err
 
 
+def test_demo_with_no_method_that_can_run_says_why_instead_of_calling_the_plan_feasible(tmp_path) -> None:
+    out = fnlp("demo", "--methods", "nosuch", "--rrd", str(tmp_path / "demo.rrd"))
+    assert out.returncode != 0 and "no method could run" in out.stderr and "unknown conflict method" in out.stderr
+    assert "feasible" not in out.stdout
+
+
 def test_demo_json(tmp_path) -> None:
     rrd = tmp_path / "demo.rrd"
     out = fnlp("demo", "--json", "--rrd", str(rrd))

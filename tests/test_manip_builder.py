@@ -13,7 +13,7 @@ from manip_factors.actions import Action, InvalidSequenceError
 from manip_factors.builder import build_nlp
 from manip_factors.datagen import label_nlp
 from manip_factors.describe import describe_conflict, headline
-from manip_factors.features import FEATURE_DIM
+from manip_factors.features import DATA_DIM, FEATURE_DIM, pose7
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
 from manip_factors.viz import record
 
@@ -101,9 +101,14 @@ def test_features_have_no_time_index_nor_identity() -> None:
     nlp = build_nlp(two_arm_scene(), FEASIBLE_PLANS["pick_place"])
     by = {v.name: v.features for v in nlp.variables.values()}
     assert all(z.shape == (FEATURE_DIM,) for z in by.values())
-    np.testing.assert_array_equal(by["X[b1]@0"], by["X[b1]@2"])  # same class and size, any step
-    np.testing.assert_array_equal(by["x[b2]@1"], by["x[b2]@2"])  # unchanged parent: 'rel_equal'
-    assert not np.array_equal(by["x[b1]@1"], by["x[b1]@2"])  # grasped vs placed
+    data = slice(0, 6 + DATA_DIM)  # class and class data; x⁰ follows
+    np.testing.assert_array_equal(by["X[b1]@0"][data], by["X[b1]@2"][data])  # same class and size, any step
+    np.testing.assert_array_equal(by["x[b2]@1"], by["x[b2]@2"])  # unchanged parent: 'rel_equal', and not moved
+    assert not np.array_equal(by["x[b1]@1"][data], by["x[b1]@2"][data])  # grasped vs placed
+    for key, v in nlp.variables.items():  # the rest is the start LM is given, whatever the step
+        x0 = pose7(nlp.values.atPose3(key)) if v.kind != "robot_q" else nlp.values.atVector(key)
+        np.testing.assert_allclose(v.features[6 + DATA_DIM:][: len(x0)], x0)
+    assert not np.array_equal(by["X[b1]@0"], by["X[b1]@2"])  # b1 was moved in between
 
 
 def test_invalid_plans_are_refused_with_the_step() -> None:

@@ -1,0 +1,68 @@
+"""Copy a labelled dataset with each record's z⁰ made again by today's builder; labels and costs unchanged.
+
+Labelling is hours of solves; features are milliseconds. When only the feature encoding changes
+(`manip_factors.features`), this rebuilds every record's NLP from its builder spec, takes the new
+features, and writes a new dataset folder with the old conflicts, meta, skips and shard summaries,
+under today's schema. It refuses a record whose rebuilt NLP has other variables or constraints
+(the builder changed more than features: relabel instead). Resumable: finished shards are kept.
+
+    python bench/refresh_features.py data/r14/train data/r15/train
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+from gtsam_fnlp.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of
+from gtsam_fnlp.errors import FileFormatError
+from gtsam_fnlp.io import FORMAT, from_document
+from gtsam_fnlp.records import GraphRecord
+from manip_factors.datagen import SCHEMA
+
+SHARD_KEYS = ("file", "first", "count", "skipped", "sha256", "code_version")  # written by the writer itself
+
+
+def refreshed(record: GraphRecord) -> GraphRecord:
+    """`record` with the features of its NLP rebuilt by today's builder."""
+    nlp = from_document({"format": FORMAT, "graph": None, "builder": record.meta["builder"]})
+    fresh = GraphRecord.from_nlp(nlp)
+    if (fresh.variable_kinds, fresh.constraint_kinds, fresh.constraint_vars) != (
+        record.variable_kinds, record.constraint_kinds, record.constraint_vars
+    ):
+        raise FileFormatError(f"NLP {record.meta.get('seed')}: the builder now makes another graph; relabel it")
+    return dataclasses.replace(record, features=fresh.features)
+
+
+def refresh(src: str | Path, dst: str | Path) -> dict:
+    """Write `dst` from `src` with refreshed features; the new manifest."""
+    manifest = read_manifest(src)
+    old = schema_of(manifest)
+    if (old.variable_kinds, old.constraint_kinds) != (SCHEMA.variable_kinds, SCHEMA.constraint_kinds):
+        raise FileFormatError(f"{src}: its kind vocabularies are not today's; relabel it")
+    writer = DatasetWriter(dst, manifest["params"], manifest["n"], manifest["shard_size"], SCHEMA,
+                           f"{code_version()} (features refreshed from {manifest.get('code_version', '?')})")
+    pending = set(writer.pending())
+    for k, entry in sorted(manifest["shards"].items(), key=lambda kv: int(kv[0])):
+        if int(k) not in pending:
+            continue
+        records = [refreshed(r) for r in read_shard(Path(src) / entry["file"], old)]
+        writer.write(int(k), records, entry["skipped"], {key: v for key, v in entry.items() if key not in SHARD_KEYS})
+        print(f"{dst}: shard {k} ({len(records)} records)", file=sys.stderr)
+    writer.close()
+    return writer.manifest
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("src", type=Path)
+    ap.add_argument("dst", type=Path)
+    args = ap.parse_args()
+    m = refresh(args.src, args.dst)
+    print(f"{args.dst}: {m['records']} records, {m['skipped']} skipped, complete: {m['complete']}")
+
+
+if __name__ == "__main__":
+    main()
