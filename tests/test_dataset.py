@@ -339,3 +339,25 @@ def test_a_set_resumed_by_other_code_names_every_writers_code_and_each_shards(re
     manifest = read_manifest(tmp_path / "d")
     assert manifest["code_versions"] == ["0.1.0+gaaaaaaa", "0.1.0+gbbbbbbb"] and manifest["code_version"] == "0.1.0+gbbbbbbb"
     assert [manifest["shards"][k]["code_version"] for k in ("0", "1")] == ["0.1.0+gaaaaaaa", "0.1.0+gbbbbbbb"]
+
+
+def test_refresh_features_re_encodes_z0_and_keeps_every_label(reference: Path, tmp_path: Path) -> None:
+    """A set whose features are stale (here: zeroed) comes back with today's builder's, all else unchanged."""
+    import dataclasses
+
+    from gtsam_fnlp.dataset import DatasetWriter, schema_of
+
+    manifest = read_manifest(reference)
+    stale = tmp_path / "stale"
+    writer = DatasetWriter(stale, manifest["params"], manifest["n"], manifest["shard_size"], schema_of(manifest), "old")
+    for k, entry in manifest["shards"].items():
+        records = [dataclasses.replace(r, features=np.zeros_like(r.features))
+                   for r in read_shard(reference / entry["file"], SCHEMA)]
+        writer.write(int(k), records, entry["skipped"])
+    writer.close()
+    script = ROOT / "bench" / "refresh_features.py"
+    out = subprocess.run([sys.executable, str(script), str(stale), str(tmp_path / "fresh")], cwd=ROOT,
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    same(reference, tmp_path / "fresh")
+    assert read_manifest(tmp_path / "fresh")["complete"]
