@@ -57,10 +57,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
         torch.set_num_threads(args.threads)
     records = load_records(args.data, args.partial)
     log(f"training {args.arch} on {len(records)} records from {', '.join(args.data)}")
+    augment = None
+    if args.augment:
+        from gnn.train import augmenter
+
+        if args.arch != "gnn":  # the baselines also read the scene and entities from meta, which it does not move
+            raise FnlpError("--augment moves z⁰ only, which only the GNN reads alone; train the baselines without it")
+        augment = augmenter(records)
     result = train(
         records, args.arch, args.epochs, args.seed, config=parse_config(args.config), batch_size=args.batch_size, lr=args.lr,
         weight_decay=args.weight_decay,
         val_fraction=args.val_fraction, patience=args.patience, select=args.select, out=args.out, progress=True, device=args.device,
+        augment=augment,
     )
     m = {k: v for k, v in result.metrics.items() if k != "history"}
     doc = {"model": str(args.out), "curve": str(Path(args.out).with_suffix(".png")), **m}
@@ -114,6 +122,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="validation score that picks the epoch: weighted BCE, or the mean of the two accuracies")
     p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
                    help="model size, repeatable: for the GNN rounds (K), hidden (n_z), message (n_mu), width")
+    p.add_argument("--augment", action="store_true",
+                   help="redraw each training record by its domain's feasibility-keeping augmentation (GNN only)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import copy
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -104,6 +104,29 @@ def _minus_mean_accuracy(row: dict[str, Any]) -> float:
 SELECTIONS = {"loss": lambda row: row.get("val_loss", row["train_loss"]), "accuracy": _minus_mean_accuracy}
 
 
+Augmenter = Callable[[GraphRecord, np.random.Generator], GraphRecord]
+AUGMENTER_GROUP = "gtsam_fnlp.augmenters"  # entry points: builder name -> a domain's Augmenter
+
+
+def augmenter(records: Sequence[GraphRecord]) -> Augmenter:
+    """The training augmentation that the records' domain registers for its builder; a clear error if none.
+
+    A domain knows which of its features move together under a change that keeps feasibility
+    (manipulation: a planar motion of the whole scene, `manip_factors.augment`); gnn/ does not.
+    """
+    from importlib.metadata import entry_points
+
+    names = {(r.meta.get("builder") or {}).get("name") for r in records}
+    if len(names) != 1 or None in names:
+        raise ModelMismatchError(f"augmentation needs records of one builder; these name {sorted(map(str, names))}")
+    name = names.pop()
+    found = {ep.name: ep for ep in entry_points(group=AUGMENTER_GROUP)}
+    if name not in found:
+        raise ModelMismatchError(f"no training augmentation is registered for builder {name!r} "
+                                 f"(known: {', '.join(sorted(found)) or 'none'})")
+    return found[name].load()
+
+
 def train(
     records: Sequence[GraphRecord],
     arch: str = "gnn",
@@ -121,6 +144,7 @@ def train(
     curve: str | Path | None = None,
     progress: bool = False,
     device: str = "cpu",
+    augment: Augmenter | None = None,
 ) -> TrainResult:
     """Train `arch` on `records`; keep the weights of the best validation loss.
 
@@ -128,7 +152,8 @@ def train(
     `select` is the validation score that picks the epoch: "loss" (the weighted BCE) or
     "accuracy" (the mean of the feasible and infeasible accuracies, Table I's two numbers), which
     weighted BCE on noisy labels can disagree with. `weight_decay` is AdamW's (decoupled; 0 is
-    plain Adam). Stops after `patience` epochs without a better one.
+    plain Adam). Stops after `patience` epochs without a better one. `augment` (a domain's, see
+    `augmenter`) redraws each training record every time it is batched; validation records stay as they are.
     """
     if arch not in ARCHS:
         raise ModelMismatchError(f"unknown architecture {arch!r}; known: {', '.join(ARCHS)}")
@@ -160,7 +185,8 @@ def train(
         model.train()
         total, count = 0.0, 0
         for idx in chunks(rng.permutation(len(train_set)), batch_size):
-            batch = model.collate([train_set[i] for i in idx]).to(device)
+            chosen = [train_set[i] for i in idx]
+            batch = model.collate([augment(r, rng) for r in chosen] if augment else chosen).to(device)
             loss = weighted_bce(model(batch), batch.y, weights)
             optimizer.zero_grad()
             loss.backward()
@@ -196,6 +222,7 @@ def train(
         "select": select,
         "lr": lr,
         "weight_decay": weight_decay,
+        "augment": getattr(augment, "__qualname__", None) if augment else None,
         "device": device,
         "seconds": time.perf_counter() - start,
         **{k: v for k, v in best_row.items() if k != "epoch"},
