@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The labelled sets of Tables I-III at this machine's scale (the paper-size commands are in the
 # README). Resumable: rerun to continue.
-#   bash bench/reproduce_data.sh [ROOT]   (default data/r9: the shipped model's sets)
+#   bash bench/reproduce_data.sh [ROOT]   (default data/r15: the shipped model's sets)
 # One conflict per NLP (MAX_CONFLICTS=1): under this oracle 80-83 % of the hitting-set tree's second
 # and third conflicts were provably feasible, the first ones 31-40 % (bench/bench_labels.py --local on data/r3).
 # Every conflict is verified (SolverConfig.verify_restarts, since c69afe6); an NLP with no conflict that
@@ -9,10 +9,11 @@
 # commit f4b025f (the labelling did not change until 5c1b573; since session 9 a conflict over 8 variables
 # must fail 40 verification restarts and a refuted conflict's solution restarts the whole set, so HEAD
 # makes slightly different sets, e.g. data/r13 with TRAIN_N=0 TRAIN_MORE_N=0; since session 10 LM's damping
-# is adaptive, data/r14 with TRAIN_N=0 TRAIN_MORE_N=0); data/r8 (MAX_SOLVES=0,
-# TRAIN_N=0 TRAIN_MORE_N=0) and data/r5 (before verification, at 9fce56b) came before it.
+# is adaptive, data/r14; since session 11 there are no strict reductions and z0 holds initial values,
+# data/r15, the shipped model's); data/r8 (MAX_SOLVES=0, TRAIN_N=0 TRAIN_MORE_N=0) and data/r5 (before
+# verification, at 9fce56b) came before it.
 set -euo pipefail
-ROOT=${1:-data/r9}
+ROOT=${1:-data/r15}
 MAX_CONFLICTS=${MAX_CONFLICTS:-1}
 FNLP=${FNLP:-.venv/bin/fnlp}
 TEST_N=${TEST_N:-48}

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Tables I-III from the sets of bench/reproduce_data.sh: train the GNN and both baselines on
 # Train (same data, same budget, seed 0), evaluate them on the four held-out sets, run Table III.
-#   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r9, out/r9)
+#   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r15, out/r15)
 # Env: ROUNDS (GNN K, default 8), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
 #      METHODS, PARTIAL=1 to use the finished shards of a Train set still being generated.
 set -euo pipefail
-DATA=${1:-data/r9}
-OUT=${2:-out/r9}
+DATA=${1:-data/r15}
+OUT=${2:-out/r15}
 FNLP=${FNLP:-.venv/bin/fnlp}
 ROUNDS=${ROUNDS:-8}
 BATCH=${BATCH:-8}

@@ -23,7 +23,7 @@ from gtsam_fnlp.errors import FileFormatError, FnlpError
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
-from manip_factors.features import pose7
+from manip_factors.features import FEATURE_DIM, pose7
 from manip_factors.scene import Scene
 from tests.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
 
@@ -237,7 +237,7 @@ def test_mismatched_data_and_bad_files_are_clear_errors(records, tmp_path: Path)
         scores(model, alien)
     wide = GraphRecord(rec.variable_kinds, np.pad(rec.features, ((0, 0), (0, 2))), rec.constraint_kinds,
                        rec.constraint_vars)
-    with pytest.raises(ModelMismatchError, match=r"feature width 21; the model reads width 19"):
+    with pytest.raises(ModelMismatchError, match=rf"feature width {FEATURE_DIM + 2}; the model reads width {FEATURE_DIM}"):
         scores(model, wide)
     assert issubclass(ModelMismatchError, FileFormatError) and issubclass(ModelMismatchError, FnlpError)
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
