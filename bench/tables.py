@@ -106,10 +106,20 @@ def table3(benches: dict[str, dict[str, Any]]) -> str:
         f"{benches[s]['gnn+g1']['solves']} / {benches[s]['gnn+g1']['seconds']:.1f}" if "gnn+g1" in benches[s] else "—"
         for s in sets
     ]
-    return (
+    out = (
         "Table III — (solves, seconds) relative to GNN+g1\n\n" + table(header, rows + [absolute])
         + "\n\nSpeed-up over QuickXplain (its seconds / the method's)\n\n" + table(header, speedups)
     )
+    if all("verify_seconds" in benches[s][m] for s in sets for m in benches[s]):  # benches since session 11
+        search = lambda s, m: benches[s][m]["seconds"] - benches[s][m]["verify_seconds"]  # noqa: E731
+        rows = [[m] + [f"{search(s, 'quickxplain') / search(s, m):.2f}x" if m in benches[s] and "quickxplain" in benches[s]
+                       and search(s, m) > 0 else "—" for s in sets] for m in methods]
+        shares = ["verification, % of QuickXplain / GNN+g1 / Oracle seconds"] + [
+            " / ".join(f"{100 * benches[s][m]['verify_seconds'] / benches[s][m]['seconds']:.0f}" if m in benches[s] else "—"
+                       for m in ("quickxplain", "gnn+g1", "oracle")) for s in sets]
+        out += ("\n\nSpeed-up over QuickXplain of the search alone (seconds less the final conflict's verification "
+                "restarts, which every method pays once)\n\n" + table(header, rows + [shares]))
+    return out
 
 
 def main() -> None:

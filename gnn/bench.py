@@ -133,13 +133,14 @@ def run_bench(
                 print(f"bench: {label} on NLP {record.meta.get('seed')}: {err}", file=sys.stderr)
                 count = 0
             row[label] = {"solves": oracle.solves, "seconds": time.perf_counter() - start, "found": count,
-                          "certified_feasible": certified}
+                          "certified_feasible": certified, "verify_seconds": oracle.verify_seconds}
         rows.append(row)
     summary = {}
     for label, _, _ in runs:
         summary[label] = {
             "solves": sum(r[label]["solves"] for r in rows),
             "seconds": sum(r[label]["seconds"] for r in rows),
+            "verify_seconds": sum(r[label]["verify_seconds"] for r in rows),
             "missed": sum(r[label]["found"] == 0 and not r[label]["certified_feasible"] for r in rows),
             "certified_feasible": sum(r[label]["certified_feasible"] for r in rows),
         }
@@ -199,7 +200,9 @@ def _cmd(args: argparse.Namespace) -> int:
               "method was timed", file=sys.stderr)
     # the four keys; "missed": NLPs on which the method found no conflict and no certificate;
     # "certified_feasible": NLPs labelled infeasible that the method solved feasible (a wrong label)
-    keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible")
+    # "verify_seconds": the part of "seconds" spent on the final conflict's verification restarts, which every
+    # method pays once per conflict however it found it (README: *Verification*)
+    keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible", "verify_seconds")
     doc = {k: {kk: v[kk] for kk in keys} for k, v in result["methods"].items()}
     emit(args, doc, "\n".join(lines))
     return 0

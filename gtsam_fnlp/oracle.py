@@ -58,6 +58,7 @@ class FeasibilityOracle:
         self._witnesses: dict[frozenset[int], gtsam.Values] = {}  # feasible solved set -> its solution
         self.solves = 0
         self.seconds = 0.0
+        self.verify_seconds = 0.0  # of `seconds`, spent in `verify`: what each returned conflict costs once, however found
         self._known: dict[frozenset[int], bool] = {}  # full (non-provisional) answers
         self._feasible: list[frozenset[int]] = []
         self._infeasible: list[frozenset[int]] = []  # confirmed by the full solve
@@ -154,12 +155,16 @@ class FeasibilityOracle:
             return False
         if verification_count(self.config, len(s)) <= 0 or s in self._verified:
             return True
-        for c in sorted(self.nlp.connected_components(s), key=len):
-            if self.known(c) is not True and not self._run(c, verification_starts(self.nlp, sorted(c), self.config)):
-                self._verified.add(s)
-                return True
-        self.record(s, True)
-        return False
+        before = self.seconds
+        try:
+            for c in sorted(self.nlp.connected_components(s), key=len):
+                if self.known(c) is not True and not self._run(c, verification_starts(self.nlp, sorted(c), self.config)):
+                    self._verified.add(s)
+                    return True
+            self.record(s, True)
+            return False
+        finally:
+            self.verify_seconds += self.seconds - before
 
     @contextmanager
     def strict(self) -> Iterator[FeasibilityOracle]:

@@ -24,6 +24,7 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
     for label, s in result["methods"].items():
         assert s["missed"] == 0, label  # each method found a minimal conflict on every infeasible NLP
         assert s["solves"] > 0 and s["seconds"] > 0
+        assert 0 < s["verify_seconds"] < s["seconds"]  # every conflict returned was verified, inside the method's time
     assert result["methods"]["gnn+g1"]["solves_rel"] == 1.0
     assert result["methods"]["oracle"]["solves"] <= result["methods"]["deletion"]["solves"]
 
@@ -34,7 +35,7 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
     assert "loading and warming up the model took" in captured.err  # paid before any method's clock starts
-    assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible"}
+    assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible", "verify_seconds"}
     assert (tmp_path / "b.png").stat().st_size > 0
 
 
