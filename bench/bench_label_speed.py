@@ -34,7 +34,6 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "screened_2": (True, {"screened_attempts": 2}),  # two
     "restart_cap_20": (True, {"restart_iterations": 20}),  # restarts stop at 20 iterations, not 30
     "attempts_1_1": (True, {"screened_attempts": 1, "strict_attempts": 1}),  # one of each, not three and two
-    "retry_merged": (True, {"retry_merges_witnesses": True}),  # the retry starts from every feasible set's solution too
     "no_retry": (True, {"retry_from_refuted": False}),  # no whole-set retry from a refuted conflict's solution
     "verify_12_all": (True, {"verify_restarts_large": 0}),  # 12 verification restarts for large conflicts too, not 40
     "lm_fixed": (True, {"adaptive_lambda": False, "diagonal_damping": False}),  # GTSAM's LM damping (SOLVER before session 10)

@@ -244,9 +244,6 @@ class FeasibilityOracle:
         if witness is None:
             return False
         start = gtsam.Values(self.nlp.values)
-        if self.config.retry_merges_witnesses:
-            for _, values in sorted(self._witnesses.items(), key=lambda kv: len(kv[0])):
-                start.update(values)
         start.update(witness)
         for c in sorted(self.nlp.connected_components(s), key=len):
             if self.known(c) is not True and self._solve_if_feasible(c, [start]) is None:

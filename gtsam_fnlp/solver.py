@@ -171,9 +171,6 @@ class SolverConfig:
     # the labeller skipped as unsettled it solved 4, which are then labelled feasible; on 12 labelled ones it
     # changed no conflict and cost 3 solves (bench/bench_label_speed.py's variant "no_retry" turns it off).
     retry_from_refuted: bool = True
-    # The retry's start also takes the solutions of every set solved feasible so far, smaller sets first, the
-    # refuted conflict's last (a feasible prefix's solution for the early steps, say), not only the conflict's.
-    retry_merges_witnesses: bool = False
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
     # LM's damping: GTSAM's default is a fixed factor 10 on lambda and lambda * I. With `adaptive_lambda`
