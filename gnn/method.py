@@ -60,7 +60,7 @@ def even_odds_delta(model: nn.Module) -> float:
 
     Weighted BCE makes the score's odds the posterior odds times w_feas / w_inf, so 0.5 is the
     even-odds point only of an unweighted model; with the balanced weights of `fnlp train`
-    (infeasible variables are rare) it is w_feas / (w_inf + w_feas), about 0.09 for the shipped model.
+    (infeasible variables are rare) it is w_feas / (w_inf + w_feas), about 0.04 for the shipped model.
     """
     w_inf, w_feas = getattr(model, "class_weights", (1.0, 1.0))
     return w_feas / (w_inf + w_feas)
