@@ -61,7 +61,11 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
             return None  # the refuted conflict's solution led LM to one of the whole set
     if not oracle.confirm(candidates):
         return None
+    hint = "" if strict else (
+        "; SolverConfig(strict_attempts=2) also reduces it on full answers (slower, and on manipulation plans "
+        "4 of the 5 conflicts found so were fake)"
+    )
     raise UnsettledConflictError(
         f"G[{len(candidates)} variables] is infeasible to LM, but each of the {attempts} minimal conflicts "
-        "reduced from it was then solved feasible (confirmation or verification restarts)"
+        f"reduced from it was then solved feasible (confirmation or verification restarts){hint}"
     )
