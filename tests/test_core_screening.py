@@ -319,3 +319,23 @@ def test_a_large_conflict_gets_more_verification_restarts_and_the_small_ones_fir
     plain = verification_starts(nlp, [1, 2, 3, 4], SolverConfig(verify_restarts=3))
     assert len(large) == 7 and all(a.equals(b, 1e-12) for a, b in zip(large, plain))  # the same first three
     assert len(verification_starts(nlp, [1, 2, 3], config)) == 3
+
+
+def test_an_unsettled_set_without_strict_reductions_says_how_to_try_them() -> None:
+    import dataclasses
+
+    import pytest
+
+    from gtsam_fnlp.errors import UnsettledConflictError
+    from gtsam_fnlp.extract import quickxplain
+    from gtsam_fnlp.extract.confirmed import reduce_confirmed
+
+    nlp, _ = _unsettled_setup()
+    oracle = FeasibilityOracle(nlp, config=dataclasses.replace(nlp.config, strict_attempts=0), screen=True)
+    oracle.record([1, 2, 3], False)
+    with pytest.raises(UnsettledConflictError, match=r"strict_attempts=2"):
+        reduce_confirmed(oracle, quickxplain, [1, 2, 3])
+    _, strict = _unsettled_setup()  # with the core's strict reductions the message has no such hint
+    with pytest.raises(UnsettledConflictError) as err:
+        reduce_confirmed(strict, quickxplain, [1, 2, 3])
+    assert "strict_attempts" not in str(err.value)
