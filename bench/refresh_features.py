@@ -16,14 +16,11 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from gtsam_fnlp.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of
+from gtsam_fnlp.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of, shard_summary
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.io import FORMAT, from_document
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.datagen import SCHEMA
-
-SHARD_KEYS = ("file", "first", "count", "skipped", "sha256", "code_version")  # written by the writer itself
-
 
 def refreshed(record: GraphRecord) -> GraphRecord:
     """`record` with the features of its NLP rebuilt by today's builder."""
@@ -49,7 +46,7 @@ def refresh(src: str | Path, dst: str | Path) -> dict:
         if int(k) not in pending:
             continue
         records = [refreshed(r) for r in read_shard(Path(src) / entry["file"], old)]
-        writer.write(int(k), records, entry["skipped"], {key: v for key, v in entry.items() if key not in SHARD_KEYS})
+        writer.write(int(k), records, entry["skipped"], shard_summary(entry))
         print(f"{dst}: shard {k} ({len(records)} records)", file=sys.stderr)
     writer.close()
     return writer.manifest

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -83,12 +84,23 @@ def table1_2(evals: dict[str, dict[str, Any]]) -> str:
     )
 
 
+def speedup_rows(benches: dict[str, dict[str, Any]], sets: list[str], methods: list[str],
+                 cost: Callable[[dict[str, Any]], float]) -> list[list[str]]:
+    """Per method, QuickXplain's `cost` over the method's on each set ("—" where either is missing or zero)."""
+    def cell(s: str, m: str) -> str:
+        if m not in benches[s] or "quickxplain" not in benches[s] or not cost(benches[s][m]):
+            return "—"
+        return f"{cost(benches[s]['quickxplain']) / cost(benches[s][m]):.2f}x"
+
+    return [[m] + [cell(s, m) for s in sets] for m in methods]
+
+
 def table3(benches: dict[str, dict[str, Any]]) -> str:
     sets = [s for s in SETS if s in benches]
     header = [""] + [TITLES[s] for s in sets]
     seen = [m for s in sets for m in benches[s]]
     methods = [m for m in PAPER_TABLE3 if m in seen] + [m for m in dict.fromkeys(seen) if m not in PAPER_TABLE3]
-    rows, speedups = [], []
+    rows = []
     for m in methods:
         row = [m]
         for s in sets:
@@ -97,11 +109,7 @@ def table3(benches: dict[str, dict[str, Any]]) -> str:
         rows.append(row)
         if m in PAPER_TABLE3:  # methods of our own (gnn+g1c, gnn+ec) have no paper row
             rows.append([f"paper {m}"] + [str(PAPER_TABLE3[m][SETS.index(s)]) for s in sets])
-        speedups.append([m] + [
-            f"{benches[s]['quickxplain']['seconds'] / benches[s][m]['seconds']:.2f}x"
-            if m in benches[s] and "quickxplain" in benches[s] and benches[s][m]["seconds"] else "—"
-            for s in sets
-        ])
+    speedups = speedup_rows(benches, sets, methods, lambda r: r["seconds"])
     absolute = ["GNN+g1 solves / s"] + [
         f"{benches[s]['gnn+g1']['solves']} / {benches[s]['gnn+g1']['seconds']:.1f}" if "gnn+g1" in benches[s] else "—"
         for s in sets
@@ -111,14 +119,12 @@ def table3(benches: dict[str, dict[str, Any]]) -> str:
         + "\n\nSpeed-up over QuickXplain (its seconds / the method's)\n\n" + table(header, speedups)
     )
     if all("verify_seconds" in benches[s][m] for s in sets for m in benches[s]):  # benches since session 11
-        search = lambda s, m: benches[s][m]["seconds"] - benches[s][m]["verify_seconds"]  # noqa: E731
-        rows = [[m] + [f"{search(s, 'quickxplain') / search(s, m):.2f}x" if m in benches[s] and "quickxplain" in benches[s]
-                       and search(s, m) > 0 else "—" for s in sets] for m in methods]
+        search = speedup_rows(benches, sets, methods, lambda r: r["seconds"] - r["verify_seconds"])
         shares = ["verification, % of QuickXplain / GNN+g1 / Oracle seconds"] + [
             " / ".join(f"{100 * benches[s][m]['verify_seconds'] / benches[s][m]['seconds']:.0f}" if m in benches[s] else "—"
                        for m in ("quickxplain", "gnn+g1", "oracle")) for s in sets]
         out += ("\n\nSpeed-up over QuickXplain of the search alone (seconds less the final conflict's verification "
-                "restarts, which every method pays once)\n\n" + table(header, rows + [shares]))
+                "restarts, which every method pays once)\n\n" + table(header, search + [shares]))
     return out
 
 

@@ -242,18 +242,29 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
         row = by_error.setdefault(error, {"nlps": 0, "seconds": 0.0})
         row["nlps"] += 1
         row["seconds"] += float(skip.get("seconds", 0.0))
+    solves = sum(s["solves"] for s in shards)
+    kept_seconds = sum(s["seconds"] for s in shards)
+    skipped_seconds = sum(s.get("skipped_seconds", 0.0) for s in shards)
     return {
         "nlps": records,
         "skipped": sum(len(s.get("skipped", ())) for s in shards),
         "feasible": sum(s["feasible"] for s in shards),
         "conflicts": sum(s["conflicts"] for s in shards),
-        "solves": sum(s["solves"] for s in shards),
-        "solves_per_nlp": sum(s["solves"] for s in shards) / per,
-        "label_s_per_nlp": sum(s["seconds"] + s.get("skipped_seconds", 0.0) for s in shards) / per,
-        "kept_seconds": sum(s["seconds"] for s in shards),
-        "skipped_seconds": sum(s.get("skipped_seconds", 0.0) for s in shards),
+        "solves": solves,
+        "solves_per_nlp": solves / per,
+        "label_s_per_nlp": (kept_seconds + skipped_seconds) / per,
+        "kept_seconds": kept_seconds,
+        "skipped_seconds": skipped_seconds,
         "skipped_by_error": by_error,
     }
+
+
+WRITER_FIELDS = ("file", "first", "count", "skipped", "sha256", "code_version")  # what `DatasetWriter.write` lists itself
+
+
+def shard_summary(entry: dict[str, Any]) -> dict[str, Any]:
+    """The summary a shard's generator handed `DatasetWriter.write` (its costs), from the shard's manifest entry."""
+    return {k: v for k, v in entry.items() if k not in WRITER_FIELDS}
 
 
 def schema_of(manifest: dict[str, Any]) -> Schema:

@@ -17,12 +17,12 @@ import numpy as np
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.features import CLASSES, DATA_DIM, VarClass
 
-# Offsets in z⁰ of the world-frame poses (xyz, quaternion wxyz) of each class (see manip_factors.features).
-WORLD_POSES: dict[VarClass, tuple[int, ...]] = {
-    "robot": (6,),  # base pose
-    "rel_ref": (6,),  # start pose in the world
-    "rel_place": (12,),  # the support's pose, when the support is a table (zeros otherwise)
-    "abs": (6 + DATA_DIM,),  # X⁰, the initial world pose
+# Offset in z⁰ of each class's world-frame pose (xyz, quaternion wxyz; see manip_factors.features).
+WORLD_POSE: dict[VarClass, int] = {
+    "robot": 6,  # base pose
+    "rel_ref": 6,  # start pose in the world
+    "rel_place": 12,  # the support's pose, when the support is a table (zeros otherwise)
+    "abs": 6 + DATA_DIM,  # X⁰, the initial world pose
 }
 SHIFT_STD = 0.5  # metres: the spread of the plane shift, about the size of a scene
 
@@ -50,8 +50,7 @@ def augment_record(record: GraphRecord, rng: np.random.Generator) -> GraphRecord
     shift = rng.normal(0.0, SHIFT_STD, size=2)
     z = record.features.astype(np.float64, copy=True)
     cls = np.argmax(z[:, : len(CLASSES)], axis=1)
-    for name, offsets in WORLD_POSES.items():
-        rows = np.flatnonzero(cls == CLASSES.index(name))
-        for o in offsets:
-            z[np.ix_(rows, range(o, o + 7))] = planar_motion(z[np.ix_(rows, range(o, o + 7))], yaw, shift)
+    for name, o in WORLD_POSE.items():
+        rows = cls == CLASSES.index(name)
+        z[rows, o : o + 7] = planar_motion(z[rows, o : o + 7], yaw, shift)
     return dataclasses.replace(record, features=z.astype(record.features.dtype))

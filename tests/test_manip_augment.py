@@ -85,5 +85,12 @@ def test_augmenter_is_found_by_builder_and_refused_for_an_unknown_one() -> None:
 def test_training_with_augmentation_runs_and_records_it() -> None:
     scene = two_arm_scene()
     records = [GraphRecord.from_nlp(build_nlp(scene, PLAN), conflicts=[])] * 4
-    result = train(records, "gnn", epochs=2, seed=0, batch_size=2, augment=augment_record)
-    assert result.metrics["augment"] == "augment_record" and len(result.history) == 2
+    seen: list[GraphRecord] = []
+
+    def augment_record_counted(record: GraphRecord, rng: np.random.Generator) -> GraphRecord:
+        seen.append(record)
+        return augment_record(record, rng)
+
+    result = train(records, "gnn", epochs=2, seed=0, batch_size=2, augment=augment_record_counted)
+    assert result.metrics["augment"].endswith("augment_record_counted") and len(result.history) == 2
+    assert len(seen) == 2 * result.metrics["train_records"]  # every training record, every epoch; validation never

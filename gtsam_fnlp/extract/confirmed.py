@@ -62,8 +62,8 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
     if not oracle.confirm(candidates):
         return None
     hint = "" if strict else (
-        "; SolverConfig(strict_attempts=2) also reduces it on full answers (slower, and on manipulation plans "
-        "4 of the 5 conflicts found so were fake)"
+        "; SolverConfig(strict_attempts=2) also reduces it on full answers (slower, and such conflicts were "
+        "mostly fake where measured: README, Verification)"
     )
     raise UnsettledConflictError(
         f"G[{len(candidates)} variables] is infeasible to LM, but each of the {attempts} minimal conflicts "
