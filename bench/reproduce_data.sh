@@ -20,6 +20,7 @@ TEST_N=${TEST_N:-48}
 TRAIN_N=${TRAIN_N:-160}
 TRAIN_MORE_N=${TRAIN_MORE_N:-1040}  # Train NLPs TRAIN_N.. (seeds continue the first set's), read with it by training
 TRAIN_MORE2_N=${TRAIN_MORE2_N:-800}  # then seeds TRAIN_N+TRAIN_MORE_N..; only with train_more (session 11: the shipped model reads all three)
+TRAIN_MORE3_N=${TRAIN_MORE3_N:-2800}  # then the seeds up to the paper's 4800 Train NLPs (2000..4799); only with train_more2
 MAX_SOLVES=${MAX_SOLVES:-100}  # a per-NLP labelling budget (fnlp generate --max-solves); 0: none (data/r8 was made without one)
 gen() { nice -n 5 "$FNLP" generate --max-conflicts "$MAX_CONFLICTS" --max-solves "$MAX_SOLVES" --workers 2 --no-progress --json "$@"; }
 gen --setting train   --n "$TEST_N"  --seed 4000000 --out "$ROOT/train_test" --shard-size 4
@@ -34,4 +35,7 @@ if [ "$TRAIN_MORE_N" -gt 0 ]; then
 fi
 if [ "$TRAIN_MORE_N" -gt 0 ] && [ "$TRAIN_MORE2_N" -gt 0 ]; then
   gen --setting train --n "$TRAIN_MORE2_N" --seed $((TRAIN_N + TRAIN_MORE_N)) --out "$ROOT/train_more2" --shard-size 20
+fi
+if [ "$TRAIN_MORE_N" -gt 0 ] && [ "$TRAIN_MORE2_N" -gt 0 ] && [ "$TRAIN_MORE3_N" -gt 0 ]; then
+  gen --setting train --n "$TRAIN_MORE3_N" --seed $((TRAIN_N + TRAIN_MORE_N + TRAIN_MORE2_N)) --out "$ROOT/train_more3" --shard-size 20
 fi

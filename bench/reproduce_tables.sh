@@ -14,7 +14,7 @@ BENCH_LIMIT=${BENCH_LIMIT:-0}
 METHODS=${METHODS:-quickxplain,expert,gnn+g1,gnn+e,gnn+g1c,gnn+ec,oracle}
 PART=${PARTIAL:+--partial}
 mkdir -p "$OUT"
-TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more "$DATA"/train_more2 2>/dev/null || true)
+TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more "$DATA"/train_more2 "$DATA"/train_more3 2>/dev/null || true)
 for arch in gnn mlp mlp_seq; do
   cfg=(); [ "$arch" = gnn ] && cfg=(--config "rounds=$ROUNDS")
   [ -f "$OUT/$arch.pt" ] || { "$FNLP" train --data $TRAIN_DIRS $PART --out "$OUT/$arch.pt" --arch "$arch" \
