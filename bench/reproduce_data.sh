@@ -16,7 +16,7 @@ set -euo pipefail
 ROOT=${1:-data/r15}
 MAX_CONFLICTS=${MAX_CONFLICTS:-1}
 FNLP=${FNLP:-.venv/bin/fnlp}
-TEST_N=${TEST_N:-48}
+TEST_N=${TEST_N:-148}  # session 12: 148 (the first 48 are the sets of sessions 5-11; a rerun with a larger n extends a set)
 TRAIN_N=${TRAIN_N:-160}
 TRAIN_MORE_N=${TRAIN_MORE_N:-1040}  # Train NLPs TRAIN_N.. (seeds continue the first set's), read with it by training
 TRAIN_MORE2_N=${TRAIN_MORE2_N:-800}  # then seeds TRAIN_N+TRAIN_MORE_N..; only with train_more (session 11: the shipped model reads all three)

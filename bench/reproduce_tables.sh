@@ -2,7 +2,7 @@
 # Tables I-III from the sets of bench/reproduce_data.sh: train the GNN and both baselines on
 # Train (same data, same budget, seed 0), evaluate them on the four held-out sets, run Table III.
 #   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r15, out/r15)
-# Env: ROUNDS (GNN K, default 8), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
+# Env: ROUNDS (GNN K, default 8), GNN_CONFIG (more KEY=VALUE for the GNN, e.g. "dropout=0.1"), THREADS (torch's, 0 = default), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
 #      METHODS, PARTIAL=1 to use the finished shards of a Train set still being generated.
 set -euo pipefail
 DATA=${1:-data/r15}
@@ -10,15 +10,17 @@ OUT=${2:-out/r15}
 FNLP=${FNLP:-.venv/bin/fnlp}
 ROUNDS=${ROUNDS:-8}
 BATCH=${BATCH:-8}
+GNN_CONFIG=${GNN_CONFIG:-}
+THREADS=${THREADS:-0}
 BENCH_LIMIT=${BENCH_LIMIT:-0}
 METHODS=${METHODS:-quickxplain,expert,gnn+g1,gnn+e,gnn+g1c,gnn+ec,oracle}
 PART=${PARTIAL:+--partial}
 mkdir -p "$OUT"
 TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more "$DATA"/train_more2 "$DATA"/train_more3 2>/dev/null || true)
 for arch in gnn mlp mlp_seq; do
-  cfg=(); [ "$arch" = gnn ] && cfg=(--config "rounds=$ROUNDS")
+  cfg=(); if [ "$arch" = gnn ]; then cfg=(--config "rounds=$ROUNDS"); for kv in $GNN_CONFIG; do cfg+=(--config "$kv"); done; fi
   [ -f "$OUT/$arch.pt" ] || { "$FNLP" train --data $TRAIN_DIRS $PART --out "$OUT/$arch.pt" --arch "$arch" \
-      --epochs 300 --patience 30 --seed 0 --batch-size "$BATCH" "${cfg[@]}" --json > "$OUT/train_$arch.json.tmp" \
+      --epochs 300 --patience 30 --seed 0 --batch-size "$BATCH" --threads "$THREADS" "${cfg[@]}" --json > "$OUT/train_$arch.json.tmp" \
       && mv "$OUT/train_$arch.json.tmp" "$OUT/train_$arch.json"; }
 done
 for s in train blocks robots actions; do
