@@ -95,6 +95,30 @@ def speedup_rows(benches: dict[str, dict[str, Any]], sets: list[str], methods: l
     return [[m] + [cell(s, m) for s in sets] for m in methods]
 
 
+def per_solve_rows(benches: dict[str, dict[str, Any]], sets: list[str], methods: list[str]) -> list[list[str]]:
+    """Per method, its seconds per solve over the Oracle's, beside the paper's (from its Table III pairs).
+
+    A method's speed-up over another is its solve ratio times this cost ratio: where the paper's QuickXplain
+    and ours solve about as many NLPs more than the Oracle, a gap in speed-up is a gap in what a solve costs.
+    """
+    def ours(s: str, m: str) -> str:
+        r, o = benches[s].get(m), benches[s].get("oracle")
+        if not r or not o or not r["solves"] or not o["solves"] or not o["seconds"]:
+            return "—"
+        return f"{(r['seconds'] / r['solves']) / (o['seconds'] / o['solves']):.2f}"
+
+    def paper(s: str, m: str) -> str:
+        (n, t), (n_o, t_o) = PAPER_TABLE3[m][SETS.index(s)], PAPER_TABLE3["oracle"][SETS.index(s)]
+        return f"{(t / n) / (t_o / n_o):.2f}"
+
+    rows = []
+    for m in methods:
+        rows.append([m] + [ours(s, m) for s in sets])
+        if m in PAPER_TABLE3:
+            rows.append([f"paper {m}"] + [paper(s, m) for s in sets])
+    return rows
+
+
 def table3(benches: dict[str, dict[str, Any]]) -> str:
     sets = [s for s in SETS if s in benches]
     header = [""] + [TITLES[s] for s in sets]
@@ -117,6 +141,8 @@ def table3(benches: dict[str, dict[str, Any]]) -> str:
     out = (
         "Table III — (solves, seconds) relative to GNN+g1\n\n" + table(header, rows + [absolute])
         + "\n\nSpeed-up over QuickXplain (its seconds / the method's)\n\n" + table(header, speedups)
+        + "\n\nSeconds per solve relative to the Oracle's (speed-up = solve ratio x this cost ratio)\n\n"
+        + table(header, per_solve_rows(benches, sets, methods))
     )
     if all("verify_seconds" in benches[s][m] for s in sets for m in benches[s]):  # benches since session 11
         search = speedup_rows(benches, sets, methods, lambda r: r["seconds"] - r["verify_seconds"])
