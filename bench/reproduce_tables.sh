@@ -29,7 +29,7 @@ for s in train blocks robots actions; do
 done
 bench() {  # Table III on one held-out set; every method on each NLP in this one process
   [ -f "$OUT/bench_$1.json" ] || { "$FNLP" bench --data "$DATA/${1}_test" --model "$OUT/gnn.pt" --methods "$METHODS" \
-      --limit "$BENCH_LIMIT" --png "$OUT/bench_$1.png" --json > "$OUT/bench_$1.json.tmp" 2> "$OUT/bench_$1.log" \
+      --limit "$BENCH_LIMIT" --png "$OUT/bench_$1.png" --rows "$OUT/bench_$1_rows.json" --json > "$OUT/bench_$1.json.tmp" 2> "$OUT/bench_$1.log" \
       && mv "$OUT/bench_$1.json.tmp" "$OUT/bench_$1.json"; }
 }
 JOBS=${JOBS:-2}  # sets benchmarked side by side (one per core)

@@ -9,6 +9,7 @@ the paper. "oracle" is the lower bound: one Solve and one Reduce on the first la
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Sequence
@@ -187,6 +188,10 @@ def _cmd(args: argparse.Namespace) -> int:
     result = run_bench(records, args.methods.split(","), models=dict(zip(names, models)))
     if args.png:
         plot(result, args.png)
+    if args.rows:  # beside --json's {method: ...} document, which stays the shape
+        from gtsam_fnlp.dataset import atomic_write
+
+        atomic_write(Path(args.rows), json.dumps(result["rows"], indent=1).encode())
     lines = [f"{result['nlps']} infeasible NLPs; relative to gnn+g1 (solves, seconds):"]
     width = max(12, *(len(label) for label in result["methods"]))
     for label, s in result["methods"].items():
@@ -218,5 +223,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--limit", type=int, default=0, help="only the first N infeasible NLPs (0: all)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
     p.add_argument("--png", default=None, help="also plot solves and time against NLP size")
+    p.add_argument("--rows", default=None, metavar="FILE",
+                   help="also write one JSON row per NLP (its seed, size, and each method's solves, seconds, found)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd)

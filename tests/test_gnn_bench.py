@@ -31,12 +31,17 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
     path = tmp_path / "m.pt"
     save_checkpoint(path, model)
     assert main(["bench", "--data", str(tmp_path / "d"), "--model", str(path), "--methods", "quickxplain,gnn+g1",
-                 "--json", "--png", str(tmp_path / "b.png")]) == 0
+                 "--json", "--png", str(tmp_path / "b.png"), "--rows", str(tmp_path / "rows.json")]) == 0
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
     assert "loading and warming up the model took" in captured.err  # paid before any method's clock starts
     assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible", "verify_seconds"}
     assert (tmp_path / "b.png").stat().st_size > 0
+    rows = json.loads((tmp_path / "rows.json").read_text())  # one per infeasible NLP, each method's own numbers
+    assert len(rows) == result["nlps"] and {r["seed"] for r in rows} == {r.meta["seed"] for r in records if r.conflicts}
+    for method in ("quickxplain", "gnn+g1"):
+        assert sum(r[method]["solves"] for r in rows) == doc[method]["solves"]
+        assert all(r[method]["found"] == 1 and r[method]["seconds"] > 0 for r in rows)
 
 
 def test_each_model_is_loaded_once_before_the_clock_and_handed_to_its_methods(tmp_path) -> None:
