@@ -20,18 +20,19 @@ import dataclasses
 import json
 from typing import Any
 
-from manip_factors.builder import SOLVER
+from manip_factors.builder import LABEL_SOLVER
 from manip_factors.datagen import PAPER_SETTINGS, label_or_skip
 
-# name -> (whole_first, overrides of manip_factors.builder.SOLVER)
+# name -> (whole_first, overrides of manip_factors.builder.LABEL_SOLVER, the labeller's solver)
 VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
-    "default": (True, {}),  # manip_factors.builder.SOLVER as it is
+    "default": (True, {}),  # manip_factors.builder.LABEL_SOLVER as it is
     "prefix_first": (False, {}),
     "stall_10_0.1pct": (True, {"stall_window": 10, "stall_decrease": 1e-3}),  # the core's stall rule
     "stall_5_2pct": (True, {"stall_window": 5, "stall_decrease": 0.02}),
     "stall_3_2pct": (True, {"stall_window": 3, "stall_decrease": 0.02}),
-    "screened_1": (True, {"screened_attempts": 1}),  # one reduction on provisional answers, not three
+    "screened_1": (True, {"screened_attempts": 1}),  # one reduction on provisional answers (LABEL_SOLVER's since session 12)
     "screened_2": (True, {"screened_attempts": 2}),  # two
+    "screened_3": (True, {"screened_attempts": 3}),  # three (the labeller's before session 12; extraction's SOLVER)
     "restart_cap_20": (True, {"restart_iterations": 20}),  # restarts stop at 20 iterations, not 30
     "attempts_1_1": (True, {"screened_attempts": 1, "strict_attempts": 1}),  # one of each, not three and two
     "no_retry": (True, {"retry_from_refuted": False}),  # no whole-set retry from a refuted conflict's solution
@@ -51,7 +52,7 @@ def _label(setting: str, seed: int, max_conflicts: int, variant: str, max_solves
     """(the conflicts, or why the NLP was skipped), labelling seconds, solves; a skip costs its time, as in `fnlp generate`."""
     whole_first, overrides = VARIANTS[variant]
     record, skip = label_or_skip(setting, seed, max_conflicts, whole_first=whole_first, max_solves=max_solves,
-                                 config=dataclasses.replace(SOLVER, **overrides))
+                                 config=dataclasses.replace(LABEL_SOLVER, **overrides))
     if record is None:
         return skip["error"], skip["seconds"], 0
     return record.conflicts, record.meta["seconds"], record.meta["solves"]

@@ -17,6 +17,8 @@ a robot's gripper, or another object). Constraints:
 
 from __future__ import annotations
 
+import dataclasses
+
 from dataclasses import dataclass
 
 import gtsam
@@ -98,6 +100,14 @@ SOLVER = SolverConfig(
     restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
     adaptive_lambda=True, strict_attempts=0,
 )
+
+# Labelling (`fnlp generate`) gives a plan up after one refuted screened reduction, not three
+# (`screened_attempts=1`); extraction keeps three, as a user's one plan is worth the extra tries. Labelling
+# 40 NLPs both ways with the attack on every conflict (bench/bench_label_speed.py --variants screened_3 default
+# --n 10 --max-solves 100 --attack --seed 8000000, the variants then named default and screened_1): 1.06x
+# (Train), 1.08x (+Blocks), 1.11x (+Robots), 1.14x (+Actions) less time, the very same conflicts, skips and
+# fakes on 40 of 40 NLPs (and on 20 of 20 at --seed 6000000 in session 11, 1.00-1.08x).
+LABEL_SOLVER = dataclasses.replace(SOLVER, screened_attempts=1)
 
 
 def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:

@@ -71,14 +71,14 @@ def label_problem(
 ) -> GraphRecord:
     """The labelled record of NLP `seed` of `setting`; raises on a problem the generator cannot make.
 
-    `config`: the solver of the labelling (default `manip_factors.builder.SOLVER`), for benchmarks.
+    `config`: the solver of the labelling (default `manip_factors.builder.LABEL_SOLVER`), for benchmarks.
     """
-    from manip_factors.builder import build_nlp
+    from manip_factors.builder import LABEL_SOLVER, build_nlp
     from manip_factors.features import pose7
     from manip_factors.generate import random_problem
 
     scene, actions = random_problem(setting, seed)
-    nlp = build_nlp(scene, actions, config)
+    nlp = build_nlp(scene, actions, config or LABEL_SOLVER)
     start = time.perf_counter()
     found, oracle = label_nlp(nlp, max_conflicts, reducer, whole_first, max_solves)
     seconds = time.perf_counter() - start
