@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
 # Tables I-III from the sets of bench/reproduce_data.sh: train the GNN and both baselines on
 # Train (same data, same budget, seed 0), evaluate them on the four held-out sets, run Table III.
-#   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r15, out/r15)
+#   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r15, out/r16: the shipped model's)
 # Env: ROUNDS (GNN K, default 8), GNN_CONFIG (more KEY=VALUE for the GNN, e.g. "dropout=0.1"), THREADS (torch's, 0 = default), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
 #      METHODS, PARTIAL=1 to use the finished shards of a Train set still being generated.
 set -euo pipefail
 DATA=${1:-data/r15}
-OUT=${2:-out/r15}
+OUT=${2:-out/r16}
 FNLP=${FNLP:-.venv/bin/fnlp}
 ROUNDS=${ROUNDS:-8}
 BATCH=${BATCH:-8}
