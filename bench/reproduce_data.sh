@@ -30,12 +30,10 @@ gen --setting actions --n "$TEST_N"  --seed 3000000 --out "$ROOT/actions_test" -
 if [ "$TRAIN_N" -gt 0 ]; then
   gen --setting train --n "$TRAIN_N" --seed 0 --out "$ROOT/train" --shard-size 10
 fi
-if [ "$TRAIN_MORE_N" -gt 0 ]; then
-  gen --setting train --n "$TRAIN_MORE_N" --seed "$TRAIN_N" --out "$ROOT/train_more" --shard-size 20
-fi
-if [ "$TRAIN_MORE_N" -gt 0 ] && [ "$TRAIN_MORE2_N" -gt 0 ]; then
-  gen --setting train --n "$TRAIN_MORE2_N" --seed $((TRAIN_N + TRAIN_MORE_N)) --out "$ROOT/train_more2" --shard-size 20
-fi
-if [ "$TRAIN_MORE_N" -gt 0 ] && [ "$TRAIN_MORE2_N" -gt 0 ] && [ "$TRAIN_MORE3_N" -gt 0 ]; then
-  gen --setting train --n "$TRAIN_MORE3_N" --seed $((TRAIN_N + TRAIN_MORE_N + TRAIN_MORE2_N)) --out "$ROOT/train_more3" --shard-size 20
-fi
+seed=$TRAIN_N  # each later Train folder continues the seeds of the ones before it, and only after a non-empty one
+for part in "train_more:$TRAIN_MORE_N" "train_more2:$TRAIN_MORE2_N" "train_more3:$TRAIN_MORE3_N"; do
+  n=${part#*:}
+  [ "$n" -gt 0 ] || break
+  gen --setting train --n "$n" --seed "$seed" --out "$ROOT/${part%%:*}" --shard-size 20
+  seed=$((seed + n))
+done

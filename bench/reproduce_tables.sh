@@ -16,7 +16,7 @@ BENCH_LIMIT=${BENCH_LIMIT:-0}
 METHODS=${METHODS:-quickxplain,expert,gnn+g1,gnn+e,gnn+g1c,gnn+ec,oracle}
 PART=${PARTIAL:+--partial}
 mkdir -p "$OUT"
-TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more "$DATA"/train_more2 "$DATA"/train_more3 2>/dev/null || true)
+TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more* 2>/dev/null || true)  # every Train folder of reproduce_data.sh
 for arch in gnn mlp mlp_seq; do
   cfg=(); if [ "$arch" = gnn ]; then cfg=(--config "rounds=$ROUNDS"); for kv in $GNN_CONFIG; do cfg+=(--config "$kv"); done; fi
   [ -f "$OUT/$arch.pt" ] || { "$FNLP" train --data $TRAIN_DIRS $PART --out "$OUT/$arch.pt" --arch "$arch" \

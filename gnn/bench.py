@@ -176,7 +176,7 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
 
 def _cmd(args: argparse.Namespace) -> int:
     from gtsam_fnlp.cli import emit
-    from gtsam_fnlp.dataset import load_dataset
+    from gtsam_fnlp.dataset import atomic_write, load_dataset
 
     records = load_dataset(args.data, allow_partial=args.partial)
     if args.limit:
@@ -189,8 +189,6 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.png:
         plot(result, args.png)
     if args.rows:  # beside --json's {method: ...} document, which stays the shape
-        from gtsam_fnlp.dataset import atomic_write
-
         atomic_write(Path(args.rows), json.dumps(result["rows"], indent=1).encode())
     lines = [f"{result['nlps']} infeasible NLPs; relative to gnn+g1 (solves, seconds):"]
     width = max(12, *(len(label) for label in result["methods"]))

@@ -17,9 +17,7 @@ a robot's gripper, or another object). Constraints:
 
 from __future__ import annotations
 
-import dataclasses
-
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
@@ -107,7 +105,7 @@ SOLVER = SolverConfig(
 # --n 10 --max-solves 100 --attack --seed 8000000, the variants then named default and screened_1): 1.06x
 # (Train), 1.08x (+Blocks), 1.11x (+Robots), 1.14x (+Actions) less time, the very same conflicts, skips and
 # fakes on 40 of 40 NLPs (and on 20 of 20 at --seed 6000000 in session 11, 1.00-1.08x).
-LABEL_SOLVER = dataclasses.replace(SOLVER, screened_attempts=1)
+LABEL_SOLVER = replace(SOLVER, screened_attempts=1)
 
 
 def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:
