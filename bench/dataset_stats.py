@@ -6,7 +6,9 @@ Reads only `manifest.json` (each shard's summed labelling solves and seconds, as
 wrote them), so it works on a set still being generated. Seconds per NLP include the time spent
 on skipped NLPs where the manifest records it (sets labelled since skips carry their seconds). The paper-size estimate scales each
 setting's seconds per NLP to the paper's counts (4800 Train, 500 per evaluation setting) and
-divides by the worker count given (an upper bound on the speed-up).
+divides by the worker count given (an upper bound on the speed-up). Runs that logged their wall time
+(the manifest's "runs", since session 13) also give measured wall seconds per NLP tried, and from them the wall hours of the README's paper-size
+commands (`PAPER_COMMANDS`: those sets and a held-out Train set of 500, `--n` counting NLPs tried).
 """
 
 from __future__ import annotations
@@ -17,13 +19,24 @@ from pathlib import Path
 from typing import Any
 
 from gtsam_fnlp.dataset import labelling_cost, read_manifest
-from manip_factors.datagen import paper_size_hours
+from manip_factors.datagen import PAPER_COMMANDS, paper_size_hours
 
 
 def stats(folder: str | Path) -> dict[str, Any]:
     m = read_manifest(folder)
     return {"folder": str(folder), "setting": m["params"]["setting"], "code_version": m.get("code_version"),
             **labelling_cost(m), "complete": m.get("complete", False)}
+
+
+def wall_per_nlp(rows: list[dict[str, Any]], workers: int) -> dict[str, float]:
+    """Measured wall seconds per NLP tried, per setting, over the folders whose timed runs all had `workers`
+    workers (a set grown from an untimed one counts its timed runs only)."""
+    timed: dict[str, tuple[float, int]] = {}
+    for r in rows:
+        if r["timed_nlps"] and r["workers"] == [workers]:
+            wall, nlps = timed.get(r["setting"], (0.0, 0))
+            timed[r["setting"]] = (wall + r["wall_seconds"], nlps + r["timed_nlps"])
+    return {s: wall / nlps for s, (wall, nlps) in timed.items()}
 
 
 def main() -> None:
@@ -39,8 +52,10 @@ def main() -> None:
         if mine:
             seconds[setting] = sum(r["label_s_per_nlp"] * r["nlps"] for r in mine) / sum(r["nlps"] for r in mine)
     hours = paper_size_hours(seconds)
+    wall = wall_per_nlp(rows, args.workers)
     doc = {"sets": rows, "paper_size_worker_hours": hours, "paper_size_hours_on_workers": hours / args.workers,
-           "workers": args.workers, "settings_measured": sorted(seconds)}
+           "workers": args.workers, "settings_measured": sorted(seconds), "wall_s_per_nlp_tried": wall,
+           "paper_commands_wall_hours": paper_size_hours(wall, PAPER_COMMANDS) if set(wall) >= set(PAPER_COMMANDS) else None}
     if args.json:
         print(json.dumps(doc, indent=2))
         return
@@ -54,6 +69,10 @@ def main() -> None:
                   f"({100 * e['seconds'] / max(total, 1e-9):.0f} % of the folder's labelling time)")
     print(f"paper-size sets ({', '.join(doc['settings_measured'])} measured): {hours:.1f} worker-hours, "
           f"{doc['paper_size_hours_on_workers']:.1f} h on {args.workers} workers")
+    for setting, rate in sorted(wall.items()):
+        print(f"measured wall per NLP tried, {setting}: {rate:.3f} s")
+    if doc["paper_commands_wall_hours"] is not None:
+        print(f"the README's paper-size commands at these wall rates: {doc['paper_commands_wall_hours']:.2f} h")
 
 
 if __name__ == "__main__":

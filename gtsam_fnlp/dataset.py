@@ -243,6 +243,7 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
         row["nlps"] += 1
         row["seconds"] += float(skip.get("seconds", 0.0))
     solves = sum(s["solves"] for s in shards)
+    runs = manifest.get("runs", [])  # each `fnlp generate` run's wall time (manifests since session 13)
     kept_seconds = sum(s["seconds"] for s in shards)
     skipped_seconds = sum(s.get("skipped_seconds", 0.0) for s in shards)
     return {
@@ -256,6 +257,9 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
         "kept_seconds": kept_seconds,
         "skipped_seconds": skipped_seconds,
         "skipped_by_error": by_error,
+        "wall_seconds": sum(r["wall_seconds"] for r in runs),
+        "timed_nlps": sum(r["nlps"] for r in runs),  # NLPs tried (kept or skipped) that those runs wrote
+        "workers": sorted({r["workers"] for r in runs}),
     }
 
 
@@ -373,6 +377,14 @@ class DatasetWriter:
         self.manifest["shards"][str(k)] = {"file": path.name, "first": r.start, "count": len(records),
                                            "skipped": list(skipped), "sha256": sha256(path),
                                            "code_version": self.manifest["code_version"], **(summary or {})}
+        self._save()
+
+    def log_run(self, entry: dict[str, Any]) -> None:
+        """Append one run's record (its wall time, workers, the items it wrote) to the manifest's "runs".
+
+        The manifest then says what the dataset cost in wall time, over every run that resumed it.
+        """
+        self.manifest.setdefault("runs", []).append(entry)
         self._save()
 
     def _save(self) -> None:

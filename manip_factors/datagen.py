@@ -40,11 +40,13 @@ CONSTRAINT_KINDS = (
 SCHEMA = Schema(VARIABLE_KINDS, CONSTRAINT_KINDS, FEATURE_DIM)
 PAPER_SETTINGS = ("train", "blocks", "robots", "actions")
 PAPER_SIZE = {"train": 4800, "blocks": 500, "robots": 500, "actions": 500}  # NLPs per setting in the paper
+# NLPs per setting of the README's paper-size commands: the paper's sets and a held-out Train set of 500
+PAPER_COMMANDS = {**PAPER_SIZE, "train": PAPER_SIZE["train"] + 500}
 
 
-def paper_size_hours(label_s_per_nlp: dict[str, float]) -> float:
-    """Worker-hours to label the paper-size sets of the settings given, at these seconds per NLP."""
-    return sum(PAPER_SIZE[s] * t for s, t in label_s_per_nlp.items() if s in PAPER_SIZE) / 3600
+def paper_size_hours(seconds_per_nlp: dict[str, float], counts: dict[str, int] = PAPER_SIZE) -> float:
+    """Hours for `counts` NLPs per setting (the paper's sets by default), at these seconds per NLP."""
+    return sum(counts[s] * t for s, t in seconds_per_nlp.items() if s in counts) / 3600
 
 
 def label_nlp(
@@ -206,7 +208,8 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
     buffers: dict[int, dict[int, Result]] = {k: {} for k in pending}
     bar = tqdm(total=n, initial=n - len(jobs), unit="NLP", file=sys.stderr, disable=not progress,
                desc=f"{setting} {Path(out).name}", smoothing=0.05)
-    solves = kept = skipped = 0
+    solves = kept = skipped = written = 0
+    start, finished = time.perf_counter(), False
     results = BACKENDS[backend](jobs, workers)
     try:
         with _terminate_as_interrupt():
@@ -222,9 +225,15 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
                 bar.set_postfix(solves_per_kept=f"{solves / max(kept, 1):.1f}", skipped=skipped, refresh=False)
                 if len(buffers[k]) == len(writer.range(k)):
                     _flush(writer, k, buffers.pop(k))
+                    written += len(writer.range(k))
+        finished = True
     finally:
         results.close()  # a generator: closing it ends the backend's pool, whose workers are terminated
         bar.close()
+        if jobs:  # what this run cost in wall time, for `bench/dataset_stats.py` (a run with nothing to do adds none)
+            writer.log_run({"wall_seconds": round(time.perf_counter() - start, 3), "nlps": written, "workers": workers,
+                            "backend": backend, "code_version": writer.manifest["code_version"],
+                            "finished": finished, "ended": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
         writer.close()
     return writer.manifest
 

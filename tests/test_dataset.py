@@ -130,6 +130,23 @@ def test_a_terminated_run_ends_its_workers_and_resumes(reference: Path, tmp_path
     proc = run_cli(out)
     assert proc.wait(timeout=120) == 0, proc.stderr.read().decode()
     same(reference, out)
+    # each run logged its wall time: the interrupted one the shards it wrote, the resume the rest
+    runs = json.loads((out / MANIFEST).read_text())["runs"]
+    assert [(r["workers"], r["finished"]) for r in runs] == [(2, False), (1, True)]
+    assert runs[0]["nlps"] >= 1 and sum(r["nlps"] for r in runs) == 4 and all(r["wall_seconds"] > 0 for r in runs)
+
+
+def test_the_manifest_prices_a_set_in_wall_seconds_per_nlp(reference: Path, tmp_path: Path) -> None:
+    shutil.copytree(reference, tmp_path / "d")
+    generate(out=tmp_path / "d", workers=1, progress=False, **ARGS)  # nothing left to label: no run is logged
+    (run,) = json.loads((tmp_path / "d" / MANIFEST).read_text())["runs"]
+    assert run["nlps"] == 4 and run["finished"] and run["workers"] == 1
+    stats = [sys.executable, str(ROOT / "bench" / "dataset_stats.py"), str(tmp_path / "d"), "--json"]
+    on_one = json.loads(subprocess.run([*stats, "--workers", "1"], cwd=ROOT, capture_output=True, check=True).stdout)
+    assert on_one["wall_s_per_nlp_tried"] == {"tiny": pytest.approx(run["wall_seconds"] / 4)}
+    assert on_one["paper_commands_wall_hours"] is None  # "tiny" is none of the paper's settings
+    on_two = json.loads(subprocess.run([*stats, "--workers", "2"], cwd=ROOT, capture_output=True, check=True).stdout)
+    assert on_two["wall_s_per_nlp_tried"] == {}  # a one-worker rate does not price a two-worker run
 
 
 def test_worker_count_does_not_change_the_result(reference: Path, tmp_path: Path) -> None:
