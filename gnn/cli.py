@@ -68,7 +68,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         records, args.arch, args.epochs, args.seed, config=parse_config(args.config), batch_size=args.batch_size, lr=args.lr,
         weight_decay=args.weight_decay,
         val_fraction=args.val_fraction, patience=args.patience, select=args.select, out=args.out, progress=True, device=args.device,
-        augment=augment,
+        augment=augment, class_balance=args.class_balance,
     )
     m = {k: v for k, v in result.metrics.items() if k != "history"}
     doc = {"model": str(args.out), "curve": str(Path(args.out).with_suffix(".png")), **m}
@@ -122,6 +122,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="validation score that picks the epoch: weighted BCE, or the mean of the two accuracies")
     p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
                    help="model size, repeatable: for the GNN rounds (K), hidden (n_z), message (n_mu), width")
+    p.add_argument("--class-balance", type=float, default=1.0, metavar="B",
+                   help="class weights (n / 2 n_c)^B of the loss: 1 balanced (default), 0 none")
     p.add_argument("--augment", action="store_true",
                    help="redraw each training record by its domain's feasibility-keeping augmentation (GNN only)")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")

@@ -144,8 +144,11 @@ def weighted_bce(logits: torch.Tensor, y: torch.Tensor, weights: tuple[float, fl
     return nn.functional.binary_cross_entropy_with_logits(logits, y, weight=w)
 
 
-def class_weights(y: torch.Tensor) -> tuple[float, float]:
-    """Balanced weights n / (2 n_c): the rarer class (usually infeasible) weighs more."""
+def class_weights(y: torch.Tensor, balance: float = 1.0) -> tuple[float, float]:
+    """Weights (n / (2 n_c))^balance: 1 balances the classes (the rarer, usually infeasible, weighs more),
+    0 weighs every variable alike, in between tempers the balance."""
+    if not 0.0 <= balance <= 1.0:
+        raise ValueError(f"class balance must lie in [0, 1], got {balance}")
     n, n1 = float(y.numel()), float(y.sum())
     n0 = n - n1
-    return (n / (2 * n0) if n0 else 1.0, n / (2 * n1) if n1 else 1.0)
+    return ((n / (2 * n0)) ** balance if n0 else 1.0, (n / (2 * n1)) ** balance if n1 else 1.0)

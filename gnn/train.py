@@ -145,6 +145,7 @@ def train(
     progress: bool = False,
     device: str = "cpu",
     augment: Augmenter | None = None,
+    class_balance: float = 1.0,
 ) -> TrainResult:
     """Train `arch` on `records`; keep the weights of the best validation loss.
 
@@ -154,6 +155,7 @@ def train(
     weighted BCE on noisy labels can disagree with. `weight_decay` is AdamW's (decoupled; 0 is
     plain Adam). Stops after `patience` epochs without a better one. `augment` (a domain's, see
     `augmenter`) redraws each training record every time it is batched; validation records stay as they are.
+    `class_balance` tempers the loss's class weights (`gnn.model.class_weights`: 1 balanced, 0 none).
     """
     if arch not in ARCHS:
         raise ModelMismatchError(f"unknown architecture {arch!r}; known: {', '.join(ARCHS)}")
@@ -172,7 +174,7 @@ def train(
         model.observe(model.collate(chunk).to(device))
     model.finish_observing()
     y_train = torch.from_numpy(np.concatenate([r.labels for r in train_set]))
-    weights = class_weights(y_train)
+    weights = class_weights(y_train, class_balance)
     model.class_weights = weights  # the score's even-odds point depends on them (gnn.method.even_odds_delta)
     val_batches = [model.collate(c).to(device) for c in chunks(val_set, batch_size)]
     optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
@@ -218,6 +220,7 @@ def train(
         "val_records": len(val_set),
         "parameters": sum(p.numel() for p in model.parameters()),
         "class_weights": list(weights),
+        "class_balance": class_balance,
         "batch_size": batch_size,
         "select": select,
         "lr": lr,

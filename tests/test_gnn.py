@@ -196,6 +196,17 @@ def test_selection_by_accuracy_keeps_the_epoch_of_the_best_mean_accuracy(records
         train(records, "gnn", epochs=1, config=SMALL_GNN, select="f1")
 
 
+def test_class_balance_tempers_the_loss_weights() -> None:
+    from gnn.model import class_weights
+
+    y = torch.tensor([0.0] + [1.0] * 9)  # one infeasible variable in ten
+    assert class_weights(y) == pytest.approx((5.0, 10 / 18))
+    assert class_weights(y, 0.5) == pytest.approx((5.0 ** 0.5, (10 / 18) ** 0.5))
+    assert class_weights(y, 0.0) == (1.0, 1.0)
+    with pytest.raises(ValueError, match="class balance must lie in"):
+        class_weights(y, 1.5)
+
+
 @pytest.mark.parametrize("arch", ["gnn", "mlp_seq"])
 def test_checkpoint_round_trip(records, tmp_path: Path, arch: str) -> None:
     config = SMALL_GNN if arch == "gnn" else SMALL_MLP
