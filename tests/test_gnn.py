@@ -343,3 +343,7 @@ def test_train_config_sets_the_model_size_and_refuses_unknown_keys(records, tmp_
     with pytest.raises(ModelMismatchError, match="bad gnn config"):
         args.func(args)
     assert not (tmp_path / "bad.pt").exists()
+    args = _cli(["train", "--data", d, "--out", str(tmp_path / "bad.pt"), "--epochs", "1", "--class-balance", "2"])
+    with pytest.raises(FnlpError, match=r"--class-balance must lie in \[0, 1\]"):
+        args.func(args)
+    assert not (tmp_path / "bad.pt").exists()
