@@ -30,6 +30,8 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "stall_10_0.1pct": (True, {"stall_window": 10, "stall_decrease": 1e-3}),  # the core's stall rule
     "stall_5_2pct": (True, {"stall_window": 5, "stall_decrease": 0.02}),
     "stall_3_2pct": (True, {"stall_window": 3, "stall_decrease": 0.02}),
+    # "screened_1", "lm_adaptive" and "screened_only" are today's LABEL_SOLVER, the same as "default": kept under the
+    # names that earlier sessions' commands (README, model card) ran them by
     "screened_1": (True, {"screened_attempts": 1}),  # one reduction on provisional answers (LABEL_SOLVER's since session 12)
     "screened_2": (True, {"screened_attempts": 2}),  # two
     "screened_3": (True, {"screened_attempts": 3}),  # three (the labeller's before session 12; extraction's SOLVER)

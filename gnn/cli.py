@@ -53,7 +53,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     from gnn.train import train
 
-    if not 0.0 <= args.class_balance <= 1.0:
+    if not 0.0 <= args.class_balance <= 1.0:  # before the records load (minutes), not in `class_weights` after them
         raise FnlpError(f"--class-balance must lie in [0, 1] (1: balanced, 0: no class weights), got {args.class_balance}")
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -232,6 +232,7 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
 
     Seconds per NLP are worker seconds per *labelled* NLP, the time spent on skipped NLPs included
     (where the manifest has it), so they price a dataset of a given size; solves are the records' own.
+    `wall_seconds`, `timed_nlps` and `workers` sum the runs that logged their wall time (`DatasetWriter.log_run`).
     """
     shards = list(manifest["shards"].values())
     records = manifest.get("records", sum(s["count"] - len(s["skipped"]) for s in shards))
@@ -243,9 +244,9 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
         row["nlps"] += 1
         row["seconds"] += float(skip.get("seconds", 0.0))
     solves = sum(s["solves"] for s in shards)
-    runs = manifest.get("runs", [])  # each `fnlp generate` run's wall time (manifests since session 13)
     kept_seconds = sum(s["seconds"] for s in shards)
     skipped_seconds = sum(s.get("skipped_seconds", 0.0) for s in shards)
+    runs = manifest.get("runs", [])  # manifests since session 13
     return {
         "nlps": records,
         "skipped": sum(len(s.get("skipped", ())) for s in shards),

@@ -18,7 +18,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -44,7 +44,7 @@ PAPER_SIZE = {"train": 4800, "blocks": 500, "robots": 500, "actions": 500}  # NL
 PAPER_COMMANDS = {**PAPER_SIZE, "train": PAPER_SIZE["train"] + 500}
 
 
-def paper_size_hours(seconds_per_nlp: dict[str, float], counts: dict[str, int] = PAPER_SIZE) -> float:
+def paper_size_hours(seconds_per_nlp: Mapping[str, float], counts: Mapping[str, int] = PAPER_SIZE) -> float:
     """Hours for `counts` NLPs per setting (the paper's sets by default), at these seconds per NLP."""
     return sum(counts[s] * t for s, t in seconds_per_nlp.items() if s in counts) / 3600
 
@@ -186,7 +186,8 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
     """Generate (or finish) the dataset in `out`; returns its manifest.
 
     `max_solves` > 0 caps the solves of one NLP's labelling: an NLP that needs more is skipped
-    (named in the manifest), which removes the long tail of plans LM cannot settle.
+    (named in the manifest), which removes the long tail of plans LM cannot settle. A run with work to do
+    appends its wall time, workers and the NLPs it wrote to the manifest's "runs", interrupted or not.
     """
     from tqdm import tqdm
 
