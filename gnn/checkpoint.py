@@ -35,6 +35,20 @@ def build_model(arch: str, vocab: Vocabulary, config: dict[str, Any] | None = No
     return cls(vocab, cfg)
 
 
+def atomic_save(obj: Any, path: str | Path) -> None:
+    """torch.save into a temporary file beside `path`, then rename: a reader never sees half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
 def save_checkpoint(path: str | Path, model: nn.Module, metrics: dict[str, Any] | None = None) -> None:
     """torch.save of a plain dict, written atomically."""
     doc = {
@@ -46,16 +60,7 @@ def save_checkpoint(path: str | Path, model: nn.Module, metrics: dict[str, Any] 
         "state_dict": model.state_dict(),
         "metrics": dict(metrics or {}),
     }
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(doc, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    atomic_save(doc, path)
 
 
 def load_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:

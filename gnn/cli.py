@@ -51,6 +51,7 @@ def parse_config(items: list[str]) -> dict[str, Any]:
 def _cmd_train(args: argparse.Namespace) -> int:
     import torch
 
+    from gnn.resume import state_path
     from gnn.train import train
 
     if not 0.0 <= args.class_balance <= 1.0:  # before the records load (minutes), not in `class_weights` after them
@@ -66,12 +67,20 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.arch != "gnn":  # the baselines also read the scene and entities from meta, which it does not move
             raise FnlpError("--augment moves z⁰ only, which only the GNN reads alone; train the baselines without it")
         augment = augmenter(records)
-    result = train(
-        records, args.arch, args.epochs, args.seed, config=parse_config(args.config), batch_size=args.batch_size, lr=args.lr,
-        weight_decay=args.weight_decay,
-        val_fraction=args.val_fraction, patience=args.patience, select=args.select, out=args.out, progress=True, device=args.device,
-        augment=augment, class_balance=args.class_balance,
-    )
+    state = state_path(args.out)
+    if state.exists() and not args.fresh:
+        log(f"resuming from {state} (--fresh starts over)")
+    try:
+        result = train(
+            records, args.arch, args.epochs, args.seed, config=parse_config(args.config), batch_size=args.batch_size,
+            lr=args.lr, weight_decay=args.weight_decay, val_fraction=args.val_fraction, patience=args.patience,
+            select=args.select, out=args.out, progress=True, device=args.device, augment=augment,
+            class_balance=args.class_balance, schedule=args.schedule, resume=not args.fresh,
+        )
+    except KeyboardInterrupt:
+        if state.exists():
+            log(f"interrupted; the finished epochs are in {state}: the same command resumes from there")
+        raise
     m = {k: v for k, v in result.metrics.items() if k != "history"}
     doc = {"model": str(args.out), "curve": str(Path(args.out).with_suffix(".png")), **m}
     text = (
@@ -111,7 +120,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `train` and `evaluate` (the `gtsam_fnlp.cli` entry-point hook)."""
     p = subparsers.add_parser("train", help="train the GNN or a baseline on labelled datasets")
     p.add_argument("--data", nargs="+", required=True, metavar="DIR", help="dataset folders (fnlp generate)")
-    p.add_argument("--out", required=True, metavar="MODEL", help="checkpoint to write (curve PNG beside it)")
+    p.add_argument("--out", required=True, metavar="MODEL",
+                   help="checkpoint to write (curve PNG beside it); MODEL.state holds the finished epochs until then")
     p.add_argument("--arch", choices=("gnn", "mlp", "mlp_seq"), default="gnn")
     p.add_argument("--epochs", type=int, default=50)
     p.add_argument("--seed", type=int, default=0)
@@ -120,8 +130,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--weight-decay", type=float, default=0.0, help="AdamW's decoupled weight decay (0: plain Adam)")
     p.add_argument("--val-fraction", type=float, default=0.1)
     p.add_argument("--patience", type=int, default=10, help="epochs without a better validation score before stopping")
-    p.add_argument("--select", choices=("loss", "accuracy"), default="loss",
-                   help="validation score that picks the epoch: weighted BCE, or the mean of the two accuracies")
+    p.add_argument("--select", choices=("loss", "accuracy", "auc"), default="loss",
+                   help="validation score that picks the epoch: weighted BCE, the mean of the two accuracies, or the AUC")
+    p.add_argument("--schedule", choices=("constant", "cosine"), default="constant",
+                   help="learning rate: constant, or cosine from --lr to 0 over --epochs")
+    p.add_argument("--fresh", action="store_true",
+                   help="discard the state an interrupted run left beside --out (MODEL.state) instead of resuming it")
     p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
                    help="model size, repeatable: for the GNN rounds (K), hidden (n_z), message (n_mu), width")
     p.add_argument("--class-balance", type=float, default=1.0, metavar="B",

@@ -23,7 +23,9 @@ from gnn.baselines import BaselineConfig
 from gnn.batch import Batch, Vocabulary
 from gnn.checkpoint import ARCHS, build_model, save_checkpoint
 from gnn.errors import ModelMismatchError
+from gnn.evaluate import ranking_auc
 from gnn.model import class_weights, weighted_bce
+from gnn.resume import load_state, records_digest, restore_rngs, rng_states, save_state, state_path
 from gtsam_fnlp.records import GraphRecord
 
 
@@ -62,7 +64,8 @@ def evaluate_batches(model: nn.Module, batches: Sequence[Batch], weights: tuple[
         logits = torch.cat([model(b) for b in batches])
         y = torch.cat([b.y for b in batches])
     acc_f, acc_i = accuracies(logits, y)
-    return {"loss": float(weighted_bce(logits, y, weights)), "acc_feasible": acc_f, "acc_infeasible": acc_i}
+    auc = ranking_auc(torch.sigmoid(logits).numpy(), (y <= 0.5).numpy())
+    return {"loss": float(weighted_bce(logits, y, weights)), "acc_feasible": acc_f, "acc_infeasible": acc_i, "auc": auc}
 
 
 def plot_curve(history: Sequence[dict[str, float]], path: str | Path, title: str) -> None:
@@ -101,7 +104,17 @@ def _minus_mean_accuracy(row: dict[str, Any]) -> float:
     return -sum(accs) / len(accs) if accs else row["train_loss"]
 
 
-SELECTIONS = {"loss": lambda row: row.get("val_loss", row["train_loss"]), "accuracy": _minus_mean_accuracy}
+def _minus_auc(row: dict[str, Any]) -> float:
+    """Minus the validation AUC (the ranking, whatever the threshold; train loss without validation)."""
+    return -row["val_auc"] if row.get("val_auc") is not None else row["train_loss"]
+
+
+SELECTIONS = {
+    "loss": lambda row: row.get("val_loss", row["train_loss"]),
+    "accuracy": _minus_mean_accuracy,
+    "auc": _minus_auc,
+}
+SCHEDULES = ("constant", "cosine")
 
 
 Augmenter = Callable[[GraphRecord, np.random.Generator], GraphRecord]
@@ -146,6 +159,8 @@ def train(
     device: str = "cpu",
     augment: Augmenter | None = None,
     class_balance: float = 1.0,
+    schedule: str = "constant",
+    resume: bool = True,
 ) -> TrainResult:
     """Train `arch` on `records`; keep the weights of the best validation loss.
 
@@ -156,11 +171,16 @@ def train(
     plain Adam). Stops after `patience` epochs without a better one. `augment` (a domain's, see
     `augmenter`) redraws each training record every time it is batched; validation records stay as they are.
     `class_balance` tempers the loss's class weights (`gnn.model.class_weights`: 1 balanced, 0 none).
+    `schedule` is the learning rate's: "constant", or "cosine" from `lr` to 0 over `epochs`.
+    With `out`, the loop state is saved after every epoch (`gnn.resume`); with `resume`, a state left
+    there by an interrupted run of the same settings and data is picked up, else it is discarded.
     """
     if arch not in ARCHS:
         raise ModelMismatchError(f"unknown architecture {arch!r}; known: {', '.join(ARCHS)}")
     if select not in SELECTIONS:
         raise ValueError(f"unknown selection {select!r}; known: {', '.join(SELECTIONS)}")
+    if schedule not in SCHEDULES:
+        raise ValueError(f"unknown learning-rate schedule {schedule!r}; known: {', '.join(SCHEDULES)}")
     if not records:
         raise ModelMismatchError("no records to train on")
     torch.manual_seed(seed)
@@ -178,11 +198,37 @@ def train(
     model.class_weights = weights  # the score's even-odds point depends on them (gnn.method.even_odds_delta)
     val_batches = [model.collate(c).to(device) for c in chunks(val_set, batch_size)]
     optimizer = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
+    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, epochs) if schedule == "cosine" else None
 
     history: list[dict[str, Any]] = []
     best, best_state, best_epoch, waited = float("inf"), copy.deepcopy(model.state_dict()), 0, 0
+    saved_seconds = 0.0
+    signature = {
+        "arch": arch, "seed": seed, "epochs": epochs, "config": config, "batch_size": batch_size, "lr": lr,
+        "weight_decay": weight_decay, "val_fraction": val_fraction, "patience": patience, "select": select,
+        "class_balance": class_balance, "schedule": schedule, "device": device,
+        "augment": getattr(augment, "__qualname__", None) if augment else None,
+        "records": len(records), "data": records_digest(records),
+    }
+    state = state_path(out) if out is not None else None
+    if state is not None and state.exists():
+        if resume:
+            doc = load_state(state, signature)
+            model.load_state_dict(doc["model"])
+            optimizer.load_state_dict(doc["optimizer"])
+            if scheduler is not None:
+                scheduler.load_state_dict(doc["scheduler"])
+            restore_rngs(doc, rng)
+            history, best_state, saved_seconds = doc["history"], doc["best_state"], doc["seconds"]
+            best, best_epoch, waited = doc["best"], doc["best_epoch"], doc["waited"]
+        else:
+            state.unlink()
     start = time.perf_counter()
-    bar = tqdm(range(1, epochs + 1), desc=f"train {arch}", file=sys.stderr, disable=not progress, leave=False)
+    first = len(history) + 1
+    if waited >= patience:  # the interrupted run had already stopped early
+        first = epochs + 1
+    bar = tqdm(range(first, epochs + 1), desc=f"train {arch}", file=sys.stderr, disable=not progress, leave=False,
+               initial=first - 1, total=epochs)
     for epoch in bar:
         model.train()
         total, count = 0.0, 0
@@ -195,7 +241,9 @@ def train(
             nn.utils.clip_grad_norm_(model.parameters(), 5.0)
             optimizer.step()
             total, count = total + loss.item() * batch.y.numel(), count + batch.y.numel()
-        row = {"epoch": epoch, "train_loss": total / max(count, 1)}
+        row = {"epoch": epoch, "train_loss": total / max(count, 1), "lr": optimizer.param_groups[0]["lr"]}
+        if scheduler is not None:
+            scheduler.step()
         if val_batches:
             row.update({f"val_{k}": v for k, v in evaluate_batches(model, val_batches, weights).items()})
         history.append(row)
@@ -204,6 +252,13 @@ def train(
             best, best_state, best_epoch, waited = score, copy.deepcopy(model.state_dict()), epoch, 0
         else:
             waited += 1
+        if state is not None:
+            save_state(state, signature, {
+                "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict() if scheduler is not None else None, **rng_states(rng),
+                "history": history, "best_state": best_state, "best": best, "best_epoch": best_epoch,
+                "waited": waited, "seconds": saved_seconds + time.perf_counter() - start,
+            })
         bar.set_postfix(loss=f"{row['train_loss']:.3f}", val=f"{row.get('val_loss', float('nan')):.3f}")
         if waited >= patience:
             break
@@ -224,16 +279,19 @@ def train(
         "batch_size": batch_size,
         "select": select,
         "lr": lr,
+        "schedule": schedule,
         "weight_decay": weight_decay,
         "augment": getattr(augment, "__qualname__", None) if augment else None,
         "device": device,
-        "seconds": time.perf_counter() - start,
-        **{k: v for k, v in best_row.items() if k != "epoch"},
+        "seconds": saved_seconds + time.perf_counter() - start,
+        **{k: v for k, v in best_row.items() if k not in ("epoch", "lr")},  # the row's lr is the schedule's then
         "history": history,
     }
     if out is not None:
         save_checkpoint(out, model, metrics)
         plot_curve(history, curve or Path(out).with_suffix(".png"), f"{arch}, seed {seed}")
+        if state is not None and state.exists():
+            state.unlink()  # the checkpoint holds what it was kept for
     elif curve is not None:
         plot_curve(history, curve, f"{arch}, seed {seed}")
     return TrainResult(model, history, metrics)
