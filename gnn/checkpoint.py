@@ -1,4 +1,5 @@
-"""Models by architecture name, and checkpoints: weights, config, feature width, vocabulary, metrics."""
+"""Models by architecture name, and checkpoints: weights, config, feature width, vocabulary, metrics
+(an ensemble's: its members' checkpoints whole)."""
 
 from __future__ import annotations
 
@@ -71,9 +72,18 @@ def load_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
         raise ModelMismatchError(f"{path}: no such model file") from err
     except Exception as err:  # torch raises pickle/zip errors of many types on a corrupt file
         raise ModelMismatchError(f"{path}: not a model checkpoint ({type(err).__name__}: {err})") from err
+    return model_from_doc(doc, path), doc
+
+
+def model_from_doc(doc: Any, path: str | Path) -> nn.Module:
+    """The model a checkpoint dict describes (an ensemble's members in turn), in eval mode."""
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise ModelMismatchError(f"{path}: not a {FORMAT} checkpoint (format: {found!r})")
+    if doc["arch"] == "ensemble":
+        from gnn.ensemble import Ensemble
+
+        return Ensemble([model_from_doc(member, path) for member in doc["members"]]).eval()
     model = build_model(doc["arch"], Vocabulary.from_dict(doc["vocabulary"]), doc["config"])
     try:
         model.load_state_dict(doc["state_dict"])
@@ -82,4 +92,15 @@ def load_checkpoint(path: str | Path) -> tuple[nn.Module, dict[str, Any]]:
     model.eval()
     if "class_weights" in doc["metrics"]:  # the training loss's weights (infeasible, feasible)
         model.class_weights = tuple(float(w) for w in doc["metrics"]["class_weights"])
-    return model, doc
+    return model
+
+
+def save_ensemble(path: str | Path, members: list[str | Path]) -> nn.Module:
+    """One checkpoint holding the checkpoints `members` whole (`gnn.ensemble`); the ensemble, checked, back."""
+    docs = [load_checkpoint(m)[1] for m in members]
+    model = model_from_doc({"format": FORMAT, "arch": "ensemble", "members": docs}, path)  # refuses a mismatch
+    metrics = {"members": [str(m) for m in members], "member_arch": model.member_arch}
+    if hasattr(model, "class_weights"):
+        metrics["class_weights"] = list(model.class_weights)
+    atomic_save({"format": FORMAT, "arch": "ensemble", "members": docs, "metrics": metrics}, path)
+    return model

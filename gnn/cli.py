@@ -1,4 +1,4 @@
-"""`fnlp train` and `fnlp evaluate`: plugged into the core CLI through the `gtsam_fnlp.cli` entry points.
+"""`fnlp train`, `fnlp ensemble` and `fnlp evaluate`: plugged into the core CLI through the `gtsam_fnlp.cli` entry points.
 
 Datasets are read with `gtsam_fnlp.dataset.load_dataset(dir)` (imported when a command runs).
 """
@@ -116,8 +116,17 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_ensemble(args: argparse.Namespace) -> int:
+    from gnn.checkpoint import save_ensemble
+
+    model = save_ensemble(args.out, args.model)
+    doc = {"model": str(args.out), "members": args.model, "member_arch": model.member_arch}
+    emit(args, doc, f"an ensemble of {len(args.model)} {model.member_arch} models → {args.out}")
+    return 0
+
+
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    """Register `train` and `evaluate` (the `gtsam_fnlp.cli` entry-point hook)."""
+    """Register `train`, `ensemble` and `evaluate` (the `gtsam_fnlp.cli` entry-point hook)."""
     p = subparsers.add_parser("train", help="train the GNN or a baseline on labelled datasets")
     p.add_argument("--data", nargs="+", required=True, metavar="DIR", help="dataset folders (fnlp generate)")
     p.add_argument("--out", required=True, metavar="MODEL",
@@ -147,6 +156,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_train)
+
+    p = subparsers.add_parser("ensemble", help="one checkpoint that averages the logits of trained models")
+    p.add_argument("--model", action="append", required=True, metavar="MODEL",
+                   help="a member checkpoint (repeatable): one architecture, one vocabulary, one class weighting")
+    p.add_argument("--out", required=True, metavar="MODEL", help="the ensemble checkpoint to write")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.set_defaults(func=_cmd_ensemble)
 
     p = subparsers.add_parser("evaluate", help="Tables I–II (accuracy, found/minimal subgraphs) of trained models")
     p.add_argument("--data", required=True, metavar="DIR")

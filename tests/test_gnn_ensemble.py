@@ -1,0 +1,83 @@
+"""An ensemble checkpoint averages its members' logits, round-trips, refuses mismatched members, and drives Alg. 1."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from gnn.batch import Vocabulary
+from gnn.checkpoint import build_model, load_checkpoint, save_checkpoint, save_ensemble
+from gnn.errors import ModelMismatchError
+from gnn.predict import predict
+from gtsam_fnlp import find_conflicts, verify_conflict
+from gtsam_fnlp.records import GraphRecord
+from manip_factors.actions import Action
+from manip_factors.builder import build_nlp
+from tests.test_gnn import SMALL_GNN, SMALL_MLP, _cli
+from tests.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
+
+INFEASIBLE = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")]
+
+
+@pytest.fixture(scope="module")
+def nlps():
+    return [build_nlp(two_arm_scene(), INFEASIBLE), build_nlp(two_arm_scene(), FEASIBLE_PLANS["stack"])]
+
+
+def members(nlps, tmp_path: Path, arches=("gnn", "gnn", "gnn")) -> list[Path]:
+    """Untrained models of distinct seeds, saved as `fnlp train` saves them (with class weights)."""
+    vocab = Vocabulary.from_records([GraphRecord.from_nlp(n) for n in nlps])
+    paths = []
+    for seed, arch in enumerate(arches):
+        torch.manual_seed(seed)
+        model = build_model(arch, vocab, SMALL_GNN if arch == "gnn" else SMALL_MLP).eval()
+        paths.append(tmp_path / f"m{seed}.pt")
+        save_checkpoint(paths[-1], model, {"class_weights": [7.5, 0.5]})
+    return paths
+
+
+def test_the_ensemble_is_the_mean_of_its_members_logits(nlps, tmp_path: Path) -> None:
+    paths = members(nlps, tmp_path)
+    save_ensemble(tmp_path / "e.pt", paths)
+    ensemble, doc = load_checkpoint(tmp_path / "e.pt")
+    assert ensemble.arch == "ensemble" and ensemble.class_weights == (7.5, 0.5) and len(doc["members"]) == 3
+    records = [GraphRecord.from_nlp(n) for n in nlps]
+    logit = lambda p: torch.logit(torch.as_tensor(p, dtype=torch.float64))  # noqa: E731
+    each = [predict(load_checkpoint(p)[0], records) for p in paths]
+    for j, got in enumerate(predict(ensemble, records)):
+        mean = torch.stack([logit(e[j]) for e in each]).mean(0)
+        assert torch.allclose(logit(got), mean, atol=1e-4)
+    alone = tmp_path / "one.pt"
+    save_ensemble(alone, paths[:1])  # one member: that model's scores exactly
+    assert all((a == b).all() for a, b in zip(predict(load_checkpoint(alone)[0], records), each[0]))
+
+
+def test_mismatched_members_are_refused_and_nothing_is_written(nlps, tmp_path: Path) -> None:
+    paths = members(nlps, tmp_path, arches=("gnn", "mlp"))
+    with pytest.raises(ModelMismatchError, match="share architecture and vocabulary: gnn .* against mlp"):
+        save_ensemble(tmp_path / "e.pt", paths)
+    other = GraphRecord.from_nlp(nlps[0])
+    other.constraint_kinds = ["Equal"] * len(other.constraint_kinds)  # a vocabulary of one kind
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "v.pt", build_model("gnn", Vocabulary.from_records([other]), SMALL_GNN))
+    with pytest.raises(ModelMismatchError, match="share architecture and vocabulary"):
+        save_ensemble(tmp_path / "e.pt", [paths[0], tmp_path / "v.pt"])
+    with pytest.raises(ModelMismatchError, match="no such model file"):
+        save_ensemble(tmp_path / "e.pt", [paths[0], tmp_path / "missing.pt"])
+    assert not (tmp_path / "e.pt").exists()
+
+
+def test_alg1_with_an_ensemble_gives_a_minimal_conflict_and_the_command_writes_one(nlps, tmp_path: Path, capsys) -> None:
+    paths = members(nlps, tmp_path)
+    out = tmp_path / "e.pt"
+    args = _cli(["ensemble", *(a for p in paths for a in ("--model", str(p))), "--out", str(out), "--json"])
+    assert args.func(args) == 0
+    assert json.loads(capsys.readouterr().out) == {"model": str(out), "members": [str(p) for p in paths],
+                                                   "member_arch": "gnn"}
+    infeasible, feasible = nlps
+    found = find_conflicts(infeasible, method="gnn", model=str(out), reduce="deletion")
+    assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok
+    assert find_conflicts(feasible, method="gnn", model=str(out)).feasible
