@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -18,8 +19,29 @@ from gnn.errors import ModelMismatchError
 from gtsam_fnlp.records import GraphRecord
 
 
+WEIGHT_TOLERANCE = 1.25  # the most two members' odds ratios w_feas / w_inf may differ by
+
+
+def mean_class_weights(weights: Sequence[tuple[float, float] | None]) -> tuple[float, float]:
+    """The members' loss weights, averaged as the logits are: geometric means, so the ensemble's even-odds
+    score (`gnn.method.even_odds_delta`) sits at the mean of the members' logit offsets log(w_feas / w_inf).
+
+    Seeds of one recipe split the data differently and so weigh a little differently (a few %); members
+    trained with another class balance mean another thing by a score, and are refused.
+    """
+    if any(w is None for w in weights):
+        raise ModelMismatchError("ensemble members must all carry their training class weights, or none")
+    ratios = [w[1] / w[0] for w in weights]
+    if max(ratios) > WEIGHT_TOLERANCE * min(ratios):
+        raise ModelMismatchError(
+            f"ensemble members were trained with other class weights (w_feas / w_inf from {min(ratios):.3g} to "
+            f"{max(ratios):.3g}): their scores mean different odds; ensemble models of one --class-balance")
+    logs = np.log(np.asarray(weights, dtype=np.float64)).mean(0)
+    return float(np.exp(logs[0])), float(np.exp(logs[1]))
+
+
 class Ensemble(nn.Module):
-    """Members of one architecture and vocabulary; forward is the mean of their logits."""
+    """Members of one architecture, vocabulary and class weighting; forward is the mean of their logits."""
 
     arch = "ensemble"
 
@@ -34,13 +56,11 @@ class Ensemble(nn.Module):
                     f"ensemble members must share architecture and vocabulary: {first.arch} over "
                     f"{first.vocab.edge_types} ({first.vocab.feature_dim} features) against {m.arch} over "
                     f"{m.vocab.edge_types} ({m.vocab.feature_dim})")
-            if getattr(m, "class_weights", None) != getattr(first, "class_weights", None):
-                raise ModelMismatchError("ensemble members must be trained with the same class weights, "
-                                         "so that their scores mean the same")
         self.members = nn.ModuleList(members)
         self.vocab = first.vocab
-        if hasattr(first, "class_weights"):
-            self.class_weights = first.class_weights
+        weights = [getattr(m, "class_weights", None) for m in members]
+        if any(w is not None for w in weights):
+            self.class_weights = mean_class_weights(weights)
 
     @property
     def member_arch(self) -> str:

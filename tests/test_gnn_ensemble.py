@@ -27,15 +27,16 @@ def nlps():
     return [build_nlp(two_arm_scene(), INFEASIBLE), build_nlp(two_arm_scene(), FEASIBLE_PLANS["stack"])]
 
 
-def members(nlps, tmp_path: Path, arches=("gnn", "gnn", "gnn")) -> list[Path]:
-    """Untrained models of distinct seeds, saved as `fnlp train` saves them (with class weights)."""
+def members(nlps, tmp_path: Path, arches=("gnn", "gnn", "gnn"), weights=((7.5, 0.5), (7.0, 0.5), (8.0, 0.5))) -> list[Path]:
+    """Untrained models of distinct seeds, saved as `fnlp train` saves them (with class weights: seeds split alike
+    data differently, so they differ a little)."""
     vocab = Vocabulary.from_records([GraphRecord.from_nlp(n) for n in nlps])
     paths = []
     for seed, arch in enumerate(arches):
         torch.manual_seed(seed)
         model = build_model(arch, vocab, SMALL_GNN if arch == "gnn" else SMALL_MLP).eval()
         paths.append(tmp_path / f"m{seed}.pt")
-        save_checkpoint(paths[-1], model, {"class_weights": [7.5, 0.5]})
+        save_checkpoint(paths[-1], model, {"class_weights": list(weights[seed])})
     return paths
 
 
@@ -43,7 +44,9 @@ def test_the_ensemble_is_the_mean_of_its_members_logits(nlps, tmp_path: Path) ->
     paths = members(nlps, tmp_path)
     save_ensemble(tmp_path / "e.pt", paths)
     ensemble, doc = load_checkpoint(tmp_path / "e.pt")
-    assert ensemble.arch == "ensemble" and ensemble.class_weights == (7.5, 0.5) and len(doc["members"]) == 3
+    assert ensemble.arch == "ensemble" and len(doc["members"]) == 3
+    w_inf, w_feas = ensemble.class_weights  # the geometric means: the mean logit offset log(w_feas / w_inf)
+    assert w_inf == pytest.approx((7.5 * 7.0 * 8.0) ** (1 / 3)) and w_feas == pytest.approx(0.5)
     records = [GraphRecord.from_nlp(n) for n in nlps]
     logit = lambda p: torch.logit(torch.as_tensor(p, dtype=torch.float64))  # noqa: E731
     each = [predict(load_checkpoint(p)[0], records) for p in paths]
@@ -65,6 +68,9 @@ def test_mismatched_members_are_refused_and_nothing_is_written(nlps, tmp_path: P
     save_checkpoint(tmp_path / "v.pt", build_model("gnn", Vocabulary.from_records([other]), SMALL_GNN))
     with pytest.raises(ModelMismatchError, match="share architecture and vocabulary"):
         save_ensemble(tmp_path / "e.pt", [paths[0], tmp_path / "v.pt"])
+    balanced, tempered = members(nlps, tmp_path / "w", arches=("gnn", "gnn"), weights=((12.0, 0.52), (3.47, 0.72)))
+    with pytest.raises(ModelMismatchError, match="other class weights"):  # another --class-balance
+        save_ensemble(tmp_path / "e.pt", [balanced, tempered])
     with pytest.raises(ModelMismatchError, match="no such model file"):
         save_ensemble(tmp_path / "e.pt", [paths[0], tmp_path / "missing.pt"])
     assert not (tmp_path / "e.pt").exists()
