@@ -3,7 +3,8 @@
 # Train (same data, same budget, seed 0), evaluate them on the four held-out sets, run Table III.
 #   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r15, out/r16: the shipped model's)
 # Env: ROUNDS (GNN K, default 8), GNN_CONFIG (more KEY=VALUE for the GNN, e.g. "dropout=0.1"), THREADS (torch's, 0 = default), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
-#      METHODS, PARTIAL=1 to use the finished shards of a Train set still being generated.
+#      METHODS, PARTIAL=1 to use the finished shards of a Train set still being generated,
+#      GNN_SEEDS (default "0": one GNN; "0 1 2": one per seed, JOBS at a time, and gnn.pt their `fnlp ensemble`).
 set -euo pipefail
 DATA=${1:-data/r15}
 OUT=${2:-out/r16}
@@ -15,14 +16,30 @@ THREADS=${THREADS:-0}
 BENCH_LIMIT=${BENCH_LIMIT:-0}
 METHODS=${METHODS:-quickxplain,expert,gnn+g1,gnn+e,gnn+g1c,gnn+ec,oracle}
 PART=${PARTIAL:+--partial}
+GNN_SEEDS=${GNN_SEEDS:-0}
+JOBS=${JOBS:-2}  # trainings, and below sets benchmarked, side by side (one per core)
 mkdir -p "$OUT"
 TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more* 2>/dev/null || true)  # every Train folder of reproduce_data.sh
-for arch in gnn mlp mlp_seq; do
-  cfg=(); if [ "$arch" = gnn ]; then cfg=(--config "rounds=$ROUNDS"); for kv in $GNN_CONFIG; do cfg+=(--config "$kv"); done; fi
-  [ -f "$OUT/$arch.pt" ] || { "$FNLP" train --data $TRAIN_DIRS $PART --out "$OUT/$arch.pt" --arch "$arch" \
-      --epochs 300 --patience 30 --seed 0 --batch-size "$BATCH" --threads "$THREADS" "${cfg[@]}" --json > "$OUT/train_$arch.json.tmp" \
-      && mv "$OUT/train_$arch.json.tmp" "$OUT/train_$arch.json"; }
-done
+train() {  # train ARCH SEED OUT_MODEL [ARGS...]: skipped when OUT_MODEL exists; an interrupted one resumes
+  local arch=$1 seed=$2 model=$3; shift 3
+  [ -f "$model" ] || { "$FNLP" train --data $TRAIN_DIRS $PART --out "$model" --arch "$arch" \
+      --epochs 300 --patience 30 --seed "$seed" --batch-size "$BATCH" --threads "$THREADS" "$@" --json > "$model.json.tmp" \
+      && mv "$model.json.tmp" "$(dirname "$model")/train_$(basename "$model" .pt).json"; }
+}
+gnn_cfg=(--config "rounds=$ROUNDS"); for kv in $GNN_CONFIG; do gnn_cfg+=(--config "$kv"); done
+if [ "$GNN_SEEDS" = 0 ]; then
+  train gnn 0 "$OUT/gnn.pt" "${gnn_cfg[@]}"
+else  # one member per seed, side by side (JOBS at a time), then their ensemble
+  members=()
+  for seed in $GNN_SEEDS; do
+    train gnn "$seed" "$OUT/gnn_s$seed.pt" "${gnn_cfg[@]}" &
+    members+=(--model "$OUT/gnn_s$seed.pt")
+    while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n; done
+  done
+  wait
+  [ -f "$OUT/gnn.pt" ] || "$FNLP" ensemble "${members[@]}" --out "$OUT/gnn.pt"
+fi
+for arch in mlp mlp_seq; do train "$arch" 0 "$OUT/$arch.pt"; done
 for s in train blocks robots actions; do
   "$FNLP" evaluate --data "$DATA/${s}_test" --model "$OUT/gnn.pt" --model "$OUT/mlp.pt" --model "$OUT/mlp_seq.pt" \
       --json > "$OUT/eval_$s.json.tmp" && mv "$OUT/eval_$s.json.tmp" "$OUT/eval_$s.json"
@@ -32,7 +49,6 @@ bench() {  # Table III on one held-out set; every method on each NLP in this one
       --limit "$BENCH_LIMIT" --png "$OUT/bench_$1.png" --rows "$OUT/bench_$1_rows.json" --json > "$OUT/bench_$1.json.tmp" 2> "$OUT/bench_$1.log" \
       && mv "$OUT/bench_$1.json.tmp" "$OUT/bench_$1.json"; }
 }
-JOBS=${JOBS:-2}  # sets benchmarked side by side (one per core)
 for s in train blocks robots actions; do
   bench "$s" &
   while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n; done
