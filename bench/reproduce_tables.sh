@@ -45,7 +45,7 @@ for s in train blocks robots actions; do
       --json > "$OUT/eval_$s.json.tmp" && mv "$OUT/eval_$s.json.tmp" "$OUT/eval_$s.json"
 done
 bench() {  # Table III on one held-out set; every method on each NLP in this one process
-  [ -f "$OUT/bench_$1.json" ] || { "$FNLP" bench --data "$DATA/${1}_test" --model "$OUT/gnn.pt" --methods "$METHODS" \
+  [ -f "$OUT/bench_$1.json" ] || { "$FNLP" bench --data "$DATA/${1}_test" --model "$OUT/gnn.pt" --methods "$METHODS" --threads "$THREADS" \
       --limit "$BENCH_LIMIT" --png "$OUT/bench_$1.png" --rows "$OUT/bench_$1_rows.json" --json > "$OUT/bench_$1.json.tmp" 2> "$OUT/bench_$1.log" \
       && mv "$OUT/bench_$1.json.tmp" "$OUT/bench_$1.json"; }
 }

@@ -178,6 +178,10 @@ def _cmd(args: argparse.Namespace) -> int:
     from gtsam_fnlp.cli import emit
     from gtsam_fnlp.dataset import atomic_write, load_dataset
 
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     records = load_dataset(args.data, allow_partial=args.partial)
     if args.limit:
         records = [r for r in records if r.conflicts][: args.limit]
@@ -223,5 +227,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--png", default=None, help="also plot solves and time against NLP size")
     p.add_argument("--rows", default=None, metavar="FILE",
                    help="also write one JSON row per NLP (its seed, size, and each method's solves, seconds, found)")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch CPU threads for the model (0: torch's default; 1 where benches run side by side, "
+                        "so the GNN's small kernels do not wait on a busy core)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd)
