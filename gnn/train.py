@@ -64,7 +64,7 @@ def evaluate_batches(model: nn.Module, batches: Sequence[Batch], weights: tuple[
         logits = torch.cat([model(b) for b in batches])
         y = torch.cat([b.y for b in batches])
     acc_f, acc_i = accuracies(logits, y)
-    auc = ranking_auc(torch.sigmoid(logits).numpy(), (y <= 0.5).numpy())
+    auc = ranking_auc(torch.sigmoid(logits).cpu().numpy(), (y <= 0.5).cpu().numpy())
     return {"loss": float(weighted_bce(logits, y, weights)), "acc_feasible": acc_f, "acc_infeasible": acc_i, "auc": auc}
 
 

@@ -48,7 +48,9 @@ def test_an_interrupted_training_resumes_to_the_weights_of_an_uninterrupted_one(
     assert run(command(data, straight)).returncode == 0
     out = tmp_path / "resumed.pt"
     state = state_path(out)
-    proc = subprocess.Popen(command(data, out), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # a shell's background job (CI's may be one) ignores SIGINT, and children inherit that: give it back its default
+    proc = subprocess.Popen(command(data, out), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None and not state.exists():
         time.sleep(0.005)
