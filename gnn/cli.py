@@ -104,7 +104,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     doc: dict[str, Any] = {}
     for path in paths:
         model = load_model(path)
-        key = model.arch if model.arch not in doc else f"{model.arch}:{path}"
+        arch = getattr(model, "member_arch", model.arch)  # an ensemble of GNNs answers as "gnn", the key
+        key = arch if arch not in doc else f"{arch}:{path}"
         log(f"evaluating {key} ({path}) on {len(records)} records")
         doc[key] = evaluate(model, records, args.delta, oracle, args.rounds)
     width = max(10, *(len(key) for key in doc))  # a long key (`gnn:PATH`) widens the first column

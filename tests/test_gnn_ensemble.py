@@ -87,3 +87,13 @@ def test_alg1_with_an_ensemble_gives_a_minimal_conflict_and_the_command_writes_o
     found = find_conflicts(infeasible, method="gnn", model=str(out), reduce="deletion")
     assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok
     assert find_conflicts(feasible, method="gnn", model=str(out)).feasible
+
+    from gtsam_fnlp.dataset import DatasetWriter
+    from manip_factors.datagen import SCHEMA
+
+    records = [GraphRecord.from_nlp(infeasible, [found[0].variables], meta={"name": "far place"}),
+               GraphRecord.from_nlp(feasible, [], feasible=True, meta={"name": "stack"})]
+    DatasetWriter(str(tmp_path / "d"), {"test": "ensemble"}, 2, 2, SCHEMA).write(0, records)
+    args = _cli(["evaluate", "--data", str(tmp_path / "d"), "--model", str(out), "--json"])
+    assert args.func(args) == 0
+    assert list(json.loads(capsys.readouterr().out)) == ["gnn"]  # Tables I–II's key: an ensemble of GNNs is the GNN
