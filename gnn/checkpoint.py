@@ -3,8 +3,7 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +14,7 @@ from gnn.baselines import BaselineConfig, MLPBaseline, MLPSeqBaseline
 from gnn.batch import Vocabulary
 from gnn.errors import ModelMismatchError
 from gnn.model import GNN, GNNConfig
+from gtsam_fnlp.dataset import atomic_write
 
 FORMAT = "gtsam-fnlp-model/1"
 ARCHS: dict[str, tuple[type[nn.Module], type]] = {
@@ -37,17 +37,12 @@ def build_model(arch: str, vocab: Vocabulary, config: dict[str, Any] | None = No
 
 
 def atomic_save(obj: Any, path: str | Path) -> None:
-    """torch.save into a temporary file beside `path`, then rename: a reader never sees half a file."""
+    """torch.save through the core's `atomic_write` (temporary file, fsync, rename): no reader sees half a file."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    atomic_write(path, buffer.getvalue())
 
 
 def save_checkpoint(path: str | Path, model: nn.Module, metrics: dict[str, Any] | None = None) -> None:
@@ -97,8 +92,11 @@ def model_from_doc(doc: Any, path: str | Path) -> nn.Module:
 
 def save_ensemble(path: str | Path, members: list[str | Path]) -> nn.Module:
     """One checkpoint holding the checkpoints `members` whole (`gnn.ensemble`); the ensemble, checked, back."""
-    docs = [load_checkpoint(m)[1] for m in members]
-    model = model_from_doc({"format": FORMAT, "arch": "ensemble", "members": docs}, path)  # refuses a mismatch
+    from gnn.ensemble import Ensemble
+
+    loaded = [load_checkpoint(m) for m in members]
+    docs = [doc for _, doc in loaded]
+    model = Ensemble([member for member, _ in loaded]).eval()  # refuses mismatched members
     metrics = {"members": [str(m) for m in members], "member_arch": model.member_arch}
     if hasattr(model, "class_weights"):
         metrics["class_weights"] = list(model.class_weights)

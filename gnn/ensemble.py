@@ -8,7 +8,6 @@ member, milliseconds against the NLP solves. All members read the same vocabular
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 import torch
@@ -72,6 +71,3 @@ class Ensemble(nn.Module):
     def forward(self, batch: Batch, rounds: int | None = None) -> torch.Tensor:
         """Mean logit of p(feasible) per variable; `rounds` goes to every member (the GNN's K)."""
         return torch.stack([m(batch, rounds=rounds) for m in self.members]).mean(0)
-
-    def config_dict(self) -> dict[str, Any]:
-        return {"members": len(self.members), "member_arch": self.member_arch}
