@@ -63,7 +63,9 @@ class Ensemble(nn.Module):
 
     @property
     def member_arch(self) -> str:
-        return self.members[0].arch
+        """The architecture of the models averaged (through nested ensembles)."""
+        first = self.members[0]
+        return getattr(first, "member_arch", first.arch)
 
     def collate(self, records: Sequence[GraphRecord]) -> Batch:
         return self.members[0].collate(records)
