@@ -36,6 +36,12 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "gnn+g1o": ("gnn", {"reduce": "deletion", "by_score": False}),
     "gnn+g1co": ("gnn", {"reduce": "deletion", "calibrated": True, "by_score": False}),
     "gnn+ecs": ("gnn", {"reduce": "expert", "calibrated": True, "by_score": True}),
+    # the first infeasible candidate narrowed by bisecting δ within it before the reduction
+    # (gtsam_fnlp.extract.guided.narrowed)
+    "gnn+g1n": ("gnn", {"reduce": "deletion", "narrow": True}),
+    "gnn+en": ("gnn", {"reduce": "expert", "narrow": True}),
+    "gnn+g1cn": ("gnn", {"reduce": "deletion", "calibrated": True, "narrow": True}),
+    "gnn+ecn": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True}),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
 DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+e,gnn+g1c,gnn+ec,oracle"

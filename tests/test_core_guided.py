@@ -36,15 +36,16 @@ def test_good_scores_cost_few_solves(reduce: str) -> None:
     assert guided.stats.solves < plain.stats.solves
 
 
+@pytest.mark.parametrize("narrow", [False, True])
 @pytest.mark.parametrize("seed", range(5))
-def test_random_and_adversarial_scores_still_give_minimal_conflicts(seed: int) -> None:
+def test_random_and_adversarial_scores_still_give_minimal_conflicts(seed: int, narrow: bool) -> None:
     nlp, planted = point2_chain_with_chords()
     rng = np.random.default_rng(seed)
     for scores in (
         {k: float(rng.uniform()) for k in nlp.keys},  # a random model
         {k: 1.0 - v for k, v in perfect_scores(nlp, planted).items()},  # a model that is exactly wrong
     ):
-        found = find_conflicts(nlp, method="guided", scores=scores, max_conflicts=3)
+        found = find_conflicts(nlp, method="guided", scores=scores, max_conflicts=3, narrow=narrow)
         assert found and all(c.variables in planted for c in found)
         assert len({c.variables for c in found}) == len(found)
 
@@ -90,3 +91,23 @@ def test_the_reducer_gets_each_candidate_in_the_asked_order(order: str) -> None:
         assert candidates == keys
     with pytest.raises(ValueError, match="unknown order 'random'"):
         guided_conflicts(nlp, FeasibilityOracle(nlp), scores, recording, order="random")
+
+
+def test_narrowing_bisects_to_the_conflict_a_high_score_hid_in_the_whole_graph() -> None:
+    """Variable 6 of the chord's cycle {3,4,5,6} scores high, with the chain's ends: the first
+    infeasible candidate is the whole chain. Narrowing bisects within it to the cycle before the
+    deletion filter, which then pays for 4 variables instead of 10."""
+    from gtsam_fnlp import FeasibilityOracle
+    from gtsam_fnlp.extract.guided import narrowed
+
+    nlp, planted = point2_chain_with_chords()
+    scores = {k: 0.1 if k in (3, 4, 5) else 0.99 if k == 6 else 0.995 for k in nlp.keys}
+    oracle = FeasibilityOracle(nlp, screen=True)
+    narrow = narrowed(nlp, oracle, frozenset(nlp.keys), scores)
+    assert narrow == frozenset({3, 4, 5, 6}) and not oracle.is_feasible(narrow)
+    assert oracle.is_feasible(narrow - {6})  # its last variable is in every conflict within it
+    plain = find_conflicts(nlp, method="guided", scores=scores, reduce="deletion")
+    narrowed_run = find_conflicts(nlp, method="guided", scores=scores, reduce="deletion", narrow=True)
+    assert plain[0].variables == narrowed_run[0].variables == frozenset({3, 4, 5, 6})
+    assert verify_conflict(nlp, narrowed_run[0].variables).ok
+    assert narrowed_run.stats.solves < plain.stats.solves

@@ -6,7 +6,9 @@ first; the first infeasible candidate is reduced to a minimal conflict. δ start
 grows by δ_r = 1.2 until every variable is a candidate, so a wrong model only costs solves:
 the result is always a minimal conflict of an infeasible NLP, and "feasible" for a feasible one.
 With `max_conflicts` > 1 the loop goes on (no break), skipping candidates that contain a
-conflict already found, as the paper's extension does.
+conflict already found, as the paper's extension does. `narrow` bisects the threshold within
+the first infeasible candidate before reducing it (`narrowed`): the δ_r steps are coarse, and a
+conflict whose last variable is scored high arrives inside a candidate of most of the graph.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ def guided_conflicts(
     delta: float = DELTA_START,
     delta_rate: float = DELTA_RATE,
     order: str = "graph",
+    narrow: bool = False,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: minimal conflicts of `nlp` found from score-thresholded candidates.
 
@@ -57,11 +60,12 @@ def guided_conflicts(
                 continue
             if oracle.is_feasible(g):
                 continue
-            ordered = [k for k in nlp.keys if k in g]
-            if order != "graph":  # stable: ties keep the graph's order
-                ordered.sort(key=lambda k: scores[k], reverse=order == "score_reversed")
             try:
-                conflict = reduce_confirmed(oracle, reduce, ordered)
+                conflict = None
+                for h in ([narrowed(nlp, oracle, g, scores)] if narrow else []) + [g]:
+                    conflict = reduce_confirmed(oracle, reduce, _ordered(nlp, h, scores, order))
+                    if conflict is not None or h == g:
+                        break  # a narrowed set found feasible after all: reduce the whole candidate
             except UnsettledConflictError:
                 if everything:  # the whole graph: no candidate is left to try
                     raise
@@ -75,6 +79,38 @@ def guided_conflicts(
                 break
         delta *= delta_rate
     return found
+
+
+def _ordered(nlp: FactoredNLP, g: frozenset[int], scores: Mapping[int, float], order: str) -> list[int]:
+    """The variables of `g` in the reducer's `order` (see `guided_conflicts`); ties keep the graph's order."""
+    ordered = [k for k in nlp.keys if k in g]
+    if order != "graph":
+        ordered.sort(key=lambda k: scores[k], reverse=order == "score_reversed")
+    return ordered
+
+
+def narrowed(
+    nlp: FactoredNLP, oracle: FeasibilityOracle, candidate: frozenset[int], scores: Mapping[int, float]
+) -> frozenset[int]:
+    """The connected part of `candidate` under the smallest score threshold that keeps it infeasible.
+
+    Bisection over the candidate's variables sorted by score (most likely infeasible first): G[first lo]
+    is feasible, G[first hi] is not, until hi = lo + 1. Every conflict of G[first hi] then holds its last
+    variable, and lies in that variable's connected component (the others are components of the
+    feasible G[first lo]). About log2 |candidate| solves, mostly of sets smaller than the candidate,
+    where the reducer would pay one per variable on the whole of it. A prefix known from earlier
+    candidates costs nothing. The infeasible answers are the oracle's usual (provisional while screening).
+    """
+    order = _ordered(nlp, candidate, scores, "score")
+    lo, hi = 0, len(order)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if oracle.is_feasible(order[:mid]):
+            lo = mid
+        else:
+            hi = mid
+    last = order[hi - 1]
+    return next(c for c in nlp.connected_components(order[:hi]) if last in c)
 
 
 def labelled_conflict(
