@@ -25,26 +25,27 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "deletion": ("deletion", {}),
     "quickxplain": ("quickxplain", {}),
     "expert": ("expert", {}),
-    "gnn+g1": ("gnn", {"reduce": "deletion"}),
-    "gnn+g2": ("gnn", {"reduce": "quickxplain"}),
-    "gnn+e": ("gnn", {"reduce": "expert"}),
+    # the paper's Alg. 1: each infeasible candidate goes to the reducer whole
+    "gnn+g1": ("gnn", {"reduce": "deletion", "narrow": False}),
+    "gnn+g2": ("gnn", {"reduce": "quickxplain", "narrow": False}),
+    "gnn+e": ("gnn", {"reduce": "expert", "narrow": False}),
     # δ starting at the model's even-odds score instead of the paper's 0.5 (gnn.method.even_odds_delta)
-    "gnn+g1c": ("gnn", {"reduce": "deletion", "calibrated": True}),
-    "gnn+ec": ("gnn", {"reduce": "expert", "calibrated": True}),
+    "gnn+g1c": ("gnn", {"reduce": "deletion", "calibrated": True, "narrow": False}),
+    "gnn+ec": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": False}),
     # the deletion filter gets each candidate ordered by the model's score by default (gnn_method's
     # by_score); these keep the graph's order, or order the Expert's candidates too
-    "gnn+g1o": ("gnn", {"reduce": "deletion", "by_score": False}),
-    "gnn+g1co": ("gnn", {"reduce": "deletion", "calibrated": True, "by_score": False}),
-    "gnn+ecs": ("gnn", {"reduce": "expert", "calibrated": True, "by_score": True}),
-    # the first infeasible candidate narrowed by bisecting δ within it before the reduction
-    # (gtsam_fnlp.extract.guided.narrowed)
+    "gnn+g1o": ("gnn", {"reduce": "deletion", "by_score": False, "narrow": False}),
+    "gnn+g1co": ("gnn", {"reduce": "deletion", "calibrated": True, "by_score": False, "narrow": False}),
+    "gnn+ecs": ("gnn", {"reduce": "expert", "calibrated": True, "by_score": True, "narrow": False}),
+    # find_conflicts(method="gnn")'s default since session 15: the infeasible candidate narrowed by
+    # bisecting δ within it before the reduction (gtsam_fnlp.extract.guided.narrowed)
     "gnn+g1n": ("gnn", {"reduce": "deletion", "narrow": True}),
     "gnn+en": ("gnn", {"reduce": "expert", "narrow": True}),
     "gnn+g1cn": ("gnn", {"reduce": "deletion", "calibrated": True, "narrow": True}),
     "gnn+ecn": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True}),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
-DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+e,gnn+g1c,gnn+ec,oracle"
+DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
 
 
 def rebuild(record: GraphRecord) -> FactoredNLP:

@@ -22,13 +22,16 @@ from manip_factors.describe import conflict_by_step, describe_conflict, headline
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
 
 DEFAULT_RRD = "out/demo.rrd"
-METHODS = ("quickxplain", "expert", "gnn+g1", "gnn+e", "gnn+g1c")
-# demo label -> (find_conflicts method, options); "gnn+g1" is Alg. 1 with the shipped GNN and the deletion
-# filter, "gnn+g1c" the same with δ starting at the model's even-odds score (gnn.method.even_odds_delta)
+METHODS = ("quickxplain", "expert", "gnn+g1", "gnn+g1n", "gnn+e", "gnn+g1c")
+# demo label -> (find_conflicts method, options); "gnn+g1" is the paper's Alg. 1 with the shipped GNN and the
+# deletion filter, "gnn+g1n" find_conflicts(method="gnn")'s default, which narrows each infeasible candidate
+# first (gtsam_fnlp.extract.guided.narrowed), "gnn+g1c" Alg. 1 with δ starting at the model's even-odds score
+# (gnn.method.even_odds_delta)
 METHOD_OPTIONS = {
-    "gnn+g1": ("gnn", {"reduce": "deletion"}),
-    "gnn+e": ("gnn", {"reduce": "expert"}),
-    "gnn+g1c": ("gnn", {"reduce": "deletion", "calibrated": True}),
+    "gnn+g1": ("gnn", {"reduce": "deletion", "narrow": False}),
+    "gnn+g1n": ("gnn", {"reduce": "deletion"}),
+    "gnn+e": ("gnn", {"reduce": "expert", "narrow": False}),
+    "gnn+g1c": ("gnn", {"reduce": "deletion", "calibrated": True, "narrow": False}),
 }
 
 

@@ -106,8 +106,8 @@ def test_narrowing_bisects_to_the_conflict_a_high_score_hid_in_the_whole_graph()
     narrow = narrowed(nlp, oracle, frozenset(nlp.keys), scores)
     assert narrow == frozenset({3, 4, 5, 6}) and not oracle.is_feasible(narrow)
     assert oracle.is_feasible(narrow - {6})  # its last variable is in every conflict within it
-    plain = find_conflicts(nlp, method="guided", scores=scores, reduce="deletion")
-    narrowed_run = find_conflicts(nlp, method="guided", scores=scores, reduce="deletion", narrow=True)
+    plain = find_conflicts(nlp, method="guided", scores=scores, reduce="deletion", narrow=False)  # the paper's
+    narrowed_run = find_conflicts(nlp, method="guided", scores=scores, reduce="deletion")
     assert plain[0].variables == narrowed_run[0].variables == frozenset({3, 4, 5, 6})
     assert verify_conflict(nlp, narrowed_run[0].variables).ok
     assert narrowed_run.stats.solves < plain.stats.solves

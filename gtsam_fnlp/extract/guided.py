@@ -6,9 +6,10 @@ first; the first infeasible candidate is reduced to a minimal conflict. δ start
 grows by δ_r = 1.2 until every variable is a candidate, so a wrong model only costs solves:
 the result is always a minimal conflict of an infeasible NLP, and "feasible" for a feasible one.
 With `max_conflicts` > 1 the loop goes on (no break), skipping candidates that contain a
-conflict already found, as the paper's extension does. `narrow` bisects the threshold within
-the first infeasible candidate before reducing it (`narrowed`): the δ_r steps are coarse, and a
-conflict whose last variable is scored high arrives inside a candidate of most of the graph.
+conflict already found, as the paper's extension does. `narrow` (on by default; off is the
+paper's Alg. 1 exactly) bisects the threshold within each infeasible candidate before reducing it
+(`narrowed`): the δ_r steps are coarse, and a conflict one of whose variables scores high arrives
+inside a candidate of most of the graph, which the reducer would pay one solve per variable for.
 """
 
 from __future__ import annotations
@@ -35,13 +36,15 @@ def guided_conflicts(
     delta: float = DELTA_START,
     delta_rate: float = DELTA_RATE,
     order: str = "graph",
-    narrow: bool = False,
+    narrow: bool = True,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: minimal conflicts of `nlp` found from score-thresholded candidates.
 
     `order` is how a candidate's variables reach the reducer: "graph" (the NLP's own order),
     "score" (most likely infeasible first: what QuickXplain and the Expert keep from) or
     "score_reversed" (most likely feasible first: what the deletion filter drops first).
+    `narrow` reduces `narrowed(candidate)` first, and the whole candidate only if that part turns out
+    feasible or unsettled.
     """
     if delta_rate <= 1.0:
         raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
@@ -60,17 +63,20 @@ def guided_conflicts(
                 continue
             if oracle.is_feasible(g):
                 continue
-            try:
-                conflict = None
-                for h in ([narrowed(nlp, oracle, g, scores)] if narrow else []) + [g]:
+            conflict = None
+            tries = [narrowed(nlp, oracle, g, scores), g] if narrow else [g]
+            for h in dict.fromkeys(tries):  # the narrowed set first, then (if it differs) the whole candidate
+                try:
                     conflict = reduce_confirmed(oracle, reduce, _ordered(nlp, h, scores, order))
-                    if conflict is not None or h == g:
-                        break  # a narrowed set found feasible after all: reduce the whole candidate
-            except UnsettledConflictError:
-                if everything:  # the whole graph: no candidate is left to try
-                    raise
-                continue  # no conflict of G[g] survived its checks; a larger δ tries other sets
-            if conflict is None:  # a provisional answer: G[g] is feasible after all
+                except UnsettledConflictError:
+                    if h != g:
+                        continue  # the narrowed set is unsettled: reduce the whole candidate
+                    if everything:  # the whole graph: no candidate is left to try
+                        raise
+                    break  # no conflict of G[g] survived its checks; a larger δ tries other sets
+                if conflict is not None:
+                    break  # else: a provisional answer, feasible after all; next, the whole candidate
+            if conflict is None:  # G[g] is feasible after all, or unsettled
                 continue
             now = oracle.stats()
             found.append((conflict, ConflictStats(now.solves - last.solves, now.seconds - last.seconds)))
