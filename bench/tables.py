@@ -85,12 +85,16 @@ def table1_2(evals: dict[str, dict[str, Any]]) -> str:
 
 
 def speedup_rows(benches: dict[str, dict[str, Any]], sets: list[str], methods: list[str],
-                 cost: Callable[[dict[str, Any]], float]) -> list[list[str]]:
-    """Per method, QuickXplain's `cost` over the method's on each set ("—" where either is missing or zero)."""
+                 cost: Callable[[dict[str, Any]], float], base: str = "quickxplain",
+                 slowdown: bool = False) -> list[list[str]]:
+    """Per method, `base`'s `cost` over the method's on each set ("—" where either is missing or zero);
+    with `slowdown`, the method's over `base`'s."""
     def cell(s: str, m: str) -> str:
-        if m not in benches[s] or "quickxplain" not in benches[s] or not cost(benches[s][m]):
+        if m not in benches[s] or base not in benches[s] or not cost(benches[s][m]) or not cost(benches[s][base]):
             return "—"
-        return f"{cost(benches[s]['quickxplain']) / cost(benches[s][m]):.2f}x"
+        if slowdown:
+            return f"{cost(benches[s][m]) / cost(benches[s][base]):.2f}"
+        return f"{cost(benches[s][base]) / cost(benches[s][m]):.2f}x"
 
     return [[m] + [cell(s, m) for s in sets] for m in methods]
 
@@ -141,6 +145,10 @@ def table3(benches: dict[str, dict[str, Any]]) -> str:
     out = (
         "Table III — (solves, seconds) relative to GNN+g1\n\n" + table(header, rows + [absolute])
         + "\n\nSpeed-up over QuickXplain (its seconds / the method's)\n\n" + table(header, speedups)
+        + "\n\nSpeed-up over the Expert (issue #6's goal: >= 5x)\n\n"
+        + table(header, speedup_rows(benches, sets, methods, lambda r: r["seconds"], base="expert"))
+        + "\n\nSeconds over the Oracle's (issue #6's goal: <= 1.1)\n\n"
+        + table(header, speedup_rows(benches, sets, methods, lambda r: r["seconds"], base="oracle", slowdown=True))
         + "\n\nSeconds per solve relative to the Oracle's (speed-up = solve ratio x this cost ratio)\n\n"
         + table(header, per_solve_rows(benches, sets, methods))
     )

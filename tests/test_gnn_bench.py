@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import torch
 
@@ -90,3 +93,26 @@ def test_a_method_that_proves_a_labelled_infeasible_nlp_feasible_is_not_counted_
     result = run_bench([wrong], ["quickxplain", "gnn+g1"], model=model, progress=False)
     for label in ("quickxplain", "gnn+g1"):
         assert result["methods"][label]["certified_feasible"] == 1 and result["methods"][label]["missed"] == 0
+
+
+def test_tables_lays_out_the_issues_goal_ratios(tmp_path) -> None:
+    """bench/tables.py divides what `fnlp bench` measured: speed-ups over QuickXplain and the Expert, and
+    each method's seconds over the Oracle's, per set; a set without the Expert reads "—"."""
+    def method(solves: int, seconds: float) -> dict:
+        return {"solves": solves, "seconds": seconds, "solves_rel": 1.0, "seconds_rel": 1.0, "verify_seconds": 1.0}
+
+    (tmp_path / "bench_train.json").write_text(json.dumps({
+        "quickxplain": method(100, 60.0), "expert": method(90, 50.0), "gnn+g1": method(40, 10.0),
+        "oracle": method(30, 8.0)}))
+    (tmp_path / "bench_blocks.json").write_text(json.dumps({"gnn+g1": method(40, 12.0), "oracle": method(30, 6.0)}))
+    script = Path(__file__).resolve().parents[1] / "bench" / "tables.py"
+    out = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, check=True).stdout
+
+    def row(title: str, name: str) -> list[str]:
+        section = out.split(title, 1)[1]
+        line = next(l for l in section.splitlines() if l.startswith(f"| {name} |"))
+        return [c.strip() for c in line.strip("|").split("|")][1:]
+
+    assert row("Speed-up over QuickXplain", "gnn+g1") == ["6.00x", "—"]
+    assert row("Speed-up over the Expert", "gnn+g1") == ["5.00x", "—"]
+    assert row("Seconds over the Oracle", "gnn+g1") == ["1.25", "2.00"]
