@@ -235,7 +235,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--rows", default=None, metavar="FILE",
                    help="also write one JSON row per NLP (its seed, size, and each method's solves, seconds, found)")
     p.add_argument("--threads", type=int, default=0,
-                   help="torch CPU threads for the model (0: torch's default; 1 where benches run side by side, "
-                        "so the GNN's small kernels do not wait on a busy core)")
+                   help="torch CPU threads (0: torch's default). Since session 15 the GNN scores each NLP on one "
+                        "thread whatever this says (gnn.predict.scores), which --threads 1 used to ask for")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd)

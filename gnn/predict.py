@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +34,27 @@ def predict(
     return out
 
 
-def scores(model: nn.Module, nlp_or_record: FactoredNLP | GraphRecord, rounds: int | None = None) -> np.ndarray:
-    """p(feasible) of each variable of one NLP (in `nlp.keys` order) or record."""
+@contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Within the block torch uses `n` intra-op threads (None: as set); the setting is restored after."""
+    before = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def scores(
+    model: nn.Module, nlp_or_record: FactoredNLP | GraphRecord, rounds: int | None = None, threads: int | None = 1
+) -> np.ndarray:
+    """p(feasible) of each variable of one NLP (in `nlp.keys` order) or record.
+
+    One NLP's matrices are small: on one torch thread (the default; None keeps torch's setting) a forward
+    pass of the shipped ensemble took 12 ms, on torch's two it took 29 ms at best and 260 ms beside a busy
+    process, its threads waiting on each other (`python bench/bench_scoring_threads.py`).
+    """
     rec = nlp_or_record if isinstance(nlp_or_record, GraphRecord) else GraphRecord.from_nlp(nlp_or_record)
-    return predict(model, [rec], rounds=rounds)[0]
+    with torch_threads(threads):
+        return predict(model, [rec], rounds=rounds)[0]

@@ -149,6 +149,28 @@ def test_gnn_is_invariant_to_the_order_of_variables_and_constraints(records) -> 
     np.testing.assert_allclose(both[0], swapped[1], atol=1e-5)
 
 
+def test_scoring_one_nlp_runs_on_the_threads_asked_and_restores_torchs_setting(records, monkeypatch) -> None:
+    import gnn.predict
+
+    torch.manual_seed(0)
+    model = GNN(Vocabulary.from_records(records), GNNConfig(**SMALL_GNN)).eval()
+    seen: list[int] = []
+
+    def recording(*args, **kwargs):
+        seen.append(torch.get_num_threads())
+        return predict(*args, **kwargs)
+
+    monkeypatch.setattr(gnn.predict, "predict", recording)
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        one, default = scores(model, records[-1]), scores(model, records[-1], threads=None)
+        assert seen == [1, 2] and torch.get_num_threads() == 2
+        np.testing.assert_allclose(one, default, atol=1e-6)
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_oracle_confirms_a_labelled_conflict_is_minimal(records) -> None:
     rec = records[-3]
     check = oracle_is_minimal()
