@@ -4,7 +4,9 @@ The model (the shipped GNN by default) scores every variable; the core's score-g
 extractor thresholds the scores at δ = 0.5 · 1.2^k, solves the connected components of the
 candidates and reduces the first infeasible one — so the result is a verified minimal
 conflict however wrong the model is. `reduce` is "quickxplain" (GNN+g2), "deletion"
-(GNN+g1) or a domain's reducer such as "expert" (GNN+e).
+(GNN+g1) or a domain's reducer such as "expert" (GNN+e). By default the infeasible candidate is
+first narrowed by bisecting δ within it (`gtsam_fnlp.extract.guided.narrowed`); `narrow=False` is
+the paper's Alg. 1 as printed.
 """
 
 from __future__ import annotations
