@@ -160,22 +160,37 @@ def run_bench(
 
 
 def plot(result: dict[str, Any], path: str | Path) -> None:
-    """Solves and seconds per conflict against NLP size, one series per method."""
+    """Solves and seconds per conflict against NLP size: per method, the median and quartiles at each size.
+
+    NLP sizes are few and shared by many NLPs (a setting's plans differ in steps, not in shape), so a
+    scatter of every NLP hides the methods under each other; each method's marks sit side by side instead.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for label in result["methods"]:
-        xs = [r["variables"] for r in result["rows"]]
+    methods = list(result["methods"])
+    sizes = sorted({r["variables"] for r in result["rows"]})
+    gap = min((b - a for a, b in zip(sizes, sizes[1:])), default=10)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    for j, label in enumerate(methods):
+        offset = (j - (len(methods) - 1) / 2) * 0.7 * gap / max(len(methods), 1)
         for ax, key in zip(axes, ("solves", "seconds")):
-            ax.scatter(xs, [r[label][key] for r in result["rows"]], label=label, s=14)
+            xs, med, lo, hi = [], [], [], []
+            for n in sizes:
+                values = [r[label][key] for r in result["rows"] if r["variables"] == n and label in r]
+                if values:
+                    q1, q2, q3 = np.percentile(values, [25, 50, 75])
+                    xs.append(n + offset), med.append(q2), lo.append(q2 - q1), hi.append(q3 - q2)
+            ax.errorbar(xs, med, yerr=[lo, hi], fmt="o-", ms=4, lw=1, capsize=2, label=label)
     for ax, key in zip(axes, ("NLPs solved", "seconds")):
         ax.set_xlabel("variables in the NLP")
-        ax.set_ylabel(f"{key} per conflict")
+        ax.set_ylabel(f"{key} per conflict (median, quartiles)")
         ax.set_yscale("log")
-    axes[0].legend(fontsize=8)
+        ax.set_xticks(sizes)
+    axes[0].legend(fontsize=8, ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
