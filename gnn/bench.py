@@ -40,6 +40,7 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     # find_conflicts(method="gnn")'s default since session 15: the infeasible candidate narrowed by
     # bisecting δ within it before the reduction (gtsam_fnlp.extract.guided.narrowed)
     "gnn+g1n": ("gnn", {"reduce": "deletion", "narrow": True}),
+    "gnn+g2n": ("gnn", {"reduce": "quickxplain", "narrow": True}),  # find_conflicts(method="gnn") with no options
     "gnn+en": ("gnn", {"reduce": "expert", "narrow": True}),
     "gnn+g1cn": ("gnn", {"reduce": "deletion", "calibrated": True, "narrow": True}),
     "gnn+ecn": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True}),
