@@ -2,9 +2,10 @@
 
 Alg. 1 scores one NLP per call: small matrices, where torch's thread pool costs more than it gives, and
 its threads wait on each other when another process holds a core. The two settings alternate over the
-NLPs and repetitions; the ratio is default / one thread of the median seconds per call.
+NLPs and repetitions; the ratio is default / one thread of the median seconds per call. `--busy K` keeps
+K other processes spinning meanwhile (a second bench, a training run), as on a shared machine.
 
-    python bench/bench_scoring_threads.py [--data data/r15/actions_test] [--n 8] [--reps 10] [--model M] [--json]
+    python bench/bench_scoring_threads.py [--data data/r15/actions_test] [--n 8] [--reps 10] [--busy 1] [--model M] [--json]
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
+import sys
 import time
 
 import torch
@@ -28,6 +31,7 @@ def main() -> None:
     ap.add_argument("--data", default="data/r15/actions_test", help="a dataset folder (fnlp generate)")
     ap.add_argument("--n", type=int, default=8, help="NLPs to score")
     ap.add_argument("--reps", type=int, default=10, help="calls per NLP and setting")
+    ap.add_argument("--busy", type=int, default=0, help="other processes kept spinning during the measurement")
     ap.add_argument("--model", default=None, help="GNN checkpoint (default: the shipped one)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -36,16 +40,22 @@ def main() -> None:
     records = [GraphRecord.from_nlp(rebuild(r)) for r in load_dataset(args.data)[: args.n]]
     settings = {"one thread": 1, f"torch default ({default})": None}
     times: dict[str, list[float]] = {name: [] for name in settings}
-    for record in records:
-        scores(model, record)  # warm up on this graph's shapes
-        for rep in range(args.reps):
-            for name, threads in settings.items() if rep % 2 else reversed(settings.items()):
-                start = time.perf_counter()
-                scores(model, record, threads=threads)
-                times[name].append(time.perf_counter() - start)
+    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]
+    try:
+        for record in records:
+            scores(model, record)  # warm up on this graph's shapes
+            for rep in range(args.reps):
+                for name, threads in settings.items() if rep % 2 else reversed(settings.items()):
+                    start = time.perf_counter()
+                    scores(model, record, threads=threads)
+                    times[name].append(time.perf_counter() - start)
+    finally:
+        for p in spinners:
+            p.kill()
+            p.wait()
     medians = {name: statistics.median(t) for name, t in times.items()}
     (one, one_t), (many, many_t) = medians.items()
-    result = {"nlps": len(records), "calls": len(times[one]), "median_ms": {k: 1000 * v for k, v in medians.items()},
+    result = {"nlps": len(records), "calls": len(times[one]), "busy": args.busy, "median_ms": {k: 1000 * v for k, v in medians.items()},
               "min_ms": {k: 1000 * min(v) for k, v in times.items()}, "default_over_one_thread": many_t / one_t}
     if args.json:
         print(json.dumps(result, indent=1))

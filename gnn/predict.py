@@ -51,9 +51,10 @@ def scores(
 ) -> np.ndarray:
     """p(feasible) of each variable of one NLP (in `nlp.keys` order) or record.
 
-    One NLP's matrices are small: on one torch thread (the default; None keeps torch's setting) a forward
-    pass of the shipped ensemble took 12 ms, on torch's two it took 29 ms at best and 260 ms beside a busy
-    process, its threads waiting on each other (`python bench/bench_scoring_threads.py`).
+    One NLP's matrices are small, and on a shared machine torch's threads wait on each other: on one thread
+    (the default; None keeps torch's setting) the shipped ensemble's median was 17 ms per +Actions NLP, on
+    torch's two 15 ms on an idle machine, 33 ms beside one spinning process and 287 ms beside a `fnlp bench`
+    (`python bench/bench_scoring_threads.py [--busy 1]`; the last beside session 15's Table III run).
     """
     rec = nlp_or_record if isinstance(nlp_or_record, GraphRecord) else GraphRecord.from_nlp(nlp_or_record)
     with torch_threads(threads):
