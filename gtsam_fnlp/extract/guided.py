@@ -1,8 +1,8 @@
 """Score-guided conflict extraction: the paper's Alg. 1, for any per-variable feasibility score.
 
 A model (the GNN, or anything else) gives each variable a score ŷ_i, its probability of being
-feasible. Candidates are the connected components of G[{i : ŷ_i < δ}], solved small ones
-first; the first infeasible candidate is reduced to a minimal conflict. δ starts at 0.5 and
+feasible. Candidates are the connected components of G[{i : ŷ_i < δ}], solved lowest mean score
+first (ties: smaller first); the first infeasible candidate is reduced to a minimal conflict. δ starts at 0.5 and
 grows by δ_r = 1.2 until every variable is a candidate, so a wrong model only costs solves:
 the result is always a minimal conflict of an infeasible NLP, and "feasible" for a feasible one.
 With `max_conflicts` > 1 the loop goes on (no break), skipping candidates that contain a
