@@ -19,11 +19,9 @@ import time
 
 import torch
 
-from gnn.bench import rebuild
 from gnn.method import resolve_model
 from gnn.predict import scores
 from gtsam_fnlp.dataset import load_dataset
-from gtsam_fnlp.records import GraphRecord
 
 
 def main() -> None:
@@ -37,7 +35,7 @@ def main() -> None:
     args = ap.parse_args()
     model = resolve_model(args.model)
     default = torch.get_num_threads()
-    records = [GraphRecord.from_nlp(rebuild(r)) for r in load_dataset(args.data)[: args.n]]
+    records = load_dataset(args.data)[: args.n]  # scored as stored: what Alg. 1 reads is the same graph record
     settings = {"one thread": 1, f"torch default ({default})": None}
     times: dict[str, list[float]] = {name: [] for name in settings}
     spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.busy)]
@@ -54,7 +52,7 @@ def main() -> None:
             p.kill()
             p.wait()
     medians = {name: statistics.median(t) for name, t in times.items()}
-    (one, one_t), (many, many_t) = medians.items()
+    (one, one_t), (_, many_t) = medians.items()
     result = {"nlps": len(records), "calls": len(times[one]), "busy": args.busy, "median_ms": {k: 1000 * v for k, v in medians.items()},
               "min_ms": {k: 1000 * min(v) for k, v in times.items()}, "default_over_one_thread": many_t / one_t}
     if args.json:

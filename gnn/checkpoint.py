@@ -12,6 +12,7 @@ from torch import nn
 
 from gnn.baselines import BaselineConfig, MLPBaseline, MLPSeqBaseline
 from gnn.batch import Vocabulary
+from gnn.ensemble import Ensemble
 from gnn.errors import ModelMismatchError
 from gnn.model import GNN, GNNConfig
 from gtsam_fnlp.dataset import atomic_write
@@ -76,8 +77,6 @@ def model_from_doc(doc: Any, path: str | Path) -> nn.Module:
         found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise ModelMismatchError(f"{path}: not a {FORMAT} checkpoint (format: {found!r})")
     if doc["arch"] == "ensemble":
-        from gnn.ensemble import Ensemble
-
         return Ensemble([model_from_doc(member, path) for member in doc["members"]]).eval()
     model = build_model(doc["arch"], Vocabulary.from_dict(doc["vocabulary"]), doc["config"])
     try:
@@ -92,8 +91,6 @@ def model_from_doc(doc: Any, path: str | Path) -> nn.Module:
 
 def save_ensemble(path: str | Path, members: list[str | Path]) -> nn.Module:
     """One checkpoint holding the checkpoints `members` whole (`gnn.ensemble`); the ensemble, checked, back."""
-    from gnn.ensemble import Ensemble
-
     loaded = [load_checkpoint(m) for m in members]
     docs = [doc for _, doc in loaded]
     model = Ensemble([member for member, _ in loaded]).eval()  # refuses mismatched members

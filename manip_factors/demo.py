@@ -13,6 +13,7 @@ import math
 import time
 from pathlib import Path
 
+from gnn.bench import METHODS as BENCH_METHODS
 from gtsam_fnlp import FactoredNLP, find_conflicts
 from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.cli import emit, log
@@ -23,16 +24,9 @@ from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
 
 DEFAULT_RRD = "out/demo.rrd"
 METHODS = ("quickxplain", "expert", "gnn+g1", "gnn+g1n", "gnn+e", "gnn+g1c")
-# demo label -> (find_conflicts method, options); "gnn+g1" is the paper's Alg. 1 with the shipped GNN and the
-# deletion filter, "gnn+g1n" find_conflicts(method="gnn")'s default, which narrows each infeasible candidate
-# first (gtsam_fnlp.extract.guided.narrowed), "gnn+g1c" Alg. 1 with δ starting at the model's even-odds score
-# (gnn.method.even_odds_delta)
-METHOD_OPTIONS = {
-    "gnn+g1": ("gnn", {"reduce": "deletion", "narrow": False}),
-    "gnn+g1n": ("gnn", {"reduce": "deletion"}),
-    "gnn+e": ("gnn", {"reduce": "expert", "narrow": False}),
-    "gnn+g1c": ("gnn", {"reduce": "deletion", "calibrated": True, "narrow": False}),
-}
+# each label is `fnlp bench`'s (gnn.bench.METHODS: its find_conflicts method and options): "gnn+g1" the paper's
+# Alg. 1 with the shipped GNN and the deletion filter, "gnn+g1n" the same narrowed, find_conflicts(method="gnn")'s
+# default, "gnn+g1c" Alg. 1 with δ starting at the model's even-odds score; another name is a method of its own
 
 
 def demo_scene() -> tuple[Scene, list[Action]]:
@@ -70,9 +64,9 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
     nlp = build_nlp(scene, actions)
     results = {}
     first = None
-    model_seconds = _load_model(nlp) if any(METHOD_OPTIONS.get(m, (m,))[0] == "gnn" for m in methods) else None
-    for method in methods:
-        name, options = METHOD_OPTIONS.get(method, (method, {}))
+    runs = {m: BENCH_METHODS.get(m, (m, {})) for m in methods}
+    model_seconds = _load_model(nlp) if any(name == "gnn" for name, _ in runs.values()) else None
+    for method, (name, options) in runs.items():
         start = time.perf_counter()
         try:
             conflicts = find_conflicts(nlp, method=name, **options)

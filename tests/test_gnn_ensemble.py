@@ -13,9 +13,11 @@ from gnn.checkpoint import build_model, load_checkpoint, save_checkpoint, save_e
 from gnn.errors import ModelMismatchError
 from gnn.predict import predict
 from gtsam_fnlp import find_conflicts, verify_conflict
+from gtsam_fnlp.dataset import DatasetWriter
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
+from manip_factors.datagen import SCHEMA
 from tests.test_gnn import SMALL_GNN, SMALL_MLP, _cli
 from tests.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
 
@@ -87,9 +89,6 @@ def test_alg1_with_an_ensemble_gives_a_minimal_conflict_and_the_command_writes_o
     found = find_conflicts(infeasible, method="gnn", model=str(out), reduce="deletion")
     assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok
     assert find_conflicts(feasible, method="gnn", model=str(out)).feasible
-
-    from gtsam_fnlp.dataset import DatasetWriter
-    from manip_factors.datagen import SCHEMA
 
     records = [GraphRecord.from_nlp(infeasible, [found[0].variables], meta={"name": "far place"}),
                GraphRecord.from_nlp(feasible, [], feasible=True, meta={"name": "stack"})]
