@@ -115,19 +115,15 @@ def evaluate(
 def oracle_is_minimal() -> IsMinimal:
     """An `is_minimal` that rebuilds each record's NLP from meta["builder"] (the `gtsam_fnlp.io` registry)
     and verifies the subgraph with fresh solves; the NLP of the last record asked about is kept."""
-    from gtsam_fnlp.errors import FileFormatError
-    from gtsam_fnlp.io import FORMAT, from_document
+    from gtsam_fnlp.io import rebuild_record
     from gtsam_fnlp.verify import verify_conflict
 
     cache: dict[int, Any] = {}
 
     def check(record: GraphRecord, variables: Sequence[int]) -> bool:
         if id(record) not in cache:
-            builder = record.meta.get("builder")
-            if not builder:
-                raise FileFormatError("checking minimality needs each record's meta['builder'] to rebuild its NLP")
             cache.clear()
-            cache[id(record)] = from_document({"format": FORMAT, "graph": None, "builder": builder})
+            cache[id(record)] = rebuild_record(record)
         nlp = cache[id(record)]
         return verify_conflict(nlp, [nlp.keys[i] for i in variables]).ok
 

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from gtsam_fnlp import find_conflicts
+from gtsam_fnlp.errors import FileFormatError
+from gtsam_fnlp.io import rebuild_record
 from gtsam_fnlp.records import GraphRecord
 from tests.planted import two_disjoint_conflicts
 
@@ -27,3 +30,10 @@ def test_feasible_record_is_all_ones() -> None:
     nlp, _ = two_disjoint_conflicts()
     rec = GraphRecord.from_nlp(nlp, [])
     assert rec.feasible is True and rec.labels.min() == 1.0
+
+
+def test_a_record_without_a_builder_spec_cannot_be_rebuilt() -> None:
+    nlp, _ = two_disjoint_conflicts()
+    record = GraphRecord.from_nlp(nlp)  # a plain GTSAM graph: no builder, so nothing to rebuild it from
+    with pytest.raises(FileFormatError, match=r"names no builder in meta\['builder'\]"):
+        rebuild_record(record)
