@@ -18,14 +18,13 @@ from pathlib import Path
 
 from gtsam_fnlp.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of, shard_summary
 from gtsam_fnlp.errors import FileFormatError
-from gtsam_fnlp.io import FORMAT, from_document
+from gtsam_fnlp.io import rebuild_record
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.datagen import SCHEMA
 
 def refreshed(record: GraphRecord) -> GraphRecord:
     """`record` with the features of its NLP rebuilt by today's builder."""
-    nlp = from_document({"format": FORMAT, "graph": None, "builder": record.meta["builder"]})
-    fresh = GraphRecord.from_nlp(nlp)
+    fresh = GraphRecord.from_nlp(rebuild_record(record))
     if (fresh.variable_kinds, fresh.constraint_kinds, fresh.constraint_vars) != (
         record.variable_kinds, record.constraint_kinds, record.constraint_vars
     ):

@@ -41,7 +41,7 @@ def check_record(record: GraphRecord, drop_conflicts: bool = False) -> tuple[Gra
     `drop_conflicts` only the refuted conflicts go (their positions in meta["refuted_conflicts"]) and
     the record is skipped when none survives.
     """
-    from gnn.bench import rebuild
+    from gtsam_fnlp.io import rebuild_record as rebuild
 
     if not record.conflicts:
         return record, None

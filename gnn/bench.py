@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from gtsam_fnlp.errors import FnlpError, UnsettledConflictError
+from gtsam_fnlp.io import rebuild_record
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.records import GraphRecord
 
@@ -47,16 +48,6 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
 DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
-
-
-def rebuild(record: GraphRecord) -> FactoredNLP:
-    """The record's NLP, rebuilt by its domain's registered builder."""
-    from gtsam_fnlp.io import FORMAT, from_document
-
-    builder = record.meta.get("builder")
-    if not builder:
-        raise FnlpError("benchmarking needs each record's meta['builder'] to rebuild its NLP")
-    return from_document({"format": FORMAT, "graph": None, "builder": builder})
 
 
 def model_labels(methods: Sequence[str], models: dict[str, Any]) -> list[tuple[str, str, Any]]:
@@ -114,10 +105,10 @@ def run_bench(
     infeasible = [r for r in records if r.conflicts]
     if not infeasible:
         raise FnlpError("the dataset holds no infeasible NLP to benchmark on")
-    runs, model_seconds = _prepared(runs, rebuild(infeasible[0]))
+    runs, model_seconds = _prepared(runs, rebuild_record(infeasible[0]))
     rows: list[dict[str, Any]] = []
     for record in tqdm(infeasible, desc="bench", unit="NLP", disable=not progress, file=sys.stderr):
-        nlp = rebuild(record)
+        nlp = rebuild_record(record)
         row: dict[str, Any] = {"variables": len(nlp), "seed": record.meta.get("seed")}
         for label, method_label, run_model in runs:
             method, options = METHODS[method_label]

@@ -136,3 +136,11 @@ def load(path: str | Path) -> FactoredNLP:
     except json.JSONDecodeError as err:
         raise FileFormatError(f"{path}: not valid JSON ({err})") from err
     return from_document(doc)
+
+
+def rebuild_record(record: Any) -> FactoredNLP:
+    """A dataset record's NLP (a `GraphRecord`), rebuilt from its saved builder spec by today's code."""
+    builder = record.meta.get("builder")
+    if not builder:
+        raise FileFormatError("this record names no builder in meta['builder'] to rebuild its NLP from")
+    return from_document({"format": FORMAT, "graph": None, "builder": builder})

@@ -142,7 +142,8 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
             moved.add(action.obj)
         # ---- variables of keyframe t
         for r in scene.robots:
-            var(keys.q(r.name, t), "robot_q", "robot", f"q[{r.name}]", starts[t][r.name], t, r.name, {"pose": r.pose3})
+            q0, miss = starts[t][r.name]
+            var(keys.q(r.name, t), "robot_q", "robot", f"q[{r.name}]", q0, t, r.name, {"pose": r.pose3, "start_error": miss})
         for o in scene.objects:
             X0, x0 = poses[t][o.name]
             var(keys.X(o.name, t), "object_abs", "abs", f"X[{o.name}]", X0, t, o.name, {"size": o.size})

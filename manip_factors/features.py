@@ -1,6 +1,6 @@
 """Initial feature vectors z⁰ of manipulation variables (paper §V-B).
 
-z⁰ = [one-hot semantic class (6) | class data, zero-padded | initial value x⁰] of fixed size FEATURE_DIM. The
+z⁰ = [one-hot semantic class (6) | class data, zero-padded | initial value x⁰ | start error] of fixed size FEATURE_DIM. The
 class data is what the variable's unary constraints and its geometry say — never a time
 index nor an entity identity, so the GNN generalises to more objects, robots and steps:
 
@@ -13,10 +13,15 @@ index nor an entity identity, so the GNN generalises to more objects, robots and
 | rel_place   | x[o]@t, just placed (Pos)                  | box size (3), support size (3), support pose if a table (7) |
 | rel_equal   | x[o]@t, parent unchanged (Equal)           | —                                      |
 
-The last INITIAL_DIM entries are the variable's initial value x⁰, the start LM is given (a pose as
+Then INITIAL_DIM entries hold the variable's initial value x⁰, the start LM is given (a pose as
 xyz + quaternion wxyz, a configuration's joint angles): the plan's own guess of where each thing is
 at each step (`manip_factors.warmstart`), so a message over a robot and an object it must reach sees
 both where they stand, one hop apart, not only at the ends of a chain of Equal and Kin constraints.
+
+The last entry is how far that start misses: log10(1 + e) of the IK error e with which a robot's x⁰ aims
+at the grasp it holds or lets go of at that keyframe (0 where it reaches for nothing, and for objects).
+Reach is what a message must otherwise work out from a base pose and an object pose in world
+coordinates; the warm start has already tried it, and its miss is invariant to where the scene stands.
 """
 
 from __future__ import annotations
@@ -30,7 +35,8 @@ VarClass = Literal["robot", "rel_ref", "abs", "rel_grasp", "rel_place", "rel_equ
 CLASSES: tuple[VarClass, ...] = ("robot", "rel_ref", "abs", "rel_grasp", "rel_place", "rel_equal")
 DATA_DIM = 13  # the longest class data: rel_place's sizes and support pose
 INITIAL_DIM = 7  # x⁰: a pose (7) or a Panda configuration (7 joints)
-FEATURE_DIM = 6 + DATA_DIM + INITIAL_DIM
+START_ERROR = 6 + DATA_DIM + INITIAL_DIM  # the column of the start error
+FEATURE_DIM = START_ERROR + 1
 
 
 def pose7(pose: gtsam.Pose3) -> np.ndarray:
@@ -45,8 +51,9 @@ def features(
     size: tuple[float, float, float] | None = None,
     support_size: tuple[float, float, float] | None = None,
     initial: gtsam.Pose3 | np.ndarray | None = None,
+    start_error: float = 0.0,
 ) -> np.ndarray:
-    """z⁰ of one variable: its class one-hot, then size, support size and pose where given, then x⁰."""
+    """z⁰ of one variable: its class one-hot, then size, support size and pose where given, x⁰, start error."""
     z = np.zeros(FEATURE_DIM)
     z[CLASSES.index(cls)] = 1.0
     data = [np.asarray(v, dtype=np.float64) for v in (size, support_size) if v is not None]
@@ -61,4 +68,7 @@ def features(
         if x0.size > INITIAL_DIM:
             raise ValueError(f"an initial value of {x0.size} entries; z⁰ holds {INITIAL_DIM}")
         z[6 + DATA_DIM : 6 + DATA_DIM + x0.size] = x0
+    if not np.isfinite(start_error) or start_error < 0:
+        raise ValueError(f"a start error must be finite and non-negative, got {start_error}")
+    z[START_ERROR] = np.log10(1.0 + start_error)
     return z

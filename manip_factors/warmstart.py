@@ -67,15 +67,15 @@ def ik_seeds(robot: Robot, target: gtsam.Pose3, home: np.ndarray) -> list[np.nda
     return [home, turned]
 
 
-def best_ik(robot: Robot, targets: list[gtsam.Pose3], home: np.ndarray) -> tuple[int, np.ndarray]:
-    """The target (index) the robot reaches best, and its configuration, over every IK seed."""
+def best_ik(robot: Robot, targets: list[gtsam.Pose3], home: np.ndarray) -> tuple[int, np.ndarray, float]:
+    """The target (index) the robot reaches best, its configuration and IK error, over every IK seed."""
     best = (np.inf, 0, home)
     for i, target in enumerate(targets):
         for seed in ik_seeds(robot, target, home):
             q, error = ik(robot, target, seed)
             if error < best[0]:
                 best = (error, i, q)
-    return best[1], best[2]
+    return best[1], best[2], best[0]
 
 
 def top_grasps(size: tuple[float, float, float]) -> list[gtsam.Pose3]:
@@ -137,13 +137,20 @@ def _plan_pose(
     return here[name]
 
 
+Start = tuple[np.ndarray, float]  # a robot's start configuration and its IK error (0 where it reaches for nothing)
+
+
 def robot_starts(
     scene: Scene, frames: list[dict[str, Parent]], poses: list[dict], robots: dict[str, Robot], home: np.ndarray
-) -> list[dict[str, np.ndarray]]:
-    """Start configuration of every robot at every keyframe: IK to the block it holds or lets go, else home."""
+) -> list[dict[str, Start]]:
+    """Start configuration of every robot at every keyframe: IK to the block it holds or lets go, else home.
+
+    Each comes with the IK's final error: how far the best start misses the grasp it aims at, the plan's
+    own first guess at whether the robot reaches there.
+    """
     out = []
     for t, parents in enumerate(frames):
-        qs = {}
+        qs: dict[str, Start] = {}
         for r in robots:
             mine = Parent("gripper", r)
             target = None
@@ -153,6 +160,10 @@ def robot_starts(
                     target = X.compose(x.inverse())
                 elif t > 0 and frames[t - 1][o] == mine:  # lets go of o at t: X_t = gripper ∘ x_{t-1}
                     target = poses[t][o][0].compose(poses[t - 1][o][1].inverse())
-            qs[r] = home.copy() if t == 0 or target is None else best_ik(robots[r], [target], home)[1]
+            if t == 0 or target is None:
+                qs[r] = (home.copy(), 0.0)
+            else:
+                _, q, error = best_ik(robots[r], [target], home)
+                qs[r] = (q, float(error))
         out.append(qs)
     return out

@@ -50,7 +50,8 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
 def test_each_model_is_loaded_once_before_the_clock_and_handed_to_its_methods(tmp_path) -> None:
     from torch import nn
 
-    from gnn.bench import _prepared, rebuild
+    from gnn.bench import _prepared
+    from gtsam_fnlp.io import rebuild_record as rebuild
 
     generate(out=tmp_path / "d", setting="tiny", n=2, seed=22, max_conflicts=1, shard_size=2, progress=False)
     records = load_dataset(tmp_path / "d")

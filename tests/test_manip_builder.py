@@ -13,7 +13,7 @@ from manip_factors.actions import Action, InvalidSequenceError
 from manip_factors.builder import build_nlp
 from manip_factors.datagen import label_nlp
 from manip_factors.describe import describe_conflict, headline
-from manip_factors.features import DATA_DIM, FEATURE_DIM, pose7
+from manip_factors.features import DATA_DIM, FEATURE_DIM, START_ERROR, features, pose7
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
 from manip_factors.viz import record
 
@@ -109,6 +109,21 @@ def test_features_have_no_time_index_nor_identity() -> None:
         x0 = pose7(nlp.values.atPose3(key)) if v.kind != "robot_q" else nlp.values.atVector(key)
         np.testing.assert_allclose(v.features[6 + DATA_DIM:][: len(x0)], x0)
     assert not np.array_equal(by["X[b1]@0"], by["X[b1]@2"])  # b1 was moved in between
+
+
+def test_the_start_error_says_where_the_warm_start_misses_its_grasp() -> None:
+    """log10(1 + IK error) of a robot's start: 0 where it reaches for nothing, large where its target is out of reach."""
+    plan = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")]  # t3 is 1.6 m from r1
+    miss = {v.name: float(v.features[START_ERROR]) for v in build_nlp(two_arm_scene(), plan).variables.values()}
+    assert miss["q[r1]@0"] == miss["q[r2]@1"] == miss["q[r2]@2"] == 0.0  # home: nothing to reach
+    assert miss["q[r1]@1"] < 1.0  # the pick on t1, next to r1
+    assert miss["q[r1]@2"] > 3.0  # letting go on the far t3
+    assert all(m == 0.0 for k, m in miss.items() if not k.startswith("q["))
+    reachable = build_nlp(two_arm_scene(far_table_x=-0.3), plan)  # t3 at t2's x, within reach
+    assert max(float(v.features[START_ERROR]) for v in reachable.variables.values()) < 1.0
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="start error must be finite and non-negative"):
+            features("robot", start_error=bad)
 
 
 def test_invalid_plans_are_refused_with_the_step() -> None:
