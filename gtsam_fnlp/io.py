@@ -31,6 +31,7 @@ import numpy as np
 
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.nlp import Constraint, FactoredNLP, Variable
+from gtsam_fnlp.records import GraphRecord
 
 FORMAT = "gtsam-fnlp/1"
 BUILDER_GROUP = "gtsam_fnlp.builders"
@@ -138,8 +139,8 @@ def load(path: str | Path) -> FactoredNLP:
     return from_document(doc)
 
 
-def rebuild_record(record: Any) -> FactoredNLP:
-    """A dataset record's NLP (a `GraphRecord`), rebuilt from its saved builder spec by today's code.
+def rebuild_record(record: GraphRecord) -> FactoredNLP:
+    """A dataset record's NLP, rebuilt from its saved builder spec by today's code.
 
     What benchmarking, minimality checks and feature refreshes need; a record without a spec is refused."""
     builder = record.meta.get("builder")
