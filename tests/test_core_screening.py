@@ -259,6 +259,38 @@ def test_an_unsettled_candidate_is_passed_over_and_the_whole_graph_raises() -> N
     assert oracle.known([3]) is True  # Alg. 1 went on past the unsettled candidate to the whole graph
 
 
+def test_alg1_tries_strict_reductions_on_an_unsettled_whole_graph_before_it_gives_up() -> None:
+    """A config of no reductions at all leaves every candidate unsettled at once; the whole graph still
+    gets `last_resort_strict` strict reductions (the oracle answers in full inside them), the config
+    restored after."""
+    import dataclasses
+
+    import pytest
+
+    from gtsam_fnlp.errors import UnsettledConflictError
+    from gtsam_fnlp.extract import quickxplain
+    from gtsam_fnlp.extract.guided import guided_conflicts
+
+    def run(last_resort: int) -> list[tuple[int, bool]]:
+        nlp, _ = _unsettled_setup()
+        config = dataclasses.replace(nlp.config, strict_attempts=0)
+        oracle = FeasibilityOracle(nlp, config=config)
+        oracle.record([1, 2, 3], False)
+        calls: list[tuple[int, bool]] = []
+
+        def spy(o: FeasibilityOracle, candidates: list[int]) -> frozenset[int]:
+            calls.append((len(candidates), o.config.strict_attempts))
+            return quickxplain(o, candidates)
+
+        with pytest.raises(UnsettledConflictError):  # {1, 2, 3} has no conflict that survives, strict or not
+            guided_conflicts(nlp, oracle, {1: 0.1, 2: 0.1, 3: 0.9}, spy, last_resort_strict=last_resort)
+        assert oracle.config is config
+        return calls
+
+    assert run(0) == []  # no reduction, as the config says
+    assert run(2) == [(3, 2), (3, 2)]  # two on the whole graph, none on the candidate {1, 2}
+
+
 def test_the_hitting_set_tree_keeps_its_conflicts_when_a_branch_is_unsettled() -> None:
     from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
 

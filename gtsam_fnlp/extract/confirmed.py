@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from contextlib import nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from gtsam_fnlp.errors import UnsettledConflictError
 from gtsam_fnlp.oracle import FeasibilityOracle
@@ -69,3 +69,21 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
         f"G[{len(candidates)} variables] is infeasible to LM, but each of the {attempts} minimal conflicts "
         f"reduced from it was then solved feasible (confirmation or verification restarts){hint}"
     )
+
+
+def reduce_strictly(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int], attempts: int) -> frozenset[int] | None:
+    """`reduce_confirmed` again on a set it left unsettled, now with `attempts` reductions on full answers only.
+
+    The last resort of a search with no other set left to try (Alg. 1 on the whole graph): each strict
+    reduction solves with restarts, so a conflict that screening's cheap answers kept refuting can
+    settle, or a refuted conflict's solution leads LM to a solution of the whole set (None). The
+    screened attempts are not repeated. Raises `UnsettledConflictError` if no attempt settles it.
+    """
+    if attempts < 1:
+        raise ValueError(f"attempts must be >= 1, got {attempts}")
+    config = oracle.config
+    oracle.config = replace(config, screened_attempts=0, strict_attempts=attempts)
+    try:
+        return reduce_confirmed(oracle, reduce, candidates)
+    finally:
+        oracle.config = config

@@ -18,13 +18,16 @@ from collections.abc import Mapping
 
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.errors import UnsettledConflictError
-from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed
+from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed, reduce_strictly
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.oracle import FeasibilityOracle
 
 DELTA_START = 0.5
 DELTA_RATE = 1.2
 ORDERS = ("graph", "score", "score_reversed")
+# Strict reductions (`reduce_strictly`) on the whole graph once it is the candidate and unsettled, whatever the
+# NLP's config says: nothing else is left, and otherwise the search ends in an `UnsettledConflictError`.
+LAST_RESORT_STRICT = 2
 
 
 def guided_conflicts(
@@ -37,6 +40,7 @@ def guided_conflicts(
     delta_rate: float = DELTA_RATE,
     order: str = "graph",
     narrow: bool = True,
+    last_resort_strict: int = LAST_RESORT_STRICT,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: minimal conflicts of `nlp` found from score-thresholded candidates.
 
@@ -44,7 +48,8 @@ def guided_conflicts(
     "score" (most likely infeasible first: what QuickXplain and the Expert keep from) or
     "score_reversed" (most likely feasible first: what the deletion filter drops first).
     `narrow` reduces `narrowed(candidate)` first, and the whole candidate only if that part turns out
-    feasible or unsettled.
+    feasible or unsettled. An unsettled whole graph gets `last_resort_strict` strict reductions
+    (`reduce_strictly`) before the search gives up, if the config itself makes fewer.
     """
     if delta_rate <= 1.0:
         raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
@@ -71,9 +76,19 @@ def guided_conflicts(
                 except UnsettledConflictError:
                     if h != g:
                         continue  # the narrowed set is unsettled: reduce the whole candidate
-                    if everything:  # the whole graph: no candidate is left to try
-                        raise
-                    break  # no conflict of G[g] survived its checks; a larger δ tries other sets
+                    if not everything:
+                        break  # no conflict of G[g] survived its checks; a larger δ tries other sets
+                    # the whole graph: no candidate is left but more strict reductions than the config made
+                    if last_resort_strict <= oracle.config.strict_attempts:
+                        if not found:
+                            raise
+                        break  # keep the conflicts already found
+                    try:
+                        conflict = reduce_strictly(oracle, reduce, _ordered(nlp, h, scores, order), last_resort_strict)
+                    except UnsettledConflictError:
+                        if not found:
+                            raise
+                        break
                 if conflict is not None:
                     break  # else: a provisional answer, feasible after all; next, the whole candidate
             if conflict is None:  # G[g] is feasible after all, or unsettled
