@@ -89,6 +89,9 @@ def run_bench(
 ) -> dict[str, Any]:
     """Per method: summed solves and seconds over the infeasible records, and per-NLP rows.
 
+    The sums skip the records that some method proved feasible (a certificate: their label is wrong);
+    `proven_feasible` lists their seeds, and every record keeps its row.
+
     `models` (name -> checkpoint or module) A/Bs several models on the same NLPs in one process: the GNN
     methods run once per model (`gnn+g1@NAME`), the others once; the first model's gnn+g1 is the base.
     """
@@ -135,20 +138,26 @@ def run_bench(
             row[label] = {"solves": oracle.solves, "seconds": time.perf_counter() - start, "found": count,
                           "certified_feasible": certified, "verify_seconds": oracle.verify_seconds}
         rows.append(row)
+    # An NLP that any method solved feasible has a wrong label, whoever proved it: the sums leave it out for
+    # every method, as a fake conflict returned fast there would otherwise count as a win.
+    proven = [r for r in rows if any(r[label]["certified_feasible"] for label, _, _ in runs)]
+    kept = [r for r in rows if r not in proven]
     summary = {}
     for label, _, _ in runs:
         summary[label] = {
-            "solves": sum(r[label]["solves"] for r in rows),
-            "seconds": sum(r[label]["seconds"] for r in rows),
-            "verify_seconds": sum(r[label]["verify_seconds"] for r in rows),
-            "missed": sum(r[label]["found"] == 0 and not r[label]["certified_feasible"] for r in rows),
+            "solves": sum(r[label]["solves"] for r in kept),
+            "seconds": sum(r[label]["seconds"] for r in kept),
+            "verify_seconds": sum(r[label]["verify_seconds"] for r in kept),
+            "missed": sum(r[label]["found"] == 0 for r in kept),
             "certified_feasible": sum(r[label]["certified_feasible"] for r in rows),
+            "excluded": len(proven),
         }
     base = summary.get(next((label for label, m, _ in runs if m == "gnn+g1"), ""))  # the first model's gnn+g1
     for label, s in summary.items():
         s["solves_rel"] = s["solves"] / base["solves"] if base and base["solves"] else None
         s["seconds_rel"] = s["seconds"] / base["seconds"] if base and base["seconds"] else None
-    return {"nlps": len(rows), "methods": summary, "rows": rows, "model_seconds": model_seconds}
+    return {"nlps": len(kept), "methods": summary, "rows": rows, "model_seconds": model_seconds,
+            "proven_feasible": [r["seed"] for r in proven]}
 
 
 def plot(result: dict[str, Any], path: str | Path) -> None:
@@ -156,6 +165,7 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
 
     NLP sizes are few and shared by many NLPs (a setting's plans differ in steps, not in shape), so a
     scatter of every NLP hides the methods under each other; each method's marks sit side by side instead.
+    The NLPs left out of the sums (`proven_feasible`) are left out here too.
     """
     import matplotlib
 
@@ -164,7 +174,9 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
     import numpy as np
 
     methods = list(result["methods"])
-    sizes = sorted({r["variables"] for r in result["rows"]})
+    proven = set(result.get("proven_feasible", ()))
+    rows = [r for r in result["rows"] if r["seed"] not in proven]  # as in the sums
+    sizes = sorted({r["variables"] for r in rows})
     gap = min((b - a for a, b in zip(sizes, sizes[1:])), default=10)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
     for j, label in enumerate(methods):
@@ -172,7 +184,7 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
         for ax, key in zip(axes, ("solves", "seconds")):
             xs, med, lo, hi = [], [], [], []
             for n in sizes:
-                values = [r[label][key] for r in result["rows"] if r["variables"] == n and label in r]
+                values = [r[label][key] for r in rows if r["variables"] == n and label in r]
                 if values:
                     q1, q2, q3 = np.percentile(values, [25, 50, 75])
                     xs.append(n + offset), med.append(q2), lo.append(q2 - q1), hi.append(q3 - q2)
@@ -209,6 +221,9 @@ def _cmd(args: argparse.Namespace) -> int:
     if args.rows:  # beside --json's {method: ...} document, which stays the issue's shape
         atomic_write(Path(args.rows), json.dumps(result["rows"], indent=1).encode())
     lines = [f"{result['nlps']} infeasible NLPs; relative to gnn+g1 (solves, seconds):"]
+    if result["proven_feasible"]:
+        lines[0] += (f" (and {len(result['proven_feasible'])} labelled infeasible that a method proved feasible, "
+                     f"left out of the sums: seeds {result['proven_feasible']})")
     width = max(12, *(len(label) for label in result["methods"]))
     for label, s in result["methods"].items():
         rel = f"({s['solves_rel']:.2f}, {s['seconds_rel']:.2f})" if s["solves_rel"] is not None else ""
@@ -220,10 +235,11 @@ def _cmd(args: argparse.Namespace) -> int:
         print(f"bench: loading and warming up the model took {result['model_seconds']:.2f} s, once, before any "
               "method was timed", file=sys.stderr)
     # the issue's four keys; "missed": NLPs on which the method found no conflict and no certificate;
-    # "certified_feasible": NLPs labelled infeasible that the method solved feasible (a wrong label)
+    # "certified_feasible": NLPs labelled infeasible that the method solved feasible (a wrong label);
+    # "excluded": NLPs left out of every method's sums as some method solved them feasible
     # "verify_seconds": the part of "seconds" spent on the final conflict's verification restarts, which every
     # method pays once per conflict however it found it (README: *Verification*)
-    keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible", "verify_seconds")
+    keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible", "excluded", "verify_seconds")
     doc = {k: {kk: v[kk] for kk in keys} for k, v in result["methods"].items()}
     emit(args, doc, "\n".join(lines))
     return 0

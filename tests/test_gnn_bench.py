@@ -38,7 +38,7 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
     assert "loading and warming up the model took" in captured.err  # paid before any method's clock starts
-    assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible", "verify_seconds"}
+    assert set(doc) == {"quickxplain", "gnn+g1"} and set(doc["gnn+g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible", "excluded", "verify_seconds"}
     assert (tmp_path / "b.png").stat().st_size > 0
     rows = json.loads((tmp_path / "rows.json").read_text())  # one per infeasible NLP, each method's own numbers
     assert len(rows) == result["nlps"] and {r["seed"] for r in rows} == {r.meta["seed"] for r in records if r.conflicts}
@@ -87,13 +87,19 @@ def test_a_method_that_proves_a_labelled_infeasible_nlp_feasible_is_not_counted_
     import dataclasses
 
     generate(out=tmp_path / "d", setting="tiny", n=4, seed=22, max_conflicts=1, shard_size=2, progress=False)
-    feasible = next(r for r in load_dataset(tmp_path / "d") if r.feasible)
+    records = load_dataset(tmp_path / "d")
+    feasible = next(r for r in records if r.feasible)
+    infeasible = next(r for r in records if r.conflicts)
     wrong = dataclasses.replace(feasible, conflicts=[[0]], feasible=False)  # a planted wrong label
     torch.manual_seed(0)
-    model = build_model("gnn", Vocabulary.from_records([wrong])).eval()
-    result = run_bench([wrong], ["quickxplain", "gnn+g1"], model=model, progress=False)
+    model = build_model("gnn", Vocabulary.from_records(records)).eval()
+    result = run_bench([wrong, infeasible], ["quickxplain", "gnn+g1"], model=model, progress=False)
+    assert result["proven_feasible"] == [wrong.meta["seed"]] and result["nlps"] == 1
     for label in ("quickxplain", "gnn+g1"):
-        assert result["methods"][label]["certified_feasible"] == 1 and result["methods"][label]["missed"] == 0
+        s = result["methods"][label]
+        assert s["certified_feasible"] == 1 and s["missed"] == 0 and s["excluded"] == 1
+        assert s["solves"] == result["rows"][1][label]["solves"] > 0  # the sums hold the real conflict's NLP only
+        assert result["rows"][0][label]["certified_feasible"]  # the wrong label's row is kept
 
 
 def test_tables_lays_out_the_issues_goal_ratios(tmp_path) -> None:
