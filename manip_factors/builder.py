@@ -94,9 +94,15 @@ class _NLPWriter:
 # --variants default screened_only --n 10 --max-solves 100 --attack, --seed 6000000 and 7000000): 1.3-2.9x
 # less time per setting; 26 conflicts with 1 proved fake against 31 with 5: of the 5 conflicts only the strict
 # reductions found, 4 were fake.
+#
+# Three confirmation restarts, not the core's 30 (`confirm_restarts`): a conflict found on screened answers is
+# confirmed by LM from each one-smaller subset's witness and three perturbed starts before it is verified. With
+# 30, 10 and 3, QuickXplain, GNN+g1n, GNN+ecn and the Oracle returned the very same conflict on all 48 NLPs
+# tried, and took 0.83, 0.91, 0.85 and 0.99x the seconds (ad hoc, the first 24 infeasible NLPs of data/r16's
+# +Robots and +Actions held-out sets, session 17). Labelling keeps 30 (`LABEL_SOLVER`): its labels stay as made.
 SOLVER = SolverConfig(
     restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
-    adaptive_lambda=True, strict_attempts=0,
+    adaptive_lambda=True, strict_attempts=0, confirm_restarts=3,
 )
 
 # Labelling (`fnlp generate`) gives a plan up after one refuted screened reduction, not three
@@ -105,7 +111,7 @@ SOLVER = SolverConfig(
 # --n 10 --max-solves 100 --attack --seed 8000000, the variants then named default and screened_1): 1.06x
 # (Train), 1.08x (+Blocks), 1.11x (+Robots), 1.14x (+Actions) less time, the very same conflicts, skips and
 # fakes on 40 of 40 NLPs (and on 20 of 20 at --seed 6000000 in session 11, 1.00-1.08x).
-LABEL_SOLVER = replace(SOLVER, screened_attempts=1)
+LABEL_SOLVER = replace(SOLVER, screened_attempts=1, confirm_restarts=30)
 
 
 def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:
