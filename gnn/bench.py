@@ -47,7 +47,7 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "gnn+ecn": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True}),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
-DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
+DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g2n,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
 
 
 def model_labels(methods: Sequence[str], models: dict[str, Any]) -> list[tuple[str, str, Any]]:
