@@ -45,6 +45,9 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "gnn+en": ("gnn", {"reduce": "expert", "narrow": True}),
     "gnn+g1cn": ("gnn", {"reduce": "deletion", "calibrated": True, "narrow": True}),
     "gnn+ecn": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True}),
+    # the candidates of one δ solved smallest first, not lowest mean score first (guided_conflicts' candidates_by)
+    "gnn+g1ns": ("gnn", {"reduce": "deletion", "narrow": True, "candidates_by": "size"}),
+    "gnn+ecns": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True, "candidates_by": "size"}),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
 DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g2n,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"

@@ -111,3 +111,16 @@ def test_narrowing_bisects_to_the_conflict_a_high_score_hid_in_the_whole_graph()
     assert plain[0].variables == narrowed_run[0].variables == frozenset({3, 4, 5, 6})
     assert verify_conflict(nlp, narrowed_run[0].variables).ok
     assert narrowed_run.stats.solves < plain.stats.solves
+
+
+def test_candidates_by_size_solves_the_smallest_candidate_of_a_threshold_first() -> None:
+    nlp, planted = two_disjoint_conflicts()
+    ring = frozenset(range(100, 106))
+    scores = {k: 0.1 if k in ring else 0.3 if k == 1 else 0.9 for k in nlp.keys}  # both conflicts under δ = 0.5
+    by_score = find_conflicts(nlp, method="guided", scores=scores)
+    by_size = find_conflicts(nlp, method="guided", scores=scores, candidates_by="size")
+    assert by_score[0].variables == ring  # the lowest mean score first
+    assert by_size[0].variables == frozenset({1})  # the one-variable candidate first
+    assert verify_conflict(nlp, by_size[0].variables).ok
+    with pytest.raises(ValueError, match="unknown candidates_by 'biggest'"):
+        find_conflicts(nlp, method="guided", scores=scores, candidates_by="biggest")

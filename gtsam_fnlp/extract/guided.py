@@ -25,6 +25,7 @@ from gtsam_fnlp.oracle import FeasibilityOracle
 DELTA_START = 0.5
 DELTA_RATE = 1.2
 ORDERS = ("graph", "score", "score_reversed")
+CANDIDATE_ORDERS = ("score", "size")  # which candidate of one δ is solved first: lowest mean score, or fewest variables
 # Strict reductions (`reduce_strictly`) on the whole graph once it is the candidate and unsettled, whatever the
 # NLP's config says: nothing else is left, and otherwise the search ends in an `UnsettledConflictError`.
 LAST_RESORT_STRICT = 2
@@ -41,13 +42,15 @@ def guided_conflicts(
     order: str = "graph",
     narrow: bool = True,
     last_resort_strict: int = LAST_RESORT_STRICT,
+    candidates_by: str = "score",
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: minimal conflicts of `nlp` found from score-thresholded candidates.
 
     `order` is how a candidate's variables reach the reducer: "graph" (the NLP's own order),
     "score" (most likely infeasible first: what QuickXplain and the Expert keep from) or
     "score_reversed" (most likely feasible first: what the deletion filter drops first).
-    `narrow` reduces `narrowed(candidate)` first, and the whole candidate only if that part turns out
+    `candidates_by` is which candidate of one δ is solved first: "score" (the lowest mean score; ties: fewer
+    variables) or "size" (the fewest variables; ties: the lowest mean score). `narrow` reduces `narrowed(candidate)` first, and the whole candidate only if that part turns out
     feasible or unsettled. An unsettled whole graph gets `last_resort_strict` strict reductions
     (`reduce_strictly`) before the search gives up, if the config itself makes fewer.
     """
@@ -55,6 +58,8 @@ def guided_conflicts(
         raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
     if order not in ORDERS:
         raise ValueError(f"unknown order {order!r}; known: {', '.join(ORDERS)}")
+    if candidates_by not in CANDIDATE_ORDERS:
+        raise ValueError(f"unknown candidates_by {candidates_by!r}; known: {', '.join(CANDIDATE_ORDERS)}")
     found: list[tuple[frozenset[int], ConflictStats]] = []
     last = oracle.stats()
     everything = False
@@ -62,7 +67,8 @@ def guided_conflicts(
         chosen = [k for k in nlp.keys if scores[k] < delta]
         everything = len(chosen) == len(nlp.keys)
         candidates = nlp.connected_components(chosen)
-        candidates.sort(key=lambda c: (round(sum(scores[k] for k in c) / len(c), 9), len(c)))
+        mean = {c: round(sum(scores[k] for k in c) / len(c), 9) for c in candidates}
+        candidates.sort(key=lambda c: (mean[c], len(c)) if candidates_by == "score" else (len(c), mean[c]))
         for g in candidates:
             if any(c <= g for c, _ in found):
                 continue
