@@ -50,9 +50,10 @@ def guided_conflicts(
     "score" (most likely infeasible first: what QuickXplain and the Expert keep from) or
     "score_reversed" (most likely feasible first: what the deletion filter drops first).
     `candidates_by` is which candidate of one δ is solved first: "score" (the lowest mean score; ties: fewer
-    variables) or "size" (the fewest variables; ties: the lowest mean score). `narrow` reduces `narrowed(candidate)` first, and the whole candidate only if that part turns out
-    feasible or unsettled. An unsettled whole graph gets `last_resort_strict` strict reductions
-    (`reduce_strictly`) before the search gives up, if the config itself makes fewer.
+    variables) or "size" (the fewest variables; ties: the lowest mean score). `narrow` reduces
+    `narrowed(candidate)` first, and the whole candidate only if that part turns out feasible or unsettled.
+    An unsettled whole graph gets `last_resort_strict` strict reductions (`reduce_strictly`) before the
+    search gives up, if the config itself makes fewer; conflicts already found are kept either way.
     """
     if delta_rate <= 1.0:
         raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
