@@ -143,8 +143,9 @@ def run_bench(
         rows.append(row)
     # An NLP that any method solved feasible has a wrong label, whoever proved it: the sums leave it out for
     # every method, as a fake conflict returned fast there would otherwise count as a win.
-    proven = [r for r in rows if any(r[label]["certified_feasible"] for label, _, _ in runs)]
-    kept = [r for r in rows if r not in proven]
+    is_proven = [any(r[label]["certified_feasible"] for label, _, _ in runs) for r in rows]
+    proven = [r for r, p in zip(rows, is_proven) if p]
+    kept = [r for r, p in zip(rows, is_proven) if not p]
     summary = {}
     for label, _, _ in runs:
         summary[label] = {

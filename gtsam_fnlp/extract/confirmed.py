@@ -29,7 +29,9 @@ class SelfChecking:
         return self.search(oracle, candidates)
 
 
-def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int]) -> frozenset[int] | None:
+def reduce_confirmed(
+    oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int], last_resort_strict: int = 0
+) -> frozenset[int] | None:
     """A minimal conflict within G[candidates], confirmed and verified; None if G[candidates] is feasible.
 
     G[candidates] itself is first checked by a full solve (restarts included), so a whole set
@@ -40,9 +42,10 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
     full answers only. After each refuted conflict, with the config's `retry_from_refuted`, LM starts
     on the whole set from that conflict's solution: None if it solves it.
     If no attempt survives, G[candidates] is confirmed itself: None when it is feasible after
-    all, else `UnsettledConflictError`. (The whole set is not verified: 12 global restarts of a
-    whole Train plan solved none of three such plans, ad hoc.) A `SelfChecking` reducer replaces
-    the first full check: None from it means G[candidates] is feasible.
+    all; else, with more `last_resort_strict` than the config's strict attempts, that many strict
+    reductions follow (`reduce_strictly`), and then `UnsettledConflictError`. (The whole set is not
+    verified: 12 global restarts of a whole Train plan solved none of three such plans, ad hoc.) A
+    `SelfChecking` reducer replaces the first full check: None from it means G[candidates] is feasible.
     """
     if not isinstance(reduce, SelfChecking):
         with oracle.strict():
@@ -61,6 +64,8 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
             return None  # the refuted conflict's solution led LM to one of the whole set
     if not oracle.confirm(candidates):
         return None
+    if last_resort_strict > strict:
+        return reduce_strictly(oracle, reduce, candidates, last_resort_strict)
     hint = "" if strict else (
         "; SolverConfig(strict_attempts=2) also reduces it on full answers (slower, and such conflicts were "
         "mostly fake where measured: README, Verification)"
@@ -71,10 +76,13 @@ def reduce_confirmed(oracle: FeasibilityOracle, reduce: Reducer, candidates: Seq
     )
 
 
-def reduce_strictly(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int], attempts: int) -> frozenset[int] | None:
+def reduce_strictly(
+    oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int], attempts: int
+) -> frozenset[int] | None:
     """`reduce_confirmed` again on a set it left unsettled, now with `attempts` reductions on full answers only.
 
-    The last resort of a search with no other set left to try (Alg. 1 on the whole graph): each strict
+    The last resort of a search with no other set left to try (Alg. 1 on the whole graph, through
+    `reduce_confirmed(last_resort_strict=...)`): each strict
     reduction solves with restarts, so a conflict that screening's cheap answers kept refuting can
     settle, or a refuted conflict's solution leads LM to a solution of the whole set (None). The
     screened attempts are not repeated. Raises `UnsettledConflictError` if no attempt settles it.

@@ -18,14 +18,14 @@ from collections.abc import Mapping
 
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.errors import UnsettledConflictError
-from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed, reduce_strictly
+from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.oracle import FeasibilityOracle
 
 DELTA_START = 0.5
 DELTA_RATE = 1.2
 ORDERS = ("graph", "score", "score_reversed")
-CANDIDATE_ORDERS = ("score", "size")  # which candidate of one δ is solved first: lowest mean score, or fewest variables
+CANDIDATE_ORDERS = ("score", "size")  # the candidate of one δ solved first: lowest mean score, or fewest variables
 # Strict reductions (`reduce_strictly`) on the whole graph once it is the candidate and unsettled, whatever the
 # NLP's config says: nothing else is left, and otherwise the search ends in an `UnsettledConflictError`.
 LAST_RESORT_STRICT = 2
@@ -78,24 +78,15 @@ def guided_conflicts(
             conflict = None
             tries = [narrowed(nlp, oracle, g, scores), g] if narrow else [g]
             for h in dict.fromkeys(tries):  # the narrowed set first, then (if it differs) the whole candidate
+                last_resort = last_resort_strict if everything and h == g else 0  # the whole graph: nothing else left
                 try:
-                    conflict = reduce_confirmed(oracle, reduce, _ordered(nlp, h, scores, order))
+                    conflict = reduce_confirmed(oracle, reduce, _ordered(nlp, h, scores, order), last_resort)
                 except UnsettledConflictError:
                     if h != g:
                         continue  # the narrowed set is unsettled: reduce the whole candidate
-                    if not everything:
-                        break  # no conflict of G[g] survived its checks; a larger δ tries other sets
-                    # the whole graph: no candidate is left but more strict reductions than the config made
-                    if last_resort_strict <= oracle.config.strict_attempts:
-                        if not found:
-                            raise
-                        break  # keep the conflicts already found
-                    try:
-                        conflict = reduce_strictly(oracle, reduce, _ordered(nlp, h, scores, order), last_resort_strict)
-                    except UnsettledConflictError:
-                        if not found:
-                            raise
-                        break
+                    if everything and not found:
+                        raise  # the whole graph, its last resort spent
+                    break  # no conflict of G[g] survived its checks: a larger δ tries other sets (or keep those found)
                 if conflict is not None:
                     break  # else: a provisional answer, feasible after all; next, the whole candidate
             if conflict is None:  # G[g] is feasible after all, or unsettled
