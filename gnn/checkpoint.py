@@ -89,11 +89,24 @@ def model_from_doc(doc: Any, path: str | Path) -> nn.Module:
     return model
 
 
-def save_ensemble(path: str | Path, members: list[str | Path]) -> nn.Module:
-    """One checkpoint holding the checkpoints `members` whole (`gnn.ensemble`); the ensemble, checked, back."""
-    loaded = [load_checkpoint(m) for m in members]
-    docs = [doc for _, doc in loaded]
-    model = Ensemble([member for member, _ in loaded]).eval()  # refuses mismatched members
+def with_reference_diameter(doc: dict[str, Any], reference: float) -> dict[str, Any]:
+    """A checkpoint dict whose GNNs (an ensemble's members in turn) scale K against `reference`."""
+    if doc["arch"] == "ensemble":
+        return {**doc, "members": [with_reference_diameter(m, reference) for m in doc["members"]]}
+    if doc["arch"] != "gnn":
+        return doc
+    return {**doc, "config": {**doc["config"], "reference_diameter": float(reference)}}
+
+
+def save_ensemble(path: str | Path, members: list[str | Path], reference_diameter: float | None = None) -> nn.Module:
+    """One checkpoint holding the checkpoints `members` whole (`gnn.ensemble`); the ensemble, checked, back.
+
+    `reference_diameter` sets every GNN member's D (`gnn.model.scaled_rounds`), e.g. for members trained before
+    `fnlp train` stored it."""
+    docs = [load_checkpoint(m)[1] for m in members]
+    if reference_diameter is not None:
+        docs = [with_reference_diameter(doc, reference_diameter) for doc in docs]
+    model = Ensemble([model_from_doc(doc, m) for doc, m in zip(docs, members)]).eval()  # refuses mismatched members
     metrics = {"members": [str(m) for m in members], "member_arch": model.member_arch}
     if hasattr(model, "class_weights"):
         metrics["class_weights"] = list(model.class_weights)

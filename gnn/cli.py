@@ -120,8 +120,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 def _cmd_ensemble(args: argparse.Namespace) -> int:
     from gnn.checkpoint import save_ensemble
 
-    model = save_ensemble(args.out, args.model)
+    reference = None
+    if args.reference_data:
+        from gnn.model import median_diameter
+
+        reference = median_diameter(load_records(args.reference_data))
+    model = save_ensemble(args.out, args.model, reference_diameter=reference)
     doc = {"model": str(args.out), "members": args.model, "member_arch": model.member_arch}
+    if reference is not None:
+        doc["reference_diameter"] = reference
     emit(args, doc, f"an ensemble of {len(args.model)} {model.member_arch} models → {args.out}")
     return 0
 
@@ -162,6 +169,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--model", action="append", required=True, metavar="MODEL",
                    help="a member checkpoint (repeatable): one architecture, one vocabulary, one class weighting")
     p.add_argument("--out", required=True, metavar="MODEL", help="the ensemble checkpoint to write")
+    p.add_argument("--reference-data", nargs="+", metavar="DIR",
+                   help="the members' training folders: their graphs' median diameter becomes every GNN member's "
+                        "reference_diameter, so K scales at inference with a graph's diameter (members trained "
+                        "before fnlp train stored it)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_ensemble)
 

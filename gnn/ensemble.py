@@ -55,6 +55,11 @@ class Ensemble(nn.Module):
                     f"ensemble members must share architecture and vocabulary: {first.arch} over "
                     f"{first.vocab.edge_types} ({first.vocab.feature_dim} features) against {m.arch} over "
                     f"{m.vocab.edge_types} ({m.vocab.feature_dim})")
+        references = {getattr(getattr(m, "config", None), "reference_diameter", None) for m in members}
+        if len(references) > 1:  # the batch carries one K per graph, from the first member's rule
+            raise ModelMismatchError(
+                f"ensemble members scale K against different reference diameters {sorted(map(str, references))}; "
+                "set one with fnlp ensemble --reference-data")
         self.members = nn.ModuleList(members)
         self.vocab = first.vocab
         weights = [getattr(m, "class_weights", None) for m in members]

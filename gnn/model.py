@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -81,6 +82,22 @@ class GNNConfig:
     rounds: int = 4  # K
     residual: bool = True  # z' = z + Update([agg, z]): extra rounds at inference then refine, not overwrite
     dropout: float = 0.0  # on the hidden layer of the Message, Update and Classifier MLPs, in training only
+    # D, the training graphs' median diameter (`fnlp train` sets it). At inference a graph of diameter d then runs
+    # `scaled_rounds(K, d, D)` rounds, more than K on graphs longer than those trained on; 0: K on every graph.
+    reference_diameter: float = 0.0
+
+
+def scaled_rounds(rounds: int, diameter: int, reference: float) -> int:
+    """K·d/D rounds (rounded), never fewer than K: information then crosses a longer graph as far, relatively,
+    as it crossed the graphs of the training set (paper §IV-C: K can be raised at inference for bigger graphs)."""
+    if reference <= 0:
+        return rounds
+    return max(rounds, int(round(rounds * diameter / reference)))
+
+
+def median_diameter(records: Sequence[GraphRecord]) -> float:
+    """The median diameter of `records`' graphs: the D of `scaled_rounds` for a model trained on them."""
+    return float(np.median([r.diameter() for r in records])) if records else 0.0
 
 
 class GNN(nn.Module):
@@ -101,7 +118,13 @@ class GNN(nn.Module):
         self.classifier = mlp([c.hidden, c.width, 1], c.dropout)
 
     def collate(self, records: Sequence[GraphRecord]) -> Batch:
-        return collate(records, self.vocab)
+        """The batch; with a reference diameter, also each graph's scaled K (`extra["rounds"]`)."""
+        batch = collate(records, self.vocab)
+        c = self.config
+        if c.reference_diameter > 0:
+            per_graph = [scaled_rounds(c.rounds, r.diameter(), c.reference_diameter) for r in records]
+            batch.extra["rounds"] = torch.tensor(per_graph, dtype=torch.long)
+        return batch
 
     def observe(self, batch: Batch) -> None:
         """Feed the input statistics of a training batch to the standardizer."""
@@ -127,11 +150,22 @@ class GNN(nn.Module):
         return agg.scatter_reduce(0, target, torch.cat(messages), reduce="amax", include_self=False)
 
     def forward(self, batch: Batch, rounds: int | None = None) -> torch.Tensor:
-        """Logit of p(feasible) per variable; `rounds` overrides K (e.g. more rounds on bigger graphs)."""
+        """Logit of p(feasible) per variable; `rounds` overrides K for every graph.
+
+        Without it, training runs K rounds and inference each graph's scaled K where the batch holds one
+        (`collate`): a graph that is done keeps its features while longer ones go on.
+        """
         z = self.encoder(self.normalize(batch.x))
-        for _ in range(self.config.rounds if rounds is None else rounds):
+        per_graph = batch.extra.get("rounds") if rounds is None and not self.training else None
+        if per_graph is None or z.shape[0] == 0:
+            per_variable, total = None, self.config.rounds if rounds is None else rounds
+        else:
+            per_variable = per_graph[batch.graph].unsqueeze(1)
+            total = int(per_graph.max())
+        for k in range(total):
             dz = self.update(torch.cat([self.aggregate(z, batch.edges), z], dim=1))
-            z = z + dz if self.config.residual else dz
+            new = z + dz if self.config.residual else dz
+            z = new if per_variable is None else torch.where(per_variable > k, new, z)
         return self.classifier(z).squeeze(1)
 
     def config_dict(self) -> dict[str, Any]:

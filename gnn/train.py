@@ -24,7 +24,7 @@ from gnn.batch import Batch, Vocabulary
 from gnn.checkpoint import ARCHS, build_model, save_checkpoint
 from gnn.errors import ModelMismatchError
 from gnn.evaluate import ranking_auc
-from gnn.model import class_weights, weighted_bce
+from gnn.model import class_weights, median_diameter, weighted_bce
 from gnn.resume import load_state, records_digest, restore_rngs, rng_states, save_state, state_path
 from gtsam_fnlp.records import GraphRecord
 
@@ -189,6 +189,8 @@ def train(
     vocab = Vocabulary.from_records(records)
     if arch != "gnn":
         config = vars(BaselineConfig(**(config or {})).fit(records))
+    else:  # K then scales at inference with a graph's diameter against the training graphs' (0 turns it off)
+        config = {"reference_diameter": median_diameter(train_set), **(config or {})}
     model = build_model(arch, vocab, config).to(device)
     for chunk in chunks(train_set, batch_size):
         model.observe(model.collate(chunk).to(device))

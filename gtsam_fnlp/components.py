@@ -1,7 +1,8 @@
-"""Connected components of a hypergraph by union-find: shared by NLPs, records and learning."""
+"""Connected components (union-find) and diameter (BFS) of a hypergraph: shared by NLPs, records and learning."""
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Hashable, Iterable, Sequence
 from typing import TypeVar
 
@@ -28,3 +29,40 @@ def components(nodes: Sequence[T], edges: Iterable[Sequence[T]]) -> list[list[T]
     for n in nodes:
         groups.setdefault(find(n), []).append(n)
     return list(groups.values())
+
+
+def _farthest(start: T, incidence: dict[T, list[int]], edges: Sequence[Sequence[T]]) -> tuple[T, int]:
+    """The node farthest from `start` in hops (nodes sharing an edge are one hop apart), and its distance."""
+    dist = {start: 0}
+    seen_edges: set[int] = set()
+    queue = deque([start])
+    node = start
+    while queue:
+        node = queue.popleft()
+        for e in incidence[node]:
+            if e in seen_edges:
+                continue
+            seen_edges.add(e)
+            for other in edges[e]:
+                if other not in dist:
+                    dist[other] = dist[node] + 1
+                    queue.append(other)
+    return node, dist[node]  # BFS pops nodes in order of distance: the last one is a farthest
+
+
+def diameter(nodes: Sequence[T], edges: Iterable[Sequence[T]]) -> int:
+    """The largest hop distance between two joined nodes, by a double BFS sweep in each component.
+
+    Exact on trees and the chain-like graphs of plans over time; a lower bound in general (two
+    BFS per component instead of one per node, so it stays cheap enough to compute per scored graph).
+    """
+    edge_list = [tuple(e) for e in edges]
+    incidence: dict[T, list[int]] = {n: [] for n in nodes}
+    for i, e in enumerate(edge_list):
+        for n in e:
+            incidence[n].append(i)
+    best = 0
+    for group in components(nodes, edge_list):
+        far, _ = _farthest(group[0], incidence, edge_list)
+        best = max(best, _farthest(far, incidence, edge_list)[1])
+    return best

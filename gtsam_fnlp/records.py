@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from gtsam_fnlp.components import diameter
 from gtsam_fnlp.nlp import FactoredNLP
 
 
@@ -76,3 +77,8 @@ class GraphRecord:
         """Constraints whose every variable is among `variables` (the record's G[X'])."""
         chosen = set(variables)
         return [a for a, vs in enumerate(self.constraint_vars) if all(v in chosen for v in vs)]
+
+    def diameter(self) -> int:
+        """Hops across the graph: the largest distance between two variables joined by constraints
+        (two share a hop when a constraint of arity >= 2 holds both; `gtsam_fnlp.components.diameter`)."""
+        return diameter(range(self.num_variables), [vs for vs in self.constraint_vars if len(vs) >= 2])
