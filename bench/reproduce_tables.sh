@@ -30,14 +30,16 @@ gnn_cfg=(--config "rounds=$ROUNDS"); for kv in $GNN_CONFIG; do gnn_cfg+=(--confi
 if [ "$GNN_SEEDS" = 0 ]; then
   train gnn 0 "$OUT/gnn.pt" "${gnn_cfg[@]}"
 else  # one member per seed, side by side (JOBS at a time), then their ensemble
+  # Members validate with K on every graph, as the shipped ones (trained before session 18) did; the ensemble
+  # then scales K with the diameter against the Train graphs' median (README: *K grows with the graph*).
   members=()
   for seed in $GNN_SEEDS; do
-    train gnn "$seed" "$OUT/gnn_s$seed.pt" "${gnn_cfg[@]}" &
+    train gnn "$seed" "$OUT/gnn_s$seed.pt" "${gnn_cfg[@]}" --config reference_diameter=0 &
     members+=(--model "$OUT/gnn_s$seed.pt")
     while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n; done
   done
   wait
-  [ -f "$OUT/gnn.pt" ] || "$FNLP" ensemble "${members[@]}" --out "$OUT/gnn.pt"
+  [ -f "$OUT/gnn.pt" ] || "$FNLP" ensemble "${members[@]}" --reference-data $TRAIN_DIRS --out "$OUT/gnn.pt"
 fi
 for arch in mlp mlp_seq; do train "$arch" 0 "$OUT/$arch.pt"; done
 for s in train blocks robots actions; do

@@ -180,7 +180,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--data", required=True, metavar="DIR")
     p.add_argument("--model", action="append", metavar="MODEL", help="a checkpoint (repeatable); default: the shipped GNN")
     p.add_argument("--delta", type=float, default=0.5, help="threshold δ on p(feasible)")
-    p.add_argument("--rounds", type=int, default=None, help="message-passing rounds K for the GNN (default: trained K)")
+    p.add_argument("--rounds", type=int, default=None,
+                   help="message-passing rounds for every graph (default: the model's K, grown with a graph's "
+                        "diameter where the model stores a reference diameter)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
     p.add_argument("--check-minimal", action="store_true",
                    help="verify predicted subgraphs that hold no labelled conflict with the oracle (slow)")

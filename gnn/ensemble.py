@@ -39,6 +39,13 @@ def mean_class_weights(weights: Sequence[tuple[float, float] | None]) -> tuple[f
     return float(np.exp(logs[0])), float(np.exp(logs[1]))
 
 
+def rounds_rule(model: nn.Module) -> tuple[int, float] | None:
+    """(K, D) of a GNN that scales its rounds with the graph's diameter; None for one that does not."""
+    config = getattr(model, "config", None)
+    reference = getattr(config, "reference_diameter", 0.0)
+    return (config.rounds, reference) if reference > 0 else None
+
+
 class Ensemble(nn.Module):
     """Members of one architecture, vocabulary and class weighting; forward is the mean of their logits."""
 
@@ -55,11 +62,11 @@ class Ensemble(nn.Module):
                     f"ensemble members must share architecture and vocabulary: {first.arch} over "
                     f"{first.vocab.edge_types} ({first.vocab.feature_dim} features) against {m.arch} over "
                     f"{m.vocab.edge_types} ({m.vocab.feature_dim})")
-        references = {getattr(getattr(m, "config", None), "reference_diameter", None) for m in members}
-        if len(references) > 1:  # the batch carries one K per graph, from the first member's rule
+        rules = {rounds_rule(m) for m in members}
+        if len(rules) > 1:  # the batch carries one K per graph, from the first member's rule
             raise ModelMismatchError(
-                f"ensemble members scale K against different reference diameters {sorted(map(str, references))}; "
-                "set one with fnlp ensemble --reference-data")
+                f"ensemble members scale K by different rules (K, reference diameter) {sorted(map(str, rules))}; "
+                "members of one K can share a reference by fnlp ensemble --reference-data")
         self.members = nn.ModuleList(members)
         self.vocab = first.vocab
         weights = [getattr(m, "class_weights", None) for m in members]

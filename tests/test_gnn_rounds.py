@@ -76,7 +76,7 @@ def test_an_ensemble_can_set_its_members_reference_and_refuses_two(tmp_path: Pat
         torch.manual_seed(seed)
         paths.append(tmp_path / f"m{seed}.pt")
         save_checkpoint(paths[-1], GNN(vocab, GNNConfig(**{**SMALL_GNN, "reference_diameter": reference})).eval())
-    with pytest.raises(ModelMismatchError, match="different reference diameters"):
+    with pytest.raises(ModelMismatchError, match="different rules"):
         save_ensemble(tmp_path / "e.pt", paths)
     assert not (tmp_path / "e.pt").exists()
     save_ensemble(tmp_path / "e.pt", paths, reference_diameter=3.0)
