@@ -102,8 +102,14 @@ class Batch:
         return [v.detach().cpu().numpy() for v in torch.split(values, self.sizes)]
 
 
-def collate(records: Sequence[GraphRecord], vocab: Vocabulary, edges: bool = True) -> Batch:
-    """Stack `records` into one Batch (without edges for models that ignore the graph).
+def graph_diameters(records: Sequence[GraphRecord]) -> torch.Tensor:
+    """Each record's diameter (`GraphRecord.diameter`), the per-graph input of a GNN that scales its K."""
+    return torch.tensor([r.diameter() for r in records], dtype=torch.long)
+
+
+def collate(records: Sequence[GraphRecord], vocab: Vocabulary, edges: bool = True, diameters: bool = False) -> Batch:
+    """Stack `records` into one Batch (without edges for models that ignore the graph; with each graph's
+    diameter in `extra["diameter"]` for models that scale K with it).
 
     Raises `ModelMismatchError` on data the vocabulary lacks.
     """
@@ -129,4 +135,5 @@ def collate(records: Sequence[GraphRecord], vocab: Vocabulary, edges: bool = Tru
         y=torch.as_tensor(y, dtype=torch.float32),
         graph=torch.repeat_interleave(torch.arange(len(sizes)), torch.tensor(sizes, dtype=torch.long)),
         sizes=sizes,
+        extra={"diameter": graph_diameters(records)} if diameters else {},
     )

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from gnn.batch import Batch
+from gnn.batch import Batch, graph_diameters
 from gnn.errors import ModelMismatchError
 from gtsam_fnlp.records import GraphRecord
 
@@ -39,13 +39,6 @@ def mean_class_weights(weights: Sequence[tuple[float, float] | None]) -> tuple[f
     return float(np.exp(logs[0])), float(np.exp(logs[1]))
 
 
-def rounds_rule(model: nn.Module) -> tuple[int, float] | None:
-    """(K, D) of a GNN that scales its rounds with the graph's diameter; None for one that does not."""
-    config = getattr(model, "config", None)
-    reference = getattr(config, "reference_diameter", 0.0)
-    return (config.rounds, reference) if reference > 0 else None
-
-
 class Ensemble(nn.Module):
     """Members of one architecture, vocabulary and class weighting; forward is the mean of their logits."""
 
@@ -62,11 +55,6 @@ class Ensemble(nn.Module):
                     f"ensemble members must share architecture and vocabulary: {first.arch} over "
                     f"{first.vocab.edge_types} ({first.vocab.feature_dim} features) against {m.arch} over "
                     f"{m.vocab.edge_types} ({m.vocab.feature_dim})")
-        rules = {rounds_rule(m) for m in members}
-        if len(rules) > 1:  # the batch carries one K per graph, from the first member's rule
-            raise ModelMismatchError(
-                f"ensemble members scale K by different rules (K, reference diameter) {sorted(map(str, rules))}; "
-                "members of one K can share a reference by fnlp ensemble --reference-data")
         self.members = nn.ModuleList(members)
         self.vocab = first.vocab
         weights = [getattr(m, "class_weights", None) for m in members]
@@ -80,7 +68,15 @@ class Ensemble(nn.Module):
         return getattr(first, "member_arch", first.arch)
 
     def collate(self, records: Sequence[GraphRecord]) -> Batch:
-        return self.members[0].collate(records)
+        """The first member's batch, with the graphs' diameters where any member scales its K (each by its own rule)."""
+        batch = self.members[0].collate(records)
+        if "diameter" not in batch.extra and any(getattr(m, "reads_diameters", False) for m in self.members):
+            batch.extra["diameter"] = graph_diameters(records)
+        return batch
+
+    @property
+    def reads_diameters(self) -> bool:
+        return any(getattr(m, "reads_diameters", False) for m in self.members)
 
     def forward(self, batch: Batch, rounds: int | None = None) -> torch.Tensor:
         """Mean logit of p(feasible) per variable; `rounds` goes to every member (the GNN's K)."""

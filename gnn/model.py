@@ -117,14 +117,22 @@ class GNN(nn.Module):
         self.update = mlp([c.message + c.hidden, c.width, c.hidden], c.dropout)
         self.classifier = mlp([c.hidden, c.width, 1], c.dropout)
 
+    @property
+    def reads_diameters(self) -> bool:
+        """Whether inference scales K with each graph's diameter (the batch must then carry them)."""
+        return self.config.reference_diameter > 0
+
     def collate(self, records: Sequence[GraphRecord]) -> Batch:
-        """The batch; with a reference diameter, also each graph's scaled K (`extra["rounds"]`)."""
-        batch = collate(records, self.vocab)
+        """The batch; with a reference diameter, also each graph's diameter (`extra["diameter"]`)."""
+        return collate(records, self.vocab, diameters=self.reads_diameters)
+
+    def graph_rounds(self, batch: Batch) -> list[int] | None:
+        """Each graph's scaled K at inference, or None where every graph runs K."""
+        diameters = batch.extra.get("diameter")
+        if not self.reads_diameters or diameters is None:
+            return None
         c = self.config
-        if c.reference_diameter > 0:
-            per_graph = [scaled_rounds(c.rounds, r.diameter(), c.reference_diameter) for r in records]
-            batch.extra["rounds"] = torch.tensor(per_graph, dtype=torch.long)
-        return batch
+        return [scaled_rounds(c.rounds, int(d), c.reference_diameter) for d in diameters.tolist()]
 
     def observe(self, batch: Batch) -> None:
         """Feed the input statistics of a training batch to the standardizer."""
@@ -152,16 +160,16 @@ class GNN(nn.Module):
     def forward(self, batch: Batch, rounds: int | None = None) -> torch.Tensor:
         """Logit of p(feasible) per variable; `rounds` overrides K for every graph.
 
-        Without it, training runs K rounds and inference each graph's scaled K where the batch holds one
-        (`collate`): a graph that is done keeps its features while longer ones go on.
+        Without it, training runs K rounds and inference each graph's scaled K where the batch holds the
+        graphs' diameters (`collate`): a graph that is done keeps its features while longer ones go on.
         """
         z = self.encoder(self.normalize(batch.x))
-        per_graph = batch.extra.get("rounds") if rounds is None and not self.training else None
-        if per_graph is None or z.shape[0] == 0:
+        per_graph = self.graph_rounds(batch) if rounds is None and not self.training else None
+        if not per_graph or z.shape[0] == 0:
             per_variable, total = None, self.config.rounds if rounds is None else rounds
         else:
-            per_variable = per_graph[batch.graph].unsqueeze(1)
-            total = int(per_graph.max())
+            per_variable = torch.tensor(per_graph, device=z.device)[batch.graph].unsqueeze(1)
+            total = max(per_graph)
         for k in range(total):
             dz = self.update(torch.cat([self.aggregate(z, batch.edges), z], dim=1))
             new = z + dz if self.config.residual else dz

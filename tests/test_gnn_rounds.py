@@ -5,12 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 import torch
 
 from gnn.batch import Vocabulary
 from gnn.checkpoint import load_checkpoint, save_checkpoint, save_ensemble
-from gnn.errors import ModelMismatchError
 from gnn.model import GNN, GNNConfig, median_diameter, scaled_rounds
 from gnn.predict import predict
 from gnn.train import train
@@ -65,24 +63,30 @@ def test_training_stores_the_median_diameter_of_its_training_graphs(tmp_path: Pa
     assert result.model.config.reference_diameter == 5.0  # diameters 2, 3, 5, 7, 10
     assert load_checkpoint(tmp_path / "g.pt")[0].config.reference_diameter == 5.0
     off = train(recs, "gnn", epochs=1, seed=0, config={**SMALL_GNN, "reference_diameter": 0}, val_fraction=0.0)
-    assert off.model.config.reference_diameter == 0 and "rounds" not in off.model.collate(recs).extra
+    assert off.model.config.reference_diameter == 0 and "diameter" not in off.model.collate(recs).extra
 
 
-def test_an_ensemble_can_set_its_members_reference_and_refuses_two(tmp_path: Path, capsys) -> None:
+def test_ensemble_members_each_scale_their_own_k_and_can_be_given_one_reference(tmp_path: Path, capsys) -> None:
     recs = [chain(4), chain(12)]
     vocab = Vocabulary.from_records(recs)
     paths = []
-    for seed, reference in enumerate((0.0, 0.0, 6.0)):
+    for seed, (rounds, reference) in enumerate(((3, 0.0), (2, 3.0), (3, 6.0))):
         torch.manual_seed(seed)
         paths.append(tmp_path / f"m{seed}.pt")
-        save_checkpoint(paths[-1], GNN(vocab, GNNConfig(**{**SMALL_GNN, "reference_diameter": reference})).eval())
-    with pytest.raises(ModelMismatchError, match="different rules"):
-        save_ensemble(tmp_path / "e.pt", paths)
-    assert not (tmp_path / "e.pt").exists()
+        config = GNNConfig(**{**SMALL_GNN, "rounds": rounds, "reference_diameter": reference})
+        save_checkpoint(paths[-1], GNN(vocab, config).eval())
+    save_ensemble(tmp_path / "mixed.pt", paths)  # another K or D per member: each applies its own
+    mixed = load_checkpoint(tmp_path / "mixed.pt")[0]
+    batch = mixed.collate(recs)  # member 0 reads no diameters, the others do: the batch carries them
+    assert batch.extra["diameter"].tolist() == [3, 11]
+    assert [m.graph_rounds(batch) for m in mixed.members] == [None, [2, 7], [3, 6]]  # 2·11/3 = 7.3, 3·11/6 = 5.5
+    logit = lambda p: torch.logit(torch.as_tensor(np.concatenate(p), dtype=torch.float64))  # noqa: E731
+    alone = torch.stack([logit(predict(load_checkpoint(p)[0], recs)) for p in paths]).mean(0)
+    torch.testing.assert_close(logit(predict(mixed, recs)), alone, atol=1e-4, rtol=0)
     save_ensemble(tmp_path / "e.pt", paths, reference_diameter=3.0)
     ensemble, doc = load_checkpoint(tmp_path / "e.pt")
     assert [m.config.reference_diameter for m in ensemble.members] == [3.0, 3.0, 3.0]
-    assert ensemble.collate(recs).extra["rounds"].tolist() == [3, 11]  # K = 3: 3·3/3 and 3·11/3
+    assert [m.graph_rounds(ensemble.collate(recs)) for m in ensemble.members] == [[3, 11], [2, 7], [3, 11]]
     # the command: the median diameter of the folders named becomes the reference
     writer = DatasetWriter(tmp_path / "d", {"test": "rounds"}, 2, 2, Schema(("v",), ("P", "U"), 4))
     writer.write(0, [chain(5), chain(9)])
