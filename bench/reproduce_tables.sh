@@ -5,6 +5,8 @@
 # Env: ROUNDS (GNN K, default 8), GNN_CONFIG (more KEY=VALUE for the GNN, e.g. "dropout=0.1"), THREADS (torch's, 0 = default), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
 #      METHODS, PARTIAL=1 to use the finished shards of a Train set still being generated,
 #      GNN_SEEDS (default "0": one GNN; "0 1 2": one per seed, JOBS at a time, and gnn.pt their `fnlp ensemble`).
+#      DEEP_SEEDS (default none) and DEEP_ROUNDS (default 12): ensemble members more, trained with K = DEEP_ROUNDS and
+#      early stopping after 20 epochs (the shipped model of session 18: GNN_SEEDS="0 1 2 3" DEEP_SEEDS=0).
 set -euo pipefail
 DATA=${1:-data/r15}
 OUT=${2:-out/r16}
@@ -17,6 +19,8 @@ BENCH_LIMIT=${BENCH_LIMIT:-0}
 METHODS=${METHODS:-quickxplain,expert,gnn+g1,gnn+g1n,gnn+g2n,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle}
 PART=${PARTIAL:+--partial}
 GNN_SEEDS=${GNN_SEEDS:-0}
+DEEP_SEEDS=${DEEP_SEEDS:-}
+DEEP_ROUNDS=${DEEP_ROUNDS:-12}
 JOBS=${JOBS:-2}  # trainings, and below sets benchmarked, side by side (one per core)
 mkdir -p "$OUT"
 TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more* 2>/dev/null || true)  # every Train folder of reproduce_data.sh
@@ -27,7 +31,8 @@ train() {  # train ARCH SEED OUT_MODEL [ARGS...]: skipped when OUT_MODEL exists;
       && mv "$model.json.tmp" "$(dirname "$model")/train_$(basename "$model" .pt).json"; }
 }
 gnn_cfg=(--config "rounds=$ROUNDS"); for kv in $GNN_CONFIG; do gnn_cfg+=(--config "$kv"); done
-if [ "$GNN_SEEDS" = 0 ]; then
+deep_cfg=(--config "rounds=$DEEP_ROUNDS"); for kv in $GNN_CONFIG; do deep_cfg+=(--config "$kv"); done
+if [ "$GNN_SEEDS" = 0 ] && [ -z "$DEEP_SEEDS" ]; then
   train gnn 0 "$OUT/gnn.pt" "${gnn_cfg[@]}"
 else  # one member per seed, side by side (JOBS at a time), then their ensemble
   # Members validate with K on every graph, as the shipped ones (trained before session 18) did; the ensemble
@@ -36,6 +41,12 @@ else  # one member per seed, side by side (JOBS at a time), then their ensemble
   for seed in $GNN_SEEDS; do
     train gnn "$seed" "$OUT/gnn_s$seed.pt" "${gnn_cfg[@]}" --config reference_diameter=0 &
     members+=(--model "$OUT/gnn_s$seed.pt")
+    while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n; done
+  done
+  for seed in $DEEP_SEEDS; do
+    deep="$OUT/gnn_k${DEEP_ROUNDS}_s$seed.pt"
+    train gnn "$seed" "$deep" "${deep_cfg[@]}" --config reference_diameter=0 --patience 20 &
+    members+=(--model "$deep")
     while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n; done
   done
   wait
