@@ -50,6 +50,9 @@ class Ensemble(nn.Module):
             raise ModelMismatchError("an ensemble needs at least one member")
         first = members[0]
         for m in members[1:]:
+            if "ensemble" in (m.arch, first.arch) and m.arch != first.arch:
+                raise ModelMismatchError("an ensemble cannot be a member beside single models: pass its members' "
+                                         "checkpoints instead (its card or `fnlp ensemble --json` names them)")
             if m.arch != first.arch or m.vocab != first.vocab:
                 raise ModelMismatchError(
                     f"ensemble members must share architecture and vocabulary: {first.arch} over "

@@ -73,6 +73,9 @@ def test_mismatched_members_are_refused_and_nothing_is_written(nlps, tmp_path: P
     balanced, tempered = members(nlps, tmp_path / "w", arches=("gnn", "gnn"), weights=((12.0, 0.52), (3.47, 0.72)))
     with pytest.raises(ModelMismatchError, match="other class weights"):  # another --class-balance
         save_ensemble(tmp_path / "e.pt", [balanced, tempered])
+    save_ensemble(tmp_path / "pair.pt", paths[:1])
+    with pytest.raises(ModelMismatchError, match="pass its members' checkpoints instead"):
+        save_ensemble(tmp_path / "e.pt", [paths[0], tmp_path / "pair.pt"])
     with pytest.raises(ModelMismatchError, match="no such model file"):
         save_ensemble(tmp_path / "e.pt", [paths[0], tmp_path / "missing.pt"])
     assert not (tmp_path / "e.pt").exists()
