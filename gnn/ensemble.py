@@ -73,7 +73,7 @@ class Ensemble(nn.Module):
     def collate(self, records: Sequence[GraphRecord]) -> Batch:
         """The first member's batch, with the graphs' diameters where any member scales its K (each by its own rule)."""
         batch = self.members[0].collate(records)
-        if "diameter" not in batch.extra and any(getattr(m, "reads_diameters", False) for m in self.members):
+        if "diameter" not in batch.extra and self.reads_diameters:
             batch.extra["diameter"] = graph_diameters(records)
         return batch
 

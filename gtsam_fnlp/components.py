@@ -31,8 +31,9 @@ def components(nodes: Sequence[T], edges: Iterable[Sequence[T]]) -> list[list[T]
     return list(groups.values())
 
 
-def _farthest(start: T, incidence: dict[T, list[int]], edges: Sequence[Sequence[T]]) -> tuple[T, int]:
-    """The node farthest from `start` in hops (nodes sharing an edge are one hop apart), and its distance."""
+def _farthest(start: T, incidence: dict[T, list[int]], edges: Sequence[Sequence[T]]) -> tuple[T, int, set[T]]:
+    """The node farthest from `start` in hops (nodes sharing an edge are one hop apart), its distance, and
+    every node reached (the component of `start`)."""
     dist = {start: 0}
     seen_edges: set[int] = set()
     queue = deque([start])
@@ -47,7 +48,7 @@ def _farthest(start: T, incidence: dict[T, list[int]], edges: Sequence[Sequence[
                 if other not in dist:
                     dist[other] = dist[node] + 1
                     queue.append(other)
-    return node, dist[node]  # BFS pops nodes in order of distance: the last one is a farthest
+    return node, dist[node], set(dist)  # BFS pops nodes in order of distance: the last one is a farthest
 
 
 def diameter(nodes: Sequence[T], edges: Iterable[Sequence[T]]) -> int:
@@ -62,8 +63,11 @@ def diameter(nodes: Sequence[T], edges: Iterable[Sequence[T]]) -> int:
     for i, e in enumerate(edge_list):
         for n in e:
             incidence[n].append(i)
-    best = 0
-    for group in components(nodes, edge_list):
-        far, _ = _farthest(group[0], incidence, edge_list)
+    best, reached = 0, set()
+    for n in nodes:
+        if n in reached:
+            continue
+        far, _, component = _farthest(n, incidence, edge_list)  # the first sweep also finds the component
+        reached |= component
         best = max(best, _farthest(far, incidence, edge_list)[1])
     return best
