@@ -18,13 +18,13 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from gtsam_fnlp import FactoredNLP, FeasibilityOracle, SolverConfig
-from gtsam_fnlp.dataset import DatasetWriter, Schema, labelling_cost
+from gtsam_fnlp.dataset import DatasetWriter, Schema, labelling_cost, load_dataset
 from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.features import FEATURE_DIM
@@ -51,29 +51,32 @@ def paper_size_hours(seconds_per_nlp: Mapping[str, float], counts: Mapping[str, 
 
 def label_nlp(
     nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert", whole_first: bool = True,
-    max_solves: int | None = None,
+    max_solves: int | None = None, known: Sequence[frozenset[int]] = (),
 ) -> tuple[list, FeasibilityOracle]:
     """Up to `max_conflicts` minimal conflicts (with their stats) and the oracle that found them.
 
     `whole_first` (Expert only; the default): the plan's restarts before the prefix search, not
     only when no prefix is infeasible (`manip_factors.expert.expert_reducer`). `max_solves`: the
     labelling's budget; `SolveBudgetError` when it is spent before a first conflict (or feasibility).
+    `known`: conflicts an earlier labelling found, which lead the result at no solve (`enumerate_conflicts`).
     """
     from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
     from manip_factors.expert import expert_reducer
 
     oracle = FeasibilityOracle(nlp, screen=True, max_solves=max_solves)
     reduce = expert_reducer(nlp, whole_first) if reducer == "expert" else quickxplain
-    return enumerate_conflicts(oracle, nlp.keys, reduce, max_conflicts), oracle
+    return enumerate_conflicts(oracle, nlp.keys, reduce, max_conflicts, known), oracle
 
 
 def label_problem(
     setting: str, seed: int, max_conflicts: int, reducer: str = "expert", whole_first: bool = True,
-    max_solves: int | None = None, config: SolverConfig | None = None,
+    max_solves: int | None = None, config: SolverConfig | None = None, known: GraphRecord | None = None,
 ) -> GraphRecord:
     """The labelled record of NLP `seed` of `setting`; raises on a problem the generator cannot make.
 
     `config`: the solver of the labelling (default `manip_factors.builder.LABEL_SOLVER`), for benchmarks.
+    `known`: this NLP's record from an earlier labelling, whose conflicts are kept and extended (its verdict
+    "feasible" is kept as it is); its solves and seconds are added to this labelling's (`extend_record`).
     """
     from manip_factors.builder import LABEL_SOLVER, build_nlp
     from manip_factors.features import pose7
@@ -81,8 +84,12 @@ def label_problem(
 
     scene, actions = random_problem(setting, seed)
     nlp = build_nlp(scene, actions, config or LABEL_SOLVER)
+    before = known_conflicts(nlp, known, seed) if known is not None else []
     start = time.perf_counter()
-    found, oracle = label_nlp(nlp, max_conflicts, reducer, whole_first, max_solves)
+    if known is not None and known.feasible:
+        found, oracle = [], FeasibilityOracle(nlp, screen=True)  # proven feasible before: nothing to extend
+    else:
+        found, oracle = label_nlp(nlp, max_conflicts, reducer, whole_first, max_solves, before)
     seconds = time.perf_counter() - start
     params = {r.name: pose7(r.pose3).tolist() for r in scene.robots}
     params.update({o.name: pose7(scene.start_pose(o.name)).tolist() for o in scene.objects})
@@ -103,10 +110,34 @@ def label_problem(
         "conflict_solves": [s.solves for _, s in found],
         "reducer": reducer,
     }
+    if known is not None:
+        meta = extend_meta(meta, known.meta, len(before))
     return GraphRecord.from_nlp(nlp, [c for c, _ in found], meta=meta)
 
 
-Job = tuple[int, str, int, int, str, int]  # index, setting, seed, max_conflicts, reducer, max_solves (0: none)
+def known_conflicts(nlp: FactoredNLP, known: GraphRecord, seed: int) -> list[frozenset[int]]:
+    """`known`'s conflicts as keys of `nlp`, refused unless `nlp` has the very variables `known` was labelled on."""
+    names = [nlp.variables[k].name for k in nlp.keys]
+    if known.meta.get("seed") != seed or known.meta.get("names") != names:
+        raise FnlpError(f"NLP {seed}: the record to extend (seed {known.meta.get('seed')}) holds other variables "
+                        "than today's builder makes; label it from scratch")
+    return [frozenset(nlp.keys[i] for i in c) for c in known.conflicts]
+
+
+def extend_meta(meta: dict[str, Any], old: Mapping[str, Any], reused: int) -> dict[str, Any]:
+    """`meta` of an extended labelling: the earlier labelling's cost added, its conflicts' solves kept.
+
+    The solves and seconds of this run alone go to "extension", so a set says what each labelling cost.
+    """
+    extension = {"solves": meta["solves"], "seconds": meta["seconds"], "reused_conflicts": reused}
+    return {**meta, "solves": old["solves"] + meta["solves"], "seconds": old["seconds"] + meta["seconds"],
+            "conflict_solves": [*old["conflict_solves"][:reused], *meta["conflict_solves"][reused:]],
+            "extension": extension}
+
+
+# index, setting, seed, max_conflicts, reducer, max_solves (0: none), and with --extend the NLP's earlier
+# record, or the reason the earlier labelling skipped it
+Job = tuple[int, str, int, int, str, int, GraphRecord | dict[str, Any] | None]
 Result = tuple[int, GraphRecord | None, dict[str, Any] | None]  # index, record or None, skip reason
 
 
@@ -125,8 +156,11 @@ def label_or_skip(setting: str, seed: int, max_conflicts: int, **options: Any) -
 
 def work(job: Job) -> Result:
     """One unit of work, for any backend: label NLP `index`, or say why it was skipped."""
-    index, setting, seed, max_conflicts, reducer, max_solves = job
-    record, skip = label_or_skip(setting, seed, max_conflicts, reducer=reducer, max_solves=max_solves or None)
+    index, setting, seed, max_conflicts, reducer, max_solves, known = job
+    if isinstance(known, dict):  # skipped by the labelling this one extends: skipped again, for the same reason
+        return index, None, {**known, "index": index, "skipped_before": True}
+    record, skip = label_or_skip(setting, seed, max_conflicts, reducer=reducer, max_solves=max_solves or None,
+                                 known=known)
     return index, record, None if skip is None else {"index": index, **skip}
 
 
@@ -182,12 +216,15 @@ BACKENDS = {"local": run_local, "ray": run_ray}
 
 def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1, backend: str = "local",
              max_conflicts: int = 10, shard_size: int = 25, reducer: str = "expert", progress: bool = True,
-             max_solves: int = 0) -> dict[str, Any]:
+             max_solves: int = 0, extend: str | Path | None = None) -> dict[str, Any]:
     """Generate (or finish) the dataset in `out`; returns its manifest.
 
     `max_solves` > 0 caps the solves of one NLP's labelling: an NLP that needs more is skipped
     (named in the manifest), which removes the long tail of plans LM cannot settle. A run with work to do
     appends its wall time, workers and the NLPs it wrote to the manifest's "runs", interrupted or not.
+    `extend`: a dataset of the same NLPs labelled with fewer conflicts; each record keeps its conflicts and
+    gets more, up to `max_conflicts` (the budget then caps only the new solves), so the first conflict is
+    not paid for twice; its feasible records and skips are kept as they are.
     """
     from tqdm import tqdm
 
@@ -203,9 +240,13 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
               "generator": "manip_factors.generate.random_problem", "seed_rule": "NLP i uses seed + i"}
     if max_solves:  # only when set, so the datasets made before the option resume as they were
         params["max_solves"] = max_solves
+    earlier: dict[int, GraphRecord | dict[str, Any]] = {}
+    if extend is not None:
+        params["extends"], earlier = extended_source(extend, params, n)
     writer = DatasetWriter(out, params, n, shard_size, SCHEMA, code_version())
     pending = writer.pending()
-    jobs = [(i, setting, seed + i, max_conflicts, reducer, max_solves) for k in pending for i in writer.range(k)]
+    jobs = [(i, setting, seed + i, max_conflicts, reducer, max_solves, earlier.get(seed + i))
+            for k in pending for i in writer.range(k)]
     buffers: dict[int, dict[int, Result]] = {k: {} for k in pending}
     bar = tqdm(total=n, initial=n - len(jobs), unit="NLP", file=sys.stderr, disable=not progress,
                desc=f"{setting} {Path(out).name}", smoothing=0.05)
@@ -237,6 +278,38 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
                             "finished": finished, "ended": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
         writer.close()
     return writer.manifest
+
+
+def extended_source(source: str | Path, params: Mapping[str, Any], n: int
+                    ) -> tuple[dict[str, Any], dict[int, GraphRecord | dict[str, Any]]]:
+    """The parameters of the dataset `source` to extend, and its record (or skip) of each NLP by seed.
+
+    Refused unless it labelled the same NLPs (setting, seeds, reducer) with fewer conflicts, covers the
+    first `n`, and has today's schema.
+    """
+    from gtsam_fnlp.dataset import read_manifest, schema_of
+
+    manifest = read_manifest(source)
+    old = manifest["params"]
+    for key in ("setting", "seed", "reducer", "generator", "seed_rule"):
+        if old.get(key) != params[key]:
+            raise FnlpError(f"--extend {source}: it was made with {key} {old.get(key)!r}, this run has {params[key]!r}")
+    if old["max_conflicts"] >= params["max_conflicts"]:
+        raise FnlpError(f"--extend {source}: it already holds up to {old['max_conflicts']} conflicts per NLP; "
+                        f"ask for more than that with --max-conflicts")
+    if schema_of(manifest) != SCHEMA:
+        raise FnlpError(f"--extend {source}: its schema is not today's; refresh it (bench/refresh_features.py)")
+    earlier: dict[int, GraphRecord | dict[str, Any]] = {}
+    for entry in manifest["shards"].values():
+        for skip in entry.get("skipped", ()):
+            earlier[int(skip["seed"])] = {k: v for k, v in skip.items() if k != "index"}
+    for record in load_dataset(source, allow_partial=True):
+        earlier[int(record.meta["seed"])] = record
+    missing = [params["seed"] + i for i in range(n) if params["seed"] + i not in earlier]
+    if missing:
+        raise FnlpError(f"--extend {source}: it has no record of {len(missing)} of the {n} NLPs "
+                        f"(seed {missing[0]} first); finish it or ask for fewer with --n")
+    return old, earlier
 
 
 @contextmanager
@@ -278,8 +351,10 @@ def _cmd(args: argparse.Namespace) -> int:
     from gtsam_fnlp.cli import emit
 
     start = time.perf_counter()
+    _defaults_from_extended(args)
     manifest = generate(args.setting, args.n, args.seed, args.out, args.workers, args.backend, args.max_conflicts,
-                        args.shard_size, args.reducer, progress=not args.no_progress, max_solves=args.max_solves)
+                        args.shard_size, args.reducer, progress=not args.no_progress, max_solves=args.max_solves,
+                        extend=args.extend)
     wall = time.perf_counter() - start
     cost = labelling_cost(manifest)
     doc = {
@@ -300,24 +375,44 @@ def _cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _defaults_from_extended(args: argparse.Namespace) -> None:
+    """With --extend, the setting, n, seed, shard size and reducer not given are the extended dataset's."""
+    if args.extend is None:
+        if args.setting is None or args.n is None:
+            raise FnlpError("--setting and --n are required (unless --extend names the dataset to extend)")
+        args.seed = 0 if args.seed is None else args.seed
+        args.shard_size = 25 if args.shard_size is None else args.shard_size
+        return
+    from gtsam_fnlp.dataset import read_manifest
+
+    manifest = read_manifest(args.extend)
+    for name, value in (("setting", manifest["params"]["setting"]), ("n", manifest["n"]),
+                        ("seed", manifest["params"]["seed"]), ("shard_size", manifest["shard_size"])):
+        if getattr(args, name) is None:
+            setattr(args, name, value)
+
+
 def add_parser(subparsers: Any) -> None:
     """The `gtsam_fnlp.cli` entry point: registers `fnlp generate`."""
     p = subparsers.add_parser("generate", help="generate and label a dataset of manipulation NLPs",
                               description=__doc__.splitlines()[0])
-    p.add_argument("--setting", required=True, choices=[*PAPER_SETTINGS, "tiny"],
+    p.add_argument("--setting", choices=[*PAPER_SETTINGS, "tiny"],
                    help="paper setting (§VI-A); 'tiny' is a small smoke-test setting")
-    p.add_argument("--n", type=int, required=True, help="number of NLPs")
-    p.add_argument("--seed", type=int, default=0, help="NLP i uses seed + i")
+    p.add_argument("--n", type=int, help="number of NLPs")
+    p.add_argument("--seed", type=int, help="NLP i uses seed + i (default 0)")
     p.add_argument("--out", required=True, help="dataset folder (created, or resumed if it exists)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--backend", choices=sorted(BACKENDS), default="local",
                    help="local processes, or Ray (cluster at $RAY_ADDRESS, else a local one)")
     p.add_argument("--max-conflicts", type=int, default=10)
-    p.add_argument("--shard-size", type=int, default=25, help="NLPs per shard (the unit of resumption)")
+    p.add_argument("--shard-size", type=int, help="NLPs per shard (the unit of resumption; default 25)")
     p.add_argument("--reducer", choices=("expert", "quickxplain"), default="expert",
                    help="single-conflict reducer inside the hitting-set tree")
     p.add_argument("--max-solves", type=int, default=0,
                    help="skip an NLP whose labelling needs more solves than this (0: no budget)")
+    p.add_argument("--extend", metavar="DIR",
+                   help="a dataset of these NLPs with fewer conflicts per NLP: keep its labels and add more, up to "
+                        "--max-conflicts (setting, n, seed and shard size default to its own)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(func=_cmd)

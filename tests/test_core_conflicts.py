@@ -102,3 +102,26 @@ def test_solve_result_names_the_worst_constraint() -> None:
     ok = nlp.solve([2, 3, 4])
     assert ok.feasible and ok.runs == 1 and ok.worst_score <= 1.0
     assert ok.values.atPose3(2) is not None
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_hitting_set_tree_extends_known_conflicts_as_it_would_have_found_them(case: str) -> None:
+    """Seeded with a labelling's first conflict, the tree finds the same conflicts in the same order without
+    paying for that one again (a labelling extended, not redone); a known conflict outside the graph is refused."""
+    from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
+
+    nlp, planted = CASES[case]()
+    fresh_oracle = FeasibilityOracle(nlp)
+    fresh = enumerate_conflicts(fresh_oracle, nlp.keys, quickxplain, max_conflicts=10)
+    assert {c for c, _ in fresh} == planted
+    first = fresh[0][0]
+    oracle = FeasibilityOracle(nlp)
+    extended = enumerate_conflicts(oracle, nlp.keys, quickxplain, max_conflicts=10, known=[first])
+    assert [c for c, _ in extended] == [c for c, _ in fresh]
+    assert extended[0][1].solves == 0
+    assert oracle.solves < fresh_oracle.solves
+    alone = FeasibilityOracle(nlp)
+    assert [c for c, _ in enumerate_conflicts(alone, nlp.keys, quickxplain, 1, known=[first])] == [first]
+    assert alone.solves == 0
+    with pytest.raises(ValueError, match="subset of the candidates"):
+        enumerate_conflicts(FeasibilityOracle(nlp), nlp.keys, quickxplain, 10, known=[frozenset({10**6})])

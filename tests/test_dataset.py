@@ -378,3 +378,34 @@ def test_refresh_features_re_encodes_z0_and_keeps_every_label(reference: Path, t
     assert out.returncode == 0, out.stderr
     same(reference, tmp_path / "fresh")
     assert read_manifest(tmp_path / "fresh")["complete"]
+
+
+def test_extending_a_one_conflict_set_labels_as_from_scratch_without_redoing_its_first_conflicts(
+    reference: Path, tmp_path: Path
+) -> None:
+    """`fnlp generate --extend` keeps each record's conflict and searches on for more: the set it writes
+    has the labels of a from-scratch run with the larger --max-conflicts, for fewer new solves."""
+    from gtsam_fnlp.errors import FnlpError
+
+    one = tmp_path / "one"
+    generate(out=one, workers=1, progress=False, **{**ARGS, "max_conflicts": 1})
+    done = subprocess.run([sys.executable, "-m", "manip_factors.datagen", "--extend", str(one), "--max-conflicts", "2",
+                           "--out", str(tmp_path / "two"), "--no-progress"], cwd=ROOT, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    manifest = read_manifest(tmp_path / "two")
+    assert manifest["params"]["extends"] == read_manifest(one)["params"] and manifest["shard_size"] == 1
+    scratch = load_dataset(reference)
+    extended = load_dataset(tmp_path / "two")
+    assert [(r.conflicts, r.feasible, r.features.tobytes()) for r in extended] == [
+        (r.conflicts, r.feasible, r.features.tobytes()) for r in scratch]
+    for old, new, ref in zip(load_dataset(one), extended, scratch):
+        assert new.meta["conflict_solves"] == ref.meta["conflict_solves"]
+        assert new.meta["solves"] == old.meta["solves"] + new.meta["extension"]["solves"]
+        assert new.meta["extension"]["solves"] < ref.meta["solves"] or new.feasible
+        assert new.meta["extension"]["reused_conflicts"] == len(old.conflicts)
+    with pytest.raises(FnlpError, match="already holds up to 1"):
+        generate(out=tmp_path / "same", workers=1, progress=False, extend=one, **{**ARGS, "max_conflicts": 1})
+    with pytest.raises(FnlpError, match="made with seed 22, this run has 23"):
+        generate(out=tmp_path / "other", workers=1, progress=False, extend=one, **{**ARGS, "seed": 23})
+    with pytest.raises(FnlpError, match="no record of 1 of the 5"):
+        generate(out=tmp_path / "more", workers=1, progress=False, extend=one, **{**ARGS, "n": 5})

@@ -16,6 +16,7 @@ def enumerate_conflicts(
     candidates: Sequence[int],
     reduce: Reducer,
     max_conflicts: int = 1,
+    known: Sequence[frozenset[int]] = (),
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Up to `max_conflicts` distinct minimal conflicts within G[candidates].
 
@@ -25,9 +26,17 @@ def enumerate_conflicts(
     children remove one more variable of its conflict. Returns each conflict with the
     solves spent since the previous one. An unsettled branch or a spent solve budget raises only
     before the first conflict; after it, the search stops and keeps what it found.
+
+    `known`: minimal conflicts found before (an earlier labelling's), trusted as given; the tree reuses
+    them without a solve, so extending a labelling to more conflicts does not pay for these again. They
+    lead the result, with zero stats, and count towards `max_conflicts`.
     """
     order = list(candidates)
-    found: list[tuple[frozenset[int], ConflictStats]] = []
+    inside = set(order)
+    for c in known:
+        if not c or not c <= inside:
+            raise ValueError(f"a known conflict must be a non-empty subset of the candidates, got {sorted(c)}")
+    found: list[tuple[frozenset[int], ConflictStats]] = [(frozenset(c), ConflictStats(0, 0.0)) for c in dict.fromkeys(known)]
     queue: deque[frozenset[int]] = deque([frozenset()])
     visited: set[frozenset[int]] = set()
     last = oracle.stats()
@@ -44,7 +53,7 @@ def enumerate_conflicts(
                     continue
                 hit = reduce_confirmed(oracle, reduce, rest)
             except (UnsettledConflictError, SolveBudgetError):
-                if not found:
+                if not found:  # nothing found, nothing known
                     raise
                 break  # keep the conflicts already found: unsettled here, or out of solves (in a check or a reduction)
             if hit is None:  # a provisional answer: G[rest] is feasible after all
