@@ -22,6 +22,12 @@ TRAIN_MORE_N=${TRAIN_MORE_N:-1040}  # Train NLPs TRAIN_N.. (seeds continue the f
 TRAIN_MORE2_N=${TRAIN_MORE2_N:-800}  # then seeds TRAIN_N+TRAIN_MORE_N..; only with train_more (session 11: the shipped model reads all three)
 TRAIN_MORE3_N=${TRAIN_MORE3_N:-2800}  # then the seeds up to the paper's 4800 Train NLPs (2000..4799); only with train_more2
 MAX_SOLVES=${MAX_SOLVES:-100}  # a per-NLP labelling budget (fnlp generate --max-solves); 0: none (data/r8 was made without one)
+# EXTEND=10 then extends every folder to up to 10 conflicts per NLP (the paper's labels: a variable is infeasible
+# when it lies in any minimal conflict), into $ROOT/NAME_mc10, with `fnlp generate --extend`: the held-out sets
+# without a budget, the Train folders with EXTEND_SOLVES new solves per NLP (session 19: 75, after which the
+# held-out Train set found no more conflicts, only proved there were none).
+EXTEND=${EXTEND:-0}
+EXTEND_SOLVES=${EXTEND_SOLVES:-75}
 gen() { nice -n 5 "$FNLP" generate --max-conflicts "$MAX_CONFLICTS" --max-solves "$MAX_SOLVES" --workers 2 --no-progress --json "$@"; }
 gen --setting train   --n "$TEST_N"  --seed 4000000 --out "$ROOT/train_test" --shard-size 4
 gen --setting blocks  --n "$TEST_N"  --seed 1000000 --out "$ROOT/blocks_test"  --shard-size 4
@@ -37,3 +43,11 @@ for part in "train_more:$TRAIN_MORE_N" "train_more2:$TRAIN_MORE2_N" "train_more3
   gen --setting train --n "$n" --seed "$seed" --out "$ROOT/${part%%:*}" --shard-size 20
   seed=$((seed + n))
 done
+if [ "$EXTEND" -gt 1 ]; then
+  ext() { nice -n 5 "$FNLP" generate --extend "$ROOT/$1" --max-conflicts "$EXTEND" --out "$ROOT/${1}_mc$EXTEND" \
+      --workers 2 --no-progress --json "${@:2}"; }
+  for s in train_test blocks_test robots_test actions_test; do ext "$s"; done
+  for s in train train_more train_more2 train_more3; do
+    if [ -d "$ROOT/$s" ]; then ext "$s" --max-solves "$EXTEND_SOLVES"; fi
+  done
+fi

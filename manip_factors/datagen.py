@@ -110,6 +110,8 @@ def label_problem(
         "conflict_solves": [s.solves for _, s in found],
         "reducer": reducer,
     }
+    if max_solves:  # the budget ended the search: conflicts past it may be missing from this record
+        meta["budget_spent"] = oracle.solves >= max_solves
     if known is not None:
         meta = extend_meta(meta, known.meta, len(before))
     return GraphRecord.from_nlp(nlp, [c for c, _ in found], meta=meta)

@@ -302,6 +302,9 @@ def test_a_solve_budget_skips_exactly_the_nlps_that_need_more(reference: Path, t
 
     assert sorted(kept) == [r.meta["seed"] for r in full if settles_within(r)]
     for r in full:
+        if r.meta["seed"] in kept:  # the record says whether the budget ended its search
+            spent = kept[r.meta["seed"]].meta.pop("budget_spent")
+            assert spent == (r.meta["solves"] > budget) or r.meta["solves"] == budget
         if r.meta["solves"] <= budget:
             assert comparable(kept[r.meta["seed"]]) == comparable(r)
         elif r.meta["seed"] in kept:  # out of solves after its first conflict: a prefix of its conflicts (maybe all)
