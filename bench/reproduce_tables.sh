@@ -56,6 +56,11 @@ for arch in mlp mlp_seq; do train "$arch" 0 "$OUT/$arch.pt"; done
 for s in train blocks robots actions; do
   "$FNLP" evaluate --data "$DATA/${s}_test" --model "$OUT/gnn.pt" --model "$OUT/mlp.pt" --model "$OUT/mlp_seq.pt" \
       --json > "$OUT/eval_$s.json.tmp" && mv "$OUT/eval_$s.json.tmp" "$OUT/eval_$s.json"
+  every="$DATA/${s}_test_mc10"  # the same plans labelled with every conflict (reproduce_data.sh EXTEND=10), if made
+  if [ -d "$every" ]; then
+    "$FNLP" evaluate --data "$every" --model "$OUT/gnn.pt" --model "$OUT/mlp.pt" --model "$OUT/mlp_seq.pt" \
+        --json > "$OUT/evalmc_$s.json.tmp" && mv "$OUT/evalmc_$s.json.tmp" "$OUT/evalmc_$s.json"
+  fi
 done
 bench() {  # Table III on one held-out set; every method on each NLP in this one process
   [ -f "$OUT/bench_$1.json" ] || { "$FNLP" bench --data "$DATA/${1}_test" --model "$OUT/gnn.pt" --methods "$METHODS" --threads "$THREADS" \

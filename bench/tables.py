@@ -1,6 +1,9 @@
 """Tables I-III as markdown, next to the paper's, from the JSON that `fnlp evaluate` and `fnlp bench` wrote.
 
-    python bench/tables.py out/r5        # reads eval_{set}.json and bench_{set}.json there
+    python bench/tables.py out/r5        # reads eval_{set}.json, evalmc_{set}.json and bench_{set}.json there
+
+`evalmc_{set}.json` is Tables I-II on the held-out sets labelled with up to ten conflicts per plan
+(`{set}_test_mc10`, the paper's labels: a variable is infeasible when it lies in any minimal conflict).
 
 Nothing here computes a result: it only lays out what the commands in
 `bench/reproduce_tables.sh` measured, beside the numbers printed in the paper.
@@ -167,9 +170,13 @@ def main() -> None:
     ap.add_argument("folder", type=Path)
     args = ap.parse_args()
     evals, benches = load(args.folder, "eval"), load(args.folder, "bench")
+    every = load(args.folder, "evalmc")
     parts = []
     if evals:
         parts.append(table1_2(evals))
+    if every:
+        parts.append("On the held-out sets labelled with every conflict (up to ten per plan, the paper's labels)\n\n"
+                     + table1_2(every))
     if benches:
         parts.append(table3(benches))
     print("\n\n".join(parts) if parts else f"no eval_*.json or bench_*.json in {args.folder}")

@@ -123,3 +123,18 @@ def test_tables_lays_out_the_issues_goal_ratios(tmp_path) -> None:
     assert row("Speed-up over QuickXplain", "gnn+g1") == ["6.00x", "—"]
     assert row("Speed-up over the Expert", "gnn+g1") == ["5.00x", "—"]
     assert row("Seconds over the Oracle", "gnn+g1") == ["1.25", "2.00"]
+
+
+def test_tables_lays_out_tables_one_and_two_on_both_labellings(tmp_path) -> None:
+    """eval_{set}.json (one conflict per plan) and evalmc_{set}.json (every conflict) each get their Tables I-II."""
+    def gnn(acc_feasible: float, acc_infeasible: float, conflicts: int) -> dict:
+        return {"gnn": {"acc_feasible": acc_feasible, "acc_infeasible": acc_infeasible, "found_ratio": 0.9,
+                        "minimal_ratio": 0.8, "auc": 0.99, "counts": {"records": 10, "conflicts": conflicts}}}
+
+    (tmp_path / "eval_train.json").write_text(json.dumps(gnn(0.95, 0.93, 6)))
+    (tmp_path / "evalmc_train.json").write_text(json.dumps(gnn(0.96, 0.78, 8)))
+    script = Path(__file__).resolve().parents[1] / "bench" / "tables.py"
+    out = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, check=True).stdout
+    one, every = out.split("labelled with every conflict", 1)
+    assert "| gnn | (95.0, 93.0) |" in one and "| records / conflicts | 10 / 6 |" in one
+    assert "| gnn | (96.0, 78.0) |" in every and "| records / conflicts | 10 / 8 |" in every
