@@ -76,7 +76,7 @@ def label_problem(
 
     `config`: the solver of the labelling (default `manip_factors.builder.LABEL_SOLVER`), for benchmarks.
     `known`: this NLP's record from an earlier labelling, whose conflicts are kept and extended (its verdict
-    "feasible" is kept as it is); its solves and seconds are added to this labelling's (`extend_record`).
+    "feasible" is kept as it is); its solves and seconds are added to this labelling's (`extend_meta`).
     """
     from manip_factors.builder import LABEL_SOLVER, build_nlp
     from manip_factors.features import pose7
@@ -382,14 +382,15 @@ def _defaults_from_extended(args: argparse.Namespace) -> None:
     if args.extend is None:
         if args.setting is None or args.n is None:
             raise FnlpError("--setting and --n are required (unless --extend names the dataset to extend)")
-        args.seed = 0 if args.seed is None else args.seed
-        args.shard_size = 25 if args.shard_size is None else args.shard_size
-        return
-    from gtsam_fnlp.dataset import read_manifest
+        defaults = {"seed": 0, "shard_size": 25, "reducer": "expert"}
+    else:
+        from gtsam_fnlp.dataset import read_manifest
 
-    manifest = read_manifest(args.extend)
-    for name, value in (("setting", manifest["params"]["setting"]), ("n", manifest["n"]),
-                        ("seed", manifest["params"]["seed"]), ("shard_size", manifest["shard_size"])):
+        manifest = read_manifest(args.extend)
+        params = manifest["params"]
+        defaults = {"setting": params["setting"], "n": manifest["n"], "seed": params["seed"],
+                    "shard_size": manifest["shard_size"], "reducer": params["reducer"]}
+    for name, value in defaults.items():
         if getattr(args, name) is None:
             setattr(args, name, value)
 
@@ -408,13 +409,13 @@ def add_parser(subparsers: Any) -> None:
                    help="local processes, or Ray (cluster at $RAY_ADDRESS, else a local one)")
     p.add_argument("--max-conflicts", type=int, default=10)
     p.add_argument("--shard-size", type=int, help="NLPs per shard (the unit of resumption; default 25)")
-    p.add_argument("--reducer", choices=("expert", "quickxplain"), default="expert",
-                   help="single-conflict reducer inside the hitting-set tree")
+    p.add_argument("--reducer", choices=("expert", "quickxplain"),
+                   help="single-conflict reducer inside the hitting-set tree (default expert)")
     p.add_argument("--max-solves", type=int, default=0,
                    help="skip an NLP whose labelling needs more solves than this (0: no budget)")
     p.add_argument("--extend", metavar="DIR",
                    help="a dataset of these NLPs with fewer conflicts per NLP: keep its labels and add more, up to "
-                        "--max-conflicts (setting, n, seed and shard size default to its own)")
+                        "--max-conflicts (setting, n, seed, shard size and reducer default to its own)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(func=_cmd)
