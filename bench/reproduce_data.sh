@@ -2,8 +2,9 @@
 # The labelled sets of Tables I-III at this machine's scale (the paper-size commands are in the
 # README). Resumable: rerun to continue.
 #   bash bench/reproduce_data.sh [ROOT]   (default data/r15: the shipped model's sets)
-# One conflict per NLP (MAX_CONFLICTS=1): under this oracle 80-83 % of the hitting-set tree's second
-# and third conflicts were provably feasible, the first ones 31-40 % (bench/bench_labels.py --local on data/r3).
+# One conflict per NLP (MAX_CONFLICTS=1), as the shipped model's labels: on data/r3, before verification, 80-83 % of
+# the hitting-set tree's second and third conflicts were provably feasible (bench/bench_labels.py --local); since the
+# verification of session 9 the same attack refutes 3 of 42 on data/r12, all first conflicts (README, *Verification*).
 # Every conflict is verified (SolverConfig.verify_restarts, since c69afe6); an NLP with no conflict that
 # survives, or that needs more than MAX_SOLVES solves, is skipped. data/r9 was made with these defaults at
 # commit f4b025f (the labelling did not change until 5c1b573; since session 9 a conflict over 8 variables
