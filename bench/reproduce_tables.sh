@@ -2,7 +2,8 @@
 # Tables I-III from the sets of bench/reproduce_data.sh: train the GNN and both baselines on
 # Train (same data, same budget, seed 0), evaluate them on the four held-out sets, run Table III.
 #   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r15, out/r16: the shipped model's)
-# Env: ROUNDS (GNN K, default 8), GNN_CONFIG (more KEY=VALUE for the GNN, e.g. "dropout=0.1"), THREADS (torch's, 0 = default), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
+# Env: TRAIN_LABELS (one: one conflict per plan, the default; mc10: the folders reproduce_data.sh EXTEND=10 made, session 19's model),
+#      ROUNDS (GNN K, default 8), GNN_CONFIG (more KEY=VALUE for the GNN, e.g. "dropout=0.1"), THREADS (torch's, 0 = default), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
 #      METHODS, PARTIAL=1 to use the finished shards of a Train set still being generated,
 #      GNN_SEEDS (default "0": one GNN; "0 1 2": one per seed, JOBS at a time, and gnn.pt their `fnlp ensemble`).
 #      DEEP_SEEDS (default none) and DEEP_ROUNDS (default 12): ensemble members more, trained with K = DEEP_ROUNDS and
@@ -23,7 +24,12 @@ DEEP_SEEDS=${DEEP_SEEDS:-}
 DEEP_ROUNDS=${DEEP_ROUNDS:-12}
 JOBS=${JOBS:-2}  # trainings, and below sets benchmarked, side by side (one per core)
 mkdir -p "$OUT"
-TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more* 2>/dev/null || true)  # every Train folder of reproduce_data.sh
+TRAIN_LABELS=${TRAIN_LABELS:-one}  # "one": the Train folders' first conflicts; "mc10": their every-conflict copies (EXTEND=10)
+if [ "$TRAIN_LABELS" = mc10 ]; then  # every Train folder of reproduce_data.sh, in one labelling only
+  TRAIN_DIRS=$(ls -d "$DATA"/train_mc10 "$DATA"/train_more*_mc10 2>/dev/null || true)
+else
+  TRAIN_DIRS=$(ls -d "$DATA"/train "$DATA"/train_more* 2>/dev/null | grep -v '_mc[0-9]*$' || true)
+fi
 train() {  # train ARCH SEED OUT_MODEL [ARGS...]: skipped when OUT_MODEL exists; an interrupted one resumes
   local arch=$1 seed=$2 model=$3; shift 3
   [ -f "$model" ] || { "$FNLP" train --data $TRAIN_DIRS $PART --out "$model" --arch "$arch" \
