@@ -86,10 +86,10 @@ def label_problem(
     nlp = build_nlp(scene, actions, config or LABEL_SOLVER)
     before = known_conflicts(nlp, known, seed) if known is not None else []
     start = time.perf_counter()
-    if known is not None and known.feasible:
-        found, oracle = [], FeasibilityOracle(nlp, screen=True)  # proven feasible before: nothing to extend
-    else:
+    found, solves = [], 0  # a record proven feasible before has nothing to extend
+    if known is None or not known.feasible:
         found, oracle = label_nlp(nlp, max_conflicts, reducer, whole_first, max_solves, before)
+        solves = oracle.solves
     seconds = time.perf_counter() - start
     params = {r.name: pose7(r.pose3).tolist() for r in scene.robots}
     params.update({o.name: pose7(scene.start_pose(o.name)).tolist() for o in scene.objects})
@@ -105,13 +105,13 @@ def label_problem(
         "entity_params": [params[str(v.meta["entity"])] for v in variables],
         "names": [v.name for v in variables],
         "feasible": not found,
-        "solves": oracle.solves,
+        "solves": solves,
         "seconds": seconds,
         "conflict_solves": [s.solves for _, s in found],
         "reducer": reducer,
     }
     if max_solves:  # the budget ended the search: conflicts past it may be missing from this record
-        meta["budget_spent"] = oracle.solves >= max_solves
+        meta["budget_spent"] = solves >= max_solves
     if known is not None:
         meta = extend_meta(meta, known.meta, len(before))
     return GraphRecord.from_nlp(nlp, [c for c, _ in found], meta=meta)
