@@ -48,6 +48,10 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     # the candidates of one δ solved smallest first, not lowest mean score first (guided_conflicts' candidates_by)
     "gnn+g1ns": ("gnn", {"reduce": "deletion", "narrow": True, "candidates_by": "size"}),
     "gnn+ecns": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True, "candidates_by": "size"}),
+    # a conflict that would be verified with the larger restart count first traded for a smaller one in the
+    # same candidate (guided_conflicts' smaller_tries)
+    "gnn+g1nm": ("gnn", {"reduce": "deletion", "narrow": True, "smaller_tries": 3}),
+    "gnn+ecnm": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True, "smaller_tries": 3}),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
 DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g2n,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"

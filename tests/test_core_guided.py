@@ -124,3 +124,21 @@ def test_candidates_by_size_solves_the_smallest_candidate_of_a_threshold_first()
     assert verify_conflict(nlp, by_size[0].variables).ok
     with pytest.raises(ValueError, match="unknown candidates_by 'biggest'"):
         find_conflicts(nlp, method="guided", scores=scores, candidates_by="biggest")
+
+
+def test_a_large_conflict_is_traded_for_a_smaller_one_before_its_costlier_verification() -> None:
+    """Both planted conflicts score under δ = 0.5 and the ring's candidate comes first. A ring of 6 is a
+    large conflict here (more verification restarts than a small one), so `smaller_tries` screens δ's
+    candidates without one of its variables and finds the one-variable conflict {1}, which is returned."""
+    nlp, planted = two_disjoint_conflicts()
+    ring = frozenset(range(100, 106))
+    scores = {k: 0.1 if k in ring else 0.3 if k == 1 else 0.9 for k in nlp.keys}
+    nlp.config = replace(nlp.config, verify_restarts=1, verify_restarts_large=3, large_conflict=3)
+    plain = find_conflicts(nlp, method="guided", scores=scores)
+    smaller = find_conflicts(nlp, method="guided", scores=scores, smaller_tries=1)
+    assert plain[0].variables == ring
+    assert smaller[0].variables == frozenset({1}) and verify_conflict(nlp, smaller[0].variables).ok
+    # with one restart count for every size nothing is traded: the search is for the verification's sake
+    nlp.config = replace(nlp.config, verify_restarts_large=0)
+    same = find_conflicts(nlp, method="guided", scores=scores, smaller_tries=1)
+    assert same[0].variables == ring and same.stats.solves == plain.stats.solves

@@ -14,13 +14,14 @@ inside a candidate of most of the graph, which the reducer would pay one solve p
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.errors import UnsettledConflictError
-from gtsam_fnlp.extract.confirmed import Reducer, reduce_confirmed
+from gtsam_fnlp.extract.confirmed import Reducer, SelfChecking, reduce_confirmed
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.oracle import FeasibilityOracle
+from gtsam_fnlp.solver import verification_count
 
 DELTA_START = 0.5
 DELTA_RATE = 1.2
@@ -43,6 +44,7 @@ def guided_conflicts(
     narrow: bool = True,
     last_resort_strict: int = LAST_RESORT_STRICT,
     candidates_by: str = "score",
+    smaller_tries: int = 0,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: minimal conflicts of `nlp` found from score-thresholded candidates.
 
@@ -54,6 +56,8 @@ def guided_conflicts(
     `narrowed(candidate)` first, and the whole candidate only if that part turns out feasible or unsettled.
     An unsettled whole graph gets `last_resort_strict` strict reductions (`reduce_strictly`) before the
     search gives up, if the config itself makes fewer; conflicts already found are kept either way.
+    `smaller_tries` > 0 looks for a smaller conflict among all of δ's candidates before a large one is checked
+    (`preferring_smaller`).
     """
     if delta_rate <= 1.0:
         raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
@@ -68,6 +72,7 @@ def guided_conflicts(
         chosen = [k for k in nlp.keys if scores[k] < delta]
         everything = len(chosen) == len(nlp.keys)
         candidates = nlp.connected_components(chosen)
+        pool = frozenset(chosen)
         mean = {c: round(sum(scores[k] for k in c) / len(c), 9) for c in candidates}
         candidates.sort(key=lambda c: (mean[c], len(c)) if candidates_by == "score" else (len(c), mean[c]))
         for g in candidates:
@@ -77,10 +82,11 @@ def guided_conflicts(
                 continue
             conflict = None
             tries = [narrowed(nlp, oracle, g, scores), g] if narrow else [g]
+            reducer = preferring_smaller(nlp, reduce, pool, scores, order, smaller_tries) if smaller_tries else reduce
             for h in dict.fromkeys(tries):  # the narrowed set first, then (if it differs) the whole candidate
                 last_resort = last_resort_strict if everything and h == g else 0  # the whole graph: nothing else left
                 try:
-                    conflict = reduce_confirmed(oracle, reduce, _ordered(nlp, h, scores, order), last_resort)
+                    conflict = reduce_confirmed(oracle, reducer, _ordered(nlp, h, scores, order), last_resort)
                 except UnsettledConflictError:
                     if h != g:
                         continue  # the narrowed set is unsettled: reduce the whole candidate
@@ -130,6 +136,37 @@ def narrowed(
             hi = mid
     last = order[hi - 1]
     return next(c for c in nlp.connected_components(order[:hi]) if last in c)
+
+
+def preferring_smaller(
+    nlp: FactoredNLP, reduce: Reducer, pool: frozenset[int], scores: Mapping[int, float], order: str, tries: int
+) -> Reducer:
+    """`reduce`, but a conflict that its verification would check with more restarts is first traded for a smaller one.
+
+    A conflict of more than the config's `large_conflict` variables costs `verify_restarts_large` global restarts
+    (40 for manipulation against 12), each on a larger set, and is a wider explanation. When the reduction gives
+    one, G[pool - {v}] is screened for up to `tries` of its variables v, the model's least sure first; an
+    infeasible one is narrowed and reduced in turn, and the smallest conflict found is returned, to be confirmed
+    and verified as any other. Every answer here is a screened one: about one solve on `pool` per try, then the
+    bisection's and the reduction's, against the restarts they may save. Domain-free: only sizes and scores.
+    """
+
+    def search(oracle: FeasibilityOracle, candidates: Sequence[int]) -> frozenset[int] | None:
+        conflict = reduce(oracle, candidates)
+        config = oracle.config
+        if conflict is None or verification_count(config, len(conflict)) <= config.verify_restarts:
+            return conflict
+        best = conflict
+        for v in sorted(conflict, key=lambda k: -scores[k])[:tries]:
+            rest = pool - {v}
+            if oracle.is_feasible(rest):
+                continue
+            smaller = reduce(oracle, _ordered(nlp, narrowed(nlp, oracle, rest, scores), scores, order))
+            if smaller is not None and len(smaller) < len(best):
+                best = smaller
+        return best
+
+    return SelfChecking(search) if isinstance(reduce, SelfChecking) else search
 
 
 def labelled_conflict(
