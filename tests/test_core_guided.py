@@ -36,16 +36,26 @@ def test_good_scores_cost_few_solves(reduce: str) -> None:
     assert guided.stats.solves < plain.stats.solves
 
 
-@pytest.mark.parametrize("narrow", [False, True])
+OPTIONS = {
+    "paper": {"narrow": False},
+    "narrowed": {},
+    # conflicts over 3 variables verified with more restarts, so traded for smaller ones; the full check on conflicts
+    "smaller_checked_on_conflicts": {"smaller_tries": 2, "check_narrowed": False},
+}
+
+
+@pytest.mark.parametrize("options", OPTIONS.values(), ids=OPTIONS.keys())
 @pytest.mark.parametrize("seed", range(5))
-def test_random_and_adversarial_scores_still_give_minimal_conflicts(seed: int, narrow: bool) -> None:
+def test_random_and_adversarial_scores_still_give_minimal_conflicts(seed: int, options: dict) -> None:
     nlp, planted = point2_chain_with_chords()
+    if "smaller_tries" in options:
+        nlp.config = replace(nlp.config, verify_restarts=1, verify_restarts_large=2, large_conflict=3)
     rng = np.random.default_rng(seed)
     for scores in (
         {k: float(rng.uniform()) for k in nlp.keys},  # a random model
         {k: 1.0 - v for k, v in perfect_scores(nlp, planted).items()},  # a model that is exactly wrong
     ):
-        found = find_conflicts(nlp, method="guided", scores=scores, max_conflicts=3, narrow=narrow)
+        found = find_conflicts(nlp, method="guided", scores=scores, max_conflicts=3, **options)
         assert found and all(c.variables in planted for c in found)
         assert len({c.variables for c in found}) == len(found)
 
@@ -111,6 +121,10 @@ def test_narrowing_bisects_to_the_conflict_a_high_score_hid_in_the_whole_graph()
     assert plain[0].variables == narrowed_run[0].variables == frozenset({3, 4, 5, 6})
     assert verify_conflict(nlp, narrowed_run[0].variables).ok
     assert narrowed_run.stats.solves < plain.stats.solves
+    # the full check on the conflict instead of the narrowed set: here the two are one set, and as cheap
+    lean = find_conflicts(nlp, method="guided", scores=scores, reduce="deletion", check_narrowed=False)
+    assert lean[0].variables == narrowed_run[0].variables
+    assert lean.stats.solves <= narrowed_run.stats.solves
 
 
 def test_candidates_by_size_solves_the_smallest_candidate_of_a_threshold_first() -> None:

@@ -30,7 +30,8 @@ class SelfChecking:
 
 
 def reduce_confirmed(
-    oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int], last_resort_strict: int = 0
+    oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int], last_resort_strict: int = 0,
+    check_candidates: bool = True,
 ) -> frozenset[int] | None:
     """A minimal conflict within G[candidates], confirmed and verified; None if G[candidates] is feasible.
 
@@ -46,8 +47,12 @@ def reduce_confirmed(
     reductions follow (`reduce_strictly`), and then `UnsettledConflictError`. (The whole set is not
     verified: 12 global restarts of a whole Train plan solved none of three such plans, ad hoc.) A
     `SelfChecking` reducer replaces the first full check: None from it means G[candidates] is feasible.
+    `check_candidates=False` moves that full check from G[candidates] to each reduction's conflict, where it
+    then stands in for the confirmation (the config's `confirm_accepts_full`), as for a set that is its own
+    conflict: for a set already narrowed down from a screened candidate, whose full check on all of it would
+    only precede a multi-start confirmation of the smaller conflict inside.
     """
-    if not isinstance(reduce, SelfChecking):
+    if check_candidates and not isinstance(reduce, SelfChecking):
         with oracle.strict():
             if oracle.is_feasible(candidates):
                 return None
@@ -58,6 +63,9 @@ def reduce_confirmed(
             conflict = reduce(oracle, candidates)
         if conflict is None:  # a certified feasible answer on the whole set
             return None
+        if not check_candidates:
+            with oracle.strict():
+                oracle.is_feasible(conflict)  # a full answer, kept: confirm reads it, or a certificate refutes it
         if oracle.confirm(conflict) and oracle.verify(conflict):
             return conflict
         if oracle.config.retry_from_refuted and oracle.solve_from(candidates, conflict):

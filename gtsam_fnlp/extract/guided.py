@@ -45,6 +45,7 @@ def guided_conflicts(
     last_resort_strict: int = LAST_RESORT_STRICT,
     candidates_by: str = "score",
     smaller_tries: int = 0,
+    check_narrowed: bool = True,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: minimal conflicts of `nlp` found from score-thresholded candidates.
 
@@ -57,7 +58,8 @@ def guided_conflicts(
     An unsettled whole graph gets `last_resort_strict` strict reductions (`reduce_strictly`) before the
     search gives up, if the config itself makes fewer; conflicts already found are kept either way.
     `smaller_tries` > 0 looks for a smaller conflict among all of δ's candidates before a large one is checked
-    (`preferring_smaller`).
+    (`preferring_smaller`). `check_narrowed=False` gives the narrowed set's conflict the full check that the
+    narrowed set itself gets by default (`reduce_confirmed(check_candidates=False)`).
     """
     if delta_rate <= 1.0:
         raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
@@ -86,7 +88,8 @@ def guided_conflicts(
             for h in dict.fromkeys(tries):  # the narrowed set first, then (if it differs) the whole candidate
                 last_resort = last_resort_strict if everything and h == g else 0  # the whole graph: nothing else left
                 try:
-                    conflict = reduce_confirmed(oracle, reducer, _ordered(nlp, h, scores, order), last_resort)
+                    conflict = reduce_confirmed(oracle, reducer, _ordered(nlp, h, scores, order), last_resort,
+                                                check_candidates=check_narrowed or h == g)
                 except UnsettledConflictError:
                     if h != g:
                         continue  # the narrowed set is unsettled: reduce the whole candidate
