@@ -56,7 +56,7 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "gnn+g1nmc": ("gnn", {"reduce": "deletion", "narrow": True, "smaller_tries": 3, "check_narrowed": False}),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
-DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g2n,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
+DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g1nmc,gnn+g2n,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
 
 
 def model_labels(methods: Sequence[str], models: dict[str, Any]) -> list[tuple[str, str, Any]]:
