@@ -152,6 +152,9 @@ def test_a_large_conflict_is_traded_for_a_smaller_one_before_its_costlier_verifi
     smaller = find_conflicts(nlp, method="guided", scores=scores, smaller_tries=1)
     assert plain[0].variables == ring
     assert smaller[0].variables == frozenset({1}) and verify_conflict(nlp, smaller[0].variables).ok
+    # asked for both, it returns each once: the ring is not traded again for the conflict already found
+    both = find_conflicts(nlp, method="guided", scores=scores, smaller_tries=1, max_conflicts=2)
+    assert [c.variables for c in both] == [frozenset({1}), ring]
     # with one restart count for every size nothing is traded: the search is for the verification's sake
     nlp.config = replace(nlp.config, verify_restarts_large=0)
     same = find_conflicts(nlp, method="guided", scores=scores, smaller_tries=1)

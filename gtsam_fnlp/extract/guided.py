@@ -84,7 +84,9 @@ def guided_conflicts(
                 continue
             conflict = None
             tries = [narrowed(nlp, oracle, g, scores), g] if narrow else [g]
-            reducer = preferring_smaller(nlp, reduce, pool, scores, order, smaller_tries) if smaller_tries else reduce
+            reducer = reduce
+            if smaller_tries:
+                reducer = preferring_smaller(nlp, reduce, pool, scores, order, smaller_tries, [c for c, _ in found])
             for h in dict.fromkeys(tries):  # the narrowed set first, then (if it differs) the whole candidate
                 last_resort = last_resort_strict if everything and h == g else 0  # the whole graph: nothing else left
                 try:
@@ -142,7 +144,8 @@ def narrowed(
 
 
 def preferring_smaller(
-    nlp: FactoredNLP, reduce: Reducer, pool: frozenset[int], scores: Mapping[int, float], order: str, tries: int
+    nlp: FactoredNLP, reduce: Reducer, pool: frozenset[int], scores: Mapping[int, float], order: str, tries: int,
+    avoid: Sequence[frozenset[int]] = (),
 ) -> Reducer:
     """`reduce`, but a conflict that its verification would check with more restarts is first traded for a smaller one.
 
@@ -150,8 +153,9 @@ def preferring_smaller(
     (40 for manipulation against 12), each on a larger set, and is a wider explanation. When the reduction gives
     one, G[pool - {v}] is screened for up to `tries` of its variables v, the model's least sure first; an
     infeasible one is narrowed and reduced in turn, and the smallest conflict found is returned, to be confirmed
-    and verified as any other. Every answer here is a screened one: about one solve on `pool` per try, then the
-    bisection's and the reduction's, against the restarts they may save. Domain-free: only sizes and scores.
+    and verified as any other; one in `avoid` (conflicts already found) is not taken. Every answer here is a
+    screened one: about one solve on `pool` per try, then the bisection's and the reduction's, against the
+    restarts they may save. Domain-free: only sizes and scores.
     """
 
     def search(oracle: FeasibilityOracle, candidates: Sequence[int]) -> frozenset[int] | None:
@@ -160,12 +164,12 @@ def preferring_smaller(
         if conflict is None or verification_count(config, len(conflict)) <= config.verify_restarts:
             return conflict
         best = conflict
-        for v in sorted(conflict, key=lambda k: -scores[k])[:tries]:
+        for v in sorted(conflict, key=lambda k: (-scores[k], k))[:tries]:
             rest = pool - {v}
             if oracle.is_feasible(rest):
                 continue
             smaller = reduce(oracle, _ordered(nlp, narrowed(nlp, oracle, rest, scores), scores, order))
-            if smaller is not None and len(smaller) < len(best):
+            if smaller is not None and len(smaller) < len(best) and smaller not in avoid:
                 best = smaller
         return best
 
