@@ -151,11 +151,12 @@ def preferring_smaller(
 
     A conflict of more than the config's `large_conflict` variables costs `verify_restarts_large` global restarts
     (40 for manipulation against 12), each on a larger set, and is a wider explanation. When the reduction gives
-    one, G[pool - {v}] is screened for up to `tries` of its variables v, the model's least sure first; an
-    infeasible one is narrowed and reduced in turn, and the smallest conflict found is returned, to be confirmed
-    and verified as any other; one in `avoid` (conflicts already found) is not taken. Every answer here is a
-    screened one: about one solve on `pool` per try, then the bisection's and the reduction's, against the
-    restarts they may save. Domain-free: only sizes and scores.
+    one, G[pool - {v}] is screened for up to `tries` of its variables v, the model's least sure first. An
+    infeasible one is narrowed, and reduced only if that left fewer variables than the conflict in hand (on the
+    held-out +Actions plans, 89 of 1191 solves fewer; the four Train trades measured were kept). The smallest
+    conflict found is returned, to be confirmed and verified as any other; one in `avoid` (conflicts already
+    found) is not taken. Every answer here is a screened one: about one solve on `pool` per try, then the
+    bisection's and the reduction's, against the restarts they may save. Domain-free: only sizes and scores.
     """
 
     def search(oracle: FeasibilityOracle, candidates: Sequence[int]) -> frozenset[int] | None:
@@ -168,7 +169,10 @@ def preferring_smaller(
             rest = pool - {v}
             if oracle.is_feasible(rest):
                 continue
-            smaller = reduce(oracle, _ordered(nlp, narrowed(nlp, oracle, rest, scores), scores, order))
+            within = narrowed(nlp, oracle, rest, scores)
+            if len(within) >= len(best):  # its reduction would cost a solve per variable and likely give no smaller one
+                continue
+            smaller = reduce(oracle, _ordered(nlp, within, scores, order))
             if smaller is not None and len(smaller) < len(best) and smaller not in avoid:
                 best = smaller
         return best
