@@ -48,8 +48,8 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     # the candidates of one δ solved smallest first, not lowest mean score first (guided_conflicts' candidates_by)
     "gnn+g1ns": ("gnn", {"reduce": "deletion", "narrow": True, "candidates_by": "size"}),
     "gnn+ecns": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True, "candidates_by": "size"}),
-    # a conflict that would be verified with the larger restart count first traded for a smaller one in the
-    # same candidate (guided_conflicts' smaller_tries)
+    # a conflict that would be verified with the larger restart count first traded for a smaller one among δ's
+    # candidates (guided_conflicts' smaller_tries); with the calibrated δ those hold few variables, so ecnm gains little
     "gnn+g1nm": ("gnn", {"reduce": "deletion", "narrow": True, "smaller_tries": 3}),
     "gnn+ecnm": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True, "smaller_tries": 3}),
     # and the narrowed set's full check moved to its conflict (guided_conflicts' check_narrowed)

@@ -154,9 +154,10 @@ def preferring_smaller(
     one, G[pool - {v}] is screened for up to `tries` of its variables v, the model's least sure first. An
     infeasible one is narrowed, and reduced only if that left fewer variables than the conflict in hand (on the
     held-out +Actions plans, 89 of 1191 solves fewer; the four Train trades measured were kept). The smallest
-    conflict found is returned, to be confirmed and verified as any other; one in `avoid` (conflicts already
-    found) is not taken. Every answer here is a screened one: about one solve on `pool` per try, then the
-    bisection's and the reduction's, against the restarts they may save. Domain-free: only sizes and scores.
+    conflict found is returned, to be confirmed and verified as any other; a narrowed set holding one of `avoid`
+    (conflicts already found) is not reduced again. Every answer here is a screened one: about one solve on `pool`
+    per try, then the bisection's and the reduction's, against the restarts they may save. Domain-free: only sizes
+    and scores.
     """
 
     def search(oracle: FeasibilityOracle, candidates: Sequence[int]) -> frozenset[int] | None:
@@ -170,10 +171,10 @@ def preferring_smaller(
             if oracle.is_feasible(rest):
                 continue
             within = narrowed(nlp, oracle, rest, scores)
-            if len(within) >= len(best):  # its reduction would cost a solve per variable and likely give no smaller one
-                continue
+            if len(within) >= len(best) or any(c <= within for c in avoid):
+                continue  # no smaller conflict likely, or the one inside is already found: no reduction paid for it
             smaller = reduce(oracle, _ordered(nlp, within, scores, order))
-            if smaller is not None and len(smaller) < len(best) and smaller not in avoid:
+            if smaller is not None and len(smaller) < len(best):
                 best = smaller
         return best
 
