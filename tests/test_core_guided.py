@@ -127,6 +127,25 @@ def test_narrowing_bisects_to_the_conflict_a_high_score_hid_in_the_whole_graph()
     assert lean.stats.solves <= narrowed_run.stats.solves
 
 
+def test_narrowing_an_unscreened_candidate_solves_the_whole_only_when_every_prefix_is_feasible() -> None:
+    """Alg. 1 narrows a candidate before any solve of it: a proper infeasible prefix implies the whole is
+    infeasible, so the whole (LM's costliest run when infeasible) is solved only if no prefix was."""
+    from gtsam_fnlp import FeasibilityOracle
+    from gtsam_fnlp.extract.guided import narrowed
+
+    nlp, planted = point2_chain_with_chords()
+    scores = {k: 0.1 if k in (3, 4, 5) else 0.99 if k == 6 else 0.995 for k in nlp.keys}
+    chain, cycle = frozenset(nlp.keys), frozenset({3, 4, 5, 6})
+    oracle = FeasibilityOracle(nlp, screen=True)
+    assert narrowed(nlp, oracle, chain, scores, screened=False) == cycle
+    assert chain not in oracle._known and chain not in oracle._provisional  # never solved itself
+    assert narrowed(nlp, FeasibilityOracle(nlp, screen=True), cycle - {6}, scores, screened=False) is None
+    oracle = FeasibilityOracle(nlp, screen=True)
+    assert narrowed(nlp, oracle, cycle, scores, screened=False) == cycle  # its last variable is needed
+    assert oracle.known(cycle) is False
+    assert narrowed(nlp, FeasibilityOracle(nlp, screen=True), chain, scores) == cycle  # as when screened first
+
+
 def test_candidates_by_size_solves_the_smallest_candidate_of_a_threshold_first() -> None:
     nlp, planted = two_disjoint_conflicts()
     ring = frozenset(range(100, 106))

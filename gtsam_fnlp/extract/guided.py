@@ -80,10 +80,16 @@ def guided_conflicts(
         for g in candidates:
             if any(c <= g for c, _ in found):
                 continue
-            if oracle.is_feasible(g):
+            if narrow:
+                part = narrowed(nlp, oracle, g, scores, screened=False)
+                if part is None:
+                    continue  # G[g] is feasible: every prefix was, the whole candidate last
+                tries = [part, g]
+            elif oracle.is_feasible(g):
                 continue
+            else:
+                tries = [g]
             conflict = None
-            tries = [narrowed(nlp, oracle, g, scores), g] if narrow else [g]
             reducer = reduce
             if smaller_tries:
                 reducer = preferring_smaller(nlp, reduce, pool, scores, order, smaller_tries, [c for c, _ in found])
@@ -120,8 +126,9 @@ def _ordered(nlp: FactoredNLP, g: frozenset[int], scores: Mapping[int, float], o
 
 
 def narrowed(
-    nlp: FactoredNLP, oracle: FeasibilityOracle, candidate: frozenset[int], scores: Mapping[int, float]
-) -> frozenset[int]:
+    nlp: FactoredNLP, oracle: FeasibilityOracle, candidate: frozenset[int], scores: Mapping[int, float],
+    screened: bool = True,
+) -> frozenset[int] | None:
     """The connected part of `candidate` under the smallest score threshold that keeps it infeasible.
 
     Bisection over the candidate's variables sorted by score (most likely infeasible first): G[first lo]
@@ -130,15 +137,26 @@ def narrowed(
     feasible G[first lo]). About log2 |candidate| solves, mostly of sets smaller than the candidate,
     where the reducer would pay one per variable on the whole of it. A prefix known from earlier
     candidates costs nothing. The infeasible answers are the oracle's usual (provisional while screening).
+    `screened=False`: G[candidate] has not been found infeasible yet; it is solved only if every smaller
+    prefix is feasible (None if it is feasible too). An infeasible candidate's own solve is the bisection's
+    costliest (LM runs to its stall rule), and a proper infeasible prefix already implies it.
     """
     order = _ordered(nlp, candidate, scores, "score")
-    lo, hi = 0, len(order)
+    lo, hi = 0, len(order) + (0 if screened else 1)
+    size = 2
+    while size < hi - 1:  # galloping: the first infeasible prefix among sizes 2, 4, 8, ...
+        if oracle.is_feasible(order[:size]):
+            lo, size = size, 2 * size
+        else:
+            hi = size
     while hi - lo > 1:
         mid = (lo + hi) // 2
         if oracle.is_feasible(order[:mid]):
             lo = mid
         else:
             hi = mid
+    if hi > len(order):
+        return None
     last = order[hi - 1]
     return next(c for c in nlp.connected_components(order[:hi]) if last in c)
 
@@ -167,11 +185,8 @@ def preferring_smaller(
             return conflict
         best = conflict
         for v in sorted(conflict, key=lambda k: (-scores[k], k))[:tries]:
-            rest = pool - {v}
-            if oracle.is_feasible(rest):
-                continue
-            within = narrowed(nlp, oracle, rest, scores)
-            if len(within) >= len(best) or any(c <= within for c in avoid):
+            within = narrowed(nlp, oracle, pool - {v}, scores, screened=False)
+            if within is None or len(within) >= len(best) or any(c <= within for c in avoid):
                 continue  # no smaller conflict likely, or the one inside is already found: no reduction paid for it
             smaller = reduce(oracle, _ordered(nlp, within, scores, order))
             if smaller is not None and len(smaller) < len(best):
