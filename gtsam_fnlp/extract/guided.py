@@ -7,8 +7,8 @@ grows by δ_r = 1.2 until every variable is a candidate, so a wrong model only c
 the result is always a minimal conflict of an infeasible NLP, and "feasible" for a feasible one.
 With `max_conflicts` > 1 the loop goes on (no break), skipping candidates that contain a
 conflict already found, as the paper's extension does. `narrow` (on by default; off is the
-paper's Alg. 1 exactly) bisects the threshold within each infeasible candidate before reducing it
-(`narrowed`): the δ_r steps are coarse, and a conflict one of whose variables scores high arrives
+paper's Alg. 1 exactly) searches the threshold within each candidate, in place of its screening solve, before
+reducing it (`narrowed`): the δ_r steps are coarse, and a conflict one of whose variables scores high arrives
 inside a candidate of most of the graph, which the reducer would pay one solve per variable for.
 """
 
@@ -131,15 +131,17 @@ def narrowed(
 ) -> frozenset[int] | None:
     """The connected part of `candidate` under the smallest score threshold that keeps it infeasible.
 
-    Bisection over the candidate's variables sorted by score (most likely infeasible first): G[first lo]
-    is feasible, G[first hi] is not, until hi = lo + 1. Every conflict of G[first hi] then holds its last
-    variable, and lies in that variable's connected component (the others are components of the
-    feasible G[first lo]). About log2 |candidate| solves, mostly of sets smaller than the candidate,
-    where the reducer would pay one per variable on the whole of it. A prefix known from earlier
-    candidates costs nothing. The infeasible answers are the oracle's usual (provisional while screening).
-    `screened=False`: G[candidate] has not been found infeasible yet; it is solved only if every smaller
-    prefix is feasible (None if it is feasible too). An infeasible candidate's own solve is the bisection's
-    costliest (LM runs to its stall rule), and a proper infeasible prefix already implies it.
+    A search over prefixes of the candidate's variables sorted by score (most likely infeasible first):
+    G[first lo] is feasible, G[first hi] is not, until hi = lo + 1. Every conflict of G[first hi] then holds
+    its last variable, and lies in that variable's connected component (the others are components of the
+    feasible G[first lo]). Prefix sizes gallop (2, 4, 8, ...) to the first infeasible one, then bisect:
+    about 2 log2 of the conflict's size in solves, where the reducer would pay one per variable of the
+    whole candidate, and the infeasible ones (LM runs to its stall rule: the costly answers) are of sets
+    not much larger than the conflict. A prefix known from earlier candidates costs nothing. The infeasible
+    answers are the oracle's usual (provisional while screening). `screened=False`: G[candidate] has not
+    been found infeasible yet; it is solved only if every smaller prefix is feasible (None if it is feasible
+    too), as a proper infeasible prefix already implies it. On the held-out +Actions plans (README, *Narrowing
+    before the screen*) the two cut GNN+g1nmc's seconds over the Oracle's from 1.14 to 1.07.
     """
     order = _ordered(nlp, candidate, scores, "score")
     lo, hi = 0, len(order) + (0 if screened else 1)
