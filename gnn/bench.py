@@ -21,43 +21,50 @@ from gtsam_fnlp.io import rebuild_record
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.records import GraphRecord
 
+
+def _gnn(**options: Any) -> tuple[str, dict[str, Any]]:
+    """A GNN method with every option of Alg. 1 given, so a label keeps its meaning when gnn_method's defaults change:
+    unless named, no smaller conflicts first and the narrowed set's own full check (the defaults before session 21)."""
+    return "gnn", {"smaller_tries": 0, "check_narrowed": True, **options}
+
+
 # method label -> (find_conflicts method, its options)
 METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "deletion": ("deletion", {}),
     "quickxplain": ("quickxplain", {}),
     "expert": ("expert", {}),
     # the paper's Alg. 1: each infeasible candidate goes to the reducer whole
-    "gnn+g1": ("gnn", {"reduce": "deletion", "narrow": False}),
-    "gnn+g2": ("gnn", {"reduce": "quickxplain", "narrow": False}),
-    "gnn+e": ("gnn", {"reduce": "expert", "narrow": False}),
+    "gnn+g1": _gnn(reduce="deletion", narrow=False),
+    "gnn+g2": _gnn(reduce="quickxplain", narrow=False),
+    "gnn+e": _gnn(reduce="expert", narrow=False),
     # δ starting at the model's even-odds score instead of the paper's 0.5 (gnn.method.even_odds_delta)
-    "gnn+g1c": ("gnn", {"reduce": "deletion", "calibrated": True, "narrow": False}),
-    "gnn+ec": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": False}),
+    "gnn+g1c": _gnn(reduce="deletion", calibrated=True, narrow=False),
+    "gnn+ec": _gnn(reduce="expert", calibrated=True, narrow=False),
     # the deletion filter gets each candidate ordered by the model's score by default (gnn_method's
     # by_score); these keep the graph's order, or order the Expert's candidates too
-    "gnn+g1o": ("gnn", {"reduce": "deletion", "by_score": False, "narrow": False}),
-    "gnn+g1co": ("gnn", {"reduce": "deletion", "calibrated": True, "by_score": False, "narrow": False}),
-    "gnn+ecs": ("gnn", {"reduce": "expert", "calibrated": True, "by_score": True, "narrow": False}),
-    # find_conflicts(method="gnn")'s default since session 15: the infeasible candidate narrowed by
-    # bisecting δ within it before the reduction (gtsam_fnlp.extract.guided.narrowed)
-    "gnn+g1n": ("gnn", {"reduce": "deletion", "narrow": True}),
-    "gnn+g2n": ("gnn", {"reduce": "quickxplain", "narrow": True}),  # find_conflicts(method="gnn") with no options
-    "gnn+en": ("gnn", {"reduce": "expert", "narrow": True}),
-    "gnn+g1cn": ("gnn", {"reduce": "deletion", "calibrated": True, "narrow": True}),
-    "gnn+ecn": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True}),
+    "gnn+g1o": _gnn(reduce="deletion", by_score=False, narrow=False),
+    "gnn+g1co": _gnn(reduce="deletion", calibrated=True, by_score=False, narrow=False),
+    "gnn+ecs": _gnn(reduce="expert", calibrated=True, by_score=True, narrow=False),
+    # find_conflicts(method="gnn")'s default since session 15: each candidate narrowed by searching δ
+    # within it before the reduction (gtsam_fnlp.extract.guided.narrowed)
+    "gnn+g1n": _gnn(reduce="deletion", narrow=True),
+    "gnn+g2n": _gnn(reduce="quickxplain", narrow=True),  # find_conflicts(method="gnn") with no options in sessions 15-20
+    "gnn+en": _gnn(reduce="expert", narrow=True),
+    "gnn+g1cn": _gnn(reduce="deletion", calibrated=True, narrow=True),
+    "gnn+ecn": _gnn(reduce="expert", calibrated=True, narrow=True),
     # the candidates of one δ solved smallest first, not lowest mean score first (guided_conflicts' candidates_by)
-    "gnn+g1ns": ("gnn", {"reduce": "deletion", "narrow": True, "candidates_by": "size"}),
-    "gnn+ecns": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True, "candidates_by": "size"}),
+    "gnn+g1ns": _gnn(reduce="deletion", narrow=True, candidates_by="size"),
+    "gnn+ecns": _gnn(reduce="expert", calibrated=True, narrow=True, candidates_by="size"),
     # a conflict that would be verified with the larger restart count first traded for a smaller one among δ's
     # candidates (guided_conflicts' smaller_tries); with the calibrated δ those hold few variables, so ecnm gains little
-    "gnn+g1nm": ("gnn", {"reduce": "deletion", "narrow": True, "smaller_tries": 3}),
-    "gnn+ecnm": ("gnn", {"reduce": "expert", "calibrated": True, "narrow": True, "smaller_tries": 3}),
+    "gnn+g1nm": _gnn(reduce="deletion", narrow=True, smaller_tries=3),
+    "gnn+ecnm": _gnn(reduce="expert", calibrated=True, narrow=True, smaller_tries=3),
     # and the narrowed set's full check moved to its conflict (guided_conflicts' check_narrowed)
-    "gnn+g1nmc": ("gnn", {"reduce": "deletion", "narrow": True, "smaller_tries": 3, "check_narrowed": False}),
-    "gnn+g2nmc": ("gnn", {"reduce": "quickxplain", "narrow": True, "smaller_tries": 3, "check_narrowed": False}),
+    "gnn+g1nmc": _gnn(reduce="deletion", narrow=True, smaller_tries=3, check_narrowed=False),
+    "gnn+g2nmc": _gnn(reduce="quickxplain", narrow=True, smaller_tries=3, check_narrowed=False),  # and since session 21
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
-DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g1nmc,gnn+g2n,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
+DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g1nmc,gnn+g2n,gnn+g2nmc,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
 
 
 def model_labels(methods: Sequence[str], models: dict[str, Any]) -> list[tuple[str, str, Any]]:

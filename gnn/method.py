@@ -4,9 +4,9 @@ The model (the shipped GNN by default) scores every variable; the core's score-g
 extractor thresholds the scores at δ = 0.5 · 1.2^k, solves the connected components of the
 candidates and reduces the first infeasible one — so the result is a verified minimal
 conflict however wrong the model is. `reduce` is "quickxplain" (GNN+g2), "deletion"
-(GNN+g1) or a domain's reducer such as "expert" (GNN+e). By default the infeasible candidate is
-first narrowed by bisecting δ within it (`gtsam_fnlp.extract.guided.narrowed`); `narrow=False` is
-the paper's Alg. 1 as printed.
+(GNN+g1) or a domain's reducer such as "expert" (GNN+e). By default each candidate is first
+narrowed by searching δ within it, before any solve of the whole candidate
+(`gtsam_fnlp.extract.guided.narrowed`); `narrow=False` is the paper's Alg. 1 as printed.
 """
 
 from __future__ import annotations
@@ -77,6 +77,8 @@ def gnn_method(
     rounds: int | None = None,
     calibrated: bool = False,
     by_score: bool | None = None,
+    smaller_tries: int = 3,
+    check_narrowed: bool = False,
     **options: Any,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: model scores → thresholded candidates → Solve → Reduce.
@@ -88,6 +90,10 @@ def gnn_method(
     likely feasible variables first, QuickXplain and the Expert keep the likely infeasible ones.
     By default it is on for the deletion filter only, where it measured faster on every held-out
     set (README: *Methods*); with the Expert it was faster but missed one NLP more.
+    `smaller_tries` and `check_narrowed` are `guided_conflicts`'; since session 21 they default to trading a
+    large conflict for a smaller one (3 tries) and to the full check on the conflict, not on the narrowed set:
+    with QuickXplain that took 1.07, 1.03, 1.07, 1.08 of the Oracle's seconds on the held-out sets, against
+    1.22, 1.03, 1.08, 1.18 without (`fnlp bench --methods gnn+g2n,gnn+g2nmc,oracle`, README *Methods*).
     """
     m = resolve_model(model)
     if calibrated:
@@ -101,4 +107,5 @@ def gnn_method(
         options["order"] = "score_reversed" if reduce == "deletion" else "score"
     p = scores(m, nlp, rounds=rounds)
     by_key = dict(zip(nlp.keys, (float(v) for v in p)))
-    return guided_conflicts(nlp, oracle, by_key, reducer(reduce, nlp), max_conflicts, **options)
+    return guided_conflicts(nlp, oracle, by_key, reducer(reduce, nlp), max_conflicts, smaller_tries=smaller_tries,
+                            check_narrowed=check_narrowed, **options)

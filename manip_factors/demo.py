@@ -23,12 +23,12 @@ from manip_factors.describe import conflict_by_step, describe_conflict, headline
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
 
 DEFAULT_RRD = "out/demo.rrd"
-METHODS = ("quickxplain", "expert", "gnn+g1", "gnn+g1n", "gnn+g1nmc", "gnn+e", "gnn+g1c")
+METHODS = ("quickxplain", "expert", "gnn+g1", "gnn+g1n", "gnn+g1nmc", "gnn+g2nmc", "gnn+e", "gnn+g1c")
 # each label is `fnlp bench`'s (gnn.bench.METHODS: its find_conflicts method and options): "gnn+g1" the paper's
-# Alg. 1 with the shipped GNN and the deletion filter, "gnn+g1n" the same narrowed (find_conflicts(method="gnn")
-# narrows by default; its default reducer is QuickXplain, bench's "gnn+g2n"), "gnn+g1nmc" that with a large conflict
-# traded for a smaller one and the full check on the conflict, "gnn+g1c" Alg. 1 with δ starting at the model's
-# even-odds score; another name is a method of its own
+# Alg. 1 with the shipped GNN and the deletion filter, "gnn+g1n" the same narrowed, "gnn+g1nmc" that with a large
+# conflict traded for a smaller one and the full check on the conflict, "gnn+g2nmc" the same with QuickXplain
+# (find_conflicts(method="gnn") with no options, since session 21), "gnn+g1c" Alg. 1 with δ starting at the
+# model's even-odds score; another name is a method of its own
 
 
 def demo_scene() -> tuple[Scene, list[Action]]:
