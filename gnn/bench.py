@@ -60,8 +60,8 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "gnn+g1nm": _gnn(reduce="deletion", narrow=True, smaller_tries=3),
     "gnn+ecnm": _gnn(reduce="expert", calibrated=True, narrow=True, smaller_tries=3),
     # and the narrowed set's full check moved to its conflict (guided_conflicts' check_narrowed)
-    "gnn+g1nmc": _gnn(reduce="deletion", narrow=True, smaller_tries=3, check_narrowed=False),
-    "gnn+g2nmc": _gnn(reduce="quickxplain", narrow=True, smaller_tries=3, check_narrowed=False),  # and since session 21
+    "gnn+g1nmc": _gnn(reduce="deletion", narrow=True, smaller_tries=3, check_narrowed=False),  # ... since session 21
+    "gnn+g2nmc": _gnn(reduce="quickxplain", narrow=True, smaller_tries=3, check_narrowed=False),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
 DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g1nmc,gnn+g2n,gnn+g2nmc,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"

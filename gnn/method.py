@@ -3,8 +3,8 @@
 The model (the shipped GNN by default) scores every variable; the core's score-guided
 extractor thresholds the scores at δ = 0.5 · 1.2^k, solves the connected components of the
 candidates and reduces the first infeasible one — so the result is a verified minimal
-conflict however wrong the model is. `reduce` is "quickxplain" (GNN+g2), "deletion"
-(GNN+g1) or a domain's reducer such as "expert" (GNN+e). By default each candidate is first
+conflict however wrong the model is. `reduce` is "deletion" (GNN+g1, the default since session 21;
+QuickXplain before), "quickxplain" (GNN+g2) or a domain's reducer such as "expert" (GNN+e). By default each candidate is first
 narrowed by searching δ within it, before any solve of the whole candidate
 (`gtsam_fnlp.extract.guided.narrowed`); `narrow=False` is the paper's Alg. 1 as printed.
 """
@@ -73,7 +73,7 @@ def gnn_method(
     oracle: FeasibilityOracle,
     max_conflicts: int,
     model: nn.Module | str | Path | None = None,
-    reduce: str = "quickxplain",
+    reduce: str = "deletion",
     rounds: int | None = None,
     calibrated: bool = False,
     by_score: bool | None = None,
@@ -91,9 +91,11 @@ def gnn_method(
     By default it is on for the deletion filter only, where it measured faster on every held-out
     set (README: *Methods*); with the Expert it was faster but missed one NLP more.
     `smaller_tries` and `check_narrowed` are `guided_conflicts`'; since session 21 they default to trading a
-    large conflict for a smaller one (3 tries) and to the full check on the conflict, not on the narrowed set:
-    with QuickXplain that took 1.07, 1.03, 1.07, 1.08 of the Oracle's seconds on the held-out sets, against
-    1.22, 1.03, 1.08, 1.18 without (`fnlp bench --methods gnn+g2n,gnn+g2nmc,oracle`, README *Methods*).
+    large conflict for a smaller one (3 tries) and to the full check on the conflict, not on the narrowed set.
+    With the deletion filter (bench's gnn+g1nmc, these defaults) two runs took 1.07/1.07, 1.02/1.05, 1.06/1.09,
+    1.09/1.01 of the Oracle's seconds on the held-out sets; with QuickXplain (gnn+g2nmc) 1.07/1.10, 1.03/1.02,
+    1.07/1.11, 1.08/1.05, and without the two options (gnn+g2n, the defaults before) 1.22/1.23, 1.03/1.06,
+    1.08/1.13, 1.18/1.08 (README *Methods*, *Narrowing before the screen*).
     """
     m = resolve_model(model)
     if calibrated:
