@@ -48,7 +48,7 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     # find_conflicts(method="gnn")'s default since session 15: each candidate narrowed by searching δ
     # within it before the reduction (gtsam_fnlp.extract.guided.narrowed)
     "gnn+g1n": _gnn(reduce="deletion", narrow=True),
-    "gnn+g2n": _gnn(reduce="quickxplain", narrow=True),  # find_conflicts(method="gnn") with no options in sessions 15-20
+    "gnn+g2n": _gnn(reduce="quickxplain", narrow=True),  # find_conflicts(method="gnn") in sessions 15-20
     "gnn+en": _gnn(reduce="expert", narrow=True),
     "gnn+g1cn": _gnn(reduce="deletion", calibrated=True, narrow=True),
     "gnn+ecn": _gnn(reduce="expert", calibrated=True, narrow=True),
@@ -64,7 +64,9 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "gnn+g2nmc": _gnn(reduce="quickxplain", narrow=True, smaller_tries=3, check_narrowed=False),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
-DEFAULT_METHODS = "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g1nmc,gnn+g2n,gnn+g2nmc,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
+DEFAULT_METHODS = (
+    "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g1nmc,gnn+g2n,gnn+g2nmc,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
+)
 
 
 def model_labels(methods: Sequence[str], models: dict[str, Any]) -> list[tuple[str, str, Any]]:

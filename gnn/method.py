@@ -4,8 +4,8 @@ The model (the shipped GNN by default) scores every variable; the core's score-g
 extractor thresholds the scores at δ = 0.5 · 1.2^k, solves the connected components of the
 candidates and reduces the first infeasible one — so the result is a verified minimal
 conflict however wrong the model is. `reduce` is "deletion" (GNN+g1, the default since session 21;
-QuickXplain before), "quickxplain" (GNN+g2) or a domain's reducer such as "expert" (GNN+e). By default each candidate is first
-narrowed by searching δ within it, before any solve of the whole candidate
+QuickXplain before), "quickxplain" (GNN+g2) or a domain's reducer such as "expert" (GNN+e). By default
+each candidate is first narrowed by searching δ within it, before any solve of the whole candidate
 (`gtsam_fnlp.extract.guided.narrowed`); `narrow=False` is the paper's Alg. 1 as printed.
 """
 
