@@ -23,12 +23,15 @@ def test_gnn_methods_give_minimal_conflicts_with_a_random_model() -> None:
     infeasible = build_nlp(two_arm_scene(), [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")])
     feasible = build_nlp(two_arm_scene(), FEASIBLE_PLANS["stack"])
     model = random_gnn([infeasible, feasible])
-    for reduce in ("deletion", "quickxplain", "expert"):
-        for by_score in (False, True):
-            found = find_conflicts(infeasible, method="gnn", model=model, reduce=reduce, by_score=by_score)
-            assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok, (reduce, by_score)
-    assert find_conflicts(feasible, method="gnn", model=model).feasible
-    assert find_conflicts(feasible, method="gnn", model=model, by_score=True).feasible
+    # the defaults (narrowed, smaller conflicts first, the full check on the conflict), those of sessions 15-20,
+    # and the paper's Alg. 1 as printed
+    for options in ({}, {"smaller_tries": 0, "check_narrowed": True}, {"narrow": False}):
+        for reduce in ("deletion", "quickxplain", "expert"):
+            for by_score in (False, True):
+                found = find_conflicts(infeasible, method="gnn", model=model, reduce=reduce, by_score=by_score, **options)
+                assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok, (reduce, by_score, options)
+        assert find_conflicts(feasible, method="gnn", model=model, **options).feasible
+        assert find_conflicts(feasible, method="gnn", model=model, by_score=True, **options).feasible
 
 
 def test_the_calibrated_threshold_starts_at_the_even_odds_score() -> None:
