@@ -44,3 +44,27 @@ def test_bench_core_quick_json(tmp_path: Path) -> None:
     for row in rows:
         assert row["recovered"] == row["trials"], row
         assert row["solves"] >= 1 and row["seconds"] > 0
+
+
+def test_phase_timing_counts_every_solve_under_the_phase_that_asked_for_it() -> None:
+    """bench/bench_phases.py's solve log: its solves add up to the oracle's, each under a phase of the search."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        from bench_phases import timed_solves
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    from gtsam_fnlp import FeasibilityOracle, find_conflicts
+    from tests.planted import point2_chain_with_chords
+
+    nlp, planted = point2_chain_with_chords()
+    scores = {k: 0.1 if k in (3, 4, 5) else 0.99 if k == 6 else 0.995 for k in nlp.keys}
+    run = FeasibilityOracle._run
+    log: list = []
+    with timed_solves(log):
+        oracle = FeasibilityOracle(nlp, screen=True)
+        found = find_conflicts(nlp, method="guided", scores=scores, reduce="deletion", oracle=oracle)
+    assert FeasibilityOracle._run is run  # restored
+    assert found[0].variables in planted
+    assert sum(solves for *_, solves in log) == oracle.solves > 0
+    phases = {phase for phase, *_ in log}
+    assert {"narrowed", "deletion_filter"} <= phases and "other" not in phases
