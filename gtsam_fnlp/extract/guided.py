@@ -171,13 +171,13 @@ def preferring_smaller(
 
     A conflict of more than the config's `large_conflict` variables costs `verify_restarts_large` global restarts
     (40 for manipulation against 12), each on a larger set, and is a wider explanation. When the reduction gives
-    one, G[pool - {v}] is screened for up to `tries` of its variables v, the model's least sure first. An
-    infeasible one is narrowed, and reduced only if that left fewer variables than the conflict in hand (on the
-    held-out +Actions plans, 89 of 1191 solves fewer; the four Train trades measured were kept). The smallest
-    conflict found is returned, to be confirmed and verified as any other; a narrowed set holding one of `avoid`
-    (conflicts already found) is not reduced again. Every answer here is a screened one: about one solve on `pool`
-    per try, then the bisection's and the reduction's, against the restarts they may save. Domain-free: only sizes
-    and scores.
+    one, G[pool - {v}] is narrowed for up to `tries` of its variables v, the model's least sure first (`narrowed`
+    with `screened=False`: its prefixes searched, the whole solved only if none is infeasible). An infeasible one's
+    narrowed set is reduced only if it has fewer variables than the conflict in hand (on the held-out +Actions
+    plans, 89 of 1191 solves fewer; the four Train trades measured were kept). The smallest conflict found is
+    returned, to be confirmed and verified as any other; a narrowed set holding one of `avoid` (conflicts already
+    found) is not reduced again. Every answer here is a screened one: the narrowing's few solves per try, then the
+    reduction's, against the restarts they may save. Domain-free: only sizes and scores.
     """
 
     def search(oracle: FeasibilityOracle, candidates: Sequence[int]) -> frozenset[int] | None:
