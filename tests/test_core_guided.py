@@ -139,6 +139,8 @@ def test_narrowing_an_unscreened_candidate_solves_the_whole_only_when_every_pref
     oracle = FeasibilityOracle(nlp, screen=True)
     assert narrowed(nlp, oracle, chain, scores, screened=False) == cycle
     assert chain not in oracle._known and chain not in oracle._provisional  # never solved itself
+    solved = [*oracle._known, *oracle._provisional]
+    assert max(map(len, solved)) == len(cycle)  # galloping: prefixes of 2, then 4 (the cycle), then 3 variables
     assert narrowed(nlp, FeasibilityOracle(nlp, screen=True), cycle - {6}, scores, screened=False) is None
     oracle = FeasibilityOracle(nlp, screen=True)
     assert narrowed(nlp, oracle, cycle, scores, screened=False) == cycle  # its last variable is needed
