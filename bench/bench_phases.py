@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from gnn.bench import METHODS
+from gnn.bench import METHODS, method_call
 from gnn.method import prepare_model
 from gtsam_fnlp.dataset import load_dataset
 from gtsam_fnlp.io import rebuild_record
@@ -109,12 +109,7 @@ def main() -> None:
             nlp = rebuild_record(rec)
             row: dict[str, Any] = {"seed": rec.meta.get("seed"), "variables": len(nlp), "label": len(rec.conflicts[0])}
             for label in methods:
-                method, options = METHODS[label]
-                options = dict(options)
-                if method == "gnn":
-                    options["model"] = model
-                if method == "oracle":
-                    options["label"] = [nlp.keys[k] for k in rec.conflicts[0]]
+                method, options = method_call(label, rec, nlp, model)
                 log.clear()
                 oracle = default_oracle(nlp)
                 start = time.perf_counter()

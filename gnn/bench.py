@@ -69,6 +69,17 @@ DEFAULT_METHODS = (
 )
 
 
+def method_call(method_label: str, record: GraphRecord, nlp: FactoredNLP, model: Any) -> tuple[str, dict[str, Any]]:
+    """`find_conflicts`' method and options for one bench label on one record: the GNN's model, the Oracle's label."""
+    method, options = METHODS[method_label]
+    options = dict(options)
+    if method == "gnn":
+        options["model"] = model
+    if method == "oracle":
+        options["label"] = [nlp.keys[i] for i in record.conflicts[0]]
+    return method, options
+
+
 def model_labels(methods: Sequence[str], models: dict[str, Any]) -> list[tuple[str, str, Any]]:
     """(row label, method label, model) per run: with several models each GNN method runs once per model,
     labelled `METHOD@NAME`; the other methods run once."""
@@ -133,12 +144,7 @@ def run_bench(
         nlp = rebuild_record(record)
         row: dict[str, Any] = {"variables": len(nlp), "seed": record.meta.get("seed")}
         for label, method_label, run_model in runs:
-            method, options = METHODS[method_label]
-            options = dict(options)
-            if method == "gnn":
-                options["model"] = run_model
-            if method == "oracle":
-                options["label"] = [nlp.keys[i] for i in record.conflicts[0]]
+            method, options = method_call(method_label, record, nlp, run_model)
             oracle = default_oracle(nlp)  # held here, so that a failure's solves count too
             start = time.perf_counter()
             certified = False  # the method proved the whole NLP feasible: its infeasible label is wrong
