@@ -69,7 +69,7 @@ class _NLPWriter:
 
 # Local restarts (one hop around the worst constraint). With three conflicts per NLP they cut the
 # provably fake labels of the held-out Train set from 21 of 36 to 17 of 31 and labelling time by 15 %
-# (bench/bench_labels.py --local; gnn/models/MODEL_CARD.md). A conflict must then also fail 12 global
+# (bench/bench_labels.py --local; gnn/models/HISTORY.md). A conflict must then also fail 12 global
 # restarts (`verify_restarts`): local restarts miss the solutions far from a failed run. A conflict of
 # more than 8 variables must fail 40 (`verify_restarts_large`): those were most of the fake labels left.
 #
