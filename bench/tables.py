@@ -71,7 +71,10 @@ def table1_2(evals: dict[str, dict[str, Any]]) -> str:
             r = evals[s].get(arch)
             ours1.append("—" if r is None else f"({pct(r['acc_feasible'])}, {pct(r['acc_infeasible'])})")
             ours2.append("—" if r is None else f"({pct(r['found_ratio'])}, {pct(r['minimal_ratio'])})")
-            ours_auc.append("—" if r is None else pct(r.get("auc")))  # evaluations before session 8 have none
+            best = None if r is None else r.get("best_threshold")  # evaluations before session 22 have none
+            balanced = "" if best is None else (
+                f"; {pct(min(best['acc_feasible'], best['acc_infeasible']))} @ {best['delta']:.2f}")
+            ours_auc.append(("—" if r is None else pct(r.get("auc"))) + balanced)  # before session 8: no AUC
         t1 += [ours1, [f"paper {arch}"] + [str(PAPER_TABLE1[arch][SETS.index(s)]) for s in sets]]
         t2 += [ours2, [f"paper {arch}"] + [str(PAPER_TABLE2[arch][SETS.index(s)]) for s in sets]]
         auc.append(ours_auc)
@@ -82,7 +85,8 @@ def table1_2(evals: dict[str, dict[str, Any]]) -> str:
     return (
         "Table I — accuracy (feasible, infeasible variables), %\n\n" + table(header, t1 + [counts])
         + "\n\nTable II — (found / total, minimal / found), %\n\n" + table(header, t2)
-        + "\n\nAUC of telling infeasible from feasible variables (threshold-free; not in the paper), %\n\n"
+        + "\n\nAUC of telling infeasible from feasible variables (threshold-free; not in the paper), %; then the best "
+        + "min(acc) over δ @ that δ, chosen on the graded set (an upper bound for a calibrated δ = 0.5)\n\n"
         + table(header, auc)
     )
 

@@ -109,10 +109,14 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         log(f"evaluating {key} ({path}) on {len(records)} records")
         doc[key] = evaluate(model, records, args.delta, oracle, args.rounds)
     width = max(10, *(len(key) for key in doc))  # a long key (`gnn:PATH`) widens the first column
-    lines = [f"{'':{width}} {'acc feas':>9} {'acc infeas':>10} {'found':>7} {'minimal':>8} {'AUC':>6}"]
+    lines = [f"{'':{width}} {'acc feas':>9} {'acc infeas':>10} {'found':>7} {'minimal':>8} {'AUC':>6} {'best min(acc) @ δ':>17}"]
     for key, r in doc.items():
         cells = (r["acc_feasible"], r["acc_infeasible"], r["found_ratio"], r["minimal_ratio"], r["auc"])
-        lines.append(f"{key:{width}} " + " ".join(f"{_percent(c):>{w}}" for c, w in zip(cells, (9, 10, 7, 8, 6))))
+        best = r["best_threshold"]
+        balanced = "—" if best is None else (
+            f"{_percent(min(best['acc_feasible'], best['acc_infeasible']))} @ {best['delta']:.2f}")
+        lines.append(f"{key:{width}} " + " ".join(f"{_percent(c):>{w}}" for c, w in zip(cells, (9, 10, 7, 8, 6)))
+                     + f" {balanced:>17}")
     emit(args, doc, "\n".join(lines))
     return 0
 

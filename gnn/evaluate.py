@@ -11,7 +11,9 @@ Labels list only the conflicts the labeller found (it may stop at max_conflicts)
 checked, and counts as found and minimal when it is an unlabelled minimal conflict.
 minimal_ratio = minimal / found components. Ratios are fractions in [0, 1], None when their
 denominator is 0. `auc` is threshold-free: the chance that an infeasible variable scores below a
-feasible one (ties count half), so models trained with other class weights compare fairly.
+feasible one (ties count half), so models trained with other class weights compare fairly, and
+`best_threshold` is the δ at which the smaller of Table I's two accuracies is largest (what δ = 0.5 would
+read if the model were calibrated to balance them; chosen on the graded set, so an upper bound, not a result).
 """
 
 from __future__ import annotations
@@ -59,6 +61,27 @@ def ranking_auc(p_feasible: np.ndarray, infeasible: np.ndarray) -> float | None:
     return float((rank_sum - n_inf * (n_inf + 1) / 2.0) / (n_inf * n_feas))
 
 
+def best_threshold(p_feasible: np.ndarray, infeasible: np.ndarray) -> dict[str, float] | None:
+    """The δ maximising min(acc_feasible, acc_infeasible), with both accuracies there; None without both classes.
+
+    Every distinct split of the sorted scores is tried; δ is the midpoint between the two scores it falls between.
+    """
+    p = np.asarray(p_feasible, dtype=np.float64)
+    infeasible = np.asarray(infeasible, dtype=bool)
+    n_inf, n_feas = int(infeasible.sum()), int((~infeasible).sum())
+    if not n_inf or not n_feas:
+        return None
+    values, inverse = np.unique(p, return_inverse=True)
+    inf_at = np.bincount(inverse[infeasible], minlength=len(values))
+    feas_at = np.bincount(inverse[~infeasible], minlength=len(values))
+    # split j puts values[:j] below δ (called infeasible) and values[j:] at or above it, j = 0..len(values)
+    acc_inf = np.concatenate([[0], np.cumsum(inf_at)]) / n_inf
+    acc_feas = 1.0 - np.concatenate([[0], np.cumsum(feas_at)]) / n_feas
+    j = int(np.argmax(np.minimum(acc_inf, acc_feas)))
+    edges = np.concatenate([[values[0] - 1e-6], (values[:-1] + values[1:]) / 2.0, [values[-1] + 1e-6]])
+    return {"delta": float(edges[j]), "acc_feasible": float(acc_feas[j]), "acc_infeasible": float(acc_inf[j])}
+
+
 def table_metrics(
     records: Sequence[GraphRecord], probs: Sequence[np.ndarray], delta: float = 0.5, is_minimal: IsMinimal | None = None
 ) -> dict[str, Any]:
@@ -87,6 +110,7 @@ def table_metrics(
         "found_ratio": _ratio(found, total),
         "minimal_ratio": _ratio(minimal, found_components),
         "auc": ranking_auc(p, infeas),
+        "best_threshold": best_threshold(p, infeas),
         "counts": {
             "records": len(records),
             "variables": int(y.size),

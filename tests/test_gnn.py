@@ -298,6 +298,22 @@ def test_ranking_auc_counts_pairs_with_ties_as_half() -> None:
     assert ranking_auc(np.array([0.4, 0.6]), np.array([False, False])) is None
 
 
+def test_best_threshold_is_the_best_balanced_split_of_a_brute_force_sweep() -> None:
+    from gnn.evaluate import best_threshold
+
+    rng = np.random.default_rng(1)
+    p = np.round(rng.random(80), 1)  # ties
+    infeasible = rng.random(80) < 1 / (1 + np.exp(8 * (p - 0.4)))  # low scores mostly infeasible
+    best = best_threshold(p, infeasible)
+    sweep = [min(np.mean(p[~infeasible] >= d), np.mean(p[infeasible] < d)) for d in np.linspace(-0.05, 1.05, 221)]
+    assert min(best["acc_feasible"], best["acc_infeasible"]) == pytest.approx(max(sweep))
+    d = best["delta"]  # the reported δ reproduces the reported accuracies
+    assert best["acc_feasible"] == pytest.approx(np.mean(p[~infeasible] >= d))
+    assert best["acc_infeasible"] == pytest.approx(np.mean(p[infeasible] < d))
+    assert best_threshold(np.array([0.2, 0.8]), np.array([True, False]))["acc_feasible"] == 1.0
+    assert best_threshold(np.array([0.4, 0.6]), np.array([False, False])) is None
+
+
 def test_components_and_table_ii_counts() -> None:
     # 0-1-2 a chain, 3 alone (unary only), 4-5 a pair; labelled conflicts {0,1} and {4,5}
     rec = chain_record([("P", (0, 1)), ("P", (1, 2)), ("U", (3,)), ("P", (4, 5))], 6, conflicts=[(0, 1), (4, 5)])
