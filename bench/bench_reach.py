@@ -1,0 +1,91 @@
+"""Does the reach error (manip_factors.reach) tell infeasible robots from feasible ones better than z⁰'s start error?
+
+On a labelled set, for every robot variable at a keyframe where it picks or releases a block: the AUC of each
+error for "this variable is infeasible" (label 0), the share of feasible and infeasible variables whose error
+exceeds a threshold, and the seconds of the reach errors against those of building the NLPs (what wiring them
+into the builder would add to a build), in one process.
+
+    python bench/bench_reach.py data/r16/train_test_mc10 [--limit N] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from gnn.evaluate import ranking_auc
+from gtsam_fnlp.dataset import load_dataset
+from manip_factors.actions import Action, Parent, simulate
+from manip_factors.builder import build_nlp
+from manip_factors.reach import reach_errors
+from manip_factors.robot import Robot
+from manip_factors.scene import Scene
+from manip_factors.warmstart import plan_poses, robot_starts
+
+THRESHOLD = 1e-2  # an LM error above this misses the target (a residual of ~1e-4 in the constraint's units)
+
+
+def reaching(frames: list[dict[str, Parent]], t: int, robot: str) -> bool:
+    """Whether `robot` picks or releases a block at keyframe t."""
+    mine = Parent("gripper", robot)
+    return t > 0 and any((p == mine) != (frames[t - 1][o] == mine) for o, p in frames[t].items())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data")
+    ap.add_argument("--limit", type=int, default=0, help="the first N records (0: all)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    records = load_dataset(args.data)
+    records = records[: args.limit] if args.limit else records
+    start, reach, infeasible = [], [], []
+    build_s = reach_s = 0.0
+    for rec in records:
+        spec = rec.meta["builder"]["spec"]
+        scene, actions = Scene.from_dict(spec["scene"]), [Action.from_dict(a) for a in spec["actions"]]
+        t0 = time.perf_counter()
+        build_nlp(scene, actions)
+        t1 = time.perf_counter()
+        frames = simulate(scene, actions)
+        robots = {r.name: Robot(r.pose3) for r in scene.robots}
+        poses = plan_poses(scene, frames, robots)  # the builder's warm start again (not timed)
+        starts = robot_starts(scene, frames, poses, robots, next(iter(robots.values())).arm.neutral)
+        t2 = time.perf_counter()
+        errors = reach_errors(scene, frames, poses, robots, starts)
+        build_s, reach_s = build_s + (t1 - t0), reach_s + (time.perf_counter() - t2)
+        for i, (kind, name) in enumerate(zip(rec.variable_kinds, rec.meta["names"])):
+            if kind != "robot_q":
+                continue
+            robot, t = name[2 : name.index("]")], int(name.split("@")[1])  # q[robot]@t
+            if reaching(frames, t, robot):
+                start.append(starts[t][robot][1])
+                reach.append(errors[t][robot])
+                infeasible.append(rec.labels[i] < 0.5)
+    start_e, reach_e, inf = np.array(start), np.array(reach), np.array(infeasible, dtype=bool)
+    doc = {
+        "data": args.data, "records": len(records), "variables": int(inf.size), "infeasible": int(inf.sum()),
+        "threshold": THRESHOLD, "reach_seconds_over_build": reach_s / build_s if build_s else None,
+    }
+    for name, e in (("start_error", start_e), ("reach_error", reach_e)):
+        doc[name] = {
+            "auc": ranking_auc(-e, inf),  # a larger error ranks a variable as more likely infeasible
+            "feasible_over_threshold": float(np.mean(e[~inf] > THRESHOLD)) if (~inf).any() else None,
+            "infeasible_over_threshold": float(np.mean(e[inf] > THRESHOLD)) if inf.any() else None,
+        }
+    if args.json:
+        print(json.dumps(doc, indent=1))
+        return
+    print(f"{args.data}: {doc['variables']} robot variables at a pick or release ({doc['infeasible']} infeasible), "
+          f"reach errors cost {doc['reach_seconds_over_build']:.2f}x the builds")
+    for name in ("start_error", "reach_error"):
+        d = doc[name]
+        print(f"  {name:12} AUC {d['auc']:.3f}  over {THRESHOLD:g}: feasible {d['feasible_over_threshold']:.3f}, "
+              f"infeasible {d['infeasible_over_threshold']:.3f}")
+
+
+if __name__ == "__main__":
+    main()

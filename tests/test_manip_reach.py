@@ -1,0 +1,48 @@
+"""The reach error: the step's own pick or release solved with a free grasp and a free placement."""
+
+from __future__ import annotations
+
+import math
+
+from manip_factors.actions import Action
+from manip_factors.builder import build_nlp
+from manip_factors.reach import plan_reach
+from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
+
+
+def wide_table_scene(centre_x: float) -> Scene:
+    """r1 with a small table t1 beside it and a 0.9 m square table whose centre is `centre_x` ahead of it."""
+    return Scene(
+        tables=(
+            Table("t1", (0.3, -0.25, -0.025, 0.0), (0.35, 0.35, 0.05)),
+            Table("wide", (centre_x, -0.55, -0.025, 0.0), (0.9, 0.9, 0.05)),
+        ),
+        objects=(MovableObject("b1", "block", (0.05, 0.05, 0.05), "t1", (0.0, 0.0, 0.2)),),
+        robots=(RobotPlacement("r1", (0.0, -0.55, 0.0, math.pi / 2)),),
+    )
+
+
+PLAN = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="wide")]
+
+
+def errors(scene: Scene) -> tuple[list[dict[str, float]], list[dict]]:
+    _, starts, reach = plan_reach(scene, PLAN)
+    return reach, starts
+
+
+def test_a_release_may_land_anywhere_on_the_table_so_a_far_centre_is_no_miss() -> None:
+    scene = wide_table_scene(0.9)  # the centre 0.9 m away, beyond the arm; the near edge 0.45 m away
+    reach, starts = errors(scene)
+    assert reach[0]["r1"] == 0.0  # nothing to reach at the start
+    assert reach[1]["r1"] < 1e-2  # the pick on t1, beside the robot
+    assert starts[2]["r1"][1] > 1.0  # the warm start aims at the far centre and misses
+    assert reach[2]["r1"] < 1e-2  # ... but the near half of the table is in reach
+    assert build_nlp(scene, PLAN).solve().feasible  # and the whole plan is indeed feasible
+
+
+def test_a_table_out_of_reach_everywhere_keeps_a_large_error() -> None:
+    scene = wide_table_scene(1.05)  # the near edge 0.6 m away: too far for a Panda to put a block down upright
+    reach, starts = errors(scene)
+    assert reach[1]["r1"] < 1e-2
+    assert reach[2]["r1"] > 1e2 and starts[2]["r1"][1] > 1e2
+    assert not build_nlp(scene, PLAN).solve().feasible
