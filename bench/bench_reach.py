@@ -18,20 +18,14 @@ import numpy as np
 
 from gnn.evaluate import ranking_auc
 from gtsam_fnlp.dataset import load_dataset
-from manip_factors.actions import Action, Parent, simulate
+from manip_factors.actions import Action, simulate
 from manip_factors.builder import build_nlp
-from manip_factors.reach import reach_errors
+from manip_factors.reach import reach_errors, switched
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
-from manip_factors.warmstart import plan_poses, robot_starts
+from manip_factors.warmstart import plan_start
 
 THRESHOLD = 1e-2  # an LM error above this misses the target (a residual of ~1e-4 in the constraint's units)
-
-
-def reaching(frames: list[dict[str, Parent]], t: int, robot: str) -> bool:
-    """Whether `robot` picks or releases a block at keyframe t."""
-    mine = Parent("gripper", robot)
-    return t > 0 and any((p == mine) != (frames[t - 1][o] == mine) for o, p in frames[t].items())
 
 
 def main() -> None:
@@ -52,8 +46,7 @@ def main() -> None:
         t1 = time.perf_counter()
         frames = simulate(scene, actions)
         robots = {r.name: Robot(r.pose3) for r in scene.robots}
-        poses = plan_poses(scene, frames, robots)  # the builder's warm start again (not timed)
-        starts = robot_starts(scene, frames, poses, robots, next(iter(robots.values())).arm.neutral)
+        poses, starts = plan_start(scene, frames, robots)  # the builder's warm start again (not timed)
         t2 = time.perf_counter()
         errors = reach_errors(scene, frames, poses, robots, starts)
         build_s, reach_s = build_s + (t1 - t0), reach_s + (time.perf_counter() - t2)
@@ -61,7 +54,7 @@ def main() -> None:
             if kind != "robot_q":
                 continue
             robot, t = name[2 : name.index("]")], int(name.split("@")[1])  # q[robot]@t
-            if reaching(frames, t, robot):
+            if switched(frames, t, robot):
                 start.append(starts[t][robot][1])
                 reach.append(errors[t][robot])
                 infeasible.append(rec.labels[i] < 0.5)

@@ -30,7 +30,7 @@ from manip_factors.constraints import COLLISION_MARGIN
 from manip_factors.geometry import bounding_radius, box
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
-from manip_factors.warmstart import plan_poses, robot_starts
+from manip_factors.warmstart import home_config, plan_start
 
 BUILDER_NAME = "manip"
 
@@ -128,7 +128,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
     robots = {r.name: Robot(r.pose3) for r in scene.robots}
     shapes = {o.name: box(o.size) for o in scene.objects}
     table_shapes = {t.name: box(t.size) for t in scene.tables}
-    home = next(iter(robots.values())).arm.neutral if robots else np.zeros(7)
+    home = home_config(robots)
     w = _NLPWriter()
     values = gtsam.Values()
     variables: list[Variable] = []
@@ -138,8 +138,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
         z = features(cls, initial=value, **data)
         variables.append(Variable(key, kind, z, f"{name}@{step}", {"step": step, "entity": entity}))
 
-    poses = plan_poses(scene, frames, robots)
-    starts = robot_starts(scene, frames, poses, robots, home)
+    poses, starts = plan_start(scene, frames, robots)
     moved: set[str] = set()  # objects that left their start pose at or before t
     for t in range(T + 1):
         parents = frames[t]

@@ -14,16 +14,38 @@ import gtsam
 import numpy as np
 
 from manip_factors import factors as F
-from manip_factors.actions import Action, Parent, simulate
+from manip_factors.actions import Parent
 from manip_factors.constraints import PLACEMENT_INSET
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
-from manip_factors.warmstart import Poses, Start, plan_poses, robot_starts
+from manip_factors.warmstart import Poses, Start
 
 REACH_ITERATIONS = 50  # LM iterations of each step's small NLP, as the warm start's IK
+K_X, K_Q, K_G, K_PLACED = 0, 1, 2, 3  # keys of the small NLP: the block's pose, the arm, the grasp, the placement
 
 
-def _solve(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> float:
+def switched(frames: list[dict[str, Parent]], t: int, robot: str) -> list[str]:
+    """The objects `robot` picks or releases at keyframe t (none at t = 0)."""
+    if t == 0:
+        return []
+    mine = Parent("gripper", robot)
+    return [o for o, p in frames[t].items() if (p == mine) != (frames[t - 1][o] == mine)]
+
+
+def _holding(robot: Robot, size) -> gtsam.NonlinearFactorGraph:
+    """The block at K_X held by the gripper of the arm at K_Q, grasped as K_G says, within the joint limits."""
+    g = gtsam.NonlinearFactorGraph()
+    g.push_back(F.pose_diff_gripper_factor(K_X, K_Q, K_G, robot))
+    g.push_back(F.grasp_factor(K_G, size))
+    g.push_back(F.joint_limit_factor(K_Q, robot))
+    return g
+
+
+def _solve(graph: gtsam.NonlinearFactorGraph, *start: tuple[int, object]) -> float:
+    """LM's final error on `graph` from the (key, value) pairs of `start`."""
+    values = gtsam.Values()
+    for key, value in start:
+        values.insert(key, value)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(REACH_ITERATIONS)
     params.setRelativeErrorTol(0.0)  # GTSAM's defaults stop early on penalty problems (README, *Feasibility*)
@@ -33,20 +55,12 @@ def _solve(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> float:
 
 def pick_error(robot: Robot, rest: gtsam.Pose3, size, q0: np.ndarray, grasp0: gtsam.Pose3) -> float:
     """LM error of grasping a block that rests at `rest` with any grasp the Grasp constraint allows."""
-    kX, kq, kg = 0, 1, 2
-    g = gtsam.NonlinearFactorGraph()
-    g.push_back(F.ref_pose_factor(kX, rest))
-    g.push_back(F.pose_diff_gripper_factor(kX, kq, kg, robot))
-    g.push_back(F.grasp_factor(kg, size))
-    g.push_back(F.joint_limit_factor(kq, robot))
-    v = gtsam.Values()
-    v.insert(kX, rest)
-    v.insert(kq, q0)
-    v.insert(kg, grasp0)
-    return _solve(g, v)
+    g = _holding(robot, size)
+    g.push_back(F.ref_pose_factor(K_X, rest))
+    return _solve(g, (K_X, rest), (K_Q, q0), (K_G, grasp0))
 
 
-def nearest_placement(robot: Robot, support: gtsam.Pose3, support_size, size, x0: gtsam.Pose3) -> gtsam.Pose3:
+def nearest_placement(robot: Robot, support: gtsam.Pose3, support_size, x0: gtsam.Pose3) -> gtsam.Pose3:
     """`x0` moved to the point of the support's top face (inside its Pos margin) nearest the robot's base."""
     half = (1.0 - PLACEMENT_INSET) * 0.5 * np.asarray(support_size[:2], dtype=np.float64)
     base = support.transformTo(robot.base.translation())
@@ -55,30 +69,20 @@ def nearest_placement(robot: Robot, support: gtsam.Pose3, support_size, size, x0
 
 
 def place_error(
-    robot: Robot, support: gtsam.Pose3, support_size, size, q0: np.ndarray, grasp0: gtsam.Pose3,
-    X0: gtsam.Pose3, x0: gtsam.Pose3,
+    robot: Robot, support: gtsam.Pose3, support_size, size, q0: np.ndarray, grasp0: gtsam.Pose3, x0: gtsam.Pose3
 ) -> float:
     """LM error of putting a held block anywhere Pos allows on a support at `support`, with any grasp.
 
-    Two starts, the smaller error kept: the warm start's placement (the support's centre) and the same moved
+    Two starts, the smaller error kept: the warm start's placement `x0` (the support's centre) and the same moved
     to the support's point nearest the robot, where a far table is in reach if anywhere.
     """
-    kX, kq, kg, kx = 0, 1, 2, 3
-    g = gtsam.NonlinearFactorGraph()
-    g.push_back(F.pose_diff_fixed_factor(kX, kx, support))
-    g.push_back(F.placement_factor(kx, support_size, size))
-    g.push_back(F.pose_diff_gripper_factor(kX, kq, kg, robot))
-    g.push_back(F.grasp_factor(kg, size))
-    g.push_back(F.joint_limit_factor(kq, robot))
-    best = np.inf
-    for x in (x0, nearest_placement(robot, support, support_size, size, x0)):
-        v = gtsam.Values()
-        v.insert(kX, support.compose(x) if x is not x0 else X0)
-        v.insert(kq, q0)
-        v.insert(kg, grasp0)
-        v.insert(kx, x)
-        best = min(best, _solve(g, v))
-    return best
+    g = _holding(robot, size)
+    g.push_back(F.pose_diff_fixed_factor(K_X, K_PLACED, support))
+    g.push_back(F.placement_factor(K_PLACED, support_size, size))
+    return min(
+        _solve(g, (K_X, support.compose(x)), (K_Q, q0), (K_G, grasp0), (K_PLACED, x))
+        for x in (x0, nearest_placement(robot, support, support_size, x0))
+    )
 
 
 def reach_errors(
@@ -93,36 +97,19 @@ def reach_errors(
     out: list[dict[str, float]] = []
     for t, parents in enumerate(frames):
         here = {r: 0.0 for r in robots}
-        for r, robot in robots.items() if t > 0 else ():
-            mine = Parent("gripper", r)
-            for o, p in parents.items():
-                old = frames[t - 1][o]
-                if (p == mine) == (old == mine):
-                    continue  # r neither picks nor releases o at t
+        for r, robot in robots.items():
+            for o in switched(frames, t, r):
+                p, old = parents[o], frames[t - 1][o]
+                q0, size = starts[t][r][0], scene.object(o).size
                 if p.kind == "gripper" and old.kind == "gripper":
                     here[r] = starts[t][r][1]
-                    continue
-                size = scene.object(o).size
-                q0 = starts[t][r][0]
-                if p == mine:
+                elif p.kind == "gripper":  # r picks o up where it rests
                     here[r] = pick_error(robot, poses[t - 1][o][0], size, q0, poses[t][o][1])
-                else:
-                    if p.kind == "table":
-                        support, support_size = scene.table(p.name).pose3, scene.table(p.name).size
-                    else:
-                        support, support_size = poses[t][p.name][0], scene.object(p.name).size
-                    here[r] = place_error(robot, support, support_size, size, q0, poses[t - 1][o][1],
-                                          poses[t][o][0], poses[t][o][1])
+                elif p.kind == "table":
+                    table = scene.table(p.name)
+                    here[r] = place_error(robot, table.pose3, table.size, size, q0, poses[t - 1][o][1], poses[t][o][1])
+                else:  # onto another block, where the warm start put it
+                    here[r] = place_error(robot, poses[t][p.name][0], scene.object(p.name).size, size, q0,
+                                          poses[t - 1][o][1], poses[t][o][1])
         out.append(here)
     return out
-
-
-def plan_reach(scene: Scene, actions: list[Action]) -> tuple[list[dict[str, Parent]], list[dict[str, Start]], list[dict[str, float]]]:
-    """A plan's keyframes, the warm start's robot starts (configuration, IK miss) and the reach errors, as the
-    builder makes the start: for measuring one against the other (bench/bench_reach.py)."""
-    frames = simulate(scene, actions)
-    robots = {r.name: Robot(r.pose3) for r in scene.robots}
-    home = next(iter(robots.values())).arm.neutral if robots else np.zeros(7)
-    poses = plan_poses(scene, frames, robots)
-    starts = robot_starts(scene, frames, poses, robots, home)
-    return frames, starts, reach_errors(scene, frames, poses, robots, starts)

@@ -167,3 +167,14 @@ def robot_starts(
                 qs[r] = (q, float(error))
         out.append(qs)
     return out
+
+
+def home_config(robots: dict[str, Robot]) -> np.ndarray:
+    """The configuration every robot starts from (the Panda's neutral pose; zeros for a scene without robots)."""
+    return next(iter(robots.values())).arm.neutral if robots else np.zeros(7)
+
+
+def plan_start(scene: Scene, frames: list[dict[str, Parent]], robots: dict[str, Robot]) -> tuple[list[Poses], list[dict[str, Start]]]:
+    """The builder's start values of a plan: every object's poses and every robot's start at every keyframe."""
+    poses = plan_poses(scene, frames, robots)
+    return poses, robot_starts(scene, frames, poses, robots, home_config(robots))

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import math
 
-from manip_factors.actions import Action
+from manip_factors.actions import Action, simulate
 from manip_factors.builder import build_nlp
-from manip_factors.reach import plan_reach
+from manip_factors.reach import reach_errors
+from manip_factors.robot import Robot
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
+from manip_factors.warmstart import plan_start
 
 
 def wide_table_scene(centre_x: float) -> Scene:
@@ -26,8 +28,11 @@ PLAN = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="wide")]
 
 
 def errors(scene: Scene) -> tuple[list[dict[str, float]], list[dict]]:
-    _, starts, reach = plan_reach(scene, PLAN)
-    return reach, starts
+    """The reach errors and the warm start's robot starts of PLAN in `scene`, as the builder makes the start."""
+    frames = simulate(scene, PLAN)
+    robots = {r.name: Robot(r.pose3) for r in scene.robots}
+    poses, starts = plan_start(scene, frames, robots)
+    return reach_errors(scene, frames, poses, robots, starts), starts
 
 
 def test_a_release_may_land_anywhere_on_the_table_so_a_far_centre_is_no_miss() -> None:
