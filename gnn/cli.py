@@ -67,6 +67,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.arch != "gnn":  # the baselines also read the scene and entities from meta, which it does not move
             raise FnlpError("--augment moves z⁰ only, which only the GNN reads alone; train the baselines without it")
         augment = augmenter(records)
+    init = None
+    if args.init:
+        from gnn.warm import load_init
+
+        init = load_init(args.init, args.init_member)
+        log(f"starting from {args.init}" + (f", member {args.init_member}" if args.init_member is not None else ""))
+    elif args.init_member is not None:
+        raise FnlpError("--init-member names a member of the --init ensemble; pass --init too")
     state = state_path(args.out)
     if state.exists() and not args.fresh:
         log(f"resuming from {state} (--fresh starts over)")
@@ -75,7 +83,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             records, args.arch, args.epochs, args.seed, config=parse_config(args.config), batch_size=args.batch_size,
             lr=args.lr, weight_decay=args.weight_decay, val_fraction=args.val_fraction, patience=args.patience,
             select=args.select, out=args.out, progress=True, device=args.device, augment=augment,
-            class_balance=args.class_balance, schedule=args.schedule, resume=not args.fresh,
+            class_balance=args.class_balance, schedule=args.schedule, resume=not args.fresh, init=init,
         )
     except KeyboardInterrupt:
         if state.exists():
@@ -163,6 +171,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="class weights (n / 2 n_c)^B of the loss: 1 balanced (default), 0 none")
     p.add_argument("--augment", action="store_true",
                    help="redraw each training record by its domain's feasibility-keeping augmentation (GNN only)")
+    p.add_argument("--init", metavar="MODEL",
+                   help="start from this trained GNN's weights and config (GNN only); z⁰ columns appended since "
+                        "enter with zero weight, so epoch 0 answers as MODEL does")
+    p.add_argument("--init-member", type=int, metavar="N", help="with an ensemble --init: the member to start from")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")

@@ -24,8 +24,9 @@ from gnn.batch import Batch, Vocabulary
 from gnn.checkpoint import ARCHS, build_model, save_checkpoint
 from gnn.errors import ModelMismatchError
 from gnn.evaluate import ranking_auc
-from gnn.model import class_weights, median_diameter, weighted_bce
+from gnn.model import GNN, class_weights, median_diameter, weighted_bce
 from gnn.resume import load_state, records_digest, restore_rngs, rng_states, save_state, state_path
+from gnn.warm import warm_start, weights_digest
 from gtsam_fnlp.records import GraphRecord
 
 
@@ -161,6 +162,7 @@ def train(
     class_balance: float = 1.0,
     schedule: str = "constant",
     resume: bool = True,
+    init: GNN | None = None,
 ) -> TrainResult:
     """Train `arch` on `records`; keep the weights of the best validation loss.
 
@@ -174,6 +176,8 @@ def train(
     `schedule` is the learning rate's: "constant", or "cosine" from `lr` to 0 over `epochs`.
     With `out`, the loop state is saved after every epoch (`gnn.resume`); with `resume`, a state left
     there by an interrupted run of the same settings and data is picked up, else it is discarded.
+    `init` (a trained GNN, `gnn.warm`) is the start instead of fresh weights: its config, with `config`'s
+    overrides, and its weights, widened to appended feature columns.
     """
     if arch not in ARCHS:
         raise ModelMismatchError(f"unknown architecture {arch!r}; known: {', '.join(ARCHS)}")
@@ -183,18 +187,24 @@ def train(
         raise ValueError(f"unknown learning-rate schedule {schedule!r}; known: {', '.join(SCHEDULES)}")
     if not records:
         raise ModelMismatchError("no records to train on")
+    if init is not None and arch != "gnn":
+        raise ModelMismatchError(f"a trained GNN can start a GNN only, not a {arch}")
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     train_set, val_set = split(records, val_fraction, rng)
     vocab = Vocabulary.from_records(records)
-    if arch != "gnn":
-        config = vars(BaselineConfig(**(config or {})).fit(records))
-    else:  # K then scales at inference with a graph's diameter against the training graphs' (0 turns it off)
-        config = {"reference_diameter": median_diameter(train_set), **(config or {})}
-    model = build_model(arch, vocab, config).to(device)
-    for chunk in chunks(train_set, batch_size):
-        model.observe(model.collate(chunk).to(device))
-    model.finish_observing()
+    if init is not None:  # the start's D stays: its K was trained against it
+        model = warm_start(init, vocab, train_set, config).to(device)
+        config = model.config_dict()
+    else:
+        if arch != "gnn":
+            config = vars(BaselineConfig(**(config or {})).fit(records))
+        else:  # K then scales at inference with a graph's diameter against the training graphs' (0 turns it off)
+            config = {"reference_diameter": median_diameter(train_set), **(config or {})}
+        model = build_model(arch, vocab, config).to(device)
+        for chunk in chunks(train_set, batch_size):
+            model.observe(model.collate(chunk).to(device))
+        model.finish_observing()
     y_train = torch.from_numpy(np.concatenate([r.labels for r in train_set]))
     weights = class_weights(y_train, class_balance)
     model.class_weights = weights  # the score's even-odds point depends on them (gnn.method.even_odds_delta)
@@ -211,6 +221,7 @@ def train(
         "class_balance": class_balance, "schedule": schedule, "device": device,
         "augment": getattr(augment, "__qualname__", None) if augment else None,
         "records": len(records), "data": records_digest(records),
+        "init": weights_digest(init) if init is not None else None,
     }
     state = state_path(out) if out is not None else None
     if state is not None and state.exists():
@@ -226,7 +237,14 @@ def train(
         else:
             state.unlink()
     start = time.perf_counter()
-    first = len(history) + 1
+    if init is not None and not history:  # epoch 0 is the start itself: training keeps it unless an epoch beats it
+        row = {"epoch": 0, "train_loss": evaluate_batches(model, [model.collate(c).to(device) for c in
+                                                                   chunks(train_set, batch_size)], weights)["loss"]}
+        if val_batches:
+            row.update({f"val_{k}": v for k, v in evaluate_batches(model, val_batches, weights).items()})
+        history.append(row)
+        best, best_state, best_epoch = SELECTIONS[select](row), copy.deepcopy(model.state_dict()), 0
+    first = history[-1]["epoch"] + 1 if history else 1
     if waited >= patience:  # the interrupted run had already stopped early
         first = epochs + 1
     bar = tqdm(range(first, epochs + 1), desc=f"train {arch}", file=sys.stderr, disable=not progress, leave=False,
@@ -266,12 +284,12 @@ def train(
             break
     model.load_state_dict(best_state)
     model.to("cpu").eval()
-    best_row = history[best_epoch - 1] if history else {}
+    best_row = next((h for h in history if h["epoch"] == best_epoch), {})
     metrics = {
         "arch": arch,
         "seed": seed,
         "epochs": epochs,
-        "epochs_run": len(history),
+        "epochs_run": history[-1]["epoch"] if history else 0,
         "best_epoch": best_epoch,
         "train_records": len(train_set),
         "val_records": len(val_set),
@@ -285,6 +303,7 @@ def train(
         "weight_decay": weight_decay,
         "augment": getattr(augment, "__qualname__", None) if augment else None,
         "device": device,
+        "init": signature["init"],
         "seconds": saved_seconds + time.perf_counter() - start,
         **{k: v for k, v in best_row.items() if k not in ("epoch", "lr")},  # the row's lr is the schedule's then
         "history": history,

@@ -1,0 +1,88 @@
+"""Training from a trained GNN (`fnlp train --init`): its weights as the start, z⁰ possibly wider.
+
+A domain that appends a column to z⁰ (the manipulation builder's reach error, say) would otherwise have to
+relabel and retrain from scratch on every folder the old model read. `warm_start` gives a GNN for the new
+vocabulary that answers exactly as the old one at epoch 0: the old columns keep the old model's standardizer
+and encoder weights, the appended ones enter the encoder with zero weight (standardized on the training data),
+so training can only learn to use them. Columns are matched by position, so new ones must be appended.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from gnn.batch import Vocabulary
+from gnn.ensemble import Ensemble
+from gnn.errors import ModelMismatchError
+from gnn.model import GNN, GNNConfig
+from gtsam_fnlp.records import GraphRecord
+
+
+def load_init(path: str | Path, member: int | None = None) -> GNN:
+    """The GNN a checkpoint holds, or member `member` of an ensemble of GNNs; a clear error otherwise."""
+    from gnn.checkpoint import load_checkpoint
+
+    model = load_checkpoint(path)[0]
+    if isinstance(model, Ensemble):
+        if member is None:
+            raise ModelMismatchError(f"{path} is an ensemble of {len(model.members)}: name the member to start "
+                                     f"from (--init-member 0..{len(model.members) - 1})")
+        if not 0 <= member < len(model.members):
+            raise ModelMismatchError(f"{path} has members 0..{len(model.members) - 1}; there is no member {member}")
+        model = model.members[member]
+    elif member is not None:
+        raise ModelMismatchError(f"{path} is a single {model.arch} model, not an ensemble: drop --init-member")
+    if not isinstance(model, GNN):
+        raise ModelMismatchError(f"{path}: training starts from a GNN only, not a {getattr(model, 'arch', '?')}")
+    return model
+
+
+def weights_digest(model: nn.Module) -> str:
+    """A short hash of a model's weights: what a resumed run checks it starts from."""
+    h = hashlib.sha256()
+    for name, tensor in sorted(model.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def warm_start(init: GNN, vocab: Vocabulary, train_set: Sequence[GraphRecord],
+               config: dict[str, Any] | None = None) -> GNN:
+    """A GNN reading `vocab` with `init`'s weights; appended feature columns start with zero encoder weight.
+
+    `config` overrides entries of `init`'s config that do not change a weight's shape (K, dropout, D).
+    """
+    if vocab.edge_types != init.vocab.edge_types:
+        missing = sorted(set(vocab.edge_types) - set(init.vocab.edge_types))
+        raise ModelMismatchError(
+            f"the data's constraint kinds differ from the initial model's: {len(missing)} kind/arity it has no message "
+            f"network for ({', '.join(f'{k}/{a}' for k, a in missing) or 'none'}), and the rest must match")
+    old, new = init.vocab.feature_dim, vocab.feature_dim
+    if new < old:
+        raise ModelMismatchError(f"the data has feature width {new}; the initial model reads {old}, and columns can "
+                                 "only be appended")
+    cfg = {**init.config_dict(), **(config or {})}
+    try:
+        model = GNN(vocab, GNNConfig(**cfg))
+    except TypeError as err:
+        raise ModelMismatchError(f"bad gnn config: {err}") from err
+    for i in range(0, len(train_set), 256):  # the appended columns' statistics
+        model.observe(model.collate(train_set[i : i + 256]))
+    model.finish_observing()
+    state = {k: v.clone() for k, v in init.state_dict().items()}
+    mean, std = model.normalize.mean.clone(), model.normalize.std.clone()
+    mean[:old], std[:old] = state["normalize.mean"], state["normalize.std"]
+    state["normalize.mean"], state["normalize.std"] = mean, std
+    first = state["encoder.0.weight"]  # (width, old): the one layer that reads z⁰'s columns
+    state["encoder.0.weight"] = torch.cat([first, first.new_zeros(first.shape[0], new - old)], dim=1)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:
+        raise ModelMismatchError(f"--config changes a weight's shape of the initial model ({err})") from err
+    return model
