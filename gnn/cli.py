@@ -73,8 +73,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         init = load_init(args.init, args.init_member)
         log(f"starting from {args.init}" + (f", member {args.init_member}" if args.init_member is not None else ""))
-    elif args.init_member is not None:
-        raise FnlpError("--init-member names a member of the --init ensemble; pass --init too")
+    elif args.init_member is not None or args.appended_only:
+        raise FnlpError("--init-member and --appended-only need --init")
     state = state_path(args.out)
     if state.exists() and not args.fresh:
         log(f"resuming from {state} (--fresh starts over)")
@@ -84,6 +84,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             lr=args.lr, weight_decay=args.weight_decay, val_fraction=args.val_fraction, patience=args.patience,
             select=args.select, out=args.out, progress=True, device=args.device, augment=augment,
             class_balance=args.class_balance, schedule=args.schedule, resume=not args.fresh, init=init,
+            appended_only=args.appended_only,
         )
     except KeyboardInterrupt:
         if state.exists():
@@ -175,6 +176,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="start from this trained GNN's weights and config (GNN only); z⁰ columns appended since "
                         "enter with zero weight, so epoch 0 answers as MODEL does")
     p.add_argument("--init-member", type=int, metavar="N", help="with an ensemble --init: the member to start from")
+    p.add_argument("--appended-only", action="store_true",
+                   help="with --init: train only the encoder's weights of the z⁰ columns appended since MODEL")
     p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")

@@ -26,7 +26,7 @@ from gnn.errors import ModelMismatchError
 from gnn.evaluate import ranking_auc
 from gnn.model import GNN, class_weights, median_diameter, weighted_bce
 from gnn.resume import load_state, records_digest, restore_rngs, rng_states, save_state, state_path
-from gnn.warm import warm_start, weights_digest
+from gnn.warm import train_appended_only, warm_start, weights_digest
 from gtsam_fnlp.records import GraphRecord
 
 
@@ -163,6 +163,7 @@ def train(
     schedule: str = "constant",
     resume: bool = True,
     init: GNN | None = None,
+    appended_only: bool = False,
 ) -> TrainResult:
     """Train `arch` on `records`; keep the weights of the best validation loss.
 
@@ -177,7 +178,8 @@ def train(
     With `out`, the loop state is saved after every epoch (`gnn.resume`); with `resume`, a state left
     there by an interrupted run of the same settings and data is picked up, else it is discarded.
     `init` (a trained GNN, `gnn.warm`) is the start instead of fresh weights: its config, with `config`'s
-    overrides, and its weights, widened to appended feature columns.
+    overrides, and its weights, widened to appended feature columns; with `appended_only`, only the encoder's
+    weights of those columns train (`gnn.warm.train_appended_only`).
     """
     if arch not in ARCHS:
         raise ModelMismatchError(f"unknown architecture {arch!r}; known: {', '.join(ARCHS)}")
@@ -189,6 +191,9 @@ def train(
         raise ModelMismatchError("no records to train on")
     if init is not None and arch != "gnn":
         raise ModelMismatchError(f"a trained GNN can start a GNN only, not a {arch}")
+    if appended_only and (init is None or weight_decay):
+        raise ValueError("appended_only trains the appended columns of an init model, without weight decay "
+                         "(AdamW would decay the frozen columns)")
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     train_set, val_set = split(records, val_fraction, rng)
@@ -196,6 +201,8 @@ def train(
     if init is not None:  # the start's D stays: its K was trained against it
         model = warm_start(init, vocab, train_set, config).to(device)
         config = model.config_dict()
+        if appended_only:
+            train_appended_only(model, init.vocab.feature_dim)
     else:
         if arch != "gnn":
             config = vars(BaselineConfig(**(config or {})).fit(records))
@@ -221,7 +228,7 @@ def train(
         "class_balance": class_balance, "schedule": schedule, "device": device,
         "augment": getattr(augment, "__qualname__", None) if augment else None,
         "records": len(records), "data": records_digest(records),
-        "init": weights_digest(init) if init is not None else None,
+        "init": weights_digest(init) if init is not None else None, "appended_only": appended_only,
     }
     state = state_path(out) if out is not None else None
     if state is not None and state.exists():
@@ -304,6 +311,7 @@ def train(
         "augment": getattr(augment, "__qualname__", None) if augment else None,
         "device": device,
         "init": signature["init"],
+        "appended_only": appended_only,
         "seconds": saved_seconds + time.perf_counter() - start,
         **{k: v for k, v in best_row.items() if k not in ("epoch", "lr")},  # the row's lr is the schedule's then
         "history": history,

@@ -86,3 +86,17 @@ def warm_start(init: GNN, vocab: Vocabulary, train_set: Sequence[GraphRecord],
     except RuntimeError as err:
         raise ModelMismatchError(f"--config changes a weight's shape of the initial model ({err})") from err
     return model
+
+
+def train_appended_only(model: GNN, old_dim: int) -> None:
+    """Freeze every weight but the encoder's for the columns after `old_dim`: what the new z⁰ entries mean is
+    learnt while what the start learnt from many more plans stays (a small set then cannot overwrite it)."""
+    if model.vocab.feature_dim <= old_dim:
+        raise ModelMismatchError(f"the data has no column beyond the initial model's {old_dim} to train")
+    for param in model.parameters():
+        param.requires_grad_(False)
+    weight = model.encoder[0].weight
+    weight.requires_grad_(True)
+    mask = torch.zeros_like(weight)
+    mask[:, old_dim:] = 1.0
+    weight.register_hook(lambda grad: grad * mask)

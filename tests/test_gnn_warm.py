@@ -86,3 +86,22 @@ def test_wrong_starts_are_clear_errors(trained, tmp_path: Path) -> None:
         load_init(pair, 2)
     with pytest.raises(ModelMismatchError, match="drop --init-member"):
         load_init(single, 0)
+
+
+def test_appended_only_trains_the_new_columns_encoder_weights_alone(trained) -> None:
+    records, old = trained
+    wide = [dataclasses.replace(r, features=np.hstack([r.features, (1.0 - r.labels)[:, None].astype(np.float32)]))
+            for r in records]
+    result = train(wide, "gnn", epochs=10, seed=1, val_fraction=0.0, patience=10, init=old, appended_only=True)
+    assert result.metrics["best_epoch"] > 0 and result.metrics["appended_only"]  # the train loss fell
+    before, after = old.state_dict(), result.model.state_dict()
+    for name, tensor in after.items():
+        if name == "encoder.0.weight":
+            torch.testing.assert_close(tensor[:, :-1], before[name])
+            assert float(tensor[:, -1].abs().sum()) > 0
+        elif not name.startswith("normalize"):
+            torch.testing.assert_close(tensor, before[name], msg=name)
+    with pytest.raises(ValueError, match="appended columns of an init model"):
+        train(wide, "gnn", epochs=1, appended_only=True)
+    with pytest.raises(ModelMismatchError, match="no column beyond"):
+        train(records, "gnn", epochs=1, init=old, appended_only=True)
