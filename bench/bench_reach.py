@@ -18,6 +18,7 @@ import numpy as np
 
 from gnn.evaluate import ranking_auc
 from gtsam_fnlp.dataset import load_dataset
+from gtsam_fnlp.records import GraphRecord
 from manip_factors.actions import Action, simulate
 from manip_factors.builder import build_nlp
 from manip_factors.reach import reach_errors, switched
@@ -26,6 +27,30 @@ from manip_factors.scene import Scene
 from manip_factors.warmstart import plan_start
 
 THRESHOLD = 1e-2  # an LM error above this misses the target (a residual of ~1e-4 in the constraint's units)
+
+
+def robot_errors(rec: GraphRecord) -> tuple[list[tuple[int, float, float]], float, float]:
+    """(variable index, start error, reach error) of each robot variable of `rec` at a pick or release, and the
+    seconds of building its NLP and of its reach errors."""
+    spec = rec.meta["builder"]["spec"]
+    scene, actions = Scene.from_dict(spec["scene"]), [Action.from_dict(a) for a in spec["actions"]]
+    t0 = time.perf_counter()
+    build_nlp(scene, actions)
+    t1 = time.perf_counter()
+    frames = simulate(scene, actions)
+    robots = {r.name: Robot(r.pose3) for r in scene.robots}
+    poses, starts = plan_start(scene, frames, robots)  # the builder's warm start again (not timed)
+    t2 = time.perf_counter()
+    errors = reach_errors(scene, frames, poses, robots, starts)
+    reach_s = time.perf_counter() - t2
+    out = []
+    for i, (kind, name) in enumerate(zip(rec.variable_kinds, rec.meta["names"])):
+        if kind != "robot_q":
+            continue
+        robot, t = name[2 : name.index("]")], int(name.split("@")[1])  # q[robot]@t
+        if switched(frames, t, robot):
+            out.append((i, starts[t][robot][1], errors[t][robot]))
+    return out, t1 - t0, reach_s
 
 
 def main() -> None:
@@ -39,25 +64,12 @@ def main() -> None:
     start, reach, infeasible = [], [], []
     build_s = reach_s = 0.0
     for rec in records:
-        spec = rec.meta["builder"]["spec"]
-        scene, actions = Scene.from_dict(spec["scene"]), [Action.from_dict(a) for a in spec["actions"]]
-        t0 = time.perf_counter()
-        build_nlp(scene, actions)
-        t1 = time.perf_counter()
-        frames = simulate(scene, actions)
-        robots = {r.name: Robot(r.pose3) for r in scene.robots}
-        poses, starts = plan_start(scene, frames, robots)  # the builder's warm start again (not timed)
-        t2 = time.perf_counter()
-        errors = reach_errors(scene, frames, poses, robots, starts)
-        build_s, reach_s = build_s + (t1 - t0), reach_s + (time.perf_counter() - t2)
-        for i, (kind, name) in enumerate(zip(rec.variable_kinds, rec.meta["names"])):
-            if kind != "robot_q":
-                continue
-            robot, t = name[2 : name.index("]")], int(name.split("@")[1])  # q[robot]@t
-            if switched(frames, t, robot):
-                start.append(starts[t][robot][1])
-                reach.append(errors[t][robot])
-                infeasible.append(rec.labels[i] < 0.5)
+        rows, b, r = robot_errors(rec)
+        build_s, reach_s = build_s + b, reach_s + r
+        for i, s, e in rows:
+            start.append(s)
+            reach.append(e)
+            infeasible.append(rec.labels[i] < 0.5)
     start_e, reach_e, inf = np.array(start), np.array(reach), np.array(infeasible, dtype=bool)
     doc = {
         "data": args.data, "records": len(records), "variables": int(inf.size), "infeasible": int(inf.sum()),
