@@ -54,15 +54,17 @@ def weights_digest(model: nn.Module) -> str:
 
 def warm_start(init: GNN, vocab: Vocabulary, train_set: Sequence[GraphRecord],
                config: dict[str, Any] | None = None) -> GNN:
-    """A GNN reading `vocab` with `init`'s weights; appended feature columns start with zero encoder weight.
+    """A GNN with `init`'s weights and message networks, reading `vocab`'s feature width; appended feature columns
+    start with zero encoder weight. The data may lack kinds `init` knows, not hold new ones.
 
     `config` overrides entries of `init`'s config that do not change a weight's shape (K, dropout, D).
     """
-    if vocab.edge_types != init.vocab.edge_types:
-        missing = sorted(set(vocab.edge_types) - set(init.vocab.edge_types))
+    missing = sorted(set(vocab.edge_types) - set(init.vocab.edge_types))
+    if missing:
         raise ModelMismatchError(
-            f"the data's constraint kinds differ from the initial model's: {len(missing)} kind/arity it has no message "
-            f"network for ({', '.join(f'{k}/{a}' for k, a in missing) or 'none'}), and the rest must match")
+            f"the data has {len(missing)} constraint kind/arity the initial model has no message network for "
+            f"({', '.join(f'{k}/{a}' for k, a in missing)})")
+    vocab = Vocabulary(init.vocab.edge_types, vocab.feature_dim)  # a kind the data lacks keeps its network
     old, new = init.vocab.feature_dim, vocab.feature_dim
     if new < old:
         raise ModelMismatchError(f"the data has feature width {new}; the initial model reads {old}, and columns can "

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from gnn.batch import Vocabulary
 from gnn.checkpoint import save_checkpoint, save_ensemble
 from gnn.errors import ModelMismatchError
 from gnn.predict import predict
@@ -70,8 +71,10 @@ def test_wrong_starts_are_clear_errors(trained, tmp_path: Path) -> None:
         warm_start(old, dataclasses.replace(old.vocab, feature_dim=3), [dataclasses.replace(
             r, features=r.features[:, :3]) for r in records])
     other = [chain_record([("C", (0, 1))], 6) for _ in range(2)]
-    with pytest.raises(ModelMismatchError, match="C/2"):
+    with pytest.raises(ModelMismatchError, match="no message network for \\(C/2\\)"):
         train(other, "gnn", epochs=1, init=old)
+    fewer = [chain_record([("A", (0, 1))], 6) for _ in range(2)]  # no B constraint: B's network is kept all the same
+    assert warm_start(old, Vocabulary.from_records(fewer), fewer).vocab == old.vocab
     with pytest.raises(ModelMismatchError, match="a GNN only"):
         train(records, "mlp", epochs=1, init=old)
     with pytest.raises(ModelMismatchError, match="weight's shape"):
