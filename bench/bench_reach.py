@@ -29,28 +29,27 @@ from manip_factors.warmstart import plan_start
 THRESHOLD = 1e-2  # an LM error above this misses the target (a residual of ~1e-4 in the constraint's units)
 
 
-def robot_errors(rec: GraphRecord) -> tuple[list[tuple[int, float, float]], float, float]:
+def robot_errors(rec: GraphRecord) -> tuple[list[tuple[int, float, float]], float]:
     """(variable index, start error, reach error) of each robot variable of `rec` at a pick or release, and the
-    seconds of building its NLP and of its reach errors."""
-    spec = rec.meta["builder"]["spec"]
-    scene, actions = Scene.from_dict(spec["scene"]), [Action.from_dict(a) for a in spec["actions"]]
-    t0 = time.perf_counter()
-    build_nlp(scene, actions)
-    t1 = time.perf_counter()
+    seconds its reach errors took."""
+    scene, actions = plan_of(rec)
     frames = simulate(scene, actions)
     robots = {r.name: Robot(r.pose3) for r in scene.robots}
     poses, starts = plan_start(scene, frames, robots)  # the builder's warm start again (not timed)
-    t2 = time.perf_counter()
+    t0 = time.perf_counter()
     errors = reach_errors(scene, frames, poses, robots, starts)
-    reach_s = time.perf_counter() - t2
-    out = []
-    for i, (kind, name) in enumerate(zip(rec.variable_kinds, rec.meta["names"])):
-        if kind != "robot_q":
-            continue
-        robot, t = name[2 : name.index("]")], int(name.split("@")[1])  # q[robot]@t
-        if switched(frames, t, robot):
-            out.append((i, starts[t][robot][1], errors[t][robot]))
-    return out, t1 - t0, reach_s
+    seconds = time.perf_counter() - t0
+    steps, entities = rec.meta["steps"], rec.meta["entities"]
+    out = [(i, starts[steps[i]][entities[i]][1], errors[steps[i]][entities[i]])
+           for i, kind in enumerate(rec.variable_kinds)
+           if kind == "robot_q" and switched(frames, steps[i], entities[i])]
+    return out, seconds
+
+
+def plan_of(rec: GraphRecord) -> tuple[Scene, list[Action]]:
+    """The scene and actions a manipulation record was built from."""
+    spec = rec.meta["builder"]["spec"]
+    return Scene.from_dict(spec["scene"]), [Action.from_dict(a) for a in spec["actions"]]
 
 
 def main() -> None:
@@ -64,8 +63,11 @@ def main() -> None:
     start, reach, infeasible = [], [], []
     build_s = reach_s = 0.0
     for rec in records:
-        rows, b, r = robot_errors(rec)
-        build_s, reach_s = build_s + b, reach_s + r
+        t0 = time.perf_counter()
+        build_nlp(*plan_of(rec))
+        build_s += time.perf_counter() - t0
+        rows, seconds = robot_errors(rec)
+        reach_s += seconds
         for i, s, e in rows:
             start.append(s)
             reach.append(e)

@@ -100,6 +100,13 @@ def median_diameter(records: Sequence[GraphRecord]) -> float:
     return float(np.median([r.diameter() for r in records])) if records else 0.0
 
 
+def observe_all(model: nn.Module, records: Sequence[GraphRecord], batch_size: int = 256, device: str = "cpu") -> None:
+    """Fit `model`'s input standardizer on `records` (the GNN's and the baselines' `observe` / `finish_observing`)."""
+    for i in range(0, len(records), batch_size):
+        model.observe(model.collate(records[i : i + batch_size]).to(device))
+    model.finish_observing()
+
+
 class GNN(nn.Module):
     """Encoder(z⁰) → K × (Message_kind, max, Update) → Classifier; forward gives per-variable logits."""
 

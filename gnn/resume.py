@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from gnn.checkpoint import atomic_save
 from gnn.errors import ModelMismatchError
@@ -40,6 +41,15 @@ def records_digest(records: Sequence[GraphRecord]) -> str:
         h.update(repr(r.constraint_kinds).encode())
         h.update(repr(r.constraint_vars).encode())
     return h.hexdigest()
+
+
+def weights_digest(model: nn.Module) -> str:
+    """A short hash of a model's weights: what a resumed run checks it starts from."""
+    h = hashlib.sha256()
+    for name, tensor in sorted(model.state_dict().items()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
 
 
 def save_state(path: Path, signature: dict[str, Any], loop: dict[str, Any]) -> None:

@@ -24,9 +24,9 @@ from gnn.batch import Batch, Vocabulary
 from gnn.checkpoint import ARCHS, build_model, save_checkpoint
 from gnn.errors import ModelMismatchError
 from gnn.evaluate import ranking_auc
-from gnn.model import GNN, class_weights, median_diameter, weighted_bce
-from gnn.resume import load_state, records_digest, restore_rngs, rng_states, save_state, state_path
-from gnn.warm import train_appended_only, warm_start, weights_digest
+from gnn.model import GNN, class_weights, median_diameter, observe_all, weighted_bce
+from gnn.resume import load_state, records_digest, restore_rngs, rng_states, save_state, state_path, weights_digest
+from gnn.warm import train_appended_only, warm_start
 from gtsam_fnlp.records import GraphRecord
 
 
@@ -209,9 +209,7 @@ def train(
         else:  # K then scales at inference with a graph's diameter against the training graphs' (0 turns it off)
             config = {"reference_diameter": median_diameter(train_set), **(config or {})}
         model = build_model(arch, vocab, config).to(device)
-        for chunk in chunks(train_set, batch_size):
-            model.observe(model.collate(chunk).to(device))
-        model.finish_observing()
+        observe_all(model, train_set, batch_size, device)
     y_train = torch.from_numpy(np.concatenate([r.labels for r in train_set]))
     weights = class_weights(y_train, class_balance)
     model.class_weights = weights  # the score's even-odds point depends on them (gnn.method.even_odds_delta)

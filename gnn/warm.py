@@ -9,25 +9,22 @@ so training can only learn to use them. Columns are matched by position, so new 
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
-from torch import nn
 
 from gnn.batch import Vocabulary
+from gnn.checkpoint import build_model, load_checkpoint
 from gnn.ensemble import Ensemble
 from gnn.errors import ModelMismatchError
-from gnn.model import GNN, GNNConfig
+from gnn.model import GNN, observe_all
 from gtsam_fnlp.records import GraphRecord
 
 
 def load_init(path: str | Path, member: int | None = None) -> GNN:
     """The GNN a checkpoint holds, or member `member` of an ensemble of GNNs; a clear error otherwise."""
-    from gnn.checkpoint import load_checkpoint
-
     model = load_checkpoint(path)[0]
     if isinstance(model, Ensemble):
         if member is None:
@@ -41,15 +38,6 @@ def load_init(path: str | Path, member: int | None = None) -> GNN:
     if not isinstance(model, GNN):
         raise ModelMismatchError(f"{path}: training starts from a GNN only, not a {getattr(model, 'arch', '?')}")
     return model
-
-
-def weights_digest(model: nn.Module) -> str:
-    """A short hash of a model's weights: what a resumed run checks it starts from."""
-    h = hashlib.sha256()
-    for name, tensor in sorted(model.state_dict().items()):
-        h.update(name.encode())
-        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()[:16]
 
 
 def warm_start(init: GNN, vocab: Vocabulary, train_set: Sequence[GraphRecord],
@@ -69,14 +57,8 @@ def warm_start(init: GNN, vocab: Vocabulary, train_set: Sequence[GraphRecord],
     if new < old:
         raise ModelMismatchError(f"the data has feature width {new}; the initial model reads {old}, and columns can "
                                  "only be appended")
-    cfg = {**init.config_dict(), **(config or {})}
-    try:
-        model = GNN(vocab, GNNConfig(**cfg))
-    except TypeError as err:
-        raise ModelMismatchError(f"bad gnn config: {err}") from err
-    for i in range(0, len(train_set), 256):  # the appended columns' statistics
-        model.observe(model.collate(train_set[i : i + 256]))
-    model.finish_observing()
+    model = build_model("gnn", vocab, {**init.config_dict(), **(config or {})})
+    observe_all(model, train_set)  # the appended columns' statistics; the old ones are init's, below
     state = {k: v.clone() for k, v in init.state_dict().items()}
     mean, std = model.normalize.mean.clone(), model.normalize.std.clone()
     mean[:old], std[:old] = state["normalize.mean"], state["normalize.std"]

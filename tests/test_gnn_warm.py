@@ -14,7 +14,8 @@ from gnn.checkpoint import save_checkpoint, save_ensemble
 from gnn.errors import ModelMismatchError
 from gnn.predict import predict
 from gnn.train import train
-from gnn.warm import load_init, warm_start, weights_digest
+from gnn.resume import weights_digest
+from gnn.warm import load_init, warm_start
 from gtsam_fnlp.records import GraphRecord
 from tests.test_gnn import SMALL_GNN, chain_record
 
@@ -33,6 +34,12 @@ def widened(records: list[GraphRecord], columns: int, seed: int = 0) -> list[Gra
     rng = np.random.default_rng(seed)
     return [dataclasses.replace(r, features=np.hstack([r.features, rng.normal(size=(r.num_variables, columns))
                                                        .astype(np.float32)])) for r in records]
+
+
+def with_label_column(records: list[GraphRecord]) -> list[GraphRecord]:
+    """A new column that tells the conflict apart: variables 1-3 of conflicted records carry a 1."""
+    return [dataclasses.replace(r, features=np.hstack([r.features, (1.0 - r.labels)[:, None].astype(np.float32)]))
+            for r in records]
 
 
 @pytest.fixture(scope="module")
@@ -54,9 +61,7 @@ def test_the_start_answers_as_the_old_model_on_wider_data(trained) -> None:
 
 def test_training_from_it_keeps_epoch_zero_unless_an_epoch_beats_it_and_learns_the_new_column(trained) -> None:
     records, old = trained
-    # a new column that tells the conflict apart: variables 1-3 of conflicted records carry a 1
-    wide = [dataclasses.replace(r, features=np.hstack([r.features, (1.0 - r.labels)[:, None].astype(np.float32)]))
-            for r in records]
+    wide = with_label_column(records)
     result = train(wide, "gnn", epochs=30, seed=1, val_fraction=0.25, patience=30, init=old)
     assert result.history[0]["epoch"] == 0 and result.metrics["init"] == weights_digest(old)
     losses = [h["val_loss"] for h in result.history]
@@ -93,8 +98,7 @@ def test_wrong_starts_are_clear_errors(trained, tmp_path: Path) -> None:
 
 def test_appended_only_trains_the_new_columns_encoder_weights_alone(trained) -> None:
     records, old = trained
-    wide = [dataclasses.replace(r, features=np.hstack([r.features, (1.0 - r.labels)[:, None].astype(np.float32)]))
-            for r in records]
+    wide = with_label_column(records)
     result = train(wide, "gnn", epochs=10, seed=1, val_fraction=0.0, patience=10, init=old, appended_only=True)
     assert result.metrics["best_epoch"] > 0 and result.metrics["appended_only"]  # the train loss fell
     before, after = old.state_dict(), result.model.state_dict()
