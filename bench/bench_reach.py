@@ -3,7 +3,8 @@
 On a labelled set, for every robot variable at a keyframe where it picks or releases a block: the AUC of each
 error for "this variable is infeasible" (label 0), the share of feasible and infeasible variables whose error
 exceeds a threshold, and the seconds of the reach errors against those of building the NLPs (what wiring them
-into the builder would add to a build), in one process.
+into the builder would add to a build), in one process. The clear reach error is the reach error of the same
+small NLP with the arm and the block kept clear of the tables and resting objects (`reach_errors(clear=True)`).
 
     python bench/bench_reach.py data/r16/train_test_mc10 [--limit N] [--json]
 """
@@ -29,15 +30,15 @@ from manip_factors.warmstart import plan_start
 THRESHOLD = 1e-2  # an LM error above this misses the target (a residual of ~1e-4 in the constraint's units)
 
 
-def robot_errors(rec: GraphRecord) -> tuple[list[tuple[int, float, float]], float]:
+def robot_errors(rec: GraphRecord, clear: bool = False) -> tuple[list[tuple[int, float, float]], float]:
     """(variable index, start error, reach error) of each robot variable of `rec` at a pick or release, and the
-    seconds its reach errors took."""
+    seconds its reach errors took; with `clear`, the reach error clear of the fixed bodies."""
     scene, actions = plan_of(rec)
     frames = simulate(scene, actions)
     robots = {r.name: Robot(r.pose3) for r in scene.robots}
     poses, starts = plan_start(scene, frames, robots)  # the builder's warm start again (not timed)
     t0 = time.perf_counter()
-    errors = reach_errors(scene, frames, poses, robots, starts)
+    errors = reach_errors(scene, frames, poses, robots, starts, clear=clear)
     seconds = time.perf_counter() - t0
     steps, entities = rec.meta["steps"], rec.meta["entities"]
     out = [(i, starts[steps[i]][entities[i]][1], errors[steps[i]][entities[i]])
@@ -60,24 +61,29 @@ def main() -> None:
     args = ap.parse_args()
     records = load_dataset(args.data)
     records = records[: args.limit] if args.limit else records
-    start, reach, infeasible = [], [], []
-    build_s = reach_s = 0.0
+    start, reach, clear, infeasible = [], [], [], []
+    build_s = reach_s = clear_s = 0.0
     for rec in records:
         t0 = time.perf_counter()
         build_nlp(*plan_of(rec))
         build_s += time.perf_counter() - t0
         rows, seconds = robot_errors(rec)
         reach_s += seconds
-        for i, s, e in rows:
+        clear_rows, seconds = robot_errors(rec, clear=True)
+        clear_s += seconds
+        for (i, s, e), (_, _, c) in zip(rows, clear_rows):
             start.append(s)
             reach.append(e)
+            clear.append(c)
             infeasible.append(rec.labels[i] < 0.5)
-    start_e, reach_e, inf = np.array(start), np.array(reach), np.array(infeasible, dtype=bool)
+    start_e, reach_e, clear_e = np.array(start), np.array(reach), np.array(clear)
+    inf = np.array(infeasible, dtype=bool)
     doc = {
         "data": args.data, "records": len(records), "variables": int(inf.size), "infeasible": int(inf.sum()),
         "threshold": THRESHOLD, "reach_seconds_over_build": reach_s / build_s if build_s else None,
+        "clear_reach_seconds_over_build": clear_s / build_s if build_s else None,
     }
-    for name, e in (("start_error", start_e), ("reach_error", reach_e)):
+    for name, e in (("start_error", start_e), ("reach_error", reach_e), ("clear_reach_error", clear_e)):
         doc[name] = {
             "auc": ranking_auc(-e, inf),  # a larger error ranks a variable as more likely infeasible
             "feasible_over_threshold": float(np.mean(e[~inf] > THRESHOLD)) if (~inf).any() else None,
@@ -87,10 +93,11 @@ def main() -> None:
         print(json.dumps(doc, indent=1))
         return
     print(f"{args.data}: {doc['variables']} robot variables at a pick or release ({doc['infeasible']} infeasible), "
-          f"reach errors cost {doc['reach_seconds_over_build']:.2f}x the builds")
-    for name in ("start_error", "reach_error"):
+          f"reach errors cost {doc['reach_seconds_over_build']:.2f}x the builds, clear ones "
+          f"{doc['clear_reach_seconds_over_build']:.2f}x")
+    for name in ("start_error", "reach_error", "clear_reach_error"):
         d = doc[name]
-        print(f"  {name:12} AUC {d['auc']:.3f}  over {THRESHOLD:g}: feasible {d['feasible_over_threshold']:.3f}, "
+        print(f"  {name:17} AUC {d['auc']:.3f}  over {THRESHOLD:g}: feasible {d['feasible_over_threshold']:.3f}, "
               f"infeasible {d['infeasible_over_threshold']:.3f}")
 
 

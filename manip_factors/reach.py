@@ -5,7 +5,8 @@ miss (z⁰'s start error) is large for many reaches that LM then finds elsewhere
 face. This solves the step's own small NLP instead: the robot's joint limits, the Grasp on a free relative pose
 and, at a release, the Pos on a free placement on the support, from the warm start. Its final error is a geometric
 reach test that knows the constraint's freedom. It reads no time index and no identity, and a rigid motion of the
-whole scene leaves it unchanged.
+whole scene leaves it unchanged. The clear reach error (`reach_errors(clear=True)`) adds the collision hinges of the
+arm and the block against the tables and the objects still at their start, which a free-space reach cannot see.
 """
 
 from __future__ import annotations
@@ -16,12 +17,14 @@ import numpy as np
 from manip_factors import factors as F
 from manip_factors.actions import Parent
 from manip_factors.constraints import PLACEMENT_INSET
+from manip_factors.geometry import box
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
 from manip_factors.warmstart import Poses, Start
 
 REACH_ITERATIONS = 50  # LM iterations of each step's small NLP, as the warm start's IK
 K_X, K_Q, K_G, K_PLACED = 0, 1, 2, 3  # keys of the small NLP: the block's pose, the arm, the grasp, the placement
+Fixed = tuple[object, gtsam.Pose3]  # a coal shape and its world pose, held still in the small NLP
 
 
 def switched(frames: list[dict[str, Parent]], t: int, robot: str) -> list[str]:
@@ -41,23 +44,63 @@ def _holding(robot: Robot, size) -> gtsam.NonlinearFactorGraph:
     return g
 
 
-def _solve(graph: gtsam.NonlinearFactorGraph, *start: tuple[int, object]) -> float:
-    """LM's final error on `graph` from the (key, value) pairs of `start`."""
-    values = gtsam.Values()
-    for key, value in start:
-        values.insert(key, value)
+def obstacles(scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses], t: int, obj: str
+              ) -> tuple[list[Fixed], list[Fixed]]:
+    """What the arm and what the block `obj` it picks or releases at t must clear there: (for the arm, for the block).
+
+    The tables, and the objects still at their start pose at t; the block's own support before and after t is left
+    out of its list, as the NLP leaves out pairs in contact. An object that has moved is left out: in a gripper it
+    moves with its robot, and once placed it may be anywhere its support allows, not where the warm start put it.
+    """
+    contacts = {frames[t][obj], frames[t - 1][obj]}
+    tables = [(box(tab.size), tab.pose3, Parent("table", tab.name)) for tab in scene.tables]
+    resting = [(box(o.size), poses[t][o.name][0], Parent("object", o.name)) for o in scene.objects
+               if o.name != obj and not _moved(frames, o.name, t)]
+    bodies = tables + resting
+    return [(s, X) for s, X, _ in bodies], [(s, X) for s, X, p in bodies if p not in contacts]
+
+
+def _clearance(robot: Robot, size, clear: tuple[list[Fixed], list[Fixed]] | None) -> gtsam.NonlinearFactorGraph | None:
+    """The collision hinges of the arm at K_Q and the block at K_X against the fixed bodies of `clear` (None: none)."""
+    if clear is None:
+        return None
+    g = gtsam.NonlinearFactorGraph()
+    for shape, pose in clear[0]:
+        g.push_back(F.robot_fixed_collision_factor(K_Q, robot, shape, pose))
+    for shape, pose in clear[1]:
+        g.push_back(F.box_fixed_collision_factor(K_X, box(size), shape, pose))
+    return g
+
+
+def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Values:
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(REACH_ITERATIONS)
     params.setRelativeErrorTol(0.0)  # GTSAM's defaults stop early on penalty problems (README, *Feasibility*)
     params.setAbsoluteErrorTol(0.0)
-    return float(graph.error(gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()))
+    return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 
 
-def pick_error(robot: Robot, rest: gtsam.Pose3, size, q0: np.ndarray, grasp0: gtsam.Pose3) -> float:
-    """LM error of grasping a block that rests at `rest` with any grasp the Grasp constraint allows."""
+def _solve(graph: gtsam.NonlinearFactorGraph, *start: tuple[int, object],
+           clearance: gtsam.NonlinearFactorGraph | None = None) -> float:
+    """LM's final error on `graph` (and the hinges of `clearance`, where given) from the (key, value) pairs of `start`."""
+    values = gtsam.Values()
+    for key, value in start:
+        values.insert(key, value)
+    if clearance is not None:
+        both = gtsam.NonlinearFactorGraph()
+        both.push_back(graph)
+        both.push_back(clearance)
+        graph = both
+    return float(graph.error(_optimize(graph, values)))
+
+
+def pick_error(robot: Robot, rest: gtsam.Pose3, size, q0: np.ndarray, grasp0: gtsam.Pose3,
+               clear: tuple[list[Fixed], list[Fixed]] | None = None) -> float:
+    """LM error of grasping a block that rests at `rest` with any grasp the Grasp constraint allows (clear of the
+    fixed bodies of `clear`, where given: `obstacles`)."""
     g = _holding(robot, size)
     g.push_back(F.ref_pose_factor(K_X, rest))
-    return _solve(g, (K_X, rest), (K_Q, q0), (K_G, grasp0))
+    return _solve(g, (K_X, rest), (K_Q, q0), (K_G, grasp0), clearance=_clearance(robot, size, clear))
 
 
 def nearest_placement(robot: Robot, support: gtsam.Pose3, support_size, x0: gtsam.Pose3) -> gtsam.Pose3:
@@ -69,7 +112,8 @@ def nearest_placement(robot: Robot, support: gtsam.Pose3, support_size, x0: gtsa
 
 
 def place_error(
-    robot: Robot, support: gtsam.Pose3, support_size, size, q0: np.ndarray, grasp0: gtsam.Pose3, x0: gtsam.Pose3
+    robot: Robot, support: gtsam.Pose3, support_size, size, q0: np.ndarray, grasp0: gtsam.Pose3, x0: gtsam.Pose3,
+    clear: tuple[list[Fixed], list[Fixed]] | None = None,
 ) -> float:
     """LM error of putting a held block anywhere Pos allows on a support at `support`, with any grasp.
 
@@ -79,21 +123,35 @@ def place_error(
     g = _holding(robot, size)
     g.push_back(F.pose_diff_fixed_factor(K_X, K_PLACED, support))
     g.push_back(F.placement_factor(K_PLACED, support_size, size))
+    extra = _clearance(robot, size, clear)
     return min(
-        _solve(g, (K_X, support.compose(x)), (K_Q, q0), (K_G, grasp0), (K_PLACED, x))
+        _solve(g, (K_X, support.compose(x)), (K_Q, q0), (K_G, grasp0), (K_PLACED, x), clearance=extra)
         for x in (x0, nearest_placement(robot, support, support_size, x0))
     )
 
 
+def _moved(frames: list[dict[str, Parent]], obj: str, t: int) -> bool:
+    """Whether `obj` has left its start pose at or before keyframe t."""
+    return any(frames[s][obj] != frames[0][obj] for s in range(t + 1))
+
+
 def reach_errors(
     scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses], robots: dict[str, Robot],
-    starts: list[dict[str, Start]],
+    starts: list[dict[str, Start]], clear: bool = False,
 ) -> list[dict[str, float]]:
     """Per keyframe and robot: the error of its pick or release there (`pick_error`, `place_error`).
+
+    With `clear`, of doing it clear of the tables and the resting objects (`obstacles`), and a block that the plan
+    has moved before is picked up anywhere on its support, as a release puts it (where it was put is free).
 
     A handover keeps the warm start's IK miss (both grippers move, so there is no fixed target to free); a robot
     that picks or releases nothing at a keyframe gets 0, as its start error does.
     """
+    def support(parent: Parent, t: int) -> tuple[gtsam.Pose3, tuple[float, float, float]]:
+        if parent.kind == "table":
+            return scene.table(parent.name).pose3, scene.table(parent.name).size
+        return poses[t][parent.name][0], scene.object(parent.name).size  # a block, where the warm start put it
+
     out: list[dict[str, float]] = []
     for t, parents in enumerate(frames):
         here = {r: 0.0 for r in robots}
@@ -101,15 +159,16 @@ def reach_errors(
             for o in switched(frames, t, r):
                 p, old = parents[o], frames[t - 1][o]
                 q0, size = starts[t][r][0], scene.object(o).size
+                fixed = obstacles(scene, frames, poses, t, o) if clear else None
                 if p.kind == "gripper" and old.kind == "gripper":
                     here[r] = starts[t][r][1]
+                elif p.kind == "gripper" and clear and _moved(frames, o, t - 1):
+                    # r picks o up where the plan put it, which may be anywhere its support allows
+                    here[r] = place_error(robot, *support(old, t - 1), size, q0, poses[t][o][1], poses[t - 1][o][1],
+                                          fixed)
                 elif p.kind == "gripper":  # r picks o up where it rests
-                    here[r] = pick_error(robot, poses[t - 1][o][0], size, q0, poses[t][o][1])
-                elif p.kind == "table":
-                    table = scene.table(p.name)
-                    here[r] = place_error(robot, table.pose3, table.size, size, q0, poses[t - 1][o][1], poses[t][o][1])
-                else:  # onto another block, where the warm start put it
-                    here[r] = place_error(robot, poses[t][p.name][0], scene.object(p.name).size, size, q0,
-                                          poses[t - 1][o][1], poses[t][o][1])
+                    here[r] = pick_error(robot, poses[t - 1][o][0], size, q0, poses[t][o][1], fixed)
+                else:  # onto a table or another block
+                    here[r] = place_error(robot, *support(p, t), size, q0, poses[t - 1][o][1], poses[t][o][1], fixed)
         out.append(here)
     return out

@@ -51,3 +51,29 @@ def test_a_table_out_of_reach_everywhere_keeps_a_large_error() -> None:
     assert reach[1]["r1"] < 1e-2
     assert reach[2]["r1"] > 1e2 and starts[2]["r1"][1] > 1e2
     assert not build_nlp(scene, PLAN).solve().feasible
+
+
+def walled_block_scene(walls: bool) -> Scene:
+    """r1 before a table whose block stands, with `walls`, in a well of four 0.2 m walls 0.025 m from its faces."""
+    well = (("w1", (0.08, 0.26, 0.2), (0.09, 0.0, 0.0)), ("w2", (0.08, 0.26, 0.2), (-0.09, 0.0, 0.0)),
+            ("w3", (0.10, 0.08, 0.2), (0.0, 0.09, 0.0)), ("w4", (0.10, 0.08, 0.2), (0.0, -0.09, 0.0)))
+    return Scene(
+        tables=(Table("t1", (0.45, 0.0, -0.025, 0.0), (0.35, 0.35, 0.05)),),
+        objects=(MovableObject("b1", "block", (0.05, 0.05, 0.05), "t1", (0.0, 0.0, 0.0)),)
+        + (tuple(MovableObject(n, "obstacle", size, "t1", at) for n, size, at in well) if walls else ()),
+        robots=(RobotPlacement("r1", (0.0, 0.0, 0.0, 0.0)),),
+    )
+
+
+def test_the_clear_reach_error_sees_a_pick_the_walls_block() -> None:
+    plan = [Action("pick", "r1", "b1")]
+    for walls in (False, True):
+        scene = walled_block_scene(walls)
+        frames = simulate(scene, plan)
+        robots = {r.name: Robot(r.pose3) for r in scene.robots}
+        poses, starts = plan_start(scene, frames, robots)
+        free = reach_errors(scene, frames, poses, robots, starts)[1]["r1"]
+        clear = reach_errors(scene, frames, poses, robots, starts, clear=True)[1]["r1"]
+        assert free < 1e-2  # without the hinges the block is within reach either way
+        assert (clear > 1e2) == walls  # with them, only the walls keep the hand out
+        assert build_nlp(scene, plan).solve().feasible != walls  # as the whole NLP says
