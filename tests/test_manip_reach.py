@@ -77,3 +77,22 @@ def test_the_clear_reach_error_sees_a_pick_the_walls_block() -> None:
         assert free < 1e-2  # without the hinges the block is within reach either way
         assert (clear > 1e2) == walls  # with them, only the walls keep the hand out
         assert build_nlp(scene, plan).solve().feasible != walls  # as the whole NLP says
+
+
+def test_the_clear_reach_error_of_a_handover_is_whether_both_arms_meet() -> None:
+    """r1 picks b1 and hands it to r2, whose base is 1.1 m away (within both arms' reach) or 2.2 m (beyond it)."""
+    plan = [Action("pick", "r1", "b1"), Action("handover", "r2", "b1", giver="r1")]
+    for gap, apart in ((1.1, False), (2.2, True)):
+        scene = Scene(
+            tables=(Table("t1", (0.3, -0.25, -0.025, 0.0), (0.35, 0.35, 0.05)),),
+            objects=(MovableObject("b1", "block", (0.05, 0.05, 0.05), "t1", (0.0, 0.0, 0.2)),),
+            robots=(RobotPlacement("r1", (0.0, -0.55, 0.0, math.pi / 2)),
+                    RobotPlacement("r2", (0.0, gap - 0.55, 0.0, -math.pi / 2))),
+        )
+        frames = simulate(scene, plan)
+        robots = {r.name: Robot(r.pose3) for r in scene.robots}
+        poses, starts = plan_start(scene, frames, robots)
+        clear = reach_errors(scene, frames, poses, robots, starts, clear=True)[2]
+        assert clear["r1"] == clear["r2"]  # one small NLP for both arms
+        assert (clear["r1"] > 1e2) == apart
+        assert build_nlp(scene, plan).solve().feasible != apart
