@@ -30,6 +30,7 @@ from manip_factors.constraints import COLLISION_MARGIN
 from manip_factors.geometry import bounding_radius, box
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
+from manip_factors.reach import reach_errors
 from manip_factors.warmstart import home_config, plan_start
 
 BUILDER_NAME = "manip"
@@ -139,6 +140,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
         variables.append(Variable(key, kind, z, f"{name}@{step}", {"step": step, "entity": entity}))
 
     poses, starts = plan_start(scene, frames, robots)
+    reaches = reach_errors(scene, frames, poses, robots, starts, clear=True)
     moved: set[str] = set()  # objects that left their start pose at or before t
     for t in range(T + 1):
         parents = frames[t]
@@ -148,7 +150,8 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
         # ---- variables of keyframe t
         for r in scene.robots:
             q0, miss = starts[t][r.name]
-            var(keys.q(r.name, t), "robot_q", "robot", f"q[{r.name}]", q0, t, r.name, {"pose": r.pose3, "start_error": miss})
+            data = {"pose": r.pose3, "start_error": miss, "reach_error": reaches[t][r.name]}
+            var(keys.q(r.name, t), "robot_q", "robot", f"q[{r.name}]", q0, t, r.name, data)
         for o in scene.objects:
             X0, x0 = poses[t][o.name]
             var(keys.X(o.name, t), "object_abs", "abs", f"X[{o.name}]", X0, t, o.name, {"size": o.size})

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from manip_factors.actions import Action, simulate
 from manip_factors.builder import build_nlp
+from manip_factors.features import REACH_ERROR, START_ERROR, features
 from manip_factors.reach import reach_errors
 from manip_factors.robot import Robot
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
@@ -27,12 +30,12 @@ def wide_table_scene(centre_x: float) -> Scene:
 PLAN = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="wide")]
 
 
-def errors(scene: Scene) -> tuple[list[dict[str, float]], list[dict]]:
+def errors(scene: Scene, clear: bool = False) -> tuple[list[dict[str, float]], list[dict]]:
     """The reach errors and the warm start's robot starts of PLAN in `scene`, as the builder makes the start."""
     frames = simulate(scene, PLAN)
     robots = {r.name: Robot(r.pose3) for r in scene.robots}
     poses, starts = plan_start(scene, frames, robots)
-    return reach_errors(scene, frames, poses, robots, starts), starts
+    return reach_errors(scene, frames, poses, robots, starts, clear=clear), starts
 
 
 def test_a_release_may_land_anywhere_on_the_table_so_a_far_centre_is_no_miss() -> None:
@@ -96,3 +99,19 @@ def test_the_clear_reach_error_of_a_handover_is_whether_both_arms_meet() -> None
         assert clear["r1"] == clear["r2"]  # one small NLP for both arms
         assert (clear["r1"] > 1e2) == apart
         assert build_nlp(scene, plan).solve().feasible != apart
+
+
+def test_z0_holds_both_errors_of_each_robot() -> None:
+    """The builder writes log10(1 + e) of the start and the clear reach error into each robot's z⁰, 0 for the rest."""
+    scene = wide_table_scene(0.9)
+    reach, starts = errors(scene, clear=True)
+    z = {v.name: v.features for v in build_nlp(scene, PLAN).variables.values()}
+    for t in range(3):
+        assert math.isclose(z[f"q[r1]@{t}"][START_ERROR], math.log10(1 + starts[t]["r1"][1]))
+        assert math.isclose(z[f"q[r1]@{t}"][REACH_ERROR], math.log10(1 + reach[t]["r1"]))
+    # the release at the wide table's near edge: the free reach is ~0 (above), but 50 LM iterations with the arm's
+    # hinges against that table end 6 mm short, so the clear error is not (a false alarm the whole NLP's restarts fix)
+    assert z["q[r1]@2"][START_ERROR] > z["q[r1]@2"][REACH_ERROR] > 0.3
+    assert all(f[REACH_ERROR] == 0.0 for name, f in z.items() if not name.startswith("q["))
+    with pytest.raises(ValueError, match="reach error must be finite and non-negative"):
+        features("robot", reach_error=float("nan"))
