@@ -11,6 +11,7 @@ arm and the block against the tables and the objects still at their start, which
 
 from __future__ import annotations
 
+import coal
 import gtsam
 import numpy as np
 
@@ -25,7 +26,8 @@ from manip_factors.warmstart import Poses, Start
 REACH_ITERATIONS = 50  # LM iterations of each step's small NLP, as the warm start's IK
 K_X, K_Q, K_G, K_PLACED = 0, 1, 2, 3  # keys of the small NLP: the block's pose, the arm, the grasp, the placement
 K_Q2, K_G2 = 4, 5  # a handover's second arm and its grasp
-Fixed = tuple[object, gtsam.Pose3]  # a coal shape and its world pose, held still in the small NLP
+Fixed = tuple[coal.ShapeBase, gtsam.Pose3]  # a body and its world pose, held still in the small NLP
+Clear = tuple[list[Fixed], list[Fixed]]  # what the arm and what the block must clear (`obstacles`)
 
 
 def switched(frames: list[dict[str, Parent]], t: int, robot: str) -> list[str]:
@@ -45,8 +47,7 @@ def _holding(robot: Robot, size) -> gtsam.NonlinearFactorGraph:
     return g
 
 
-def obstacles(scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses], t: int, obj: str
-              ) -> tuple[list[Fixed], list[Fixed]]:
+def obstacles(scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses], t: int, obj: str) -> Clear:
     """What the arm and what the block `obj` it picks or releases at t must clear there: (for the arm, for the block).
 
     The tables, and the objects still at their start pose at t; the block's own support before and after t is left
@@ -61,7 +62,7 @@ def obstacles(scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses],
     return [(s, X) for s, X, _ in bodies], [(s, X) for s, X, p in bodies if p not in contacts]
 
 
-def _clearance(robot: Robot, size, clear: tuple[list[Fixed], list[Fixed]] | None,
+def _clearance(robot: Robot, size, clear: Clear | None,
                arms: tuple[tuple[int, Robot], ...] = ()) -> gtsam.NonlinearFactorGraph | None:
     """The collision hinges of the arm at K_Q (and of `arms`, (key, robot) pairs) and the block at K_X against the
     fixed bodies of `clear` (None: none)."""
@@ -99,7 +100,7 @@ def _solve(graph: gtsam.NonlinearFactorGraph, *start: tuple[int, object],
 
 
 def pick_error(robot: Robot, rest: gtsam.Pose3, size, q0: np.ndarray, grasp0: gtsam.Pose3,
-               clear: tuple[list[Fixed], list[Fixed]] | None = None) -> float:
+               clear: Clear | None = None) -> float:
     """LM error of grasping a block that rests at `rest` with any grasp the Grasp constraint allows (clear of the
     fixed bodies of `clear`, where given: `obstacles`)."""
     g = _holding(robot, size)
@@ -117,7 +118,7 @@ def nearest_placement(robot: Robot, support: gtsam.Pose3, support_size, x0: gtsa
 
 def place_error(
     robot: Robot, support: gtsam.Pose3, support_size, size, q0: np.ndarray, grasp0: gtsam.Pose3, x0: gtsam.Pose3,
-    clear: tuple[list[Fixed], list[Fixed]] | None = None,
+    clear: Clear | None = None,
 ) -> float:
     """LM error of putting a held block anywhere Pos allows on a support at `support`, with any grasp.
 
@@ -135,7 +136,7 @@ def place_error(
 
 
 def handover_error(taker: Robot, giver: Robot, size, q0: np.ndarray, grasp0: gtsam.Pose3, q0_giver: np.ndarray,
-                   grasp0_giver: gtsam.Pose3, X0: gtsam.Pose3, clear: tuple[list[Fixed], list[Fixed]] | None = None
+                   grasp0_giver: gtsam.Pose3, X0: gtsam.Pose3, clear: Clear | None = None
                    ) -> float:
     """LM error of both grippers holding the block at once, anywhere, each with any grasp (clear of the fixed bodies
     of `clear`, where given).
