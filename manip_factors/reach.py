@@ -136,8 +136,7 @@ def place_error(
 
 
 def handover_error(taker: Robot, giver: Robot, size, q0: np.ndarray, grasp0: gtsam.Pose3, q0_giver: np.ndarray,
-                   grasp0_giver: gtsam.Pose3, X0: gtsam.Pose3, clear: Clear | None = None
-                   ) -> float:
+                   grasp0_giver: gtsam.Pose3, X0: gtsam.Pose3, clear: Clear | None = None) -> float:
     """LM error of both grippers holding the block at once, anywhere, each with any grasp (clear of the fixed bodies
     of `clear`, where given).
 
@@ -177,6 +176,7 @@ def reach_errors(
         return poses[t][parent.name][0], scene.object(parent.name).size  # a block, where the warm start put it
 
     out: list[dict[str, float]] = []
+    handovers: dict[tuple[int, str], float] = {}  # (keyframe, block) -> its error, solved once for both arms
     for t, parents in enumerate(frames):
         here = {r: 0.0 for r in robots}
         for r, robot in robots.items():
@@ -186,8 +186,11 @@ def reach_errors(
                 fixed = obstacles(scene, frames, poses, t, o) if clear else None
                 if p.kind == "gripper" and old.kind == "gripper" and clear:
                     taker, giver = p.name, old.name
-                    here[r] = handover_error(robots[taker], robots[giver], size, starts[t][taker][0], poses[t][o][1],
-                                             starts[t][giver][0], poses[t - 1][o][1], poses[t][o][0], fixed)
+                    if (t, o) not in handovers:
+                        handovers[t, o] = handover_error(robots[taker], robots[giver], size, starts[t][taker][0],
+                                                         poses[t][o][1], starts[t][giver][0], poses[t - 1][o][1],
+                                                         poses[t][o][0], fixed)
+                    here[r] = handovers[t, o]
                 elif p.kind == "gripper" and old.kind == "gripper":
                     here[r] = starts[t][r][1]
                 elif p.kind == "gripper" and clear and _moved(frames, o, t - 1):
