@@ -141,8 +141,8 @@ def handover_error(taker: Robot, giver: Robot, size, q0: np.ndarray, grasp0: gts
     of `clear`, where given).
 
     The arms' hinge against each other is left out: from the warm start, where both hands reach for one pose, LM
-    stalls on it in most handovers that the whole NLP solves (34 of 48 on held-out Train plans), so with it the error
-    would say more about the start than about the reach.
+    stalls on it in most handovers that the whole NLP solves (34 of the 48 in the first 40 held-out Train plans), so
+    with it the error would say more about the start than about the reach.
     """
     g = _holding(taker, size)
     g.push_back(F.pose_diff_gripper_factor(K_X, K_Q2, K_G2, giver))
