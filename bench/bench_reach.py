@@ -22,12 +22,12 @@ from gtsam_fnlp.dataset import load_dataset
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.actions import Action, simulate
 from manip_factors.builder import build_nlp
-from manip_factors.reach import reach_errors, switched
+from manip_factors.reach import REACHED, reach_errors, switched
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
 from manip_factors.warmstart import plan_start
 
-THRESHOLD = 1e-2  # an LM error above this misses the target (a residual of ~1e-4 in the constraint's units)
+THRESHOLD = REACHED  # an LM error above this misses the target
 
 
 def robot_errors(rec: GraphRecord, clear: bool = False) -> tuple[list[tuple[int, float, float]], float]:

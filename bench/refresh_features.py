@@ -17,14 +17,15 @@ import sys
 from pathlib import Path
 
 from gtsam_fnlp.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of, shard_summary
+from gtsam_fnlp import FactoredNLP
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.io import rebuild_record
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.datagen import SCHEMA
 
-def refreshed(record: GraphRecord) -> GraphRecord:
-    """`record` with the features of its NLP rebuilt by today's builder."""
-    fresh = GraphRecord.from_nlp(rebuild_record(record))
+def refreshed(record: GraphRecord, nlp: FactoredNLP | None = None) -> GraphRecord:
+    """`record` with the features of its NLP rebuilt by today's builder (`nlp`, where the caller has built it)."""
+    fresh = GraphRecord.from_nlp(nlp if nlp is not None else rebuild_record(record))
     if (fresh.variable_kinds, fresh.constraint_kinds, fresh.constraint_vars) != (
         record.variable_kinds, record.constraint_kinds, record.constraint_vars
     ):

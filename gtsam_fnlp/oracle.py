@@ -144,21 +144,24 @@ class FeasibilityOracle:
         return False
 
     def verify(self, variables: Iterable[int]) -> bool:
-        """True iff G[S], answered infeasible, also fails the config's global verification restarts (`verification_count`).
+        """True iff G[S], answered infeasible, also fails the config's verification starts (`verification_starts`).
 
         Called on a conflict before an extractor returns it. False means G[S] is feasible after
         all: the answer and its witness are kept, so the next reduction looks elsewhere. With no
-        verification restarts configured, True for any set not known feasible.
+        verification start configured, True for any set not known feasible.
         """
         s = frozenset(variables)
         if self.known(s) is True:
             return False
-        if verification_count(self.config, len(s)) <= 0 or s in self._verified:
+        if s in self._verified:
             return True
         before = self.seconds
         try:
             for c in sorted(self.nlp.connected_components(s), key=len):
-                if self.known(c) is not True and not self._run(c, verification_starts(self.nlp, sorted(c), self.config)):
+                if self.known(c) is True:
+                    continue
+                starts = verification_starts(self.nlp, sorted(c), self.config)
+                if not starts or not self._run(c, starts):  # no start to try: the infeasible answer stands
                     self._verified.add(s)
                     return True
             self.record(s, True)

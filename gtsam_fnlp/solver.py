@@ -129,6 +129,12 @@ class Sampler(Protocol):
     def __call__(self, nlp: FactoredNLP, keys: Sequence[int], rng: np.random.Generator) -> gtsam.Values: ...
 
 
+class StartSet(Protocol):
+    """Domain verification starts: a fixed list of starts for G[keys] (each a `gtsam.Values` holding `keys`)."""
+
+    def __call__(self, nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]: ...
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     """How the oracle solves and judges a subgraph. Frozen: share it freely."""
@@ -162,6 +168,10 @@ class SolverConfig:
     # none of the 35 smaller ones.
     verify_restarts_large: int = 0
     large_conflict: int = 8
+    # Starts a domain knows to try (`StartSet`), which a conflict must also fail before it is returned, after the
+    # global restarts: for manipulation, every held block's grasp turned to another face
+    # (`manip_factors.restarts.grasp_turns`), which Gaussian perturbation almost never reaches (None: none).
+    verify_starts: StartSet | None = None
     # Reductions an extractor tries before it calls a set unsettled (`reduce_confirmed`): first on
     # provisional answers (while screening), then on full answers only; each result is confirmed and verified.
     screened_attempts: int = 3
@@ -280,17 +290,21 @@ def verification_count(config: SolverConfig, size: int) -> int:
 
 
 def verification_starts(nlp: FactoredNLP, keys: Sequence[int], config: SolverConfig) -> list[gtsam.Values]:
-    """The `verification_count` global starts of G[keys]: the initial values, every key perturbed.
+    """The verification starts of G[keys]: `verification_count` global ones (the initial values, every key
+    perturbed), then the domain's (`config.verify_starts`).
 
     Seeded by the keys on a stream apart from the restarts', so a conflict's verification is the
     same whenever it is asked for and does not repeat a start its solves already tried.
     """
     keys = sorted(keys)
     initial = nlp.values.extract(keys)
-    return [
+    starts = [
         perturbed(initial, keys, config.perturbation * run, _seed_for(config, keys, run, _VERIFY_STREAM))
         for run in range(1, verification_count(config, len(keys)) + 1)
     ]
+    if config.verify_starts is not None:
+        starts += [start.extract(keys) for start in config.verify_starts(nlp, keys)]
+    return starts
 
 
 def solve(

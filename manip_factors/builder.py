@@ -31,6 +31,7 @@ from manip_factors.geometry import bounding_radius, box
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
 from manip_factors.reach import reach_errors
+from manip_factors.restarts import grasp_turns
 from manip_factors.warmstart import home_config, plan_start
 
 BUILDER_NAME = "manip"
@@ -101,9 +102,13 @@ class _NLPWriter:
 # 30, 10 and 3, QuickXplain, GNN+g1n, GNN+ecn and the Oracle returned the very same conflict on all 48 NLPs
 # tried, and took 0.83, 0.91, 0.85 and 0.99x the seconds (ad hoc, the first 24 infeasible NLPs of data/r16's
 # +Robots and +Actions held-out sets, session 17). Labelling keeps 30 (`LABEL_SOLVER`): its labels stay as made.
+#
+# Every conflict must also fail LM from its held blocks' other grasp faces (`restarts.grasp_turns`) before it is
+# returned: Gaussian verification never turned a grasp by 90°, and some labelled conflicts were picks that
+# another face solves beside an obstacle (see that function).
 SOLVER = SolverConfig(
     restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
-    adaptive_lambda=True, strict_attempts=0, confirm_restarts=3,
+    adaptive_lambda=True, strict_attempts=0, confirm_restarts=3, verify_starts=grasp_turns,
 )
 
 # Labelling (`fnlp generate`) gives a plan up after one refuted screened reduction, not three

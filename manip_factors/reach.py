@@ -7,9 +7,13 @@ and, at a release, the Pos on a free placement on the support, from the warm sta
 reach test that knows the constraint's freedom. It reads no time index and no identity, and a rigid motion of the
 whole scene leaves it unchanged. The clear reach error (`reach_errors(clear=True)`) adds the collision hinges of the
 arm and the block against the tables and the objects still at their start, which a free-space reach cannot see.
+A step that the warm start's grasp does not reach is solved again from the grasp's other faces, as the labeller's
+verification tries them (`restarts.grasp_turns`), so a pick that another face solves reads as reached.
 """
 
 from __future__ import annotations
+
+from collections.abc import Iterator
 
 import coal
 import gtsam
@@ -19,11 +23,13 @@ from manip_factors import factors as F
 from manip_factors.actions import Parent
 from manip_factors.constraints import PLACEMENT_INSET
 from manip_factors.geometry import box
+from manip_factors.restarts import QUARTER_TURNS, quarter_turned
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
 from manip_factors.warmstart import Poses, Start
 
 REACH_ITERATIONS = 50  # LM iterations of each step's small NLP, as the warm start's IK
+REACHED = 1e-2  # an LM error at or below this reaches the target (a residual of ~1e-4 in the constraint's units)
 K_X, K_Q, K_G, K_PLACED = 0, 1, 2, 3  # keys of the small NLP: the block's pose, the arm, the grasp, the placement
 K_Q2, K_G2 = 4, 5  # a handover's second arm and its grasp
 Fixed = tuple[coal.ShapeBase, gtsam.Pose3]  # a body and its world pose, held still in the small NLP
@@ -99,13 +105,33 @@ def _solve(graph: gtsam.NonlinearFactorGraph, *start: tuple[int, object],
     return float(graph.error(_optimize(graph, values)))
 
 
+def _faces(grasp0: gtsam.Pose3) -> list[gtsam.Pose3]:
+    """The warm start's grasp, then its other faces about the block's z (`restarts.quarter_turned`)."""
+    return [grasp0] + [quarter_turned(grasp0, n) for n in QUARTER_TURNS]
+
+
+def _least(errors: Iterator[float]) -> float:
+    """The smallest of `errors`, drawn only until one reaches (`REACHED`): a reachable step costs one solve."""
+    best = float("inf")
+    for error in errors:
+        best = min(best, error)
+        if best <= REACHED:
+            break
+    return best
+
+
 def pick_error(robot: Robot, rest: gtsam.Pose3, size, q0: np.ndarray, grasp0: gtsam.Pose3,
                clear: Clear | None = None) -> float:
     """LM error of grasping a block that rests at `rest` with any grasp the Grasp constraint allows (clear of the
-    fixed bodies of `clear`, where given: `obstacles`)."""
+    fixed bodies of `clear`, where given: `obstacles`).
+
+    From the warm start's grasp, then from its other faces (`_faces`) while none reaches: beside an obstacle the
+    warm start's face can leave LM stuck where another face is clear.
+    """
     g = _holding(robot, size)
     g.push_back(F.ref_pose_factor(K_X, rest))
-    return _solve(g, (K_X, rest), (K_Q, q0), (K_G, grasp0), clearance=_clearance(robot, size, clear))
+    extra = _clearance(robot, size, clear)
+    return _least(_solve(g, (K_X, rest), (K_Q, q0), (K_G, grasp), clearance=extra) for grasp in _faces(grasp0))
 
 
 def nearest_placement(robot: Robot, support: gtsam.Pose3, support_size, x0: gtsam.Pose3) -> gtsam.Pose3:
@@ -122,16 +148,17 @@ def place_error(
 ) -> float:
     """LM error of putting a held block anywhere Pos allows on a support at `support`, with any grasp.
 
-    Two starts, the smaller error kept: the warm start's placement `x0` (the support's centre) and the same moved
-    to the support's point nearest the robot, where a far table is in reach if anywhere.
+    Starts, the smallest error kept: the warm start's placement `x0` (the support's centre) and the same moved
+    to the support's point nearest the robot, where a far table is in reach if anywhere; each with the warm
+    start's grasp and then its other faces, while none reaches.
     """
     g = _holding(robot, size)
     g.push_back(F.pose_diff_fixed_factor(K_X, K_PLACED, support))
     g.push_back(F.placement_factor(K_PLACED, support_size, size))
     extra = _clearance(robot, size, clear)
-    return min(
-        _solve(g, (K_X, support.compose(x)), (K_Q, q0), (K_G, grasp0), (K_PLACED, x), clearance=extra)
-        for x in (x0, nearest_placement(robot, support, support_size, x0))
+    return _least(
+        _solve(g, (K_X, support.compose(x)), (K_Q, q0), (K_G, grasp), (K_PLACED, x), clearance=extra)
+        for grasp in _faces(grasp0) for x in (x0, nearest_placement(robot, support, support_size, x0))
     )
 
 
@@ -148,8 +175,10 @@ def handover_error(taker: Robot, giver: Robot, size, q0: np.ndarray, grasp0: gts
     g.push_back(F.pose_diff_gripper_factor(K_X, K_Q2, K_G2, giver))
     g.push_back(F.grasp_factor(K_G2, size))
     g.push_back(F.joint_limit_factor(K_Q2, giver))
-    return _solve(g, (K_X, X0), (K_Q, q0), (K_G, grasp0), (K_Q2, q0_giver), (K_G2, grasp0_giver),
-                  clearance=_clearance(taker, size, clear, ((K_Q2, giver),)))
+    extra = _clearance(taker, size, clear, ((K_Q2, giver),))
+    grasps = [(grasp, grasp0_giver) for grasp in _faces(grasp0)] + [(grasp0, g2) for g2 in _faces(grasp0_giver)[1:]]
+    return _least(_solve(g, (K_X, X0), (K_Q, q0), (K_G, grasp), (K_Q2, q0_giver), (K_G2, grasp2), clearance=extra)
+                  for grasp, grasp2 in grasps)
 
 
 def _moved(frames: list[dict[str, Parent]], obj: str, t: int) -> bool:

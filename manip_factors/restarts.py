@@ -37,6 +37,41 @@ def restart_sampler(nlp: FactoredNLP, keys: Sequence[int], rng: np.random.Genera
     return start
 
 
+QUARTER_TURNS = (1, 2, 3)  # the other grasp faces about a block's vertical axis
+
+
+def grasp_turns(nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]:
+    """Verification starts (`SolverConfig.verify_starts`): the initial values with the grasps of the blocks held in
+    G[keys] turned by a quarter, a half and three quarters about the block's z, all blocks alike, then (with more
+    than one block) each block alone; the arms stay at their warm start, for LM to follow the grasp.
+
+    Why: the warm start aims each gripper at one grasp face, and a Gaussian restart almost never turns a grasp by
+    90°. An obstacle beside that face made LM call picks infeasible that another face solves: 8 of the 62 labelled
+    conflicts of the held-out +Robots set and 6 of the 91 of held-out Train were solved from one of these starts
+    (`bench/verify_labels.py`).
+    """
+    held: dict[str, list[int]] = {}
+    for k in sorted(keys):
+        if nlp.variables[k].kind == "object_rel" and _held(nlp, k):
+            held.setdefault(str(nlp.variables[k].meta.get("entity")), []).append(k)
+    if not held:
+        return []
+    groups = [sorted(k for ks in held.values() for k in ks)] + (list(held.values()) if len(held) > 1 else [])
+    starts = []
+    for group in groups:
+        for quarters in QUARTER_TURNS:
+            start = gtsam.Values(nlp.values)
+            for k in group:
+                start.update(k, quarter_turned(start.atPose3(k), quarters))
+            starts.append(start)
+    return starts
+
+
+def quarter_turned(grasp: gtsam.Pose3, quarters: int) -> gtsam.Pose3:
+    """A block's pose in the gripper turned by `quarters` × 90° about the block's own z: another grasp face."""
+    return grasp.compose(gtsam.Pose3(gtsam.Rot3.Yaw(quarters * np.pi / 2), np.zeros(3)))
+
+
 def _held(nlp: FactoredNLP, key: int) -> bool:
     """The relative pose of an object in a gripper (its PoseDiff or a Grasp reads it)."""
     return any(nlp.constraints[i].kind in ("PoseDiffGripper", "Grasp") for i in nlp.constraints_of(key))

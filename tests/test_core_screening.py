@@ -219,6 +219,30 @@ def test_verification_refutes_a_wrong_infeasible_answer_and_the_search_moves_on(
     assert oracle.verify([2]) and oracle.solves == solves  # a verified conflict is not solved again
 
 
+def test_a_domains_verification_starts_refute_what_no_perturbation_tries() -> None:
+    """A start the domain names (`SolverConfig.verify_starts`) refutes an infeasible answer after the global
+    restarts; with none, or with starts that stay stuck, the answer stands."""
+    from gtsam_fnlp.solver import verification_starts
+
+    def at(x: float):
+        def starts(nlp: FactoredNLP, keys) -> list[gtsam.Values]:
+            v = gtsam.Values(nlp.values)
+            for k in keys:
+                v.update(k, np.array([x]))
+            return [v]
+        return starts
+
+    for domain, refuted in ((None, False), (at(1.0), False), (at(2.5), True)):
+        nlp = _nlp(_stuck_at_start(1))
+        nlp.config = SolverConfig(restarts=0, verify_restarts=0, verify_starts=domain)
+        oracle = FeasibilityOracle(nlp)
+        assert not oracle.is_feasible([1])  # run 0 alone, stuck at its stationary start
+        assert len(verification_starts(nlp, [1], nlp.config)) == (domain is not None)
+        assert oracle.verify([1]) is not refuted
+        assert oracle.known([1]) is (True if refuted else False)
+    assert oracle.witness([1]) is not None  # refuted, with its witness
+
+
 def test_verification_starts_are_seeded_by_the_keys_apart_from_the_restarts() -> None:
     from gtsam_fnlp.solver import verification_starts
 

@@ -346,6 +346,34 @@ def test_verify_labels_drops_a_refuted_conflict_or_the_whole_record(reference: P
     assert [s["error"] for s in whole["shards"]["0"]["skipped"]] == ["RefutedLabel"]
 
 
+def test_verify_labels_relabels_a_record_with_a_refuted_conflict_as_its_set_was_labelled(reference: Path, tmp_path: Path) -> None:
+    """--relabel: the record with a planted wrong conflict is labelled again with the set's own parameters, which
+    gives back its real labels and says which conflict was refuted; the other records are kept as they were."""
+    import dataclasses
+
+    from gtsam_fnlp.dataset import DatasetWriter
+
+    records = load_dataset(reference)
+    first = records[0]
+    free = next(i for i in range(first.num_variables) if all(i not in c for c in first.conflicts))
+    planted = dataclasses.replace(first, conflicts=[[free], *first.conflicts])
+    stale = [dataclasses.replace(r, features=np.zeros_like(r.features)) for r in records[1:]]  # for --refresh
+    src, dst = tmp_path / "src", tmp_path / "dst"
+    writer = DatasetWriter(src, read_manifest(reference)["params"], len(records), len(records), SCHEMA)
+    writer.write(0, [planted, *stale])
+    writer.close()
+    done = subprocess.run([sys.executable, str(ROOT / "bench" / "verify_labels.py"), str(src), str(dst), "--relabel",
+                           "--refresh"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    assert (summary["refuted_records"], summary["refuted_conflicts"], summary["refuted_and_skipped"]) == (1, 1, 0)
+    out = load_dataset(dst)
+    assert [r.conflicts for r in out] == [r.conflicts for r in records]
+    assert out[0].meta["relabelled"] == [0] and all("relabelled" not in r.meta for r in out[1:])
+    assert all(np.array_equal(a.features, b.features) for a, b in zip(out, records))  # refreshed by today's builder
+    assert read_manifest(dst)["params"]["relabel"] is True and read_manifest(dst)["params"]["refresh"] is True
+
+
 def test_a_set_resumed_by_other_code_names_every_writers_code_and_each_shards(reference: Path, tmp_path: Path) -> None:
     from gtsam_fnlp.dataset import DatasetWriter
 

@@ -39,3 +39,47 @@ def test_only_the_given_keys_change() -> None:
     start = restart_sampler(nlp, q_keys[:1], np.random.default_rng(0))
     for k in q_keys[1:]:
         assert np.array_equal(start.atVector(k), nlp.values.atVector(k))
+
+
+def test_grasp_turns_turn_each_held_block_to_its_other_faces_and_nothing_else() -> None:
+    from manip_factors.restarts import grasp_turns
+
+    nlp = build_nlp(two_arm_scene(), next(iter(FEASIBLE_PLANS.values())))
+    keys = nlp.keys
+    held = {k for k in keys if nlp.variables[k].kind == "object_rel"
+            and any(nlp.constraints[i].kind == "Grasp" for i in nlp.constraints_of(k))}
+    entities = {nlp.variables[k].meta["entity"] for k in held}
+    starts = grasp_turns(nlp, keys)
+    assert len(starts) == 3 * (1 + (len(entities) if len(entities) > 1 else 0))
+    for n, start in enumerate(starts[:3], start=1):  # every held block alike, a quarter turn more each time
+        for k in keys:
+            if k in held:
+                turn = nlp.values.atPose3(k).between(start.atPose3(k))
+                assert np.isclose(turn.rotation().yaw() % (2 * np.pi), n * np.pi / 2, atol=1e-9)
+                assert np.allclose(turn.translation(), 0.0, atol=1e-12)
+            elif nlp.variables[k].kind == "robot_q":
+                assert np.array_equal(start.atVector(k), nlp.values.atVector(k))  # the arms stay at their warm start
+            else:
+                assert start.atPose3(k).equals(nlp.values.atPose3(k), 0.0)
+    free = [k for k in keys if k not in held and nlp.variables[k].kind != "robot_q"]
+    assert grasp_turns(nlp, free) == []  # nothing held: nothing to turn
+
+
+def test_a_pick_that_another_grasp_face_solves_is_no_conflict() -> None:
+    """+Robots NLP 2000069: its third arm's pick of b3 beside obstacle o2 failed LM from the warm start's grasp
+    and from every Gaussian verification restart, so the labeller kept it as a conflict; a quarter turn of the
+    grasp solves it, and the default verification now refutes it with a witness."""
+    from dataclasses import replace
+
+    from gtsam_fnlp import FeasibilityOracle
+    from manip_factors.builder import LABEL_SOLVER
+    from manip_factors.generate import random_problem
+
+    nlp = build_nlp(*random_problem("robots", 2000069))
+    names = {nlp.variables[k].name: k for k in nlp.keys}
+    pick = [names[n] for n in ("X[b3]@1", "X[o2]@1", "q[r3]@1", "x[b3]@0", "x[b3]@1", "x[o2]@0", "x[o2]@1")]
+    gaussian = FeasibilityOracle(nlp, config=replace(LABEL_SOLVER, verify_starts=None))
+    assert not gaussian.is_feasible(pick) and gaussian.verify(pick)  # the old verification let it through
+    oracle = FeasibilityOracle(nlp, config=LABEL_SOLVER)
+    assert not oracle.is_feasible(pick)
+    assert oracle.verify(pick) is False and oracle.witness(pick) is not None
