@@ -46,9 +46,9 @@ def grasp_turns(nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]:
     than one block) each block alone; the arms stay at their warm start, for LM to follow the grasp.
 
     Why: the warm start aims each gripper at one grasp face, and a Gaussian restart almost never turns a grasp by
-    90°. An obstacle beside that face made LM call picks infeasible that another face solves: 8 of the 62 labelled
-    conflicts of the held-out +Robots set and 6 of the 91 of held-out Train were solved from one of these starts
-    (`bench/verify_labels.py`).
+    90°. An obstacle beside that face made LM call picks infeasible that another face solves: of the labelled
+    conflicts of the held-out every-conflict sets of session 24, these starts solved 6 of 91 (Train), 16 of 76
+    (+Blocks), 8 of 62 (+Robots) and 10 of 101 (+Actions) (`bench/verify_labels.py --relabel`, README *Datasets*).
     """
     held: dict[str, list[int]] = {}
     for k in sorted(keys):
