@@ -24,7 +24,7 @@ def restart_sampler(nlp: FactoredNLP, keys: Sequence[int], rng: np.random.Genera
     (one turn per block, so the keyframes of one hold stay alike)."""
     arm = panda_arm()
     start = gtsam.Values(nlp.values)
-    turns: dict[str, gtsam.Pose3] = {}
+    turns: dict[str, int] = {}  # quarter turns per block
     for k in keys:
         variable = nlp.variables[k]
         if variable.kind == "robot_q":
@@ -32,8 +32,8 @@ def restart_sampler(nlp: FactoredNLP, keys: Sequence[int], rng: np.random.Genera
         elif variable.kind == "object_rel" and _held(nlp, k):
             entity = str(variable.meta.get("entity"))
             if entity not in turns:
-                turns[entity] = gtsam.Pose3(gtsam.Rot3.Yaw(float(rng.integers(4)) * np.pi / 2), np.zeros(3))
-            start.update(k, start.atPose3(k).compose(turns[entity]))
+                turns[entity] = int(rng.integers(4))
+            start.update(k, quarter_turned(start.atPose3(k), turns[entity]))
     return start
 
 
