@@ -21,7 +21,8 @@ SRC's own path (its `max_conflicts`, `reducer` and `max_solves`, after the label
 record is the one a rerun of SRC's commands would write; a record it cannot label is skipped with the reason.
 A record whose every conflict survives is kept as it is: a rerun would take the same path to the same labels.
 `--refresh` also gives each kept record today's features, from the NLP verification builds anyway
-(`bench/refresh_features.py` in the same pass).
+(`bench/refresh_features.py` in the same pass). Without it a relabelled record has today's features and the others
+SRC's: pass it when z⁰ changed since SRC was written.
 """
 
 from __future__ import annotations
@@ -163,6 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--relabel", action="store_true", help="label a record with a refuted conflict again, as SRC was")
     p.add_argument("--refresh", action="store_true", help="give each kept record today's features")
     args = p.parse_args(argv)
+    if args.drop_conflicts and args.relabel:
+        p.error("--drop-conflicts and --relabel are two answers to one refuted conflict: choose one")
     m = verify_dataset(args.src, args.dst, args.workers, args.drop_conflicts, args.partial, args.relabel,
                        args.refresh)
     print(json.dumps({"dst": args.dst, "records": m["records"], "skipped": m["skipped"], **refuted(args.dst)}))
