@@ -104,7 +104,7 @@ class _NLPWriter:
 # +Robots and +Actions held-out sets, session 17). Labelling keeps 30 (`LABEL_SOLVER`): its labels stay as made.
 #
 # Every conflict must also fail LM from its held blocks' other grasp faces (`restarts.grasp_turns`) before it is
-# returned: Gaussian verification never turned a grasp by 90°, and some labelled conflicts were picks that
+# returned: Gaussian verification almost never turns a grasp by 90°, and some labelled conflicts were picks that
 # another face solves beside an obstacle (see that function).
 SOLVER = SolverConfig(
     restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
