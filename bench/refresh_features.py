@@ -16,7 +16,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from gtsam_fnlp.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of, shard_summary
+from gtsam_fnlp.dataset import DatasetWriter, Schema, code_version, read_manifest, read_shard, schema_of, shard_summary
 from gtsam_fnlp import FactoredNLP
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.io import rebuild_record
@@ -33,12 +33,18 @@ def refreshed(record: GraphRecord, nlp: FactoredNLP | None = None) -> GraphRecor
     return dataclasses.replace(record, features=fresh.features)
 
 
+def refreshable(src: str | Path, old: Schema) -> Schema:
+    """Today's schema, which a set of schema `old` is refreshed to; refused unless its kind vocabularies are today's."""
+    if (old.variable_kinds, old.constraint_kinds) != (SCHEMA.variable_kinds, SCHEMA.constraint_kinds):
+        raise FileFormatError(f"{src}: its kind vocabularies are not today's; relabel it")
+    return SCHEMA
+
+
 def refresh(src: str | Path, dst: str | Path) -> dict:
     """Write `dst` from `src` with refreshed features; the new manifest."""
     manifest = read_manifest(src)
     old = schema_of(manifest)
-    if (old.variable_kinds, old.constraint_kinds) != (SCHEMA.variable_kinds, SCHEMA.constraint_kinds):
-        raise FileFormatError(f"{src}: its kind vocabularies are not today's; relabel it")
+    refreshable(src, old)
     writer = DatasetWriter(dst, manifest["params"], manifest["n"], manifest["shard_size"], SCHEMA,
                            f"{code_version()} (features refreshed from {manifest.get('code_version', '?')})")
     pending = set(writer.pending())

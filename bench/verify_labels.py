@@ -40,6 +40,7 @@ from gtsam_fnlp import FeasibilityOracle
 from gtsam_fnlp.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.records import GraphRecord
+from refresh_features import refreshable, refreshed
 
 
 def label_along(params: dict[str, Any], setting: str, seed: int) -> tuple[GraphRecord | None, dict[str, Any] | None]:
@@ -66,7 +67,6 @@ def check_record(record: GraphRecord, drop_conflicts: bool = False, relabel: dic
     today's features (`refresh_features.refreshed`).
     """
     from gtsam_fnlp.io import rebuild_record as rebuild
-    from refresh_features import refreshed
 
     if not record.conflicts and not refresh:
         return record, None
@@ -110,11 +110,7 @@ def verify_dataset(src: str | Path, dst: str | Path, workers: int = 1, drop_conf
         raise FileFormatError(f"{src}: its manifest does not say how it was labelled (no max_conflicts): cannot relabel")
     options = {"drop_conflicts": True} if drop_conflicts else {"relabel": True} if relabel else {}
     params = {**manifest["params"], "verified_from": str(src), **options, **({"refresh": True} if refresh else {})}
-    written = schema
-    if refresh:
-        from manip_factors.datagen import SCHEMA as written
-        if (schema.variable_kinds, schema.constraint_kinds) != (written.variable_kinds, written.constraint_kinds):
-            raise FileFormatError(f"{src}: its kind vocabularies are not today's; relabel it")
+    written = refreshable(src, schema) if refresh else schema
     writer = DatasetWriter(dst, params, manifest["n"], manifest["shard_size"], written, code_version())
     check = functools.partial(check_record, drop_conflicts=drop_conflicts,
                               relabel=manifest["params"] if relabel else None, refresh=refresh)

@@ -153,7 +153,8 @@ class FeasibilityOracle:
         s = frozenset(variables)
         if self.known(s) is True:
             return False
-        if s in self._verified:
+        nothing_to_try = self.config.verify_starts is None and verification_count(self.config, len(s)) <= 0
+        if nothing_to_try or s in self._verified:
             return True
         before = self.seconds
         try:

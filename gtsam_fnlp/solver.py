@@ -297,10 +297,11 @@ def verification_starts(nlp: FactoredNLP, keys: Sequence[int], config: SolverCon
     same whenever it is asked for and does not repeat a start its solves already tried.
     """
     keys = sorted(keys)
-    initial = nlp.values.extract(keys)
+    count = verification_count(config, len(keys))
+    initial = nlp.values.extract(keys) if count else None
     starts = [
         perturbed(initial, keys, config.perturbation * run, _seed_for(config, keys, run, _VERIFY_STREAM))
-        for run in range(1, verification_count(config, len(keys)) + 1)
+        for run in range(1, count + 1)
     ]
     if config.verify_starts is not None:
         starts += [start.extract(keys) for start in config.verify_starts(nlp, keys)]

@@ -57,10 +57,11 @@ def grasp_turns(nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]:
     if not held:
         return []
     groups = [sorted(k for ks in held.values() for k in ks)] + (list(held.values()) if len(held) > 1 else [])
+    initial = nlp.values.extract(sorted(keys))
     starts = []
     for group in groups:
         for quarters in QUARTER_TURNS:
-            start = gtsam.Values(nlp.values)
+            start = gtsam.Values(initial)
             for k in group:
                 start.update(k, quarter_turned(start.atPose3(k), quarters))
             starts.append(start)

@@ -117,11 +117,10 @@ def test_z0_holds_both_errors_of_each_robot() -> None:
         features("robot", reach_error=float("nan"))
 
 
-def test_a_pick_that_only_another_grasp_face_clears_reads_as_reached() -> None:
+def test_a_pick_that_only_another_grasp_face_clears_reads_as_reached(monkeypatch: pytest.MonkeyPatch) -> None:
     """+Robots NLP 2000069: beside obstacle o2, the warm start's grasp face leaves the third arm's clear pick of b3
     stuck (error over 1), and a quarter turn of the grasp reaches it; the clear reach error tries the faces, so it
     reads as reached, as the labeller's verification does (`manip_factors.restarts.grasp_turns`)."""
-    from manip_factors import factors as F
     from manip_factors import reach
     from manip_factors.generate import random_problem
 
@@ -130,13 +129,9 @@ def test_a_pick_that_only_another_grasp_face_clears_reads_as_reached() -> None:
     robots = {r.name: Robot(r.pose3) for r in scene.robots}
     poses, starts = plan_start(scene, frames, robots)
     assert reach.switched(frames, 1, "r3") == ["b3"]
-    size, rest, grasp0 = scene.object("b3").size, poses[0]["b3"][0], poses[1]["b3"][1]
-    fixed = reach.obstacles(scene, frames, poses, 1, "b3")
-    g = reach._holding(robots["r3"], size)
-    g.push_back(F.ref_pose_factor(reach.K_X, rest))
-    clearance = reach._clearance(robots["r3"], size, fixed)
-    one_face = reach._solve(g, (reach.K_X, rest), (reach.K_Q, starts[1]["r3"][0]), (reach.K_G, grasp0),
-                            clearance=clearance)
-    assert one_face > 1.0
-    assert reach.pick_error(robots["r3"], rest, size, starts[1]["r3"][0], grasp0, fixed) <= reach.REACHED
+    args = (robots["r3"], poses[0]["b3"][0], scene.object("b3").size, starts[1]["r3"][0], poses[1]["b3"][1],
+            reach.obstacles(scene, frames, poses, 1, "b3"))
+    assert reach.pick_error(*args) <= reach.REACHED
     assert reach_errors(scene, frames, poses, robots, starts, clear=True)[1]["r3"] <= reach.REACHED
+    monkeypatch.setattr(reach, "QUARTER_TURNS", ())  # the warm start's face alone
+    assert reach.pick_error(*args) > 1.0
