@@ -10,7 +10,8 @@ GTSAM gives for a wrong-shaped Jacobian.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import gtsam
 import numpy as np
@@ -19,6 +20,18 @@ from gtsam_fnlp.errors import JacobianShapeError
 
 Residual = Callable[..., tuple[np.ndarray, Sequence[np.ndarray]]]
 Reader = Callable[[gtsam.Values, int], Any]
+Result = tuple[np.ndarray, Sequence[np.ndarray]]
+
+
+class Kernel(Protocol):
+    """Evaluates many terms of one kind at once, each exactly as its own `residual` would.
+
+    A `TermBatch` hands a kernel all its terms that name it, with each term's values, so that work
+    they share (a robot's kinematics, a broad phase over many collision pairs) is done once. None
+    stands for a term whose error and Jacobians are all zero (an inactive hinge).
+    """
+
+    def __call__(self, terms: Sequence[Term], args: Sequence[Sequence[Any]]) -> list[Result | None]: ...
 
 
 def read_pose3(values: gtsam.Values, key: int) -> gtsam.Pose3:
@@ -56,6 +69,83 @@ def check_residual(name: str, error: np.ndarray, jacobians: Sequence[np.ndarray]
             raise JacobianShapeError(f"{name}: Jacobian {i} has shape {shape}, expected {(error.shape[0], d)}")
 
 
+def read_values(readers: Sequence[Reader], keys: Sequence[int], values: gtsam.Values) -> list[Any]:
+    """Each key's value, read with its reader."""
+    return [read(values, k) for read, k in zip(readers, keys)]
+
+
+def stamp(args: Sequence[Any]) -> bytes:
+    """The exact bytes of a list of variable values: the key of a one-evaluation memo."""
+    return b"".join(_bytes(a) for a in args)
+
+
+@dataclass(frozen=True, eq=False)
+class Term:
+    """A Python constraint before GTSAM wraps it: the keys it reads, how to read them, its math, its noise.
+
+    `factor()` makes it one checked `CustomFactor`; `gtsam_fnlp.batch.TermBatch` stacks several
+    terms into one factor, so that a solve pays one Python callback for all of them.
+    """
+
+    name: str
+    keys: tuple[int, ...]
+    readers: tuple[Reader, ...]
+    dims: tuple[int, ...]
+    residual: Residual
+    noise: gtsam.noiseModel.Base
+    kernel: Kernel | None = None  # evaluates this term with others of its kind inside a batch
+
+    def __post_init__(self) -> None:
+        if not (len(self.keys) == len(self.readers) == len(self.dims)):
+            raise JacobianShapeError(
+                f"{self.name}: {len(self.keys)} keys, {len(self.readers)} readers, {len(self.dims)} dims"
+            )
+        object.__setattr__(self, "keys", tuple(int(k) for k in self.keys))
+        object.__setattr__(self, "dims", tuple(int(d) for d in self.dims))
+        rows = self.noise.dim()
+        object.__setattr__(self, "_expected", ((rows,), tuple((rows, d) for d in self.dims)))
+
+    @property
+    def rows(self) -> int:
+        return self.noise.dim()
+
+    def evaluate(self, *args: Any) -> Result:
+        """`residual(*args)`, its shapes checked: raises `JacobianShapeError` naming the term."""
+        return self.checked(self.residual(*args))
+
+    def checked(self, result: Result) -> Result:
+        """`result` as this term's (error, Jacobians), or `JacobianShapeError` naming the term."""
+        error, jacobians = result
+        error = np.asarray(error, dtype=np.float64)
+        expected_error, expected_jacobians = self._expected  # type: ignore[attr-defined]
+        # The hot path: one tuple comparison; the full diagnosis only on a mismatch.
+        if error.shape != expected_error or tuple(map(np.shape, jacobians)) != expected_jacobians:
+            check_residual(self.name, error, jacobians, self.dims)
+            raise JacobianShapeError(f"{self.name}: error has {error.shape[0]} rows, noise model has {self.rows}")
+        return error, jacobians
+
+    def factor(self) -> gtsam.CustomFactor:
+        """This term alone as a `gtsam.CustomFactor`."""
+        last: list = [None, None, None]  # the inputs' bytes, error and Jacobians of the latest evaluation
+
+        def error_function(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+            args = read_values(self.readers, self.keys, values)
+            # LM evaluates the error at a trial point, then linearizes at the same point once the
+            # step is accepted: the residual returns both, so the second call is served from memory.
+            key = stamp(args)
+            if key == last[0]:
+                error, jacobians = last[1], last[2]
+            else:
+                error, jacobians = self.evaluate(*args)
+                last[:] = key, error, jacobians
+            if H is not None:
+                for i, J in enumerate(jacobians):
+                    H[i] = np.asarray(J, dtype=np.float64)
+            return error
+
+        return gtsam.CustomFactor(self.noise, list(self.keys), error_function)
+
+
 def custom_factor(
     name: str,
     keys: Sequence[int],
@@ -68,37 +158,7 @@ def custom_factor(
 
     `readers[i]` reads variable i from `gtsam.Values`; `dims[i]` is its tangent dimension.
     """
-    if not (len(keys) == len(readers) == len(dims)):
-        raise JacobianShapeError(f"{name}: {len(keys)} keys, {len(readers)} readers, {len(dims)} dims")
-    keys = [int(k) for k in keys]
-    rows = noise.dim()
-    expected_error = (rows,)
-    expected_jacobians = tuple((rows, int(d)) for d in dims)
-    last: list = [None, None, None]  # the inputs' bytes, error and Jacobians of the latest evaluation
-
-    def error_function(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
-        args = [read(values, k) for read, k in zip(readers, keys)]
-        # LM evaluates the error at a trial point, then linearizes at the same point once the
-        # step is accepted: the residual returns both, so the second call is served from memory.
-        stamp = b"".join(_bytes(a) for a in args)
-        if stamp == last[0]:
-            error, jacobians = last[1], last[2]
-        else:
-            error, jacobians = residual(*args)
-            error = np.asarray(error, dtype=np.float64)
-            # The hot path: one tuple comparison per Jacobian; the full diagnosis only on a mismatch.
-            if error.shape != expected_error or any(
-                np.shape(J) != shape for J, shape in zip(jacobians, expected_jacobians)
-            ) or len(jacobians) != len(dims):
-                check_residual(name, error, jacobians, dims)
-                raise JacobianShapeError(f"{name}: error has {error.shape[0]} rows, noise model has {rows}")
-            last[:] = stamp, error, jacobians
-        if H is not None:
-            for i, J in enumerate(jacobians):
-                H[i] = np.asarray(J, dtype=np.float64)
-        return error
-
-    return gtsam.CustomFactor(noise, keys, error_function)
+    return Term(name, tuple(keys), tuple(readers), tuple(dims), residual, noise).factor()
 
 
 def numerical_jacobians(

@@ -8,7 +8,7 @@ connected components) without solving anything. Solving lives in `solver.py`.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -16,8 +16,10 @@ from typing import TYPE_CHECKING, Any
 import gtsam
 import numpy as np
 
+from gtsam_fnlp.batch import BatchCache
 from gtsam_fnlp.components import components
 from gtsam_fnlp.errors import MalformedGraphError
+from gtsam_fnlp.factors import Term
 from gtsam_fnlp.values import non_finite_keys, value_type_name
 
 if TYPE_CHECKING:
@@ -45,6 +47,9 @@ class Constraint:
     name: str
     tolerance: float | None = None  # None: the solver config's residual tolerance
     meta: Mapping[str, Any] = field(default_factory=dict)
+    # Constraints of one batch whose Python terms a solve holds together are evaluated in one callback
+    # (`FactoredNLP.subgraph`); None: its own factor.
+    batch: Hashable | None = None
 
     @property
     def is_unary(self) -> bool:
@@ -62,7 +67,10 @@ class FactoredNLP:
         constraints: Sequence[Constraint],
         config: SolverConfig | None = None,
         meta: Mapping[str, Any] | None = None,
+        terms: Mapping[int, Term] | None = None,
     ) -> None:
+        """`terms[i]`, where given, is the Python math of factor i (a `Term` whose `factor()` it is):
+        solves then stack the terms of one `Constraint.batch` into one factor."""
         from gtsam_fnlp.solver import SolverConfig
 
         self.graph = graph
@@ -71,6 +79,8 @@ class FactoredNLP:
         self.constraints: list[Constraint] = list(constraints)
         self.config = config if config is not None else SolverConfig()
         self.meta: dict[str, Any] = dict(meta or {})
+        self.terms: dict[int, Term] = dict(terms or {})
+        self._batches = BatchCache()
         self._validate()
         self._order = {k: i for i, k in enumerate(self.variables)}
         self.dims: dict[int, int] = {int(k): int(d) for k, d in self.values.dims().items()}
@@ -142,6 +152,9 @@ class FactoredNLP:
             if missing:
                 names = ", ".join(gtsam.DefaultKeyFormatter(k) for k in missing)
                 raise MalformedGraphError(f"factor {c.index} ({c.kind}) reads key(s) {names} that have no value")
+        for index, term in self.terms.items():
+            if not 0 <= index < len(self.constraints) or term.keys != self.constraints[index].keys:
+                raise MalformedGraphError(f"term {term.name!r} is given for factor {index}, which reads other keys")
         bad = non_finite_keys(self.values)
         if bad:
             names = ", ".join(self.variables[k].name if k in self.variables else str(k) for k in bad)
@@ -230,6 +243,43 @@ class FactoredNLP:
         return f"variables: {vs}\nconstraints: {cs}"
 
     # ------------------------------------------------------------------ solving
+    def _grouped(self, factors: Sequence[int]) -> tuple[list[int], list[tuple[int, ...]]]:
+        """The factors a solve keeps as they are, and the members of each batch (in `factors`' order)."""
+        single: list[int] = []
+        groups: dict[Hashable, list[int]] = {}
+        for i in factors:
+            batch = self.constraints[i].batch
+            if batch is None or i not in self.terms:
+                single.append(i)
+            else:
+                groups.setdefault(batch, []).append(i)
+        return single, [tuple(m) for m in groups.values()]
+
+    def _batch(self, members: tuple[int, ...]):
+        return self._batches.get(members, [self.terms[i] for i in members])
+
+    def subgraph(self, factors: Sequence[int]) -> gtsam.NonlinearFactorGraph:
+        """The GTSAM graph of these constraints as a solve runs it: the Python terms of each batch stacked
+        into one factor (the same whitened rows and Jacobians), every other factor as it is."""
+        single, groups = self._grouped(factors)
+        graph = gtsam.NonlinearFactorGraph()
+        for i in single:
+            graph.push_back(self.graph.at(i))
+        for members in groups:
+            graph.push_back(self._batch(members)[1] if len(members) > 1 else self.graph.at(members[0]))
+        return graph
+
+    def unwhitened_errors(self, factors: Sequence[int], values: gtsam.Values) -> list[np.ndarray]:
+        """Each constraint's unwhitened residual at `values`, in `factors`' order (a batch evaluates once)."""
+        single, groups = self._grouped(factors)
+        out: dict[int, np.ndarray] = {i: np.asarray(self.graph.at(i).unwhitenedError(values)) for i in single}
+        for members in groups:
+            if len(members) == 1:
+                out[members[0]] = np.asarray(self.graph.at(members[0]).unwhitenedError(values))
+            else:
+                out.update(zip(members, self._batch(members)[0].errors(values)))
+        return [out[i] for i in factors]
+
     def solve(self, variables: Iterable[int] | None = None, config: SolverConfig | None = None) -> SolveResult:
         """Run the feasibility oracle on G[X'] (None = the whole graph)."""
         from gtsam_fnlp.solver import solve

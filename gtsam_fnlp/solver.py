@@ -64,8 +64,7 @@ class ResidualCriterion:
 
     def judge(self, nlp: FactoredNLP, factors: Sequence[int], values: gtsam.Values) -> Verdict:
         worst, worst_score = None, 0.0
-        for i in factors:
-            r = np.asarray(nlp.graph.at(i).unwhitenedError(values))
+        for i, r in zip(factors, nlp.unwhitened_errors(factors, values)):
             score = float(np.max(np.abs(r))) / self.tolerance_of(nlp, i) if r.size else 0.0
             if not math.isfinite(score):
                 score = math.inf
@@ -372,9 +371,7 @@ def solve_component(
     factors = nlp.induced_constraints(chosen)
     if not factors:
         return SolveResult(True, None, 0.0, 0.0, 0, 0, time.perf_counter() - start, nlp.values.extract(chosen))
-    graph = gtsam.NonlinearFactorGraph()
-    for i in factors:
-        graph.push_back(nlp.graph.at(i))
+    graph = nlp.subgraph(factors)
     keys = sorted({k for i in factors for k in nlp.constraints[i].keys})
     initial = nlp.values.extract(keys)
     first = initial if warm is None else warm.extract(keys)

@@ -23,6 +23,7 @@ import gtsam
 import numpy as np
 
 from gtsam_fnlp import Constraint, FactoredNLP, SolverConfig, Variable
+from gtsam_fnlp.factors import Term
 from manip_factors import factors as F
 from manip_factors.actions import Action, Parent, simulate
 from manip_factors.features import FEATURE_DIM, VarClass, features
@@ -55,18 +56,31 @@ class Keys:
 
 
 class _NLPWriter:
-    """Accumulates factors with their kind, name and metadata, in graph order."""
+    """Accumulates factors with their kind, name and metadata, in graph order.
+
+    A Python term is kept beside its factor, in the batch of its keyframe: a solve evaluates a
+    keyframe's terms in one callback, sharing each configuration's kinematics among them.
+    """
 
     def __init__(self) -> None:
         self.graph = gtsam.NonlinearFactorGraph()
         self.constraints: list[Constraint] = []
+        self.terms: dict[int, Term] = {}
 
-    def add(self, factor: gtsam.NonlinearFactor, kind: str, step: int, entities: tuple[str, ...], label: str) -> None:
+    def add(
+        self, item: gtsam.NonlinearFactor | Term, kind: str, step: int, entities: tuple[str, ...], label: str
+    ) -> None:
         index = self.graph.size()
+        if isinstance(item, Term):
+            self.terms[index] = item
+            factor = item.factor()
+        else:
+            factor = item
         self.graph.push_back(factor)
         keys = tuple(int(k) for k in factor.keys())
         meta = {"step": step, "entities": list(entities)}
-        self.constraints.append(Constraint(index, kind, keys, f"{label}@{step}", meta=meta))
+        batch = step if isinstance(item, Term) else None
+        self.constraints.append(Constraint(index, kind, keys, f"{label}@{step}", meta=meta, batch=batch))
 
 
 # Local restarts (one hop around the worst constraint). With three conflicts per NLP they cut the
@@ -167,7 +181,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
             q = keys.q(r.name, t)
             if t == 0:
                 w.add(F.ref_config_factor(q, home), "Ref", t, (r.name,), f"Ref(q[{r.name}])")
-            w.add(F.joint_limit_factor(q, robots[r.name]), "JointLimits", t, (r.name,), f"JointLimits({r.name})")
+            w.add(F.joint_limit_term(q, robots[r.name]), "JointLimits", t, (r.name,), f"JointLimits({r.name})")
         for o in scene.objects:
             p = parents[o.name]
             X, x = keys.X(o.name, t), keys.x(o.name, t)
@@ -182,14 +196,14 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
             factor, kind = _pose_diff(scene, keys, robots, X, keys.x(o.name, t - 1), old, t)
             w.add(factor, kind.replace("PoseDiff", "Kin"), t, (o.name, old.name, p.name), f"Kin({o.name}: {old.name}→{p.name})")
             if p.kind == "gripper":
-                w.add(F.grasp_factor(x, scene.object(o.name).size), "Grasp", t, (o.name, p.name), f"Grasp({p.name} on {o.name})")
+                w.add(F.grasp_term(x, scene.object(o.name).size), "Grasp", t, (o.name, p.name), f"Grasp({p.name} on {o.name})")
             else:
                 support = scene.table(p.name).size if p.kind == "table" else scene.object(p.name).size
-                w.add(F.placement_factor(x, support, scene.object(o.name).size), "Pos", t, (o.name, p.name),
+                w.add(F.placement_term(x, support, scene.object(o.name).size), "Pos", t, (o.name, p.name),
                       f"Pos({o.name} on {p.name})")
         _collisions(w, scene, keys, robots, shapes, table_shapes, frames, moved, t)
 
-    nlp = FactoredNLP(w.graph, values, variables, w.constraints, config=config or SOLVER)
+    nlp = FactoredNLP(w.graph, values, variables, w.constraints, config=config or SOLVER, terms=w.terms)
     nlp.meta.update(
         {
             "domain": BUILDER_NAME,
@@ -223,10 +237,10 @@ def _relative_class(scene: Scene, obj: str, parent: Parent, t: int, frames: list
 def _pose_diff(scene: Scene, keys: Keys, robots: dict[str, Robot], X: int, x: int, parent: Parent, t: int):
     """(factor, kind) for X = parent@t ∘ x."""
     if parent.kind == "table":
-        return F.pose_diff_fixed_factor(X, x, scene.table(parent.name).pose3), "PoseDiffTable"
+        return F.pose_diff_fixed_term(X, x, scene.table(parent.name).pose3), "PoseDiffTable"
     if parent.kind == "gripper":
-        return F.pose_diff_gripper_factor(X, keys.q(parent.name, t), x, robots[parent.name]), "PoseDiffGripper"
-    return F.pose_diff_object_factor(X, keys.X(parent.name, t), x), "PoseDiffObject"
+        return F.pose_diff_gripper_term(X, keys.q(parent.name, t), x, robots[parent.name]), "PoseDiffGripper"
+    return F.pose_diff_object_term(X, keys.X(parent.name, t), x), "PoseDiffObject"
 
 
 def _beyond_reach(robot: Robot, pose: gtsam.Pose3, shape) -> bool:
@@ -246,17 +260,17 @@ def _collisions(w, scene, keys, robots, shapes, table_shapes, frames, moved, t) 
     names = list(robots)
     for i, a in enumerate(names):
         for b in names[i + 1:]:
-            w.add(F.robot_robot_collision_factor(keys.q(a, t), keys.q(b, t), robots[a], robots[b]),
+            w.add(F.robot_robot_collision_term(keys.q(a, t), keys.q(b, t), robots[a], robots[b]),
                   "CollisionRobotRobot", t, (a, b), f"Collision({a}, {b})")
         for tab in scene.tables:
             if _beyond_reach(robots[a], tab.pose3, table_shapes[tab.name]):
                 continue  # no configuration brings the arm near it: the hinge could never act
-            w.add(F.robot_fixed_collision_factor(keys.q(a, t), robots[a], table_shapes[tab.name], tab.pose3),
+            w.add(F.robot_fixed_collision_term(keys.q(a, t), robots[a], table_shapes[tab.name], tab.pose3),
                   "CollisionRobotTable", t, (a, tab.name), f"Collision({a}, {tab.name})")
         for o in objects:
             if Parent("gripper", a) in contacts[o]:
                 continue
-            w.add(F.robot_box_collision_factor(keys.q(a, t), keys.X(o, t), robots[a], shapes[o]),
+            w.add(F.robot_box_collision_term(keys.q(a, t), keys.X(o, t), robots[a], shapes[o]),
                   "CollisionRobotObject", t, (a, o), f"Collision({a}, {o})")
     for i, a in enumerate(objects):
         for b in objects[i + 1:]:
@@ -264,12 +278,12 @@ def _collisions(w, scene, keys, robots, shapes, table_shapes, frames, moved, t) 
                 continue
             if Parent("object", b) in contacts[a] or Parent("object", a) in contacts[b]:
                 continue
-            w.add(F.box_box_collision_factor(keys.X(a, t), keys.X(b, t), shapes[a], shapes[b]),
+            w.add(F.box_box_collision_term(keys.X(a, t), keys.X(b, t), shapes[a], shapes[b]),
                   "CollisionObjectObject", t, (a, b), f"Collision({a}, {b})")
         if a not in moved:
             continue
         for tab in scene.tables:
             if Parent("table", tab.name) in contacts[a]:
                 continue
-            w.add(F.box_fixed_collision_factor(keys.X(a, t), shapes[a], table_shapes[tab.name], tab.pose3),
+            w.add(F.box_fixed_collision_term(keys.X(a, t), shapes[a], table_shapes[tab.name], tab.pose3),
                   "CollisionObjectTable", t, (a, tab.name), f"Collision({a}, {tab.name})")

@@ -20,6 +20,7 @@ from gtsam_fnlp.factors import hinge
 from manip_factors.geometry import (
     Contact,
     bounding_radius,
+    box_gaps,
     point_gradient,
     signed_distance,
     signed_distance_and_gradients,
@@ -33,6 +34,9 @@ GRASP_TOLERANCE = (0.02, 0.01)  # |centre| bound along the finger pads (TCP x) a
 GRASP_BITE = (0.008, 0.03)  # how deep the TCP sits inside the grasped face, min and max
 PLACEMENT_INSET = 0.1  # the object's centre stays within (1 - inset) of the support's half extents
 COLLISION_MARGIN = 0.01  # signed distance every pair of bodies must keep
+# A pair whose lower bound on its distance is below margin + BROAD_PHASE_SLACK gets its exact distance: the
+# slack covers the exact solver's own tolerance, so a pair the broad phase drops has no active hinge.
+BROAD_PHASE_SLACK = 1e-6
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -169,7 +173,8 @@ class Bodies:
     """Posed collision primitives of one side of a collision constraint, in world coordinates.
 
     `group[i]` is primitive i's row (rows are grouped by link); `gradient(i, p, n)` is d(n · p)/d(variable)
-    for a world point p fixed on primitive i (None when the side is fixed, dim 0).
+    for a world point p fixed on primitive i (None when the side is fixed, dim 0). `half` is the half
+    extents of a side that is one box, for a tighter broad phase.
     """
 
     shapes: Sequence[coal.ShapeBase]
@@ -180,6 +185,7 @@ class Bodies:
     gradient: Callable[[int, np.ndarray, np.ndarray], np.ndarray] | None
     dim: int
     rows: int
+    half: np.ndarray | None = None
 
     def transform(self, i: int) -> coal.Transform3s:
         return transform(self.rotations[i], self.translations[i])
@@ -190,7 +196,8 @@ def box_bodies(shape: coal.Box, pose: gtsam.Pose3, variable: bool = True) -> Bod
     R, t = pose.rotation().matrix(), pose.translation()
     grad = (lambda i, p, n: point_gradient(R, t, p, n)) if variable else None
     radius = np.array([bounding_radius(shape)])
-    return Bodies([shape], R[None], t[None], radius, np.zeros(1, int), grad, 6 if variable else 0, 1)
+    half = np.asarray(shape.halfSide, dtype=np.float64)
+    return Bodies([shape], R[None], t[None], radius, np.zeros(1, int), grad, 6 if variable else 0, 1, half)
 
 
 def robot_bodies(robot: Robot, q: np.ndarray) -> Bodies:
@@ -232,11 +239,14 @@ def _closest_per_row(a: Bodies, b: Bodies, pairs: Sequence[tuple[int, int]]) -> 
 def collision(a: Bodies, b: Bodies, margin: float = COLLISION_MARGIN) -> Result:
     """Hinges max(margin - d_g, 0), one row per group g of side a, d_g = min signed distance to side b.
 
-    Pairs whose bounding spheres are already `margin` apart never reach coal: their rows are inactive.
+    Pairs already `margin` apart by a lower bound on their distance (bounding spheres; a ball to a box when
+    side b is one box) never reach coal: their rows are inactive.
     """
     diff = a.translations[:, None] - b.translations[None]
     gap = np.sqrt((diff * diff).sum(-1)) - a.radius[:, None] - b.radius[None]  # lower bound on each pair's distance
-    near = gap < margin
+    if b.half is not None:
+        gap = np.maximum(gap, box_gaps(a.translations, a.radius, b.rotations, b.translations, b.half[None]))
+    near = gap < margin + BROAD_PHASE_SLACK
     if not near.any():  # the common case: every row inactive, no exact distance needed
         return _inactive(a.rows, [side.dim for side in (a, b) if side.dim])
     candidates = np.argwhere(near).tolist()

@@ -57,6 +57,16 @@ def _bounding_radius(shape: coal.ShapeBase) -> float:
     raise TypeError(f"no bounding radius for {type(shape).__name__}")
 
 
+def box_gaps(
+    centres: np.ndarray, radii: np.ndarray, rotations: np.ndarray, translations: np.ndarray, halves: np.ndarray
+) -> np.ndarray:
+    """Lower bounds (n, m) on the distance between n balls and m boxes: each centre's distance to each box,
+    less its radius (centres (n, 3), radii (n,); boxes' rotations (m, 3, 3), centres (m, 3), half extents (m, 3))."""
+    local = np.einsum("nmi,mij->nmj", centres[:, None] - translations[None], rotations)
+    excess = np.maximum(np.abs(local) - halves[None], 0.0)
+    return np.sqrt((excess * excess).sum(-1)) - radii[:, None]
+
+
 def transform(rotation: np.ndarray, translation: np.ndarray) -> coal.Transform3s:
     """A coal transform from a rotation matrix and a translation."""
     return coal.Transform3s(rotation, translation)

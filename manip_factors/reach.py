@@ -47,9 +47,9 @@ def switched(frames: list[dict[str, Parent]], t: int, robot: str) -> list[str]:
 def _holding(robot: Robot, size) -> gtsam.NonlinearFactorGraph:
     """The block at K_X held by the gripper of the arm at K_Q, grasped as K_G says, within the joint limits."""
     g = gtsam.NonlinearFactorGraph()
-    g.push_back(F.pose_diff_gripper_factor(K_X, K_Q, K_G, robot))
-    g.push_back(F.grasp_factor(K_G, size))
-    g.push_back(F.joint_limit_factor(K_Q, robot))
+    g.push_back(F.pose_diff_gripper_term(K_X, K_Q, K_G, robot).factor())
+    g.push_back(F.grasp_term(K_G, size).factor())
+    g.push_back(F.joint_limit_term(K_Q, robot).factor())
     return g
 
 
@@ -77,9 +77,9 @@ def _clearance(robot: Robot, size, clear: Clear | None,
     g = gtsam.NonlinearFactorGraph()
     for shape, pose in clear[0]:
         for key, arm in ((K_Q, robot), *arms):
-            g.push_back(F.robot_fixed_collision_factor(key, arm, shape, pose))
+            g.push_back(F.robot_fixed_collision_term(key, arm, shape, pose).factor())
     for shape, pose in clear[1]:
-        g.push_back(F.box_fixed_collision_factor(K_X, box(size), shape, pose))
+        g.push_back(F.box_fixed_collision_term(K_X, box(size), shape, pose).factor())
     return g
 
 
@@ -153,8 +153,8 @@ def place_error(
     start's grasp and then its other faces, while none reaches.
     """
     g = _holding(robot, size)
-    g.push_back(F.pose_diff_fixed_factor(K_X, K_PLACED, support))
-    g.push_back(F.placement_factor(K_PLACED, support_size, size))
+    g.push_back(F.pose_diff_fixed_term(K_X, K_PLACED, support).factor())
+    g.push_back(F.placement_term(K_PLACED, support_size, size).factor())
     extra = _clearance(robot, size, clear)
     return _least(
         _solve(g, (K_X, support.compose(x)), (K_Q, q0), (K_G, grasp), (K_PLACED, x), clearance=extra)
@@ -172,9 +172,9 @@ def handover_error(taker: Robot, giver: Robot, size, q0: np.ndarray, grasp0: gts
     with it the error would say more about the start than about the reach.
     """
     g = _holding(taker, size)
-    g.push_back(F.pose_diff_gripper_factor(K_X, K_Q2, K_G2, giver))
-    g.push_back(F.grasp_factor(K_G2, size))
-    g.push_back(F.joint_limit_factor(K_Q2, giver))
+    g.push_back(F.pose_diff_gripper_term(K_X, K_Q2, K_G2, giver).factor())
+    g.push_back(F.grasp_term(K_G2, size).factor())
+    g.push_back(F.joint_limit_term(K_Q2, giver).factor())
     extra = _clearance(taker, size, clear, ((K_Q2, giver),))
     grasps = [(grasp, grasp0_giver) for grasp in _faces(grasp0)] + [(grasp0, g2) for g2 in _faces(grasp0_giver)[1:]]
     return _least(_solve(g, (K_X, X0), (K_Q, q0), (K_G, grasp), (K_Q2, q0_giver), (K_G2, grasp2), clearance=extra)

@@ -45,10 +45,10 @@ def ik(robot: Robot, target: gtsam.Pose3, start: np.ndarray, iterations: int = 5
     """LM IK from `start`: the configuration and its error (pose mismatch and joint-limit violation)."""
     kX, kq, kx = 0, 1, 2
     g = gtsam.NonlinearFactorGraph()
-    g.push_back(F.pose_diff_gripper_factor(kX, kq, kx, robot))
+    g.push_back(F.pose_diff_gripper_term(kX, kq, kx, robot).factor())
     g.push_back(F.ref_pose_factor(kX, target))
     g.push_back(F.ref_pose_factor(kx, gtsam.Pose3()))
-    g.push_back(F.joint_limit_factor(kq, robot))
+    g.push_back(F.joint_limit_term(kq, robot).factor())
     v = gtsam.Values()
     v.insert(kX, target)
     v.insert(kq, start)

@@ -286,17 +286,17 @@ def test_every_factor_linearizes_in_a_graph() -> None:
         F.ref_config_factor(q, READY_Q),
         F.kin_factor(X, Xp),
         F.equal_factor(Xp, x),
-        F.pose_diff_fixed_factor(X, x, gtsam.Pose3()),
-        F.pose_diff_object_factor(X, Xp, x),
-        F.pose_diff_gripper_factor(X, q, x, robot),
-        F.grasp_factor(x, BLOCK),
-        F.placement_factor(x, SUPPORT, OBJECT),
-        F.joint_limit_factor(q, robot),
-        F.box_box_collision_factor(X, Xp, BOX_A, BOX_B, m),
-        F.box_fixed_collision_factor(X, BOX_B, table, gtsam.Pose3()),
-        F.robot_box_collision_factor(q, X, robot, BOX_B),
-        F.robot_fixed_collision_factor(q, robot, table, gtsam.Pose3()),
-        F.robot_robot_collision_factor(q, q2, robot, other),
+        F.pose_diff_fixed_term(X, x, gtsam.Pose3()).factor(),
+        F.pose_diff_object_term(X, Xp, x).factor(),
+        F.pose_diff_gripper_term(X, q, x, robot).factor(),
+        F.grasp_term(x, BLOCK).factor(),
+        F.placement_term(x, SUPPORT, OBJECT).factor(),
+        F.joint_limit_term(q, robot).factor(),
+        F.box_box_collision_term(X, Xp, BOX_A, BOX_B, m).factor(),
+        F.box_fixed_collision_term(X, BOX_B, table, gtsam.Pose3()).factor(),
+        F.robot_box_collision_term(q, X, robot, BOX_B).factor(),
+        F.robot_fixed_collision_term(q, robot, table, gtsam.Pose3()).factor(),
+        F.robot_robot_collision_term(q, q2, robot, other).factor(),
     ]:
         graph.add(f)
     linear = graph.linearize(values)
@@ -308,10 +308,10 @@ def solve_ik(target: gtsam.Pose3) -> float:
     robot = Robot(translation(0.1, -0.2, 0.05))
     X, q, x = gtsam.symbol("X", 0), gtsam.symbol("q", 0), gtsam.symbol("x", 0)
     graph = gtsam.NonlinearFactorGraph()
-    graph.add(F.pose_diff_gripper_factor(X, q, x, robot))
+    graph.add(F.pose_diff_gripper_term(X, q, x, robot).factor())
     graph.add(F.ref_pose_factor(X, robot.base.compose(target)))
     graph.add(F.ref_pose_factor(x, gtsam.Pose3()))
-    graph.add(F.joint_limit_factor(q, robot))
+    graph.add(F.joint_limit_term(q, robot).factor())
     values = gtsam.Values()
     values.insert(X, robot.base.compose(target))
     values.insert(q, READY_Q.copy())
