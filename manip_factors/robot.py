@@ -93,12 +93,17 @@ def _merge_capsules(geoms: list[pin.GeometryObject]) -> list[tuple[pin.GeometryO
 
 @dataclass(frozen=True)
 class ArmState:
-    """Collision primitives' rotations (n,3,3) and origins (n,3) in the base frame at one q, and the
-    arm's 6x7 joint Jacobian in pinocchio's WORLD frame (here the base): [v at the origin; ω]."""
+    """The arm's kinematics at one q, computed once for every constraint that reads q.
+
+    Collision primitives' rotations (n,3,3) and origins (n,3) in the base frame, the arm's 6x7 joint
+    Jacobian in pinocchio's WORLD frame (here the base): [v at the origin; ω], and the TCP pose in the
+    base frame with its 6x7 body Jacobian in GTSAM's [ω, v] order."""
 
     rotations: np.ndarray
     translations: np.ndarray
     jacobian: np.ndarray
+    gripper: gtsam.Pose3
+    gripper_jacobian: np.ndarray
     placed: dict = field(default_factory=dict, compare=False, repr=False)  # base pose bytes -> world-frame bodies
 
 
@@ -163,23 +168,25 @@ class PandaArm:
         return gtsam.Pose3(pin.updateFramePlacement(self.model, self.data, self.tcp_frame).homogeneous)
 
     def gripper_pose_and_jacobian(self, q: np.ndarray) -> tuple[gtsam.Pose3, np.ndarray]:
-        """TCP pose in the base frame and its 6x7 body Jacobian in GTSAM's [ω, v] order."""
-        pin.computeJointJacobians(self.model, self.data, q)
-        pose = pin.updateFramePlacement(self.model, self.data, self.tcp_frame)
-        J = pin.getFrameJacobian(self.model, self.data, self.tcp_frame, pin.LOCAL)
-        return gtsam.Pose3(pose.homogeneous), J[TO_GTSAM]
+        """TCP pose in the base frame and its 6x7 body Jacobian in GTSAM's [ω, v] order (from `collision_state`)."""
+        state = self.collision_state(q)
+        return state.gripper, state.gripper_jacobian
 
     def collision_state(self, q: np.ndarray) -> ArmState:
-        """Base-frame poses of all collision primitives at q, and the base-frame joint Jacobian.
+        """The arm's kinematics at q (`ArmState`): one pinocchio pass for every constraint on q.
 
-        Memoised on the exact bytes of q: in one linearization every collision factor of q_t shares it.
+        Memoised on the exact bytes of q: in one linearization every constraint of q_t shares it.
         """
         key = np.asarray(q, dtype=np.float64).tobytes()
         state = self._states.get(key)
         if state is None:
             pin.computeJointJacobians(self.model, self.data, q)
             placed = np.array([M.homogeneous for M in self.data.oMi])[self._joint_of] @ self._local
-            state = ArmState(placed[:, :3, :3], placed[:, :3, 3], self.data.J.copy())
+            tcp = pin.updateFramePlacement(self.model, self.data, self.tcp_frame)
+            J_tcp = pin.getFrameJacobian(self.model, self.data, self.tcp_frame, pin.LOCAL)
+            state = ArmState(
+                placed[:, :3, :3], placed[:, :3, 3], self.data.J.copy(), gtsam.Pose3(tcp.homogeneous), J_tcp[TO_GTSAM]
+            )
             if len(self._states) >= STATE_CACHE_SIZE:
                 del self._states[next(iter(self._states))]
             self._states[key] = state
