@@ -133,16 +133,34 @@ class TermBatch:
         self._last_packed = (error, *packed)
         return packed
 
+    def norm(self, values: gtsam.Values) -> np.ndarray:
+        """A (width + 1,) vector whose norm is the stacked whitened error's: all GTSAM reads of a packed
+        factor's error when it asks for no Jacobians (LM's trial points)."""
+        error, _ = self.stacked(values)
+        out = np.zeros(self.width + 1)
+        out[0] = np.linalg.norm(error * self._whiten)
+        return out
+
     def factor(self) -> gtsam.CustomFactor:
         """The batch as one `gtsam.CustomFactor` (packed when it has more rows than width + 1)."""
-        rows = self.pack if self.packed else self.evaluate
+        if not self.packed:
 
-        def error_function(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
-            error, jacobians = rows(values)
-            if H is not None:
+            def error_function(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+                error, jacobians = self.evaluate(values)
+                if H is not None:
+                    for i, J in enumerate(jacobians):
+                        H[i] = J
+                return error
+
+        else:
+
+            def error_function(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+                if H is None:
+                    return self.norm(values)
+                error, jacobians = self.pack(values)
                 for i, J in enumerate(jacobians):
                     H[i] = J
-            return error
+                return error
 
         return gtsam.CustomFactor(self.noise, list(self.keys), error_function)
 

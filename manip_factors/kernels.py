@@ -10,6 +10,7 @@ own.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -73,6 +74,57 @@ def _sphere_gaps(centres: np.ndarray, radii: np.ndarray, others: np.ndarray, oth
     return np.sqrt((diff * diff).sum(-1)) - radii[:, None] - other_radii[None]
 
 
+class _Boxes:
+    """Side-b boxes of a group of terms: their half extents, radii and margins, and the fixed ones' frames."""
+
+    def __init__(self, pairs: Sequence[_Pair]) -> None:
+        self.half = np.array([p.half_b for p in pairs])
+        self.radius = np.sqrt((self.half * self.half).sum(-1))
+        self.margin = np.array([p.margin for p in pairs])
+        self.rotations = np.zeros((len(pairs), 3, 3))
+        self.translations = np.zeros((len(pairs), 3))
+        self.moving = [k for k, p in enumerate(pairs) if p.fixed is None]  # read from the term's second variable
+        for k, p in enumerate(pairs):
+            if p.fixed is not None:
+                self.rotations[k], self.translations[k] = _frame(p.fixed)
+
+    def frames(self, poses: Sequence[gtsam.Pose3]) -> tuple[np.ndarray, np.ndarray]:
+        """All boxes' rotations and centres, the moving ones at `poses` (in `moving` order)."""
+        R, t = self.rotations.copy(), self.translations.copy()
+        for k, pose in zip(self.moving, poses):
+            R[k], t[k] = _frame(pose)
+        return R, t
+
+
+class _RobotGroup:
+    """The terms of one robot configuration: robot-robot terms pair by pair, robot-box terms in one pass."""
+
+    def __init__(self, robot: Robot, members: list[int], pairs: Sequence[_Pair]) -> None:
+        self.robot, self.first = robot, members[0]
+        self.robots = [i for i in members if pairs[i].other is not None]
+        self.boxed = np.array([i for i in members if pairs[i].other is None], dtype=int)
+        self.boxes = _Boxes([pairs[i] for i in self.boxed]) if len(self.boxed) else None
+
+
+class _Layout:
+    """How the kernel reads one batch's list of collision terms, fixed once per list."""
+
+    def __init__(self, terms: Sequence[Term], pairs: Sequence[_Pair]) -> None:
+        self.terms = tuple(terms)  # kept alive: the layout is found by their ids
+        self.pairs = tuple(pairs)
+        groups: dict[int, list[int]] = {}
+        for i, (term, pair) in enumerate(zip(terms, pairs)):
+            if pair.robot is not None:
+                groups.setdefault(term.keys[0], []).append(i)  # one configuration: one group
+        self.groups = [_RobotGroup(pairs[m[0]].robot, m, pairs) for m in groups.values()]
+        self.box_side = np.array([i for i, p in enumerate(pairs) if p.robot is None], dtype=int)
+        if len(self.box_side):
+            own = [pairs[i] for i in self.box_side]
+            self.half_a = np.array([p.half_a for p in own])
+            self.radius_a = np.sqrt((self.half_a * self.half_a).sum(-1))
+            self.others = _Boxes(own)
+
+
 class CollisionKernel:
     """The collision hinges of a keyframe: one broad phase, exact distances only for near pairs.
 
@@ -80,8 +132,10 @@ class CollisionKernel:
     is a box, the gap between the other side's balls and that box (`geometry.box_gaps`).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, layouts: int = 4096) -> None:
         self._pairs: WeakKeyDictionary[Term, _Pair] = WeakKeyDictionary()
+        self._layouts: OrderedDict[tuple[int, ...], _Layout] = OrderedDict()
+        self._size = layouts
 
     def pair(self, term: Term) -> _Pair:
         found = self._pairs.get(term)
@@ -89,51 +143,44 @@ class CollisionKernel:
             found = self._pairs[term] = _pair(term)
         return found
 
+    def layout(self, terms: Sequence[Term]) -> _Layout:
+        key = tuple(map(id, terms))
+        found = self._layouts.get(key)
+        if found is None:
+            found = self._layouts[key] = _Layout(terms, [self.pair(t) for t in terms])
+            if len(self._layouts) > self._size:
+                self._layouts.popitem(last=False)
+        else:
+            self._layouts.move_to_end(key)
+        return found
+
     def __call__(self, terms: Sequence[Term], args: Sequence[Sequence[Any]]) -> list[Result | None]:
-        pairs = [self.pair(term) for term in terms]
+        layout = self.layout(terms)
         near = np.zeros(len(terms), dtype=bool)
-        by_config: dict[int, tuple[Robot, np.ndarray, list[int]]] = {}  # robot-side terms per configuration
-        boxes: list[int] = []
-        for i, pair in enumerate(pairs):
-            if pair.robot is None:
-                boxes.append(i)
-            else:
-                q = args[i][0]
-                by_config.setdefault(id(q), (pair.robot, q, []))[2].append(i)
-        for robot, q, members in by_config.values():
-            bodies = C.robot_bodies(robot, q)
-            for i in members:  # robots: every primitive pair's balls
-                if pairs[i].other is not None:
-                    other = C.robot_bodies(pairs[i].other, args[i][1])
-                    gap = _sphere_gaps(bodies.translations, bodies.radius, other.translations, other.radius)
-                    near[i] = bool((gap < pairs[i].margin + SLACK).any())
-            boxed = [i for i in members if pairs[i].other is None]
-            if boxed:  # boxes: each primitive's ball against the box, and against the box's ball
-                frames = [_frame(pairs[i].fixed if pairs[i].fixed is not None else args[i][1]) for i in boxed]
-                R = np.array([f[0] for f in frames])
-                t = np.array([f[1] for f in frames])
-                half = np.array([pairs[i].half_b for i in boxed])
-                radii = np.sqrt((half * half).sum(-1))
+        for group in layout.groups:
+            bodies = C.robot_bodies(group.robot, args[group.first][0])
+            for i in group.robots:  # every primitive pair's balls
+                other = C.robot_bodies(layout.pairs[i].other, args[i][1])
+                gap = _sphere_gaps(bodies.translations, bodies.radius, other.translations, other.radius)
+                near[i] = bool((gap < layout.pairs[i].margin + SLACK).any())
+            boxes = group.boxes
+            if boxes is not None:  # each primitive's ball against each box, and against the box's ball
+                R, t = boxes.frames([args[group.boxed[k]][1] for k in boxes.moving])
                 gap = np.maximum(
-                    _sphere_gaps(bodies.translations, bodies.radius, t, radii),
-                    box_gaps(bodies.translations, bodies.radius, R, t, half),
+                    _sphere_gaps(bodies.translations, bodies.radius, t, boxes.radius),
+                    box_gaps(bodies.translations, bodies.radius, R, t, boxes.half),
                 )
-                margin = np.array([pairs[i].margin for i in boxed])
-                near[np.asarray(boxed)] = (gap < margin[None] + SLACK).any(axis=0)
-        if boxes:
-            frames_a = [_frame(args[i][0]) for i in boxes]
-            frames_b = [_frame(pairs[i].fixed if pairs[i].fixed is not None else args[i][1]) for i in boxes]
-            Ra, ta = np.array([f[0] for f in frames_a]), np.array([f[1] for f in frames_a])
-            Rb, tb = np.array([f[0] for f in frames_b]), np.array([f[1] for f in frames_b])
-            ha = np.array([pairs[i].half_a for i in boxes])
-            hb = np.array([pairs[i].half_b for i in boxes])
-            ra, rb = np.sqrt((ha * ha).sum(-1)), np.sqrt((hb * hb).sum(-1))
+                near[group.boxed] = (gap < boxes.margin[None] + SLACK).any(axis=0)
+        if len(layout.box_side):
+            frames = [_frame(args[i][0]) for i in layout.box_side]
+            Ra, ta = np.array([f[0] for f in frames]), np.array([f[1] for f in frames])
+            others = layout.others
+            Rb, tb = others.frames([args[layout.box_side[k]][1] for k in others.moving])
             offset = ta - tb
-            gap = np.sqrt((offset * offset).sum(-1)) - ra - rb
-            gap = np.maximum(gap, _paired_box_gaps(ta, ra, Rb, tb, hb))
-            gap = np.maximum(gap, _paired_box_gaps(tb, rb, Ra, ta, ha))
-            margin = np.array([pairs[i].margin for i in boxes])
-            near[np.asarray(boxes)] = gap < margin + SLACK
+            gap = np.sqrt((offset * offset).sum(-1)) - layout.radius_a - others.radius
+            gap = np.maximum(gap, _paired_box_gaps(ta, layout.radius_a, Rb, tb, others.half))
+            gap = np.maximum(gap, _paired_box_gaps(tb, others.radius, Ra, ta, layout.half_a))
+            near[layout.box_side] = gap < others.margin + SLACK
         return [term.residual(*a) if close else None for term, a, close in zip(terms, args, near)]
 
 
