@@ -19,6 +19,8 @@ import coal
 import gtsam
 import numpy as np
 
+from gtsam_fnlp.batch import TermBatch
+from gtsam_fnlp.factors import Term
 from manip_factors import factors as F
 from manip_factors.actions import Parent
 from manip_factors.constraints import PLACEMENT_INSET
@@ -44,13 +46,9 @@ def switched(frames: list[dict[str, Parent]], t: int, robot: str) -> list[str]:
     return [o for o, p in frames[t].items() if (p == mine) != (frames[t - 1][o] == mine)]
 
 
-def _holding(robot: Robot, size) -> gtsam.NonlinearFactorGraph:
+def _holding(robot: Robot, size) -> list[Term]:
     """The block at K_X held by the gripper of the arm at K_Q, grasped as K_G says, within the joint limits."""
-    g = gtsam.NonlinearFactorGraph()
-    g.push_back(F.pose_diff_gripper_term(K_X, K_Q, K_G, robot).factor())
-    g.push_back(F.grasp_term(K_G, size).factor())
-    g.push_back(F.joint_limit_term(K_Q, robot).factor())
-    return g
+    return [F.pose_diff_gripper_term(K_X, K_Q, K_G, robot), F.grasp_term(K_G, size), F.joint_limit_term(K_Q, robot)]
 
 
 def obstacles(scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses], t: int, obj: str) -> Clear:
@@ -68,19 +66,14 @@ def obstacles(scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses],
     return [(s, X) for s, X, _ in bodies], [(s, X) for s, X, p in bodies if p not in contacts]
 
 
-def _clearance(robot: Robot, size, clear: Clear | None,
-               arms: tuple[tuple[int, Robot], ...] = ()) -> gtsam.NonlinearFactorGraph | None:
+def _clearance(robot: Robot, size, clear: Clear | None, arms: tuple[tuple[int, Robot], ...] = ()) -> list[Term]:
     """The collision hinges of the arm at K_Q (and of `arms`, (key, robot) pairs) and the block at K_X against the
     fixed bodies of `clear` (None: none)."""
     if clear is None:
-        return None
-    g = gtsam.NonlinearFactorGraph()
-    for shape, pose in clear[0]:
-        for key, arm in ((K_Q, robot), *arms):
-            g.push_back(F.robot_fixed_collision_term(key, arm, shape, pose).factor())
-    for shape, pose in clear[1]:
-        g.push_back(F.box_fixed_collision_term(K_X, box(size), shape, pose).factor())
-    return g
+        return []
+    terms = [F.robot_fixed_collision_term(key, arm, shape, pose) for shape, pose in clear[0]
+             for key, arm in ((K_Q, robot), *arms)]
+    return terms + [F.box_fixed_collision_term(K_X, box(size), shape, pose) for shape, pose in clear[1]]
 
 
 def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Values:
@@ -91,17 +84,20 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.
     return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 
 
-def _solve(graph: gtsam.NonlinearFactorGraph, *start: tuple[int, object],
-           clearance: gtsam.NonlinearFactorGraph | None = None) -> float:
-    """LM's final error on `graph` (and the hinges of `clearance`, where given) from the (key, value) pairs of `start`."""
+def _small_nlp(terms: list[Term], *factors: gtsam.NonlinearFactor) -> gtsam.NonlinearFactorGraph:
+    """A step's small NLP: its terms in one batch (one callback per evaluation), then built-in `factors`."""
+    graph = gtsam.NonlinearFactorGraph()
+    graph.push_back(TermBatch(terms).factor())
+    for factor in factors:
+        graph.push_back(factor)
+    return graph
+
+
+def _solve(graph: gtsam.NonlinearFactorGraph, *start: tuple[int, object]) -> float:
+    """LM's final error on `graph` from the (key, value) pairs of `start`."""
     values = gtsam.Values()
     for key, value in start:
         values.insert(key, value)
-    if clearance is not None:
-        both = gtsam.NonlinearFactorGraph()
-        both.push_back(graph)
-        both.push_back(clearance)
-        graph = both
     return float(graph.error(_optimize(graph, values)))
 
 
@@ -128,10 +124,8 @@ def pick_error(robot: Robot, rest: gtsam.Pose3, size, q0: np.ndarray, grasp0: gt
     From the warm start's grasp, then from its other faces (`_faces`) while none reaches: beside an obstacle the
     warm start's face can leave LM stuck where another face is clear.
     """
-    g = _holding(robot, size)
-    g.push_back(F.ref_pose_factor(K_X, rest))
-    extra = _clearance(robot, size, clear)
-    return _least(_solve(g, (K_X, rest), (K_Q, q0), (K_G, grasp), clearance=extra) for grasp in _faces(grasp0))
+    g = _small_nlp(_holding(robot, size) + _clearance(robot, size, clear), F.ref_pose_factor(K_X, rest))
+    return _least(_solve(g, (K_X, rest), (K_Q, q0), (K_G, grasp)) for grasp in _faces(grasp0))
 
 
 def nearest_placement(robot: Robot, support: gtsam.Pose3, support_size, x0: gtsam.Pose3) -> gtsam.Pose3:
@@ -152,12 +146,10 @@ def place_error(
     to the support's point nearest the robot, where a far table is in reach if anywhere; each with the warm
     start's grasp and then its other faces, while none reaches.
     """
-    g = _holding(robot, size)
-    g.push_back(F.pose_diff_fixed_term(K_X, K_PLACED, support).factor())
-    g.push_back(F.placement_term(K_PLACED, support_size, size).factor())
-    extra = _clearance(robot, size, clear)
+    placed = [F.pose_diff_fixed_term(K_X, K_PLACED, support), F.placement_term(K_PLACED, support_size, size)]
+    g = _small_nlp(_holding(robot, size) + placed + _clearance(robot, size, clear))
     return _least(
-        _solve(g, (K_X, support.compose(x)), (K_Q, q0), (K_G, grasp), (K_PLACED, x), clearance=extra)
+        _solve(g, (K_X, support.compose(x)), (K_Q, q0), (K_G, grasp), (K_PLACED, x))
         for grasp in _faces(grasp0) for x in (x0, nearest_placement(robot, support, support_size, x0))
     )
 
@@ -171,13 +163,10 @@ def handover_error(taker: Robot, giver: Robot, size, q0: np.ndarray, grasp0: gts
     stalls on it in most handovers that the whole NLP solves (34 of the 48 in the first 40 held-out Train plans), so
     with it the error would say more about the start than about the reach.
     """
-    g = _holding(taker, size)
-    g.push_back(F.pose_diff_gripper_term(K_X, K_Q2, K_G2, giver).factor())
-    g.push_back(F.grasp_term(K_G2, size).factor())
-    g.push_back(F.joint_limit_term(K_Q2, giver).factor())
-    extra = _clearance(taker, size, clear, ((K_Q2, giver),))
+    giving = [F.pose_diff_gripper_term(K_X, K_Q2, K_G2, giver), F.grasp_term(K_G2, size), F.joint_limit_term(K_Q2, giver)]
+    g = _small_nlp(_holding(taker, size) + giving + _clearance(taker, size, clear, ((K_Q2, giver),)))
     grasps = [(grasp, grasp0_giver) for grasp in _faces(grasp0)] + [(grasp0, g2) for g2 in _faces(grasp0_giver)[1:]]
-    return _least(_solve(g, (K_X, X0), (K_Q, q0), (K_G, grasp), (K_Q2, q0_giver), (K_G2, grasp2), clearance=extra)
+    return _least(_solve(g, (K_X, X0), (K_Q, q0), (K_G, grasp), (K_Q2, q0_giver), (K_G2, grasp2))
                   for grasp, grasp2 in grasps)
 
 
