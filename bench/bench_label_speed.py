@@ -47,6 +47,7 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "strict_2": (True, {"strict_attempts": 2}),  # ... two (SOLVER's before session 11)
     "confirm_10": (True, {"confirm_restarts": 10}),  # a conflict's confirmation: its witness starts and 10 restarts, not 30
     "confirm_3": (True, {"confirm_restarts": 3}),  # ... and 3
+    "no_search": (True, {"search": None}),  # no keyframe search before a plan is called unsettled
 }
 
 

@@ -25,11 +25,12 @@ from typing import IO, Any
 
 import numpy as np
 
-from gtsam_fnlp.errors import FileFormatError
+from gtsam_fnlp.errors import FileFormatError, UnsettledConflictError
 from gtsam_fnlp.records import GraphRecord
 
 FORMAT = "gtsam-fnlp-dataset/1"
 MANIFEST = "manifest.json"
+UNSETTLED = UnsettledConflictError.__name__  # the error a skip names when its NLP was left undecided
 LOCK = ".writer.lock"  # flock'ed by the one live writer of a folder; the kernel drops it when that process dies
 ARRAYS = {  # name -> (dtype kind, ndim)
     "num_variables": ("i", 1),
@@ -394,6 +395,10 @@ class DatasetWriter:
         self.manifest["complete"] = len(shards) == self.num_shards
         self.manifest["records"] = sum(s["count"] for s in shards.values())
         self.manifest["skipped"] = sum(len(s.get("skipped", ())) for s in shards.values())
+        # skipped as undecided: LM finds the set infeasible, yet no conflict inside it survives its checks
+        self.manifest["unsettled"] = sum(
+            skip.get("error") == UNSETTLED for s in shards.values() for skip in s.get("skipped", ())
+        )
         atomic_write(self.folder / MANIFEST, json.dumps(self.manifest, indent=1).encode())
 
 

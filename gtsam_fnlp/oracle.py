@@ -241,19 +241,50 @@ class FeasibilityOracle:
         One run per unknown component of S, counted. Only a success is recorded: one start failing says
         nothing that restarts have not. False also when no solution of G[solved] is known.
         """
-        s = frozenset(variables)
-        if self.known(s) is True:
+        if self.known(variables) is True:
             return True
         witness = self.witness(solved)
         if witness is None:
             return False
         start = gtsam.Values(self.nlp.values)
         start.update(witness)
-        for c in sorted(self.nlp.connected_components(s), key=len):
+        return self.solve_start(variables, start)
+
+    def solve_start(self, variables: Iterable[int], start: gtsam.Values) -> bool:
+        """True iff one LM run from `start` (holding every key of S) solves G[S]; one counted run per unknown component.
+
+        Only a success is recorded, with its witness: one start failing says nothing that restarts have not.
+        """
+        s = frozenset(variables)
+        if self.known(s) is True:
+            return True
+        components = sorted(self.nlp.connected_components(s), key=len)
+        for c in components:
             if self.known(c) is not True and self._solve_if_feasible(c, [start]) is None:
                 return False
+        if len(components) > 1 or self.witness(s) is None:  # one witness for S: each component's, or x⁰ where it has no constraint
+            witness = gtsam.Values()
+            for c in components:
+                witness.insert((self.witness(c) or self.nlp.values).extract(sorted(c)))
+            self._witnesses[s] = witness
         self.record(s, True)
         return True
+
+    def search(self, variables: Iterable[int]) -> bool:
+        """True iff the config's domain search (`SolverConfig.search`) solves G[S]: S is then feasible, with a witness.
+
+        Its solves are counted like any other; False when no search is configured.
+        """
+        if self.config.search is None:
+            return False
+        s = frozenset(variables)
+        if self.known(s) is True:
+            return True
+
+        def solve(subset: Sequence[int], start: gtsam.Values) -> gtsam.Values | None:
+            return self.witness(subset) if self.solve_start(subset, start) else None
+
+        return bool(self.config.search(self.nlp, sorted(s), solve)) and self.known(s) is True
 
     def _solve_if_feasible(self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None) -> SolveResult | None:
         """LM `runs` on a connected G[component], counted; a feasible result is recorded with its witness, else None.

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import TYPE_CHECKING, Protocol
@@ -134,6 +134,19 @@ class StartSet(Protocol):
     def __call__(self, nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]: ...
 
 
+class Search(Protocol):
+    """A domain's search for a solution of G[keys] that LM from the plain starts missed.
+
+    `solve(subset, start)` is one counted LM run on G[subset] from `start` (a `gtsam.Values` holding at
+    least `subset`): the solution when it satisfies the criterion, else None. The search may solve smaller
+    sets on the way (a plan keyframe by keyframe, say) and returns True iff it solved G[keys] itself.
+    """
+
+    def __call__(
+        self, nlp: FactoredNLP, keys: Sequence[int], solve: Callable[[Sequence[int], gtsam.Values], gtsam.Values | None]
+    ) -> bool: ...
+
+
 @dataclass(frozen=True)
 class SolverConfig:
     """How the oracle solves and judges a subgraph. Frozen: share it freely."""
@@ -171,6 +184,9 @@ class SolverConfig:
     # global restarts: for manipulation, every held block's grasp turned to another face
     # (`manip_factors.restarts.grasp_turns`), which Gaussian perturbation almost never reaches (None: none).
     verify_starts: StartSet | None = None
+    # A domain's search for a solution (`Search`), tried on a set before it is called unsettled: LM calls it
+    # infeasible, yet no minimal conflict inside survives its checks. A solution found is a certificate.
+    search: Search | None = None
     # Reductions an extractor tries before it calls a set unsettled (`reduce_confirmed`): first on
     # provisional answers (while screening), then on full answers only; each result is confirmed and verified.
     screened_attempts: int = 3

@@ -33,6 +33,7 @@ from manip_factors.robot import Robot
 from manip_factors.scene import Scene
 from manip_factors.reach import reach_errors
 from manip_factors.restarts import grasp_turns
+from manip_factors.search import keyframe_search
 from manip_factors.warmstart import home_config, plan_start
 
 BUILDER_NAME = "manip"
@@ -120,9 +121,13 @@ class _NLPWriter:
 # Every conflict must also fail LM from its held blocks' other grasp faces (`restarts.grasp_turns`) before it is
 # returned: Gaussian verification almost never turns a grasp by 90°, and some labelled conflicts were picks that
 # another face solves beside an obstacle (see that function).
+#
+# A set that no reduction settles is solved keyframe by keyframe before it is called unsettled
+# (`search.keyframe_search`): each prefix from the previous one's solution, the robots where they were, or the
+# blocks held at the new keyframe turned to another grasp face.
 SOLVER = SolverConfig(
     restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
-    adaptive_lambda=True, strict_attempts=0, confirm_restarts=3, verify_starts=grasp_turns,
+    adaptive_lambda=True, strict_attempts=0, confirm_restarts=3, verify_starts=grasp_turns, search=keyframe_search,
 )
 
 # Labelling (`fnlp generate`) gives a plan up after one refuted screened reduction, not three

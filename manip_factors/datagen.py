@@ -359,6 +359,7 @@ def _cmd(args: argparse.Namespace) -> int:
                         extend=args.extend)
     wall = time.perf_counter() - start
     cost = labelling_cost(manifest)
+    unsettled = int(manifest.get("unsettled", 0))
     doc = {
         "out": str(args.out),
         "records": manifest["records"],
@@ -368,11 +369,15 @@ def _cmd(args: argparse.Namespace) -> int:
         "solves": cost["solves"],
         "seconds": cost["kept_seconds"],  # worker seconds of the kept NLPs' labellings, all runs
         "skipped_seconds": cost["skipped_seconds"],
+        # plans LM calls infeasible with no conflict that survives: neither feasible nor explained
+        "unsettled": unsettled,
+        "unsettled_share": round(unsettled / max(manifest["records"] + manifest["skipped"], 1), 4),
         "wall_seconds": round(wall, 3),  # this run's, resumed work not counted
         "complete": manifest["complete"],
     }
     emit(args, doc, f"{args.out}: {doc['records']} NLPs ({doc['feasible']} feasible, {doc['conflicts']} conflicts, "
-                    f"{doc['skipped']} skipped), {doc['solves']} solves in {doc['seconds']:.1f} worker-s of labelling "
+                    f"{doc['skipped']} skipped, {unsettled} of them unsettled), {doc['solves']} solves in "
+                    f"{doc['seconds']:.1f} worker-s of labelling "
                     f"(+{doc['skipped_seconds']:.1f} on skipped NLPs); this run {doc['wall_seconds']:.1f} s")
     return 0
 

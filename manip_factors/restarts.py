@@ -29,7 +29,7 @@ def restart_sampler(nlp: FactoredNLP, keys: Sequence[int], rng: np.random.Genera
         variable = nlp.variables[k]
         if variable.kind == "robot_q":
             start.update(k, rng.uniform(arm.lower, arm.upper))
-        elif variable.kind == "object_rel" and _held(nlp, k):
+        elif variable.kind == "object_rel" and held(nlp, k):
             entity = str(variable.meta.get("entity"))
             if entity not in turns:
                 turns[entity] = int(rng.integers(4))
@@ -50,13 +50,13 @@ def grasp_turns(nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]:
     conflicts of the held-out every-conflict sets of session 24, these starts solved 6 of 91 (Train), 16 of 76
     (+Blocks), 8 of 62 (+Robots) and 10 of 101 (+Actions) (`bench/verify_labels.py --relabel`, README *Datasets*).
     """
-    held: dict[str, list[int]] = {}
+    blocks: dict[str, list[int]] = {}  # each held block's relative poses in G[keys]
     for k in sorted(keys):
-        if nlp.variables[k].kind == "object_rel" and _held(nlp, k):
-            held.setdefault(str(nlp.variables[k].meta.get("entity")), []).append(k)
-    if not held:
+        if nlp.variables[k].kind == "object_rel" and held(nlp, k):
+            blocks.setdefault(str(nlp.variables[k].meta.get("entity")), []).append(k)
+    if not blocks:
         return []
-    groups = [sorted(k for ks in held.values() for k in ks)] + (list(held.values()) if len(held) > 1 else [])
+    groups = [sorted(k for ks in blocks.values() for k in ks)] + (list(blocks.values()) if len(blocks) > 1 else [])
     initial = nlp.values.extract(sorted(keys))
     starts = []
     for group in groups:
@@ -73,6 +73,6 @@ def quarter_turned(grasp: gtsam.Pose3, quarters: int) -> gtsam.Pose3:
     return grasp.compose(gtsam.Pose3(gtsam.Rot3.Yaw(quarters * np.pi / 2), np.zeros(3)))
 
 
-def _held(nlp: FactoredNLP, key: int) -> bool:
+def held(nlp: FactoredNLP, key: int) -> bool:
     """The relative pose of an object in a gripper (its PoseDiff or a Grasp reads it)."""
     return any(nlp.constraints[i].kind in ("PoseDiffGripper", "Grasp") for i in nlp.constraints_of(key))

@@ -395,3 +395,53 @@ def test_an_unsettled_set_without_strict_reductions_says_how_to_try_them() -> No
     with pytest.raises(UnsettledConflictError) as err:
         reduce_confirmed(strict, quickxplain, [1, 2, 3])
     assert "strict_attempts" not in str(err.value)
+
+
+def _root_search(nlp: FactoredNLP, keys: list[int], solve) -> bool:
+    """A domain search that knows where the roots are: every variable at 3, the set solved from there."""
+    start = gtsam.Values()
+    for k in keys:
+        start.insert(k, np.array([3.0]))
+    return solve(keys, start) is not None
+
+
+def test_a_set_the_domain_search_solves_is_feasible_not_unsettled() -> None:
+    import dataclasses
+
+    import pytest
+
+    from gtsam_fnlp.errors import UnsettledConflictError
+    from gtsam_fnlp.extract import quickxplain
+    from gtsam_fnlp.extract.confirmed import reduce_confirmed
+
+    nlp, _ = _unsettled_setup()
+    config = dataclasses.replace(nlp.config, search=_root_search)
+    oracle = FeasibilityOracle(nlp, config=config)
+    oracle.record([1, 2, 3], False)  # LM's answer on the whole set, as in the unsettled case
+    assert reduce_confirmed(oracle, quickxplain, [1, 2, 3]) is None  # the search's solution: feasible after all
+    witness = oracle.witness([1, 2, 3])
+    assert oracle.known([1, 2, 3]) is True and witness is not None
+    assert nlp.config.criterion.judge(nlp, list(range(nlp.graph.size())), witness).feasible  # a certificate
+
+    def useless(nlp: FactoredNLP, keys: list[int], solve) -> bool:
+        return False
+
+    failing = FeasibilityOracle(nlp, config=dataclasses.replace(nlp.config, search=useless))
+    failing.record([1, 2, 3], False)
+    with pytest.raises(UnsettledConflictError, match="the domain's search"):
+        reduce_confirmed(failing, quickxplain, [1, 2, 3])
+
+
+def test_solve_start_solves_each_component_and_keeps_one_witness() -> None:
+    import pytest
+
+    nlp = _nlp(_stuck_at_start(1), _stuck_at_start(2))  # two components
+    oracle = FeasibilityOracle(nlp)
+    start = gtsam.Values()
+    for k in (1, 2):
+        start.insert(k, np.array([-1.0]))
+    assert oracle.solve_start([1, 2], start) and oracle.solves == 2
+    witness = oracle.witness([1, 2])
+    assert [float(witness.atVector(k)[0]) for k in (1, 2)] == pytest.approx([-1.0, -1.0])
+    stuck = FeasibilityOracle(nlp)
+    assert stuck.solve_start([1], nlp.values) is False and stuck.known([1]) is None  # a failed start is no answer

@@ -72,15 +72,28 @@ def reduce_confirmed(
             return None  # the refuted conflict's solution led LM to one of the whole set
     if not oracle.confirm(candidates):
         return None
+    if oracle.search(candidates):  # the domain's search found a solution: feasible, with a certificate
+        return None
     if last_resort_strict > strict:
         return reduce_strictly(oracle, reduce, candidates, last_resort_strict)
-    hint = "" if strict else (
-        "; SolverConfig(strict_attempts=2) also reduces it on full answers (slower, and such conflicts were "
-        "mostly fake where measured: README, Verification)"
-    )
-    raise UnsettledConflictError(
-        f"G[{len(candidates)} variables] is infeasible to LM, but each of the {attempts} minimal conflicts "
-        f"reduced from it was then solved feasible (confirmation or verification restarts){hint}"
+    raise UnsettledConflictError(unsettled_message(oracle, len(candidates), attempts))
+
+
+def unsettled_message(oracle: FeasibilityOracle, size: int, attempts: int) -> str:
+    """Why a set is unsettled, what was tried, and what a user can try next."""
+    config = oracle.config
+    tried = [f"{1 + config.confirm_restarts} LM starts on the whole set"]
+    if config.search is not None:
+        tried.append("the domain's search")
+    hints = ["more restarts (SolverConfig(confirm_restarts=...))"]
+    if not config.strict_attempts:
+        hints.append("reductions on full answers (SolverConfig(strict_attempts=2): slower)")
+    if config.search is None:
+        hints.append("a search that knows the problem's structure (SolverConfig(search=...))")
+    return (
+        f"undecided: LM finds no solution of these {size} variables ({', '.join(tried)}), yet each of the "
+        f"{attempts} minimal conflicts reduced from them was solved feasible from another start, so no conflict "
+        f"can be shown; the set may well be feasible. To try further: {'; '.join(hints)}"
     )
 
 

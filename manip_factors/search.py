@@ -1,0 +1,68 @@
+"""A plan solved keyframe by keyframe: manipulation's search before a set is called unsettled (`SolverConfig.search`).
+
+LM on a whole plan from the warm start can stall where the plan, grown one keyframe at a time, solves. Prefix
+0..t starts from the solution of 0..t-1 with keyframe t's new variables at the plan's warm start; where one run
+from there fails, from the previous keyframe's configurations (the robots stay where they were), then with the
+blocks held at t turned to their other grasp faces, the discrete choice a Gaussian restart almost never makes.
+A prefix that no start solves ends the search: the set stays as undecided as it was.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+
+import gtsam
+
+from gtsam_fnlp import FactoredNLP
+from manip_factors.restarts import QUARTER_TURNS, held, quarter_turned
+
+Solve = Callable[[Sequence[int], gtsam.Values], gtsam.Values | None]
+
+
+def keyframe_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:
+    """True iff G[keys] is solved prefix by prefix of its keyframes (`Search`, the module's doc)."""
+    steps = {k: nlp.variables[k].meta.get("step") for k in keys}
+    if any(s is None for s in steps.values()):
+        return False  # not a plan: no keyframes to grow it by
+    solution = gtsam.Values()
+    for t in sorted(set(steps.values())):
+        prefix = sorted(k for k in keys if steps[k] <= t)
+        new = [k for k in prefix if steps[k] == t]
+        for start in _starts(nlp, prefix, new, solution, steps):
+            found = solve(prefix, start)
+            if found is not None:
+                solution = found.extract(prefix)
+                break
+        else:
+            return False
+    return True
+
+
+def _starts(
+    nlp: FactoredNLP, prefix: list[int], new: list[int], solution: gtsam.Values, steps: dict[int, int]
+) -> Iterator[gtsam.Values]:
+    """Starts of G[prefix]: the earlier keyframes at `solution`, keyframe t's variables as each alternative has them."""
+    start = nlp.values.extract(prefix)
+    start.update(solution)
+    yield start
+    latest = {}  # (kind, entity) -> the key of its latest solved keyframe
+    for k in sorted(solution.keys(), key=lambda k: steps.get(k, -1)):
+        v = nlp.variables[k]
+        latest[v.kind, v.meta.get("entity")] = k
+    moved = gtsam.Values(start)
+    robots = 0
+    for k in new:
+        v = nlp.variables[k]
+        earlier = latest.get((v.kind, v.meta.get("entity")))
+        if v.kind == "robot_q" and earlier is not None:
+            moved.update(k, solution.atVector(earlier))
+            robots += 1
+    if robots:
+        yield moved
+    grasps = [k for k in new if nlp.variables[k].kind == "object_rel" and held(nlp, k)]
+    for base in (start, moved) if robots else (start,):
+        for quarters in QUARTER_TURNS if grasps else ():
+            turned = gtsam.Values(base)
+            for k in grasps:
+                turned.update(k, quarter_turned(turned.atPose3(k), quarters))
+            yield turned

@@ -1,0 +1,53 @@
+"""The keyframe search settles a plan that LM calls infeasible but in which no conflict survives."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gtsam
+import pytest
+
+from gtsam_fnlp import find_conflicts
+from gtsam_fnlp.errors import UnsettledConflictError
+from manip_factors.builder import LABEL_SOLVER, build_nlp
+from manip_factors.generate import random_problem
+from manip_factors.search import keyframe_search
+
+UNSETTLED = ("train", 4000007)  # 4 steps, 60 variables: LM fails the whole plan; the labeller's one reduction is refuted
+
+
+def test_a_plan_lm_fails_is_solved_keyframe_by_keyframe_with_a_certified_witness() -> None:
+    scene, actions = random_problem(*UNSETTLED)
+    without = build_nlp(scene, actions, dataclasses.replace(LABEL_SOLVER, search=None))
+    assert not without.solve().feasible  # LM from the warm start, with its restarts
+    with pytest.raises(UnsettledConflictError, match="may well be feasible"):
+        find_conflicts(without, method="expert")
+
+    nlp = build_nlp(scene, actions, LABEL_SOLVER)
+    found = find_conflicts(nlp, method="expert")
+    assert found.feasible and len(found) == 0
+    witness = found.oracle.witness(nlp.keys)
+    verdict = nlp.config.criterion.judge(nlp, list(range(len(nlp.constraints))), witness)
+    assert verdict.feasible  # every constraint of the plan within tolerance: a certificate
+
+
+def test_the_search_grows_the_plan_one_keyframe_at_a_time() -> None:
+    nlp = build_nlp(*random_problem(*UNSETTLED))
+    asked: list[int] = []
+
+    def solve(subset, start: gtsam.Values):
+        asked.append(max(int(nlp.variables[k].meta["step"]) for k in subset))
+        assert all(start.exists(k) for k in subset)
+        return None  # no start solves anything: the search stops at the first keyframe
+
+    assert keyframe_search(nlp, nlp.keys, solve) is False
+    assert set(asked) == {0}
+    steps = {int(v.meta["step"]) for v in nlp.variables.values()}
+    solved: list[int] = []
+
+    def always(subset, start: gtsam.Values):
+        solved.append(len(subset))
+        return start.extract(sorted(subset))
+
+    assert keyframe_search(nlp, nlp.keys, always) is True
+    assert len(solved) == len(steps) and solved == sorted(solved) and solved[-1] == len(nlp.keys)
