@@ -62,13 +62,18 @@ def expert_reducer(nlp: FactoredNLP, whole_first: bool = True) -> Reducer:
     return search if whole_first else SelfChecking(search)
 
 
+def is_switch(kind: str) -> bool:
+    """A kinematic switch's constraint: Kin (KinTable, KinGripper, KinObject), Grasp or Pos; not PoseDiff*."""
+    return kind.startswith("Kin") or kind in ("Grasp", "Pos")
+
+
 def _actors_at(nlp: FactoredNLP, keys: Sequence[int], t: int) -> set[str]:
-    """Entities named by the switch constraints (Kin, Grasp, Pos) of keyframe t."""
+    """Entities named by the switch constraints (Kin, Grasp, Pos) of keyframe t: the robot, the object, its parents."""
     chosen = set(keys)
     actors: set[str] = set()
     for i in nlp.induced_constraints(chosen):
         c = nlp.constraints[i]
-        if c.meta.get("step") == t and c.kind.startswith(("Kin", "Grasp", "Pos")):
+        if c.meta.get("step") == t and is_switch(c.kind):
             actors.update(c.meta.get("entities", ()))
     return actors
 

@@ -168,3 +168,16 @@ def test_generators_always_terminate_and_are_deterministic() -> None:
             assert len(scene.robots) == SETTINGS[name].robots and len(scene.blocks) == SETTINGS[name].blocks
             assert SETTINGS[name].min_length <= len(plan) <= SETTINGS[name].max_length
     assert random_problem("train", 7) == random_problem("train", 7)
+
+
+def test_the_experts_relaxation_keeps_only_the_entities_that_act() -> None:
+    """Keyframe 1 of Train seed 3: r1 picks b3 from t1. The switch constraints (Kin, Grasp, Pos) name r1, b3 and
+    t1; the PoseDiff constraints of every other object at that keyframe are no switch."""
+    from manip_factors.expert import _actors_at, is_switch
+    from manip_factors.generate import random_problem
+
+    nlp = build_nlp(*random_problem("train", 3))
+    assert _actors_at(nlp, nlp.keys, 1) == {"r1", "b3", "t1"}
+    assert _actors_at(nlp, nlp.keys, 2) == {"b3", "r1", "r2"}  # the handover to r2
+    assert all(not is_switch(k) for k in ("PoseDiffTable", "PoseDiffGripper", "PoseDiffObject", "Equal", "Ref"))
+    assert all(is_switch(k) for k in ("KinTable", "KinGripper", "KinObject", "Grasp", "Pos"))
