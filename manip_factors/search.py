@@ -3,20 +3,25 @@
 LM on a whole plan from the warm start can stall where the plan, grown one keyframe at a time, solves. Prefix
 0..t starts from the solution of 0..t-1 with keyframe t's new variables at the plan's warm start; where one run
 from there fails, from the previous keyframe's configurations (the robots stay where they were), then with the
-blocks held at t turned to their other grasp faces, the discrete choice a Gaussian restart almost never makes.
+blocks held at t turned to their other grasp faces, the discrete choice a Gaussian restart almost never makes,
+then from `REDRAWS` Gaussian redraws of keyframe t's variables alone (the earlier keyframes kept as solved).
 A prefix that no start solves ends the search: the set stays as undecided as it was.
 """
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Callable, Iterator, Sequence
 
 import gtsam
+import numpy as np
 
 from gtsam_fnlp import FactoredNLP
+from gtsam_fnlp.values import perturbed
 from manip_factors.restarts import QUARTER_TURNS, held, quarter_turned
 
 Solve = Callable[[Sequence[int], gtsam.Values], gtsam.Values | None]
+REDRAWS = 6  # Gaussian redraws of a keyframe's variables, std cycling through 1, 2, 3 x the config's perturbation
 
 
 def keyframe_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:
@@ -66,3 +71,6 @@ def _starts(
             for k in grasps:
                 turned.update(k, quarter_turned(turned.atPose3(k), quarters))
             yield turned
+    rng = np.random.default_rng([nlp.config.seed, zlib.crc32(np.asarray(prefix, dtype=np.int64).tobytes())])
+    for r in range(REDRAWS):
+        yield perturbed(start, new, nlp.config.perturbation * (1 + r % 3), rng)
