@@ -119,6 +119,9 @@ def run_bench(
 ) -> dict[str, Any]:
     """Per method: summed solves and seconds over the infeasible records, and per-NLP rows.
 
+    A GNN method pays for what it reads: the solves and seconds of the plan's z⁰ reach column
+    (`nlp.meta["feature_cost"]`, the small NLPs solved when the plan is built) are in its sums.
+
     The sums skip the records that some method proved feasible (a certificate: their label is wrong);
     `proven_feasible` lists their seeds, and every record keeps its row.
 
@@ -142,7 +145,8 @@ def run_bench(
     rows: list[dict[str, Any]] = []
     for record in tqdm(infeasible, desc="bench", unit="NLP", disable=not progress, file=sys.stderr):
         nlp = rebuild_record(record)
-        row: dict[str, Any] = {"variables": len(nlp), "seed": record.meta.get("seed")}
+        feature_cost = nlp.meta.get("feature_cost", {})  # charged to every method that reads z⁰
+        row: dict[str, Any] = {"variables": len(nlp), "seed": record.meta.get("seed"), "feature_cost": feature_cost}
         for label, method_label, run_model in runs:
             method, options = method_call(method_label, record, nlp, run_model)
             oracle = default_oracle(nlp)  # held here, so that a failure's solves count too
@@ -160,7 +164,11 @@ def run_bench(
             except UnsettledConflictError as err:  # counted as missed
                 print(f"bench: {label} on NLP {record.meta.get('seed')}: {err}", file=sys.stderr)
                 count = 0
-            row[label] = {"solves": oracle.solves, "seconds": time.perf_counter() - start, "found": count,
+            seconds, solves = time.perf_counter() - start, oracle.solves
+            if METHODS[method_label][0] == "gnn":  # z⁰'s reach column was solved for the GNN when the plan was built
+                seconds += float(feature_cost.get("seconds", 0.0))
+                solves += int(feature_cost.get("solves", 0))
+            row[label] = {"solves": solves, "seconds": seconds, "found": count,
                           "certified_feasible": certified, "verify_seconds": oracle.verify_seconds}
         rows.append(row)
     # An NLP that any method solved feasible has a wrong label, whoever proved it: the sums leave it out for

@@ -31,7 +31,7 @@ from manip_factors.constraints import COLLISION_MARGIN
 from manip_factors.geometry import bounding_radius, box
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
-from manip_factors.reach import reach_errors
+from manip_factors.reach import counted_reach_errors
 from manip_factors.restarts import grasp_turns
 from manip_factors.search import keyframe_search
 from manip_factors.warmstart import home_config, plan_start
@@ -164,7 +164,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
         variables.append(Variable(key, kind, z, f"{name}@{step}", {"step": step, "entity": entity}))
 
     poses, starts = plan_start(scene, frames, robots)
-    reaches = reach_errors(scene, frames, poses, robots, starts, clear=True)
+    reaches, feature_cost = counted_reach_errors(scene, frames, poses, robots, starts, clear=True)
     moved: set[str] = set()  # objects that left their start pose at or before t
     for t in range(T + 1):
         parents = frames[t]
@@ -214,6 +214,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
             "domain": BUILDER_NAME,
             "feature_dim": FEATURE_DIM,
             "builder": {"name": BUILDER_NAME, "spec": {"scene": scene.to_dict(), "actions": [a.to_dict() for a in actions]}},
+            "feature_cost": feature_cost,  # the reach column's small NLPs: what a method that reads z⁰ pays
         }
     )
     return nlp

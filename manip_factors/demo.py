@@ -75,7 +75,11 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
         except FnlpError as err:  # e.g. no shipped GNN model in this checkout
             results[method] = {"unavailable": str(err)}
             continue
-        results[method] = {"solves": conflicts.stats.solves, "seconds": time.perf_counter() - start}
+        seconds, solves = time.perf_counter() - start, conflicts.stats.solves
+        if name == "gnn":  # the GNN reads z⁰, whose reach column was solved when the plan was built
+            seconds += nlp.meta["feature_cost"]["seconds"]
+            solves += nlp.meta["feature_cost"]["solves"]
+        results[method] = {"solves": solves, "seconds": seconds}
         if first is None and conflicts:
             first = conflicts[0]
         if conflicts and first is not None and conflicts[0].variables != first.variables:
@@ -101,6 +105,7 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
     report["methods"] = results
     if model_seconds is not None:
         report["model_load_seconds"] = model_seconds
+        report["feature_cost"] = nlp.meta["feature_cost"]
     return report
 
 
@@ -139,7 +144,9 @@ def _text(report: dict) -> str:
         lines.append(f"{method:>12}: {r['solves']:4d} NLPs solved, {r['seconds'] * 1e3:8.1f} ms{rel}")
     if "model_load_seconds" in report:
         lines.append(f"{'':>12}  (the GNN's model load and warm-up, {report['model_load_seconds'] * 1e3:.0f} ms, is paid once "
-                     "per process and counted in no method)")
+                     "per process and counted in no method; the GNN's rows include the "
+                     f"{report['feature_cost']['solves']} small NLPs of z⁰'s reach column, "
+                     f"{report['feature_cost']['seconds'] * 1e3:.0f} ms)")
     lines.append(f"\nrecording: {report['recording']}  (open with: rerun {report['recording']})")
     return "\n".join(lines)
 

@@ -13,7 +13,9 @@ verification tries them (`restarts.grasp_turns`), so a pick that another face so
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
+from contextvars import ContextVar
 
 import coal
 import gtsam
@@ -76,7 +78,13 @@ def _clearance(robot: Robot, size, clear: Clear | None, arms: tuple[tuple[int, R
     return terms + [F.box_fixed_collision_term(K_X, box(size), shape, pose) for shape, pose in clear[1]]
 
 
+_SOLVES: ContextVar[list[int] | None] = ContextVar("reach_solves", default=None)  # counts `_optimize` runs
+
+
 def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.Values:
+    counter = _SOLVES.get()
+    if counter is not None:
+        counter[0] += 1
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(REACH_ITERATIONS)
     params.setRelativeErrorTol(0.0)  # GTSAM's defaults stop early on penalty problems (README, *Feasibility*)
@@ -221,3 +229,19 @@ def reach_errors(
                     here[r] = place_error(robot, *support(p, t), size, q0, poses[t - 1][o][1], poses[t][o][1], fixed)
         out.append(here)
     return out
+
+
+def counted_reach_errors(
+    scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses], robots: dict[str, Robot],
+    starts: list[dict[str, Start]], clear: bool = False,
+) -> tuple[list[dict[str, float]], dict[str, float]]:
+    """`reach_errors` and what it cost: its small NLPs' LM solves and its seconds, which a method that reads the
+    column pays (`fnlp bench` charges them to the GNN's methods)."""
+    token = _SOLVES.set([0])
+    start = time.perf_counter()
+    try:
+        errors = reach_errors(scene, frames, poses, robots, starts, clear)
+        solves = _SOLVES.get()[0]
+    finally:
+        _SOLVES.reset(token)
+    return errors, {"solves": solves, "seconds": time.perf_counter() - start}

@@ -45,6 +45,9 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
     for method in ("quickxplain", "gnn+g1"):
         assert sum(r[method]["solves"] for r in rows) == doc[method]["solves"]
         assert all(r[method]["found"] == 1 and r[method]["seconds"] > 0 for r in rows)
+    for r in result["rows"]:  # the GNN's methods pay for z⁰'s reach column; the others read none of it
+        assert set(r["feature_cost"]) == {"solves", "seconds"}
+        assert r["gnn+g1"]["seconds"] > r["feature_cost"]["seconds"]
 
 
 def test_each_model_is_loaded_once_before_the_clock_and_handed_to_its_methods(tmp_path) -> None:

@@ -135,3 +135,12 @@ def test_a_pick_that_only_another_grasp_face_clears_reads_as_reached(monkeypatch
     assert reach_errors(scene, frames, poses, robots, starts, clear=True)[1]["r3"] <= reach.REACHED
     monkeypatch.setattr(reach, "QUARTER_TURNS", ())  # the warm start's face alone
     assert reach.pick_error(*args) > 1.0
+
+
+def test_the_reach_columns_small_nlps_are_counted_where_the_plan_is_built() -> None:
+    from manip_factors.builder import build_nlp
+    from manip_factors.generate import random_problem
+
+    nlp = build_nlp(*random_problem("train", 3))  # picks, a handover, a placement: one small NLP or more each
+    cost = nlp.meta["feature_cost"]
+    assert cost["solves"] >= 3 and cost["seconds"] > 0
