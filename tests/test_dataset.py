@@ -287,34 +287,40 @@ def test_skipped_nlps_are_listed_and_their_time_is_counted(reference: Path, tmp_
 
 def test_a_solve_budget_skips_exactly_the_nlps_that_need_more(reference: Path, tmp_path: Path) -> None:
     """Within the budget a record is as without it; past it, the conflicts found before it are kept,
-    and an NLP is skipped only when the budget ends before its first conflict (or its feasibility)."""
+    and an NLP is skipped only when the budget ends before its first conflict (or its feasibility).
+
+    Two budgets: the fewest solves any infeasible NLP needs to its first conflict (so one is kept with its
+    budget spent after that conflict), and one less (so it is skipped)."""
     full = load_dataset(reference)
 
     def to_settle(r: GraphRecord) -> int:  # solves to its first conflict, or to its feasible answer
         return r.meta["conflict_solves"][0] if r.conflicts else r.meta["solves"]
 
-    budget = sorted(to_settle(r) for r in full)[1]
-    manifest = generate(out=tmp_path / "b", workers=1, progress=False, max_solves=budget, **ARGS)
-    kept = {r.meta["seed"]: r for r in load_dataset(tmp_path / "b")}
+    def run(budget: int, out: Path) -> list[dict]:
+        manifest = generate(out=out, workers=1, progress=False, max_solves=budget, **ARGS)
+        kept = {r.meta["seed"]: r for r in load_dataset(out)}
+        assert sorted(kept) == [r.meta["seed"] for r in full if to_settle(r) <= budget]
+        for r in full:
+            if r.meta["seed"] in kept:  # the record says whether the budget ended its search
+                spent = kept[r.meta["seed"]].meta.pop("budget_spent")
+                assert spent == (r.meta["solves"] > budget) or r.meta["solves"] == budget
+            if r.meta["solves"] <= budget:
+                assert comparable(kept[r.meta["seed"]]) == comparable(r)
+            elif r.meta["seed"] in kept:  # out of solves after its first conflict: a prefix of its conflicts (maybe all)
+                part = kept[r.meta["seed"]].conflicts
+                assert 1 <= len(part) <= len(r.conflicts) and part == r.conflicts[: len(part)]
+        skips = [s for e in manifest["shards"].values() for s in e["skipped"]]
+        assert len(skips) == sum(to_settle(r) > budget for r in full)
+        assert all(s["error"] == "SolveBudgetError" and s["reason"].startswith("SolveBudgetError") and s["seconds"] > 0
+                   for s in skips)
+        assert manifest["params"]["max_solves"] == budget
+        return skips
 
-    def settles_within(r: GraphRecord) -> bool:
-        return to_settle(r) <= budget
-
-    assert sorted(kept) == [r.meta["seed"] for r in full if settles_within(r)]
-    for r in full:
-        if r.meta["seed"] in kept:  # the record says whether the budget ended its search
-            spent = kept[r.meta["seed"]].meta.pop("budget_spent")
-            assert spent == (r.meta["solves"] > budget) or r.meta["solves"] == budget
-        if r.meta["solves"] <= budget:
-            assert comparable(kept[r.meta["seed"]]) == comparable(r)
-        elif r.meta["seed"] in kept:  # out of solves after its first conflict: a prefix of its conflicts (maybe all)
-            part = kept[r.meta["seed"]].conflicts
-            assert 1 <= len(part) <= len(r.conflicts) and part == r.conflicts[: len(part)]
-    assert any(r.meta["solves"] > budget and r.meta["seed"] in kept for r in full)  # a budget spent after a conflict
-    skips = [s for e in manifest["shards"].values() for s in e["skipped"]]
-    assert len(skips) == sum(not settles_within(r) for r in full) > 0
-    assert all(s["error"] == "SolveBudgetError" and s["reason"].startswith("SolveBudgetError") and s["seconds"] > 0 for s in skips)
-    assert manifest["params"]["max_solves"] == budget
+    infeasible = [r for r in full if r.conflicts]
+    budget = min(to_settle(r) for r in infeasible)
+    assert any(r.meta["solves"] > budget for r in infeasible if to_settle(r) == budget)  # spent after a conflict
+    run(budget, tmp_path / "b")
+    assert len(run(budget - 1, tmp_path / "c")) > 0
     assert "max_solves" not in read_manifest(reference)["params"]  # unset, the parameters are as before
 
 
