@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import gtsam
 import numpy as np
 
-from gtsam_fnlp.batch import BatchCache
+from gtsam_fnlp.batch import BatchCache, TermBatch
 from gtsam_fnlp.components import components
 from gtsam_fnlp.errors import MalformedGraphError
 from gtsam_fnlp.factors import Term
@@ -255,12 +255,13 @@ class FactoredNLP:
                 groups.setdefault(batch, []).append(i)
         return single, [tuple(m) for m in groups.values()]
 
-    def _batch(self, members: tuple[int, ...]):
+    def _batch(self, members: tuple[int, ...]) -> tuple[TermBatch, gtsam.CustomFactor]:
+        """The batch of these constraints' terms and its factor (made once, then reused)."""
         return self._batches.get(members, [self.terms[i] for i in members])
 
     def subgraph(self, factors: Sequence[int]) -> gtsam.NonlinearFactorGraph:
         """The GTSAM graph of these constraints as a solve runs it: the Python terms of each batch stacked
-        into one factor (the same whitened rows and Jacobians), every other factor as it is."""
+        into one factor (the same least-squares problem: `gtsam_fnlp.batch`), every other factor as it is."""
         single, groups = self._grouped(factors)
         graph = gtsam.NonlinearFactorGraph()
         for i in single:

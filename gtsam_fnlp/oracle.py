@@ -265,7 +265,8 @@ class FeasibilityOracle:
         if len(components) > 1 or self.witness(s) is None:  # one witness for S: each component's, or x⁰ where it has no constraint
             witness = gtsam.Values()
             for c in components:
-                witness.insert((self.witness(c) or self.nlp.values).extract(sorted(c)))
+                known = self.witness(c)
+                witness.insert((self.nlp.values if known is None else known).extract(sorted(c)))
             self._witnesses[s] = witness
         self.record(s, True)
         return True
