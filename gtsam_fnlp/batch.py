@@ -23,14 +23,14 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from gtsam_fnlp.errors import JacobianShapeError
+from gtsam_fnlp.errors import JacobianShapeError, MalformedGraphError
 from gtsam_fnlp.factors import Kernel, Reader, Result, Term, read_values, stamp
 
 
 def diagonal_sigmas(term: Term) -> np.ndarray:
     """A term's per-row sigmas; a batch stacks only diagonal noise models (isotropic included)."""
     if not isinstance(term.noise, gtsam.noiseModel.Diagonal):
-        raise JacobianShapeError(f"{term.name}: a batch stacks diagonal noise models, not {type(term.noise).__name__}")
+        raise MalformedGraphError(f"{term.name}: a batch stacks diagonal noise models, not {type(term.noise).__name__}")
     return np.asarray(term.noise.sigmas(), dtype=np.float64)
 
 
@@ -77,8 +77,12 @@ class TermBatch:
     def evaluate(self, values: gtsam.Values) -> tuple[np.ndarray, list[np.ndarray]]:
         """The stacked unwhitened error (rows,) and each key's Jacobian (rows, dim), memoised on the values."""
         error, stacked = self.stacked(values)
+        return error, self._per_key(stacked)
+
+    def _per_key(self, matrix: np.ndarray) -> list[np.ndarray]:
+        """A matrix over the stacked columns, split into each key's block (views)."""
         c = self._columns
-        return error, [stacked[:, c[i] : c[i + 1]] for i in range(len(self.dims))]
+        return [matrix[:, c[i] : c[i + 1]] for i in range(len(self.dims))]
 
     def stacked(self, values: gtsam.Values) -> tuple[np.ndarray, np.ndarray]:
         """The stacked unwhitened error (rows,) and Jacobian (rows, width), keys' columns in `keys` order."""
@@ -128,8 +132,7 @@ class TermBatch:
             along = Q.T @ e[active]
             out_e[: self.width], out_J[: self.width] = along, R
             out_e[self.width] = np.linalg.norm(e[active] - Q @ along)
-        c = self._columns
-        packed = (out_e, [out_J[:, c[i] : c[i + 1]] for i in range(len(self.dims))])
+        packed = (out_e, self._per_key(out_J))
         self._last_packed = (error, *packed)
         return packed
 

@@ -19,6 +19,7 @@ import numpy as np
 from gtsam_fnlp.factors import hinge
 from manip_factors.geometry import (
     Contact,
+    ball_gaps,
     bounding_radius,
     box_gaps,
     point_gradient,
@@ -242,8 +243,7 @@ def collision(a: Bodies, b: Bodies, margin: float = COLLISION_MARGIN) -> Result:
     Pairs already `margin` apart by a lower bound on their distance (bounding spheres; a ball to a box when
     side b is one box) never reach coal: their rows are inactive.
     """
-    diff = a.translations[:, None] - b.translations[None]
-    gap = np.sqrt((diff * diff).sum(-1)) - a.radius[:, None] - b.radius[None]  # lower bound on each pair's distance
+    gap = ball_gaps(a.translations, a.radius, b.translations, b.radius)  # lower bound on each pair's distance
     if b.half is not None:
         gap = np.maximum(gap, box_gaps(a.translations, a.radius, b.rotations, b.translations, b.half[None]))
     near = gap < margin + BROAD_PHASE_SLACK

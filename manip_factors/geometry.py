@@ -57,6 +57,21 @@ def _bounding_radius(shape: coal.ShapeBase) -> float:
     raise TypeError(f"no bounding radius for {type(shape).__name__}")
 
 
+def ball_gaps(centres: np.ndarray, radii: np.ndarray, others: np.ndarray, other_radii: np.ndarray) -> np.ndarray:
+    """Lower bounds (n, m) on the distance between n balls and m balls: centre distance less both radii."""
+    diff = centres[:, None] - others[None]
+    return np.sqrt((diff * diff).sum(-1)) - radii[:, None] - other_radii[None]
+
+
+def paired_box_gaps(
+    centres: np.ndarray, radii: np.ndarray, rotations: np.ndarray, translations: np.ndarray, halves: np.ndarray
+) -> np.ndarray:
+    """Ball k against box k, for k = 1..m (m,): the diagonal of `box_gaps` without its off-diagonal work."""
+    local = np.einsum("mi,mij->mj", centres - translations, rotations)
+    excess = np.maximum(np.abs(local) - halves, 0.0)
+    return np.sqrt((excess * excess).sum(-1)) - radii
+
+
 def box_gaps(
     centres: np.ndarray, radii: np.ndarray, rotations: np.ndarray, translations: np.ndarray, halves: np.ndarray
 ) -> np.ndarray:

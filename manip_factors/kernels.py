@@ -1,11 +1,12 @@
 """Kernels: a keyframe's terms of one kind evaluated together inside a solve's batch (`gtsam_fnlp.batch`).
 
 Most collision hinges of a plan are inactive: their bodies are far apart. Each term alone finds
-that out with a small numpy broad phase of its own; `COLLISIONS` runs one broad phase over every
-pair of a keyframe at once (per robot configuration, every primitive against every other body)
-and calls a term's own pure function only when one of its pairs may be within the margin. A term
-it skips is one whose pure function would return all-zero rows, so the batch's rows are the terms'
-own.
+that out with a small numpy broad phase of its own; `COLLISIONS` runs one broad phase over all the
+collision terms of a keyframe (per robot configuration, each primitive's bounding ball against every
+box and against the other robots' balls; for two boxes, each one's ball against the other box) and
+calls a term's own pure function only where a lower bound on a pair's distance is within the margin.
+A term it skips is one whose pure function would return all-zero rows, so the batch's rows are the
+terms' own. How it reads a batch's list of terms is worked out once per list (`_Layout`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 
 from gtsam_fnlp.factors import Result, Term
 from manip_factors import constraints as C
-from manip_factors.geometry import box_gaps
+from manip_factors.geometry import ball_gaps, box_gaps, paired_box_gaps
 from manip_factors.robot import Robot
 
 # A pair the broad phase finds within margin + SLACK is left to the term's exact function: the slack
@@ -67,11 +68,6 @@ def _pair(term: Term) -> _Pair:
 
 def _frame(pose: gtsam.Pose3) -> tuple[np.ndarray, np.ndarray]:
     return pose.rotation().matrix(), pose.translation()
-
-
-def _sphere_gaps(centres: np.ndarray, radii: np.ndarray, others: np.ndarray, other_radii: np.ndarray) -> np.ndarray:
-    diff = centres[:, None] - others[None]
-    return np.sqrt((diff * diff).sum(-1)) - radii[:, None] - other_radii[None]
 
 
 class _Boxes:
@@ -161,13 +157,13 @@ class CollisionKernel:
             bodies = C.robot_bodies(group.robot, args[group.first][0])
             for i in group.robots:  # every primitive pair's balls
                 other = C.robot_bodies(layout.pairs[i].other, args[i][1])
-                gap = _sphere_gaps(bodies.translations, bodies.radius, other.translations, other.radius)
+                gap = ball_gaps(bodies.translations, bodies.radius, other.translations, other.radius)
                 near[i] = bool((gap < layout.pairs[i].margin + SLACK).any())
             boxes = group.boxes
             if boxes is not None:  # each primitive's ball against each box, and against the box's ball
                 R, t = boxes.frames([args[group.boxed[k]][1] for k in boxes.moving])
                 gap = np.maximum(
-                    _sphere_gaps(bodies.translations, bodies.radius, t, boxes.radius),
+                    ball_gaps(bodies.translations, bodies.radius, t, boxes.radius),
                     box_gaps(bodies.translations, bodies.radius, R, t, boxes.half),
                 )
                 near[group.boxed] = (gap < boxes.margin[None] + SLACK).any(axis=0)
@@ -176,21 +172,12 @@ class CollisionKernel:
             Ra, ta = np.array([f[0] for f in frames]), np.array([f[1] for f in frames])
             others = layout.others
             Rb, tb = others.frames([args[layout.box_side[k]][1] for k in others.moving])
-            offset = ta - tb
+            offset = ta - tb  # ball k against ball k
             gap = np.sqrt((offset * offset).sum(-1)) - layout.radius_a - others.radius
-            gap = np.maximum(gap, _paired_box_gaps(ta, layout.radius_a, Rb, tb, others.half))
-            gap = np.maximum(gap, _paired_box_gaps(tb, others.radius, Ra, ta, layout.half_a))
+            gap = np.maximum(gap, paired_box_gaps(ta, layout.radius_a, Rb, tb, others.half))
+            gap = np.maximum(gap, paired_box_gaps(tb, others.radius, Ra, ta, layout.half_a))
             near[layout.box_side] = gap < others.margin + SLACK
         return [term.residual(*a) if close else None for term, a, close in zip(terms, args, near)]
-
-
-def _paired_box_gaps(
-    centres: np.ndarray, radii: np.ndarray, rotations: np.ndarray, translations: np.ndarray, halves: np.ndarray
-) -> np.ndarray:
-    """Ball k against box k, for k = 1..m: the diagonal of `box_gaps` without its off-diagonal work."""
-    local = np.einsum("mi,mij->mj", centres - translations, rotations)
-    excess = np.maximum(np.abs(local) - halves, 0.0)
-    return np.sqrt((excess * excess).sum(-1)) - radii
 
 
 COLLISIONS = CollisionKernel()
