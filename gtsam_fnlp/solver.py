@@ -290,8 +290,12 @@ def _seed_for(config: SolverConfig, keys: Sequence[int], run: int, stream: int =
 
     `stream` > 0 gives another family of generators (the verification's) for the same runs.
     """
-    digest = zlib.crc32(np.asarray(sorted(keys), dtype=np.int64).tobytes())
-    return np.random.default_rng([config.seed, digest, run] + ([stream] if stream else []))
+    return np.random.default_rng([config.seed, keys_digest(keys), run] + ([stream] if stream else []))
+
+
+def keys_digest(keys: Iterable[int]) -> int:
+    """A stable 32-bit digest of a set of keys: the part of a generator's seed that names the set."""
+    return zlib.crc32(np.asarray(sorted(keys), dtype=np.int64).tobytes())
 
 
 _VERIFY_STREAM = 1

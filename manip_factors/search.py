@@ -10,13 +10,13 @@ A prefix that no start solves ends the search: the set stays as undecided as it 
 
 from __future__ import annotations
 
-import zlib
 from collections.abc import Callable, Iterator, Sequence
 
 import gtsam
 import numpy as np
 
 from gtsam_fnlp import FactoredNLP
+from gtsam_fnlp.solver import keys_digest
 from gtsam_fnlp.values import perturbed
 from manip_factors.restarts import QUARTER_TURNS, held, quarter_turned
 
@@ -71,6 +71,6 @@ def _starts(
             for k in grasps:
                 turned.update(k, quarter_turned(turned.atPose3(k), quarters))
             yield turned
-    rng = np.random.default_rng([nlp.config.seed, zlib.crc32(np.asarray(prefix, dtype=np.int64).tobytes())])
+    rng = np.random.default_rng([nlp.config.seed, keys_digest(prefix)])
     for r in range(REDRAWS):
         yield perturbed(start, new, nlp.config.perturbation * (1 + r % 3), rng)
