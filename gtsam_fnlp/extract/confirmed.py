@@ -82,7 +82,8 @@ def reduce_confirmed(
 def unsettled_message(oracle: FeasibilityOracle, size: int, attempts: int) -> str:
     """Why a set is unsettled, what was tried, and what a user can try next."""
     config = oracle.config
-    tried = [f"{1 + config.confirm_restarts} LM starts on the whole set"]
+    runs = 1 + (config.confirm_restarts if oracle.screen else config.restarts)  # what `confirm` ran on the set
+    tried = [f"{runs} LM starts on the whole set"]
     if config.search is not None:
         tried.append("the domain's search")
     hints = ["more restarts (SolverConfig(confirm_restarts=...))"]
