@@ -3,12 +3,13 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench constraints clean
 
-$(STAMP): pyproject.toml
+# everything (the core and its extras manip, learn, viz, ray) plus the test tools, at the tested versions
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[all,dev]' -c constraints.txt
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -19,6 +20,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/bench_core.py
+
+# record the installed set as the tested one, after upgrading a dependency and passing `make test`
+constraints: $(STAMP)
+	$(PY) .ci/constraints.py > constraints.txt
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -15,6 +15,7 @@ from importlib.metadata import entry_points
 from typing import Any
 
 from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.extras import MissingExtraError, load_plugin
 
 CLI_GROUP = "gtsam_fnlp.cli"
 
@@ -83,6 +84,17 @@ def _cmd_methods(args: argparse.Namespace) -> int:
     return 0
 
 
+def _unavailable(sub: Any, name: str, err: MissingExtraError) -> None:
+    """Subcommand `name`, left out of --help, whose run fails with `err` (the extra to install)."""
+
+    def fail(args: argparse.Namespace) -> int:
+        raise err
+
+    p = sub.add_parser(name, add_help=False, prefix_chars="\0")  # takes any arguments, as it runs none
+    p.add_argument("args", nargs="*")
+    p.set_defaults(func=fail)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fnlp", description="Minimal infeasible subgraphs of factor graphs (Factored-NLPs) on GTSAM."
@@ -106,7 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_methods)
 
     for ep in sorted(entry_points(group=CLI_GROUP), key=lambda e: e.name):
-        ep.load()(sub)
+        try:
+            load_plugin(ep, "this command")(sub)
+        except MissingExtraError as err:
+            _unavailable(sub, ep.name, err)
     return parser
 
 

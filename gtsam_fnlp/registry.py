@@ -16,6 +16,7 @@ from gtsam_fnlp.errors import UnknownMethodError
 from gtsam_fnlp.extract import deletion_filter, enumerate_conflicts, quickxplain
 from gtsam_fnlp.extract.confirmed import Reducer
 from gtsam_fnlp.extract.guided import guided_conflicts, labelled_conflict
+from gtsam_fnlp.extras import load_plugin, unmet_extras
 from gtsam_fnlp.oracle import FeasibilityOracle
 
 if TYPE_CHECKING:
@@ -71,8 +72,8 @@ def reducer(name: str | Reducer, nlp: FactoredNLP | None = None) -> Reducer:
         if ep.name == name:
             if nlp is None:
                 raise ValueError(f"reducer {name!r} is built for one NLP: pass it")
-            return ep.load()(nlp)
-    known = sorted(set(REDUCERS) | {ep.name for ep in entry_points(group=REDUCER_GROUP)})
+            return load_plugin(ep, f"reducer {name!r}")(nlp)
+    known = sorted(set(REDUCERS) | {ep.name for ep in entry_points(group=REDUCER_GROUP) if not unmet_extras(ep)})
     raise UnknownMethodError(f"unknown reducer {name!r}; known: {', '.join(known)}")
 
 
@@ -108,19 +109,22 @@ def _entry_points() -> dict[str, Any]:
 
 
 def get_method(name: str) -> Extractor:
-    """The extractor registered as `name`, loading its entry point on first use."""
+    """The extractor registered as `name`, loading its entry point on first use.
+
+    `MissingExtraError` (its message: the pip command) when the method's extra is not installed.
+    """
     if name not in _METHODS:
         ep = _entry_points().get(name)
         if ep is not None:
-            register_method(name, ep.load())
+            register_method(name, load_plugin(ep, f"method {name!r}"))
     if name not in _METHODS:
         raise UnknownMethodError(f"unknown conflict method {name!r}; known: {', '.join(available_methods())}")
     return _METHODS[name]
 
 
 def available_methods() -> list[str]:
-    """Names `find_conflicts` accepts: registered ones and those declared as entry points."""
-    return sorted(set(_METHODS) | set(_entry_points()))
+    """Names `find_conflicts` accepts: registered ones and the entry points whose extras are installed."""
+    return sorted(set(_METHODS) | {name for name, ep in _entry_points().items() if not unmet_extras(ep)})
 
 
 def default_oracle(nlp: FactoredNLP) -> FeasibilityOracle:

@@ -10,10 +10,14 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-import rerun as rr
-
 from gtsam_fnlp.conflicts import Conflict
+from gtsam_fnlp.extras import missing_extra
 from gtsam_fnlp.nlp import FactoredNLP
+
+try:
+    import rerun as rr
+except ImportError as err:  # the core installs without Rerun; recordings need the viz extra
+    raise missing_extra("Rerun recordings (gtsam_fnlp.rerun_log)", ["viz"], err) from err
 
 GREY = (150, 150, 150, 255)
 BLUE = (70, 130, 180, 255)
