@@ -1,8 +1,9 @@
 """`fnlp`: the command line. Core subcommands live here; domains add theirs via entry points.
 
 A package above the core adds a subcommand by declaring, in the entry-point group
-``gtsam_fnlp.cli``, a function ``add_parser(subparsers) -> None`` that registers an argparse
-subparser whose defaults carry ``func=callable(args) -> int``. Every subcommand that reports
+``gtsam_fnlp.cli`` under the subcommand's name, a function ``add_parser(subparsers) -> None``
+that registers an argparse subparser whose defaults carry ``func=callable(args) -> int``
+(one function that adds several is listed under each name, and called once). Every subcommand that reports
 results takes ``--json`` and then prints exactly one JSON document on stdout.
 """
 
@@ -117,9 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_methods)
 
+    added = set()  # one add_parser may add several subcommands, each listed under its own name
     for ep in sorted(entry_points(group=CLI_GROUP), key=lambda e: e.name):
         try:
-            load_plugin(ep, "this command")(sub)
+            if ep.value not in added:
+                load_plugin(ep, "this command")(sub)
+                added.add(ep.value)
         except MissingExtraError as err:
             _unavailable(sub, ep.name, err)
     return parser

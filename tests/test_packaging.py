@@ -107,7 +107,7 @@ def test_the_core_alone_imports_and_finds_a_conflict(core_site: Path, tmp_path: 
     assert info.returncode == 0 and json.loads(info.stdout)["variables"] == 2, info.stderr
     usage = core_fnlp(core_site, tmp_path, "--help")
     listed = {line.split()[0] for line in usage.stdout.splitlines() if line.startswith("    ")}
-    assert {"find", "info", "methods", "slam"} <= listed and not {"demo", "generate", "train", "bench"} & listed
+    assert {"find", "info", "methods", "slam"} <= listed and not {"demo", "generate", "train", "evaluate", "bench"} & listed
 
 
 def test_a_missing_extra_is_named_in_one_line(core_site: Path, tmp_path: Path) -> None:
@@ -115,7 +115,8 @@ def test_a_missing_extra_is_named_in_one_line(core_site: Path, tmp_path: Path) -
     for args, extra in ((("find", "tiny.json", "--method", "gnn"), "learn"),
                         (("find", "tiny.json", "--method", "expert"), "manip"),
                         (("generate", "--setting", "tiny", "--n", "1", "--out", "d"), "manip"),
-                        (("demo",), "manip,learn,viz")):
+                        (("demo",), "manip,learn,viz"),
+                        (("evaluate", "--help"), "learn")):
         out = core_fnlp(core_site, tmp_path, *args)
         assert out.returncode == 1 and out.stdout == "", (args, out.stderr)
         assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
