@@ -18,9 +18,10 @@ from typing import Any
 
 from torch import nn
 
+from gnn.errors import ModelMismatchError
 from gnn.predict import load_model, scores
 from gtsam_fnlp.conflicts import ConflictStats
-from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.errors import FnlpError, MethodNotApplicableError
 from gtsam_fnlp.extract.guided import guided_conflicts
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.oracle import FeasibilityOracle
@@ -107,7 +108,11 @@ def gnn_method(
             raise TypeError("by_score=True sets order; pass one or the other")
     elif by_score or (by_score is None and reduce == "deletion"):
         options["order"] = "score_reversed" if reduce == "deletion" else "score"
-    p = scores(m, nlp, rounds=rounds)
+    try:
+        p = scores(m, nlp, rounds=rounds)
+    except ModelMismatchError as err:
+        raise MethodNotApplicableError(f"method 'gnn' does not apply to this NLP: its model reads the features and "
+                                       f"constraint kinds of the NLPs it was trained on ({err})") from err
     by_key = dict(zip(nlp.keys, (float(v) for v in p)))
     return guided_conflicts(nlp, oracle, by_key, reducer(reduce, nlp), max_conflicts, smaller_tries=smaller_tries,
                             check_narrowed=check_narrowed, **options)

@@ -27,3 +27,11 @@ class UnsettledConflictError(FnlpError):
 
 class SolveBudgetError(FnlpError):
     """A `FeasibilityOracle` was asked for one more solve than its `max_solves` allows."""
+
+
+class BadArgumentError(FnlpError):
+    """An argument is of the wrong type or outside its range; the message names it and the range."""
+
+
+class MethodNotApplicableError(FnlpError):
+    """A conflict method cannot run on this NLP (it reads what this NLP lacks); the message says what it needs."""

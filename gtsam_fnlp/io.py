@@ -19,8 +19,6 @@ entry-point group ``gtsam_fnlp.builders``), which `load` calls to rebuild the gr
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Callable
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -29,7 +27,8 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from gtsam_fnlp.errors import FileFormatError
+from gtsam_fnlp.dataset import atomic_write
+from gtsam_fnlp.errors import FileFormatError, FnlpError
 from gtsam_fnlp.nlp import Constraint, FactoredNLP, Variable
 from gtsam_fnlp.records import GraphRecord
 
@@ -90,6 +89,10 @@ def from_document(doc: dict[str, Any]) -> FactoredNLP:
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise FileFormatError(f"not a {FORMAT} document (format: {found!r})")
+    for name in ("graph", "values"):
+        if not isinstance(doc.get(name, ""), str) and not (name == "graph" and doc[name] is None):
+            raise FileFormatError(f"malformed {FORMAT} document: {name!r} must be GTSAM's serialization text, "
+                                  f"got {type(doc[name]).__name__}")
     try:
         if doc["graph"] is None:
             builder = doc.get("builder") or {}
@@ -109,34 +112,54 @@ def from_document(doc: dict[str, Any]) -> FactoredNLP:
                 for c in doc["constraints"]
             ]
             nlp = FactoredNLP(graph, values, variables, constraints, meta=doc["meta"])
-    except (KeyError, TypeError) as err:
-        raise FileFormatError(f"malformed {FORMAT} document: missing or bad field {err}") from err
+    except FnlpError:
+        raise
+    except (KeyError, TypeError, ValueError) as err:
+        first_line = str(err).strip().split("\n")[0]  # pybind's TypeErrors go on to list every overload
+        raise FileFormatError(f"malformed {FORMAT} document: missing or bad field ({type(err).__name__}: {first_line})") from err
     except RuntimeError as err:
         raise FileFormatError(f"corrupt GTSAM serialization in {FORMAT} document: {err}") from err
     return nlp
 
 
 def save(nlp: FactoredNLP, path: str | Path) -> None:
-    """Write atomically: a crash mid-write never leaves a truncated file at `path`."""
-    path = Path(path)
-    doc = to_document(nlp)
-    fd, tmp = tempfile.mkstemp(dir=path.parent or ".", prefix=f".{path.name}.", suffix=".tmp")
+    """Write atomically (a crash mid-write never leaves a truncated file at `path`), with the umask's mode."""
+    atomic_write(Path(path), json.dumps(to_document(nlp)).encode())
+
+
+def read_text(path: str | Path, what: str = f"a {FORMAT} file") -> str:
+    """The UTF-8 text of `path`, or `FileFormatError` naming it: missing, a folder, unreadable, or binary."""
     try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(doc, fh)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+        return Path(path).read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise FileFormatError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise FileFormatError(f"{path}: is a folder, not {what}") from None
+    except PermissionError:
+        raise FileFormatError(f"{path}: permission denied") from None
+    except UnicodeDecodeError as err:
+        raise FileFormatError(f"{path}: not {what} (binary data at byte {err.start}, not UTF-8 text)") from None
 
 
 def load(path: str | Path) -> FactoredNLP:
-    """Read a file written by `save`."""
+    """Read a file written by `save`; every error names the file."""
+    text = read_text(path)
     try:
-        doc = json.loads(Path(path).read_text())
+        doc = json.loads(text)
     except json.JSONDecodeError as err:
         raise FileFormatError(f"{path}: not valid JSON ({err})") from err
-    return from_document(doc)
+    try:
+        return from_document(doc)
+    except FnlpError as err:
+        raise _named(err, path) from err
+
+
+def _named(err: FnlpError, path: str | Path) -> FnlpError:
+    """`err` of the same class, its message led by the file it is about."""
+    try:
+        return type(err)(f"{path}: {err}")
+    except TypeError:  # a subclass whose constructor takes more than a message
+        return FileFormatError(f"{path}: {err}")
 
 
 def rebuild_record(record: GraphRecord) -> FactoredNLP:

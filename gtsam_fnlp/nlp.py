@@ -18,8 +18,9 @@ import numpy as np
 
 from gtsam_fnlp.batch import BatchCache, TermBatch
 from gtsam_fnlp.components import components
-from gtsam_fnlp.errors import MalformedGraphError
-from gtsam_fnlp.factors import Term
+from gtsam_fnlp.checks import POSITIVE, check
+from gtsam_fnlp.errors import FnlpError, JacobianShapeError, MalformedGraphError
+from gtsam_fnlp.factors import Term, check_residual
 from gtsam_fnlp.values import non_finite_keys, value_type_name
 
 if TYPE_CHECKING:
@@ -54,6 +55,25 @@ class Constraint:
     @property
     def is_unary(self) -> bool:
         return len(self.keys) == 1
+
+
+def _check_custom_factor(name: str, factor: gtsam.CustomFactor, values: gtsam.Values, dims: list[int]) -> None:
+    """Evaluate a Python factor once and check its error's and Jacobians' shapes, without `linearize`.
+
+    `linearize` copies the Jacobians into blocks sized by the keys' dimensions in C++, so a wrong shape
+    from a raw `gtsam.CustomFactor` corrupts memory (a segmentation fault). `unwhitenedError` given
+    Jacobians to fill hands them back to Python instead, where they are checked.
+    """
+    jacobians = gtsam.JacobianVector([np.zeros((0, 0)) for _ in dims])
+    try:
+        error = np.asarray(factor.unwhitenedError(values, jacobians))
+    except FnlpError:
+        raise
+    except Exception as err:  # the user's callback, or gtsam casting what it returned
+        raise MalformedGraphError(f"{name}: its error function failed: {type(err).__name__}: {err}") from err
+    check_residual(name, error, list(jacobians), dims)
+    if error.shape[0] != factor.dim():
+        raise JacobianShapeError(f"{name}: error has {error.shape[0]} rows, its noise model {factor.dim()}")
 
 
 class FactoredNLP:
@@ -148,6 +168,8 @@ class FactoredNLP:
         for pos, c in enumerate(self.constraints):
             if c.index != pos:
                 raise MalformedGraphError(f"constraint {c.name!r} has index {c.index}, expected {pos}")
+            if c.tolerance is not None:  # 0 divides by zero, a negative one switches the constraint off, NaN fails it
+                check(f"constraint {c.name!r} (factor {c.index}): tolerance", c.tolerance, POSITIVE, MalformedGraphError)
             missing = [k for k in c.keys if k not in self.variables]
             if missing:
                 names = ", ".join(gtsam.DefaultKeyFormatter(k) for k in missing)
@@ -161,10 +183,12 @@ class FactoredNLP:
             raise MalformedGraphError(f"initial values contain NaN or inf at: {names}")
         # A Python factor that raises inside a whole-graph (multithreaded) linearization can take
         # the process down; evaluate each one alone once, so its error surfaces here, clearly.
+        dims: dict[int, int] | None = None
         for c in self.constraints:
             factor = self.graph.at(c.index)
             if isinstance(factor, gtsam.CustomFactor):
-                factor.linearize(self.values)
+                dims = dims or {int(k): int(d) for k, d in self.values.dims().items()}
+                _check_custom_factor(f"factor {c.index} ({c.name})", factor, self.values, [dims[k] for k in c.keys])
 
     # ------------------------------------------------------------------ structure
     @property

@@ -11,6 +11,7 @@ import time
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Any, Protocol
 
+from gtsam_fnlp.checks import POSITIVE_INT, check
 from gtsam_fnlp.conflicts import Conflict, ConflictList, ConflictStats
 from gtsam_fnlp.errors import UnknownMethodError
 from gtsam_fnlp.extract import deletion_filter, enumerate_conflicts, quickxplain
@@ -34,11 +35,24 @@ class Extractor(Protocol):
 
 
 _METHODS: dict[str, Extractor] = {}
+_NEEDS: dict[str, str] = {}  # method -> the option it cannot run without, as find_conflicts takes it
 
 
-def register_method(name: str, extractor: Extractor) -> None:
-    """Make `find_conflicts(nlp, method=name)` call `extractor`."""
+def register_method(name: str, extractor: Extractor, needs: str | None = None) -> None:
+    """Make `find_conflicts(nlp, method=name)` call `extractor`; `needs`: the option it cannot run without."""
     _METHODS[name] = extractor
+    if needs:
+        _NEEDS[name] = needs
+    else:
+        _NEEDS.pop(name, None)
+
+
+def method_needs(name: str) -> str | None:
+    """The option `find_conflicts(nlp, method=name)` cannot run without ("scores=..."); None: the NLP suffices.
+
+    `fnlp find`, which has the NLP alone, does not offer the methods that need one.
+    """
+    return _NEEDS.get(name)
 
 
 def reducer_method(reduce: Reducer) -> Extractor:
@@ -83,7 +97,7 @@ def _guided(
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """`method="guided"`: Alg. 1 on caller-given scores (`scores`: key → probability of feasible)."""
     if scores is None:
-        raise TypeError("method='guided' needs scores={key: probability the variable is feasible}")
+        raise TypeError(f"method='guided' needs {_NEEDS['guided']}")
     missing = [k for k in nlp.keys if k not in scores]
     if missing:
         raise ValueError(f"scores lack {len(missing)} variable(s), e.g. key {missing[0]}")
@@ -96,12 +110,12 @@ def _labelled(
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """`method="oracle"`: one Solve and one Reduce on a labelled conflict (`label`: its keys)."""
     if label is None:
-        raise TypeError("method='oracle' needs label=<the keys of a known minimal conflict>")
+        raise TypeError(f"method='oracle' needs {_NEEDS['oracle']}")
     return labelled_conflict(nlp, oracle, frozenset(label), reducer(reduce, nlp))
 
 
-register_method("guided", _guided)
-register_method("oracle", _labelled)
+register_method("guided", _guided, needs="scores={key: probability the variable is feasible}")
+register_method("oracle", _labelled, needs="label=<the keys of a known minimal conflict>")
 
 
 def _entry_points() -> dict[str, Any]:
@@ -149,8 +163,7 @@ def find_conflicts(
     `constraints` (factor indices) they induce, with the NLPs solved to find it. The list's
     `.stats` covers the whole call, including the solve that proves a feasible NLP feasible.
     """
-    if max_conflicts < 1:
-        raise ValueError(f"max_conflicts must be >= 1, got {max_conflicts}")
+    check("max_conflicts", max_conflicts, POSITIVE_INT)
     extractor = get_method(method)
     oracle = oracle or default_oracle(nlp)
     before = oracle.stats()

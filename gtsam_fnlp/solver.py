@@ -58,6 +58,12 @@ class ResidualCriterion:
 
     tolerance: float = 1e-3
 
+    def __post_init__(self) -> None:
+        """A zero, negative or NaN tolerance would divide by zero, switch constraints off, or call anything infeasible."""
+        from gtsam_fnlp.checks import POSITIVE, check
+
+        check("ResidualCriterion tolerance", self.tolerance, POSITIVE)
+
     def tolerance_of(self, nlp: FactoredNLP, index: int) -> float:
         tol = nlp.constraints[index].tolerance
         return self.tolerance if tol is None else tol
@@ -102,6 +108,13 @@ class ChiSquareCriterion:
 
     confidence: float = 0.95
     gauge_dim: int = 0
+
+    def __post_init__(self) -> None:
+        """A confidence of 0 or 1 (or beyond) makes every subgraph inconsistent, or every one consistent."""
+        from gtsam_fnlp.checks import NON_NEGATIVE_INT, PROBABILITY, check
+
+        check("ChiSquareCriterion confidence", self.confidence, PROBABILITY)
+        check("ChiSquareCriterion gauge_dim", self.gauge_dim, NON_NEGATIVE_INT)
 
     def threshold(self, nlp: FactoredNLP, factors: Sequence[int]) -> float:
         keys = {k for i in factors for k in nlp.constraints[i].keys}

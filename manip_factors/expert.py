@@ -17,6 +17,7 @@ from typing import Any
 
 from gtsam_fnlp import FactoredNLP, FeasibilityOracle
 from gtsam_fnlp.conflicts import ConflictStats
+from gtsam_fnlp.errors import MethodNotApplicableError
 from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
 from gtsam_fnlp.extract.confirmed import Reducer, SelfChecking
 
@@ -85,5 +86,6 @@ def expert_method(
     if options:
         raise TypeError(f"unexpected option(s): {', '.join(sorted(options))}")
     if not all("step" in v.meta for v in nlp.variables.values()):
-        raise ValueError("method='expert' needs a manipulation NLP: every variable's meta must carry its 'step'")
+        raise MethodNotApplicableError("method 'expert' does not apply to this NLP: it reads manipulation NLPs, "
+                                       "whose every variable's meta carries its keyframe 'step'")
     return enumerate_conflicts(oracle, nlp.keys, expert_reducer(nlp), max_conflicts)
