@@ -8,6 +8,13 @@ into place (``os.replace``), so a crash never leaves a half-written file under a
 An item of a shard's range that could not be generated is listed in the manifest as skipped,
 with its reason. The manifest lists each finished shard with its SHA-256; the loader checks every shard
 against it and refuses a corrupt or foreign-schema file with a `FileFormatError` naming it.
+
+While shard k is in progress, each finished item is appended to ``shard-KKKKK.journal`` and synced
+to disk before the next one starts, so an interrupted writer loses at most the items it was working
+on. An entry is a JSON header line (the item's index, its skip reason or the SHA-256 and length of
+its record) followed by the record as a one-record shard; a damaged last entry (a kill mid-append)
+is detected, dropped with a warning and labelled again. The journal goes once its shard is written;
+readers never look at it.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import fcntl
 import hashlib
 import io
 import json
+import logging
 import os
 import zipfile
 from collections.abc import Iterator, Sequence
@@ -32,6 +40,7 @@ FORMAT = "gtsam-fnlp-dataset/1"
 MANIFEST = "manifest.json"
 UNSETTLED = UnsettledConflictError.__name__  # the error a skip names when its NLP was left undecided
 LOCK = ".writer.lock"  # flock'ed by the one live writer of a folder; the kernel drops it when that process dies
+LOG = logging.getLogger(__name__)
 ARRAYS = {  # name -> (dtype kind, ndim)
     "num_variables": ("i", 1),
     "num_constraints": ("i", 1),
@@ -84,6 +93,10 @@ def code_version() -> str:
 
 def shard_name(k: int) -> str:
     return f"shard-{k:05d}.npz"
+
+
+def journal_name(k: int) -> str:
+    return f"shard-{k:05d}.journal"
 
 
 def sha256(path: Path) -> str:
@@ -143,9 +156,11 @@ def _split(flat: np.ndarray, counts: np.ndarray, what: str, where: str) -> list[
     return np.split(flat, np.cumsum(counts)[:-1]) if counts.size else []
 
 
-def read_shard(path: Path, schema: Schema, first: int | None = None, count: int | None = None) -> list[GraphRecord]:
-    """The records of one shard, checked against `schema` (and the range the manifest expects)."""
-    where = str(path)
+def read_shard(path: Path | IO[bytes], schema: Schema, first: int | None = None, count: int | None = None,
+               where: str | None = None) -> list[GraphRecord]:
+    """The records of one shard (a file, or its bytes with `where` naming them), checked against `schema`
+    (and the range the manifest expects)."""
+    where = where or str(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = sorted(set(ARRAYS) - set(z.files))
@@ -208,6 +223,60 @@ def read_shard(path: Path, schema: Schema, first: int | None = None, count: int 
             meta=metas[j],
         ))
     return records
+
+
+# ---------------------------------------------------------------------------------- journal
+Item = tuple[GraphRecord | None, dict[str, Any] | None]  # a finished item: its record, or why it was skipped
+
+
+def journal_entry(index: int, record: GraphRecord | None, skip: dict[str, Any] | None, schema: Schema) -> bytes:
+    """The bytes appended to a journal for finished item `index`: a header line, then its record as a shard."""
+    if (record is None) == (skip is None):
+        raise ValueError(f"item {index}: give its record or its skip reason, not {'both' if record else 'neither'}")
+    payload = encode_shard([record], schema, index) if record is not None else b""
+    header = {"index": index, "skip": skip, "bytes": len(payload), "sha256": hashlib.sha256(payload).hexdigest()}
+    return json.dumps(header, sort_keys=True, separators=(",", ":")).encode() + b"\n" + payload
+
+
+def _journal_item(data: bytes, pos: int, schema: Schema, where: str) -> tuple[int, Item, int]:
+    """The entry of a journal at byte `pos`: its index, its item and where the next one starts."""
+    end = data.find(b"\n", pos)
+    if end < 0:
+        raise FileFormatError(f"{where}: entry at byte {pos} ends inside its header")
+    try:
+        header = json.loads(data[pos:end])
+        index, skip, size, digest = int(header["index"]), header["skip"], int(header["bytes"]), header["sha256"]
+    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+        raise FileFormatError(f"{where}: entry at byte {pos} has no readable header ({err})") from err
+    payload = data[end + 1 : end + 1 + size]
+    if len(payload) < size:
+        raise FileFormatError(f"{where}: entry at byte {pos} ends after {len(payload)} of its {size} bytes")
+    if hashlib.sha256(payload).hexdigest() != digest:
+        raise FileFormatError(f"{where}: entry at byte {pos} does not match its checksum")
+    if skip is not None:
+        if size or not isinstance(skip, dict):
+            raise FileFormatError(f"{where}: entry at byte {pos} is a skip with a record or a reason that is no object")
+        return index, (None, skip), end + 1 + size
+    [record] = read_shard(io.BytesIO(payload), schema, index, 1, where=f"{where} (entry at byte {pos})")
+    return index, (record, None), end + 1 + size
+
+
+def read_journal(path: Path, schema: Schema) -> tuple[dict[int, Item], int, str | None]:
+    """The items of a journal by index, the length of its intact part, and what is wrong past that (None: nothing).
+
+    Entries are read in order up to the first damaged one; it and all after it are left out.
+    """
+    data = path.read_bytes() if path.is_file() else b""
+    items: dict[int, Item] = {}
+    pos = 0
+    while pos < len(data):
+        try:
+            index, item, after = _journal_item(data, pos, schema, str(path))
+        except FileFormatError as err:
+            return items, pos, str(err)
+        items.setdefault(index, item)
+        pos = after
+    return items, pos, None
 
 
 # ---------------------------------------------------------------------------------- manifest
@@ -302,7 +371,8 @@ def _lock_folder(folder: Path) -> IO[str]:
 
 
 class DatasetWriter:
-    """Creates or resumes a dataset folder; shards are written whole, the manifest after each.
+    """Creates or resumes a dataset folder; shards are written whole, the manifest after each, and the
+    items of a shard in progress are journaled one by one (`append`, `journaled`).
 
     `params` identify the dataset (what generated it); resuming with other params, shard size
     or schema is refused. Another `n` resizes it: item i does not depend on n, so every finished
@@ -341,6 +411,8 @@ class DatasetWriter:
         self.manifest["code_version"] = code_version
         self.schema = schema
         self._save()
+        for k in map(int, self.manifest["shards"]):
+            (self.folder / journal_name(k)).unlink(missing_ok=True)  # its shard was written, then the writer died
 
     def close(self) -> None:
         """Let another writer open the folder (also done when this process ends, however it ends)."""
@@ -367,9 +439,37 @@ class DatasetWriter:
         """Shards not yet written, in order."""
         return [k for k in range(self.num_shards) if str(k) not in self.manifest["shards"]]
 
+    def journaled(self, k: int) -> dict[int, Item]:
+        """The finished items of unwritten shard k that its journal holds, by index (those in its range).
+
+        A damaged last entry, left by a kill in the middle of `append`, is cut off with a warning: its item
+        is not finished, and the next `append` follows the intact entries.
+        """
+        path = self.folder / journal_name(k)
+        items, intact, problem = read_journal(path, self.schema)
+        if problem is not None:
+            size = path.stat().st_size
+            LOG.warning("%s; dropped its last %d bytes (the item in progress when the writer stopped), "
+                        "the %d entries before are kept", problem, size - intact, len(items))
+            with open(path, "r+b") as f:
+                f.truncate(intact)
+                os.fsync(f.fileno())
+        return {i: item for i, item in items.items() if i in self.range(k)}
+
+    def append(self, k: int, index: int, record: GraphRecord | None = None,
+               skip: dict[str, Any] | None = None) -> None:
+        """Journal finished item `index` of shard k (its record, or why it was skipped), synced to disk."""
+        if index not in self.range(k):
+            raise ValueError(f"item {index} is not in shard {k} ({self.range(k)})")
+        with open(self.folder / journal_name(k), "ab") as f:
+            f.write(journal_entry(index, record, skip, self.schema))
+            f.flush()
+            os.fsync(f.fileno())
+
     def write(self, k: int, records: Sequence[GraphRecord], skipped: Sequence[dict[str, Any]] = (),
               summary: dict[str, Any] | None = None) -> None:
-        """Write shard k, then list it in the manifest; every item of its range is a record or `skipped`."""
+        """Write shard k, then list it in the manifest, then drop its journal; every item of its range is a
+        record or `skipped`."""
         r = self.range(k)
         if len(records) + len(skipped) != len(r):
             raise ValueError(f"shard {k} covers {len(r)} items, got {len(records)} records + {len(skipped)} skipped")
@@ -380,6 +480,7 @@ class DatasetWriter:
                                            "skipped": list(skipped), "sha256": sha256(path),
                                            "code_version": self.manifest["code_version"], **(summary or {})}
         self._save()
+        (self.folder / journal_name(k)).unlink(missing_ok=True)
 
     def log_run(self, entry: dict[str, Any]) -> None:
         """Append one run's record (its wall time, workers, the items it wrote) to the manifest's "runs".

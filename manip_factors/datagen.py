@@ -5,7 +5,8 @@ the same whatever the workers or backend. Each NLP gets up to --max-conflicts mi
 conflicts from a hitting-set tree over the Expert reducer (temporal-prefix search, then
 QuickXplain), all through one `FeasibilityOracle` that answers supersets of a known-infeasible
 set and subsets of a known-feasible one without solving. Results go to a resumable dataset
-folder (`gtsam_fnlp.dataset`): a rerun of the same command continues where it stopped.
+folder (`gtsam_fnlp.dataset`), each labelled NLP synced to disk as it is done: a rerun of the same
+command continues where it stopped, and an interrupt or a kill loses only the NLPs in progress.
 
     python -m manip_factors.datagen --setting train --n 4800 --seed 0 --out data/train --workers 2
 """
@@ -26,6 +27,7 @@ from typing import Any
 from gtsam_fnlp import FactoredNLP, FeasibilityOracle, SolverConfig
 from gtsam_fnlp.dataset import DatasetWriter, Schema, labelling_cost, load_dataset
 from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.extras import missing_extra
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.features import FEATURE_DIM
 from manip_factors.generate import SETTINGS
@@ -189,7 +191,7 @@ def run_ray(jobs: list[Job], workers: int) -> Iterator[Result]:
     try:
         import ray
     except ImportError as err:
-        raise FnlpError("--backend ray needs Ray: pip install ray==2.60.0") from err
+        raise missing_extra("--backend ray", ["ray"], err) from err
     started = not ray.is_initialized()
     if started:
         address = os.environ.get("RAY_ADDRESS")
@@ -246,10 +248,9 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
     if extend is not None:
         params["extends"], earlier = extended_source(extend, params, n)
     writer = DatasetWriter(out, params, n, shard_size, SCHEMA, code_version())
-    pending = writer.pending()
+    buffers = _journaled(writer)  # the NLPs an interrupted run finished are not labelled again
     jobs = [(i, setting, seed + i, max_conflicts, reducer, max_solves, earlier.get(seed + i))
-            for k in pending for i in writer.range(k)]
-    buffers: dict[int, dict[int, Result]] = {k: {} for k in pending}
+            for k, done in buffers.items() for i in writer.range(k) if i not in done]
     bar = tqdm(total=n, initial=n - len(jobs), unit="NLP", file=sys.stderr, disable=not progress,
                desc=f"{setting} {Path(out).name}", smoothing=0.05)
     solves = kept = skipped = written = 0
@@ -257,10 +258,14 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
     results = BACKENDS[backend](jobs, workers)
     try:
         with _terminate_as_interrupt():
+            for k in [k for k, done in buffers.items() if len(done) == len(writer.range(k))]:
+                _flush(writer, k, buffers.pop(k))  # every NLP journaled, the shard not yet written
             for result in results:
-                index, record = result[0], result[1]
+                index, record, skip = result
                 k = index // shard_size
+                writer.append(k, index, record, skip)
                 buffers[k][index] = result
+                written += 1
                 if record is None:
                     skipped += 1
                 else:
@@ -269,7 +274,6 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
                 bar.set_postfix(solves_per_kept=f"{solves / max(kept, 1):.1f}", skipped=skipped, refresh=False)
                 if len(buffers[k]) == len(writer.range(k)):
                     _flush(writer, k, buffers.pop(k))
-                    written += len(writer.range(k))
         finished = True
     finally:
         results.close()  # a generator: closing it ends the backend's pool, whose workers are terminated
@@ -318,7 +322,7 @@ def extended_source(source: str | Path, params: Mapping[str, Any], n: int
 def _terminate_as_interrupt() -> Iterator[None]:
     """Within the block a SIGTERM (`kill PID`) stops the run as Ctrl-C does: the pool's workers end with it.
 
-    Without this the worker processes of a killed run live on, labelling for nobody. Finished shards are
+    Without this the worker processes of a killed run live on, labelling for nobody. Finished NLPs are
     kept either way. Only the main thread can take signals; elsewhere this does nothing.
     """
     if threading.current_thread() is not threading.main_thread():
@@ -333,6 +337,11 @@ def _terminate_as_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _journaled(writer: DatasetWriter) -> dict[int, dict[int, Result]]:
+    """Per shard not yet written, the results its journal already holds (none for a fresh shard)."""
+    return {k: {i: (i, record, skip) for i, (record, skip) in writer.journaled(k).items()} for k in writer.pending()}
 
 
 def _flush(writer: DatasetWriter, k: int, results: dict[int, Result]) -> None:
@@ -413,7 +422,8 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--backend", choices=sorted(BACKENDS), default="local",
                    help="local processes, or Ray (cluster at $RAY_ADDRESS, else a local one)")
     p.add_argument("--max-conflicts", type=int, default=10)
-    p.add_argument("--shard-size", type=int, help="NLPs per shard (the unit of resumption; default 25)")
+    p.add_argument("--shard-size", type=int,
+                   help="NLPs per shard file (default 25); a resumed run keeps every finished NLP whatever the size")
     p.add_argument("--reducer", choices=("expert", "quickxplain"),
                    help="single-conflict reducer inside the hitting-set tree (default expert)")
     p.add_argument("--max-solves", type=int, default=0,
@@ -436,7 +446,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fnlp generate: error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("fnlp generate: interrupted; finished shards are kept, rerun the same command to continue",
+        print("fnlp generate: interrupted; every finished NLP is kept, rerun the same command to continue",
               file=sys.stderr)
         return 130
 

@@ -17,7 +17,18 @@ import numpy as np
 import pytest
 
 from gtsam_fnlp import verify_conflict
-from gtsam_fnlp.dataset import MANIFEST, Schema, encode_shard, load_dataset, read_manifest, read_shard, sha256
+from gtsam_fnlp.dataset import (
+    MANIFEST,
+    Schema,
+    encode_shard,
+    journal_entry,
+    journal_name,
+    load_dataset,
+    read_journal,
+    read_manifest,
+    read_shard,
+    sha256,
+)
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.io import FORMAT, from_document
 from gtsam_fnlp.records import GraphRecord
@@ -85,6 +96,68 @@ def test_resume_after_kill_loses_nothing(reference: Path, tmp_path: Path) -> Non
     assert all(final["shards"][k]["sha256"] == h for k, h in kept.items()), "a finished shard was rewritten"
     assert not list(out.glob(".*.tmp-*"))
     same(reference, out)
+
+
+def _journaled_after_kill(out: Path, at_least: int) -> dict[int, GraphRecord | None]:
+    """Run the CLI as one 4-NLP shard, SIGKILL it once its journal holds `at_least` NLPs; those NLPs."""
+    proc = run_cli(out, "--shard-size", "4")
+    journal, deadline, done = out / journal_name(0), time.monotonic() + 60, {}
+    while time.monotonic() < deadline and proc.poll() is None and len(done) < at_least:
+        done = read_journal(journal, SCHEMA)[0]
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = read_journal(journal, SCHEMA)[0]
+    assert at_least <= len(done) < 4 and not read_manifest(out)["shards"], "the kill should land inside the shard"
+    return {i: record for i, (record, _) in done.items()}
+
+
+def test_a_kill_inside_a_shard_loses_only_the_nlp_in_progress(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "killed"
+    done = _journaled_after_kill(out, 2)
+    proc = run_cli(out, "--shard-size", "4")
+    assert proc.wait(timeout=120) == 0, proc.stderr.read().decode()
+    same(reference, out)  # nothing lost, nothing twice
+    final = load_dataset(out)
+    for i, record in done.items():  # the journaled NLPs are kept as they were, not labelled again
+        assert final[i].meta["seconds"] == record.meta["seconds"]
+    runs = json.loads((out / MANIFEST).read_text())["runs"]
+    assert [r["nlps"] for r in runs] == [4 - len(done)]  # the resume labelled only the rest (a SIGKILL logs no run)
+    assert not (out / journal_name(0)).exists()
+
+
+def test_a_damaged_last_journal_entry_is_dropped_with_a_warning(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "torn"
+    done = _journaled_after_kill(out, 1)
+    missing = min(set(range(4)) - set(done))
+    entry = journal_entry(missing, load_dataset(reference)[missing], None, SCHEMA)
+    with open(out / journal_name(0), "ab") as f:  # a kill in the middle of appending the next NLP
+        f.write(entry[: len(entry) // 2])
+    proc = run_cli(out, "--shard-size", "4")
+    assert proc.wait(timeout=120) == 0
+    err = proc.stderr.read().decode()
+    assert f"{journal_name(0)}: entry at byte" in err and f"dropped its last {len(entry) // 2} bytes" in err, err
+    same(reference, out)
+
+
+def test_the_journal_reads_back_what_was_appended_and_stops_at_damage(reference: Path, tmp_path: Path) -> None:
+    records = load_dataset(reference)
+    skip = {"index": 1, "seed": 23, "error": "SolveBudgetError", "reason": "SolveBudgetError: spent", "seconds": 1.0}
+    path = tmp_path / journal_name(0)
+    entries = [journal_entry(0, records[0], None, SCHEMA), journal_entry(1, None, skip, SCHEMA),
+               journal_entry(2, records[2], None, SCHEMA)]
+    path.write_bytes(b"".join(entries))
+    items, intact, problem = read_journal(path, SCHEMA)
+    assert problem is None and intact == path.stat().st_size and sorted(items) == [0, 1, 2]
+    assert comparable(items[0][0]) == comparable(records[0]) and items[1] == (None, skip)
+    start = len(entries[0]) + len(entries[1])
+    for damage in (lambda b: b[:-1], lambda b: b[:start] + b"{garbage" + b[start + 8 :],
+                   lambda b: b[:-40] + bytes(x ^ 0xFF for x in b[-40:])):
+        path.write_bytes(damage(b"".join(entries)))
+        items, intact, problem = read_journal(path, SCHEMA)
+        assert sorted(items) == [0, 1] and intact == start and f"entry at byte {start}" in problem
+    with pytest.raises(ValueError, match="not both"):
+        journal_entry(0, records[0], skip, SCHEMA)
 
 
 def _children(pid: int) -> list[int]:
