@@ -5,7 +5,7 @@ STAMP := $(VENV)/.installed
 
 .PHONY: demo test bench constraints clean
 
-# everything (the core and its extras manip, learn, viz, ray) plus the test tools, at the tested versions
+# everything (the core and its extras manip, learn, viz, ray, tamp) plus the test tools, at the tested versions
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip

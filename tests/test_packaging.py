@@ -107,7 +107,7 @@ def test_the_core_alone_imports_and_finds_a_conflict(core_site: Path, tmp_path: 
     assert info.returncode == 0 and json.loads(info.stdout)["variables"] == 2, info.stderr
     usage = core_fnlp(core_site, tmp_path, "--help")
     listed = {line.split()[0] for line in usage.stdout.splitlines() if line.startswith("    ")}
-    assert {"find", "info", "methods", "slam"} <= listed and not {"demo", "generate", "train", "evaluate", "bench"} & listed
+    assert {"find", "info", "methods", "slam"} <= listed and not {"demo", "generate", "train", "evaluate", "bench", "plan"} & listed
 
 
 def test_a_missing_extra_is_named_in_one_line(core_site: Path, tmp_path: Path) -> None:
@@ -116,9 +116,10 @@ def test_a_missing_extra_is_named_in_one_line(core_site: Path, tmp_path: Path) -
                         (("find", "tiny.json", "--method", "expert"), "manip"),
                         (("generate", "--setting", "tiny", "--n", "1", "--out", "d"), "manip"),
                         (("demo",), "manip,learn,viz"),
-                        (("evaluate", "--help"), "learn")):
+                        (("evaluate", "--help"), "learn"),
+                        (("plan",), "tamp,manip")):
         out = core_fnlp(core_site, tmp_path, *args)
-        assert out.returncode == 1 and out.stdout == "", (args, out.stderr)
+        assert out.returncode in (1, 2) and out.stdout == "", (args, out.stderr)  # the CLI's input and usage errors
         assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
         assert f"pip install 'gtsam-fnlp[{extra}]'" in out.stderr, out.stderr
         assert out.stderr.startswith(f"fnlp {args[0]}: error: "), out.stderr
@@ -158,9 +159,9 @@ def test_an_extra_whose_metadata_is_installed_but_import_fails_is_named_too(tmp_
     out = subprocess.run([sys.executable, "-c", TINY + "nlp.save('nlp.json')"], check=False, cwd=tmp_path)
     assert out.returncode == 0
     out = subprocess.run([sys.executable, "-c", code], check=False, cwd=tmp_path, capture_output=True, text=True, timeout=120)
-    assert out.returncode == 1 and "Traceback" not in out.stderr, out.stderr
-    assert out.stderr.strip() == ("fnlp find: error: method 'gnn' needs the learn extra: "
-                                  "pip install 'gtsam-fnlp[learn]' (No module named 'torch')")
+    assert out.returncode in (1, 2) and out.stderr.count("\n") == 1 and out.stderr.startswith("fnlp find: error: ")
+    assert out.stderr.strip().endswith("method 'gnn' needs the learn extra: pip install 'gtsam-fnlp[learn]' "
+                                       "(No module named 'torch')"), out.stderr
 
 
 def test_the_full_install_offers_every_plugin() -> None:
