@@ -1,10 +1,10 @@
 """Optional parts of the package: which extra a plug-in needs, and one clear error when it is missing.
 
 The core needs gtsam, numpy and scipy only. The rest comes in extras: ``manip`` (pinocchio, coal,
-the Panda model), ``learn`` (torch), ``viz`` (Rerun, matplotlib), ``ray``, and ``all``. A plug-in
-names the extras it needs on its entry point (``gnn = "gnn.method:gnn_method [learn]"``); one whose
-extra is not installed is not offered, and asking for it raises `MissingExtraError`, whose message
-is the ``pip install`` line that adds it.
+the Panda model), ``learn`` (torch), ``viz`` (Rerun, matplotlib), ``ray``, ``tamp`` (pyperplan), and
+``all``. A plug-in names the extras it needs on its entry point (``gnn = "gnn.method:gnn_method
+[learn]"``); one whose extra is not installed is not offered, and asking for it raises
+`MissingExtraError`, whose message is the ``pip install`` line that adds it.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from typing import Any
 from gtsam_fnlp.errors import FnlpError
 
 DIST = "gtsam-fnlp"
-OWN_PACKAGES = frozenset({"gtsam_fnlp", "manip_factors", "gnn", "slam_demo"})  # a missing one is a bug, not an extra
+OWN_PACKAGES = frozenset({"gtsam_fnlp", "manip_factors", "gnn", "slam_demo", "tamp"})  # a missing one is a bug, not an extra
 _EXTRA_MARKER = re.compile(r"""extra\s*==\s*['"]([^'"]+)['"]""")
 _NAME = re.compile(r"\s*([A-Za-z0-9][A-Za-z0-9._-]*)")
 
