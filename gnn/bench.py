@@ -281,18 +281,20 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `fnlp bench`."""
+    from gtsam_fnlp.cli import non_negative_int
+
     p = subparsers.add_parser("bench", help="Table III: NLPs solved and time to one minimal conflict, per method")
     p.add_argument("--data", required=True, metavar="DIR", help="a dataset folder (fnlp generate)")
     p.add_argument("--model", action="append", default=None,
                    help="GNN checkpoint (default: the shipped one); repeat it to A/B models on the same NLPs (rows METHOD@FILE-STEM)")
     p.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated, of: {', '.join(METHODS)}")
-    p.add_argument("--limit", type=int, default=0, help="only the first N infeasible NLPs (0: all)")
+    p.add_argument("--limit", type=non_negative_int, default=0, help="only the first N infeasible NLPs (0: all)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
     p.add_argument("--png", default=None, help="also plot solves and time against NLP size")
     p.add_argument("--rows", default=None, metavar="FILE",
                    help="also write one JSON row per NLP (its seed, size, and each method's solves, seconds, found)")
-    p.add_argument("--threads", type=int, default=0,
-                   help="torch CPU threads (0: torch's default). Since session 15 the GNN scores each NLP on one "
-                        "thread whatever this says (gnn.predict.scores), which --threads 1 used to ask for")
+    p.add_argument("--threads", type=non_negative_int, default=0,
+                   help="torch CPU threads (0: torch's default); the GNN scores each NLP on one thread whatever "
+                        "this says (gnn.predict.scores)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd)

@@ -11,7 +11,15 @@ import math
 from pathlib import Path
 from typing import Any
 
-from gtsam_fnlp.cli import emit, log
+from gtsam_fnlp.cli import (
+    emit,
+    log,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    unit_interval,
+)
 from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.records import GraphRecord
 
@@ -152,14 +160,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--data", nargs="+", required=True, metavar="DIR", help="dataset folders (fnlp generate)")
     p.add_argument("--out", required=True, metavar="MODEL",
                    help="checkpoint to write (curve PNG beside it); MODEL.state holds the finished epochs until then")
-    p.add_argument("--arch", choices=("gnn", "mlp", "mlp_seq"), default="gnn")
-    p.add_argument("--epochs", type=int, default=50)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--batch-size", type=int, default=32)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--weight-decay", type=float, default=0.0, help="AdamW's decoupled weight decay (0: plain Adam)")
-    p.add_argument("--val-fraction", type=float, default=0.1)
-    p.add_argument("--patience", type=int, default=10, help="epochs without a better validation score before stopping")
+    p.add_argument("--arch", choices=("gnn", "mlp", "mlp_seq"), default="gnn",
+                   help="the GNN, or a baseline: an MLP on each variable, or on the plan's sequence")
+    p.add_argument("--epochs", type=positive_int, default=50, help="epochs at most")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the split, the weights and the batches")
+    p.add_argument("--batch-size", type=positive_int, default=32, help="graphs per optimiser step")
+    p.add_argument("--lr", type=positive_float, default=1e-3, help="learning rate")
+    p.add_argument("--weight-decay", type=non_negative_float, default=0.0,
+                   help="AdamW's decoupled weight decay (0: plain Adam)")
+    p.add_argument("--val-fraction", type=unit_interval, default=0.1, help="share of the records held out to validate")
+    p.add_argument("--patience", type=positive_int, default=10,
+                   help="epochs without a better validation score before stopping")
     p.add_argument("--select", choices=("loss", "accuracy", "auc"), default="loss",
                    help="validation score that picks the epoch: weighted BCE, the mean of the two accuracies, or the AUC")
     p.add_argument("--schedule", choices=("constant", "cosine"), default="constant",
@@ -169,16 +180,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
                    help="model size, repeatable: for the GNN rounds (K), hidden (n_z), message (n_mu), width")
     p.add_argument("--class-balance", type=float, default=1.0, metavar="B",
-                   help="class weights (n / 2 n_c)^B of the loss: 1 balanced (default), 0 none")
+                   help="class weights (n / 2 n_c)^B of the loss: 1 balanced, 0 none")
     p.add_argument("--augment", action="store_true",
                    help="redraw each training record by its domain's feasibility-keeping augmentation (GNN only)")
     p.add_argument("--init", metavar="MODEL",
                    help="start from this trained GNN's weights and config (GNN only); z⁰ columns appended since "
                         "enter with zero weight, so epoch 0 answers as MODEL does")
-    p.add_argument("--init-member", type=int, metavar="N", help="with an ensemble --init: the member to start from")
+    p.add_argument("--init-member", type=non_negative_int, metavar="N",
+                   help="with an ensemble --init: the member to start from")
     p.add_argument("--appended-only", action="store_true",
                    help="with --init: train only the encoder's weights of the z⁰ columns appended since MODEL")
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    p.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
@@ -196,10 +208,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_ensemble)
 
     p = subparsers.add_parser("evaluate", help="Tables I–II (accuracy, found/minimal subgraphs) of trained models")
-    p.add_argument("--data", required=True, metavar="DIR")
+    p.add_argument("--data", required=True, metavar="DIR", help="a dataset folder (fnlp generate)")
     p.add_argument("--model", action="append", metavar="MODEL", help="a checkpoint (repeatable); default: the shipped GNN")
-    p.add_argument("--delta", type=float, default=0.5, help="threshold δ on p(feasible)")
-    p.add_argument("--rounds", type=int, default=None,
+    p.add_argument("--delta", type=unit_interval, default=0.5, help="threshold δ on p(feasible)")
+    p.add_argument("--rounds", type=positive_int, default=None,
                    help="message-passing rounds for every graph (default: the model's K, grown with a graph's "
                         "diameter where the model stores a reference diameter)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")

@@ -5,20 +5,75 @@ A package above the core adds a subcommand by declaring, in the entry-point grou
 that registers an argparse subparser whose defaults carry ``func=callable(args) -> int``
 (one function that adds several is listed under each name, and called once). Every subcommand that reports
 results takes ``--json`` and then prints exactly one JSON document on stdout.
+
+Every parser is an `ArgumentParser` (subparsers inherit its class): `--help` shows each option's
+default, and a usage error is one line ``fnlp CMD: error: ...`` with exit code 2. Numeric options
+take their ``type=`` from the helpers here (`positive_int`, `probability`, ...), which check the
+same rules (`gtsam_fnlp.checks`) as the API. A user's error while a command runs (an `FnlpError`,
+or a file that cannot be read or written) is one line ``fnlp CMD: error: ...`` with exit code 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
 import sys
+from collections.abc import Callable
 from importlib.metadata import entry_points
-from typing import Any
+from pathlib import Path
+from typing import Any, NoReturn
 
+from gtsam_fnlp.checks import NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE, POSITIVE_INT, PROBABILITY, UNIT_INTERVAL, Rule
 from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.extras import MissingExtraError, load_plugin
 
 CLI_GROUP = "gtsam_fnlp.cli"
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each option's default in --help, except where there is none to show (None, a flag's False)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False or action.default == []:
+            return action.help
+        return super()._get_help_string(action)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """`fnlp`'s parser: defaults in --help; a usage error is the one line ``PROG: error: ...`` and exit code 2."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def arg_type(rule: Rule) -> Callable[[str], Any]:
+    """An argparse ``type=`` that parses a number and checks it against `rule`."""
+
+    def parse(text: str) -> Any:
+        try:
+            value = rule.parse(text)
+        except ValueError:
+            value = None
+        if value is None or not rule.accepts(value):
+            raise argparse.ArgumentTypeError(f"must be {rule}, got {text!r}")
+        return value
+
+    parse.__name__ = str(rule)
+    return parse
+
+
+positive_int = arg_type(POSITIVE_INT)
+non_negative_int = arg_type(NON_NEGATIVE_INT)
+positive_float = arg_type(POSITIVE)
+non_negative_float = arg_type(NON_NEGATIVE)
+probability = arg_type(PROBABILITY)  # in (0, 1): a confidence
+unit_interval = arg_type(UNIT_INTERVAL)  # in [0, 1]: a threshold on a probability, a fraction
 
 
 def emit(args: argparse.Namespace, document: dict[str, Any], text: str) -> None:
@@ -35,11 +90,29 @@ def log(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
 
 
+def script_command(name: str) -> str:
+    """How to run console script `name` (rerun, fnlp): its name when it is on PATH, else its path beside this Python."""
+    beside = Path(sys.executable).parent / name
+    if shutil.which(name) or not beside.exists():
+        return name
+    try:
+        return str(beside.relative_to(Path.cwd()))
+    except ValueError:
+        return str(beside)
+
+
+def progress(message: str) -> None:
+    """A stage of a long command, on stderr when that is a terminal: a script's stderr holds its errors alone."""
+    if sys.stderr.isatty():
+        log(message)
+
+
 def _cmd_find(args: argparse.Namespace) -> int:
     from gtsam_fnlp.nlp import FactoredNLP
     from gtsam_fnlp.registry import find_conflicts
 
     nlp = FactoredNLP.load(args.nlp)
+    progress(f"fnlp find: {nlp}: up to {args.max_conflicts} conflict(s) with {args.method} ...")
     conflicts = find_conflicts(nlp, method=args.method, max_conflicts=args.max_conflicts)
     doc = {
         "feasible": conflicts.feasible,
@@ -78,11 +151,30 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_methods(args: argparse.Namespace) -> int:
-    from gtsam_fnlp.registry import available_methods
+    from gtsam_fnlp.registry import available_methods, method_needs
 
     methods = available_methods()
-    emit(args, {"methods": methods}, "\n".join(methods))
+    needs = {m: method_needs(m) for m in methods if method_needs(m)}
+    lines = [m + (f"  (find_conflicts only: needs {needs[m]})" if m in needs else "") for m in methods]
+    emit(args, {"methods": methods, "find": [m for m in methods if m not in needs], "needs": needs}, "\n".join(lines))
     return 0
+
+
+def find_method(name: str) -> str:
+    """`fnlp find --method`: a method the NLP alone lets run (loaded now); one that needs an option only the
+    API passes, an unknown one, or one whose extra is missing is a usage error."""
+    from gtsam_fnlp.registry import available_methods, get_method, method_needs
+
+    runs = ", ".join(m for m in available_methods() if not method_needs(m))
+    needs = method_needs(name)
+    if needs:
+        raise argparse.ArgumentTypeError(f"method {name!r} needs {needs}, which only find_conflicts() takes; "
+                                         f"fnlp find runs: {runs}")
+    try:
+        get_method(name)
+    except FnlpError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return name
 
 
 def _unavailable(sub: Any, name: str, err: MissingExtraError) -> None:
@@ -97,25 +189,29 @@ def _unavailable(sub: Any, name: str, err: MissingExtraError) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from gtsam_fnlp import __version__
+
+    parser = ArgumentParser(
         prog="fnlp", description="Minimal infeasible subgraphs of factor graphs (Factored-NLPs) on GTSAM."
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("find", help="find minimal conflicts of a saved Factored-NLP")
     p.add_argument("nlp", help="a file written by FactoredNLP.save")
-    p.add_argument("--method", default="quickxplain", help="deletion, quickxplain, or a plugged-in method")
-    p.add_argument("--max-conflicts", type=int, default=1)
+    p.add_argument("--method", type=find_method, default="quickxplain",
+                   help="deletion, quickxplain, or a plugged-in method (fnlp methods lists them)")
+    p.add_argument("--max-conflicts", type=positive_int, default=1, metavar="N", help="stop after N minimal conflicts")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_find)
 
     p = sub.add_parser("info", help="summarise a saved Factored-NLP")
-    p.add_argument("nlp")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("nlp", help="a file written by FactoredNLP.save")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_info)
 
     p = sub.add_parser("methods", help="list the conflict extraction methods available")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_methods)
 
     added = set()  # one add_parser may add several subcommands, each listed under its own name
@@ -129,20 +225,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def dispatch(args: argparse.Namespace) -> int:
+    """Run the subcommand `args` selects; a user's error is one line ``fnlp CMD: error: ...`` and exit code 1."""
+    try:
+        return int(args.func(args) or 0)
+    except FnlpError as err:
+        return _fail(args, str(err))
+    except BrokenPipeError:  # stdout's reader left (`fnlp ... | head`): nothing more to say to anyone
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
+    except OSError as err:  # a file to read or write: a missing folder, no permission, a full disk
+        return _fail(args, f"{err.filename}: {err.strerror}" if err.filename and err.strerror else str(err))
+    except KeyboardInterrupt:
+        print(f"fnlp {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _fail(args: argparse.Namespace, message: str) -> int:
+    print(f"fnlp {args.command}: error: {' '.join(message.split())}", file=sys.stderr)
+    return 1
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    try:
-        return int(args.func(args) or 0)
-    except FnlpError as err:
-        print(f"fnlp {args.command}: error: {err}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"fnlp {args.command}: interrupted", file=sys.stderr)
-        return 130
+    return dispatch(args)
 
 
 if __name__ == "__main__":

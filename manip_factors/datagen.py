@@ -411,22 +411,24 @@ def _defaults_from_extended(args: argparse.Namespace) -> None:
 
 def add_parser(subparsers: Any) -> None:
     """The `gtsam_fnlp.cli` entry point: registers `fnlp generate`."""
+    from gtsam_fnlp.cli import non_negative_int, positive_int
+
     p = subparsers.add_parser("generate", help="generate and label a dataset of manipulation NLPs",
                               description=__doc__.splitlines()[0])
     p.add_argument("--setting", choices=[*PAPER_SETTINGS, "tiny"],
                    help="paper setting (§VI-A); 'tiny' is a small smoke-test setting")
-    p.add_argument("--n", type=int, help="number of NLPs")
-    p.add_argument("--seed", type=int, help="NLP i uses seed + i (default 0)")
+    p.add_argument("--n", type=positive_int, help="number of NLPs")
+    p.add_argument("--seed", type=non_negative_int, help="NLP i uses seed + i (default 0)")
     p.add_argument("--out", required=True, help="dataset folder (created, or resumed if it exists)")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=positive_int, default=1, help="NLPs labelled at once, each in its own process")
     p.add_argument("--backend", choices=sorted(BACKENDS), default="local",
                    help="local processes, or Ray (cluster at $RAY_ADDRESS, else a local one)")
-    p.add_argument("--max-conflicts", type=int, default=10)
-    p.add_argument("--shard-size", type=int,
+    p.add_argument("--max-conflicts", type=positive_int, default=10, help="minimal conflicts to label per NLP, at most")
+    p.add_argument("--shard-size", type=positive_int,
                    help="NLPs per shard file (default 25); a resumed run keeps every finished NLP whatever the size")
     p.add_argument("--reducer", choices=("expert", "quickxplain"),
                    help="single-conflict reducer inside the hitting-set tree (default expert)")
-    p.add_argument("--max-solves", type=int, default=0,
+    p.add_argument("--max-solves", type=non_negative_int, default=0,
                    help="skip an NLP whose labelling needs more solves than this (0: no budget)")
     p.add_argument("--extend", metavar="DIR",
                    help="a dataset of these NLPs with fewer conflicts per NLP: keep its labels and add more, up to "

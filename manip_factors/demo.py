@@ -16,7 +16,7 @@ from pathlib import Path
 from gnn.bench import METHODS as BENCH_METHODS
 from gtsam_fnlp import FactoredNLP, find_conflicts
 from gtsam_fnlp.errors import FnlpError
-from gtsam_fnlp.cli import emit, log
+from gtsam_fnlp.cli import emit, log, script_command
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
 from manip_factors.describe import conflict_by_step, describe_conflict, headline
@@ -147,7 +147,7 @@ def _text(report: dict) -> str:
                      "per process and counted in no method; the GNN's rows include the "
                      f"{report['feature_cost']['solves']} small NLPs of z⁰'s reach column, "
                      f"{report['feature_cost']['seconds'] * 1e3:.0f} ms)")
-    lines.append(f"\nrecording: {report['recording']}  (open with: rerun {report['recording']})")
+    lines.append(f"\nrecording: {report['recording']}  (open with: {script_command('rerun')} {report['recording']})")
     return "\n".join(lines)
 
 

@@ -106,11 +106,13 @@ class PoseGraph:
 
 def resolve(name_or_path: str) -> str:
     """A path on disk for a file or one of gtsam's shipped datasets (w100.graph, ...)."""
+    if os.path.isdir(name_or_path):
+        raise PoseGraphFormatError(f"{name_or_path}: is a folder, not a pose-graph file")
     if os.path.exists(name_or_path):
         return name_or_path
     try:
         return gtsam.findExampleDataFile(name_or_path)
-    except RuntimeError as exc:
+    except (FileNotFoundError, RuntimeError) as exc:  # gtsam 4.3 raises FileNotFoundError, older ones RuntimeError
         raise PoseGraphFormatError(
             f"{name_or_path!r} is neither a file nor a gtsam dataset (shipped: {', '.join(DATASETS)})"
         ) from exc

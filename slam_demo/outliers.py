@@ -17,7 +17,13 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from gtsam_fnlp.errors import FnlpError
 from slam_demo.io import LOOP_CLOSURE, Edge, PoseGraph, relative_error
+
+
+class OutlierPlacementError(FnlpError, RuntimeError):
+    """The outliers asked for do not fit the graph: too few poses for their groups, or too few wrong pairs."""
+
 
 LOCAL_WINDOW = 20  # Vertigo's neighbourhood of a "local" outlier
 
@@ -80,7 +86,7 @@ def inject_outliers(
     keys = graph.keys
     n = len(keys)
     if n < group_size + 3:
-        raise ValueError(f"{graph.name} has too few poses ({n}) for groups of {group_size}")
+        raise OutlierPlacementError(f"{graph.name} has too few poses ({n}) for groups of {group_size}")
     reference = optimised(graph) if reference is None else reference
     noise = _noise(graph)
     planted: set[tuple[int, int]] = set()
@@ -89,7 +95,7 @@ def inject_outliers(
     while len(extra) < count:
         attempts += 1
         if attempts > 100 * (count + 1):
-            raise RuntimeError(f"could not place {count} outliers on {graph.name}: too few wrong pairs")
+            raise OutlierPlacementError(f"could not place {count} outliers on {graph.name}: too few wrong pairs")
         a = int(rng.integers(0, n - group_size + 1))
         if mode == "random":
             b = int(rng.integers(0, n - group_size + 1))

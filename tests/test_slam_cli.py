@@ -31,5 +31,5 @@ def test_fnlp_slam_bad_file(tmp_path) -> None:
     bad = tmp_path / "bad.g2o"
     bad.write_text("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 x 0 1\n", encoding="utf-8")
     out = subprocess.run([FNLP, "slam", "--g2o", str(bad), "--json"], capture_output=True, text=True, timeout=60)
-    assert out.returncode == 2 and out.stdout == ""
+    assert out.returncode == 1 and out.stdout == ""  # bad input: 1 (usage errors: 2)
     assert "bad.g2o:3" in out.stderr and "'x'" in out.stderr
