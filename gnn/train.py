@@ -69,33 +69,84 @@ def evaluate_batches(model: nn.Module, batches: Sequence[Batch], weights: tuple[
     return {"loss": float(weighted_bce(logits, y, weights)), "acc_feasible": acc_f, "acc_infeasible": acc_i, "auc": auc}
 
 
-def plot_curve(history: Sequence[dict[str, float]], path: str | Path, title: str) -> None:
-    """Loss (train, validation) and validation accuracies per epoch, as a PNG."""
-    import matplotlib
+def plot_curve(
+    history: Sequence[dict[str, float]], path: str | Path, title: str, best_epoch: int | None = None
+) -> list[str]:
+    """Loss (train, validation) and validation accuracies per epoch, the selected epoch marked, as a PNG."""
+    return plot_curves([(title, history, best_epoch)], path, title)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
+def _plot_member(axes, color: str, label: str, history: Sequence[dict[str, Any]], best: int | None):
+    """One member's curves on (loss, accuracy) axes, its selected epoch marked; (legend handle, accuracies)."""
+    from matplotlib.lines import Line2D
+
+    ax1, ax2 = axes
     epochs = [h["epoch"] for h in history]
 
     def series(key: str) -> list[float]:
         return [np.nan if h.get(key) is None else h[key] for h in history]
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.5))
-    ax1.plot(epochs, series("train_loss"), label="train")
+    ax1.plot(epochs, series("train_loss"), color=color, ls="--", lw=1)
+    accuracies: list[float] = []
     if any("val_loss" in h for h in history):
-        ax1.plot(epochs, series("val_loss"), label="validation")
-        ax2.plot(epochs, series("val_acc_feasible"), label="feasible")
-        ax2.plot(epochs, series("val_acc_infeasible"), label="infeasible")
-    ax1.set(xlabel="epoch", ylabel="weighted BCE", title=title)
-    ax2.set(xlabel="epoch", ylabel="validation accuracy", ylim=(0, 1.02))
-    for ax in (ax1, ax2):
-        if ax.lines:
-            ax.legend()
+        ax1.plot(epochs, series("val_loss"), color=color, lw=1.3)
+        ax2.plot(epochs, series("val_acc_feasible"), color=color, lw=1.3)
+        ax2.plot(epochs, series("val_acc_infeasible"), color=color, ls=":", lw=1.5)
+        accuracies = series("val_acc_feasible") + series("val_acc_infeasible")
+    row = next((h for h in history if h["epoch"] == best), None)
+    if row is None:
+        return Line2D([], [], color=color, lw=2, label=label), accuracies
+    for ax in axes:
+        ax.axvline(best, color=color, lw=0.8, ls="-.", alpha=0.7)
+    ax1.plot([best], [row.get("val_loss", row["train_loss"])], marker="*", ms=13, color=color, mec="black")
+    return Line2D([], [], color=color, lw=2, label=f"{label}: epoch {best} of {epochs[-1]} kept"), accuracies
+
+
+def plot_curves(members: Sequence[tuple[str, Sequence[dict[str, Any]], int | None]], path: str | Path,
+                title: str) -> list[str]:
+    """Each (label, history, selected epoch) in its colour: loss left (train dashed, validation solid),
+    validation accuracies right (feasible solid, infeasible dotted), the selected epoch a line and a star.
+    Returns the legend's labels."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    handles, accuracies = [], [np.nan]
+    for i, (label, history, best) in enumerate(members):
+        handle, accs = _plot_member(axes, f"C{i}", label, history, best)
+        handles.append(handle)
+        accuracies += accs
+    styles = [("train loss", "--", None), ("validation loss", "-", None), ("feasible accuracy", "-", None),
+              ("infeasible accuracy", ":", None), ("selected epoch (the weights kept)", "none", "*")]
+    handles += [Line2D([], [], color="0.3", ls=ls, marker=m, ms=11, label=name) for name, ls, m in styles]
+    low = max(0.0, np.nanmin(accuracies) - 0.05) if np.isfinite(accuracies).any() else 0.0  # zoomed on the curves
+    axes[0].set(xlabel="epoch", ylabel="weighted BCE", title="loss")
+    axes[1].set(xlabel="epoch", ylabel="validation accuracy", ylim=(low, 1.01), title="validation accuracy")
+    for ax in axes:
         ax.grid(alpha=0.3)
+    fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=min(len(handles), 4),
+               frameon=False)
+    fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
+    return [h.get_label() for h in handles]
+
+
+def plot_checkpoint(model: str | Path, path: str | Path) -> list[str]:
+    """The training curves of a checkpoint's model, every member of an ensemble, from the histories it stores;
+    the legend's labels back."""
+    from gnn.checkpoint import load_checkpoint
+
+    _, doc = load_checkpoint(model)
+    members = doc["members"] if doc["arch"] == "ensemble" else [doc]
+    curves = [(f"{m['arch']}, seed {m['metrics'].get('seed')}", m["metrics"].get("history", []),
+               m["metrics"].get("best_epoch")) for m in members]
+    kind = f"ensemble of {len(members)}" if doc["arch"] == "ensemble" else doc["arch"]
+    return plot_curves(curves, path, f"{Path(model).name} ({kind}): training curves, selected epoch starred")
 
 
 def _minus_mean_accuracy(row: dict[str, Any]) -> float:
@@ -316,9 +367,9 @@ def train(
     }
     if out is not None:
         save_checkpoint(out, model, metrics)
-        plot_curve(history, curve or Path(out).with_suffix(".png"), f"{arch}, seed {seed}")
+        plot_curve(history, curve or Path(out).with_suffix(".png"), f"{arch}, seed {seed}", best_epoch)
         if state is not None and state.exists():
             state.unlink()  # the checkpoint holds what it was kept for
     elif curve is not None:
-        plot_curve(history, curve, f"{arch}, seed {seed}")
+        plot_curve(history, curve, f"{arch}, seed {seed}", best_epoch)
     return TrainResult(model, history, metrics)

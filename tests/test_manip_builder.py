@@ -153,7 +153,8 @@ def test_recording_has_scene_graph_and_conflict(tmp_path) -> None:
     summary = recording_summary(path)
     for entity in ("/world/tables", "/world/objects/b1", "/world/robots/r1", "/factor_graph", "/log/conflicts"):
         assert entity in summary, sorted(summary)
-    assert "Capsules3D:radii" in summary["/world/robots/r1"]
+    assert "Capsules3D:radii" in summary["/world/robots/r1/collision"]
+    assert "Mesh3D:vertex_positions" in summary["/world/robots/r1/links/panda_link1_0/mesh"]
     assert "GraphNodes:colors" in summary["/factor_graph"]
     (text,) = recording_texts(path, "/log/conflicts")
     assert "place b1 on t3 with r1" in text

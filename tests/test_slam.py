@@ -101,16 +101,28 @@ def test_malformed_g2o_names_the_line(tmp_path) -> None:
 
 
 def test_recording_read_back(w100: Run, tmp_path) -> None:
-    from rerun.chunk import RrdReader
-
-    from slam_demo.viz import save_png, save_rrd
+    from gtsam_fnlp.rerun_log import conflict_color, recording_entities, recording_rows, recording_texts, rgba32
+    from slam_demo.viz import TIMELINE, first_conflict, save_png, save_rrd
 
     rrd, png = str(tmp_path / "slam.rrd"), str(tmp_path / "slam.png")
     save_rrd(w100, rrd)
     save_png(w100, png)
-    paths = {str(chunk.entity_path) for chunk in RrdReader(rrd).stream()}
-    for expected in ["/world/trajectory", "/world/poses", "/world/loop_closures/rejected", "/world/conflicts/0", "/log"]:
-        assert expected in paths, sorted(paths)
+    entities = recording_entities(rrd)
+    for expected in ["/world/trajectory", "/world/poses", "/world/loop_closures/kept", "/world/loop_closures/rejected"]:
+        assert entities[expected].times(TIMELINE) == {0, 1}, expected  # before and after
+    before, after = recording_texts(rrd, "/log/stage")
+    assert before.startswith("before: all") and after.startswith("after: 10 flagged loop closures removed")
+    (_, start), (_, end) = sorted(recording_rows(rrd, "/world/poses", "Points2D:positions", TIMELINE))
+    assert start != end  # the raw optimisation and the cleaned one place the poses apart
+    conflicts = w100.detection.conflicts
+    for i in range(len(conflicts)):
+        (_, (color,)), _ = recording_rows(rrd, f"/world/conflicts/{i}", "Points2D:colors", TIMELINE)
+        assert color == rgba32(conflict_color(i)) and entities[f"/world/conflicts/{i}/closures"].times(TIMELINE) == {0, 1}
+    assert len({conflict_color(i) for i in range(len(conflicts))}) == len(conflicts)  # each its own colour
+    (_, colors), _ = recording_rows(rrd, "/world/loop_closures/rejected", "LineStrips2D:colors", TIMELINE)
+    owner = first_conflict(w100)
+    assert colors == [rgba32(conflict_color(owner[n])) for n in sorted(owner)]
+    assert len(recording_texts(rrd, "/log")) == len(w100.detection.flagged)
     assert os.path.getsize(png) > 10_000
 
 
