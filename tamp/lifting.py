@@ -24,25 +24,30 @@ Collision(o, table)   o has moved by step t, and rests on the       moved(o), ap
                       table neither before nor after it
 ====================  ============================================  =====================================
 
-Lifting rule. A conflict C's keyframes are split into *anchored* ones and *chain* ones: a chain
-keyframe holds only relative poses x[o]@t tied to x[o]@t-1 by C's `Equal` constraints, and no other
-constraint of C. Each anchored keyframe becomes an *event*: the literals of C's constraints at that
-keyframe. Between two consecutive events, the objects whose relative pose C carries across (C's
-`Equal` and `Kin` constraints after the first event, up to the second) are the gap's *still* objects.
-A plan *contains* C when it has steps τ1 < τ2 < … < τk such that event i's literals hold at step τi
-(event 1 at τ1 = 0 when C touches keyframe 0, which only keyframe 0 can match: its `Ref` constraints
-exist nowhere else) and no step strictly between τi and τi+1 moves a still object of gap i.
+Lifting rule. A relative pose x[o]@t of a conflict C is a *link* when C ties it to x[o]@t-1 by `Equal`
+and nothing else of C reads it but that `Equal`, the next keyframe's `Equal`, or the next keyframe's `Kin`:
+it only carries o's pose from one keyframe to the next. Every keyframe of C with a variable that is
+not a link is an *event*: the literals of C's constraints there (but the `Equal`s into links). Each
+run of links, and each `Equal` or `Kin` of C that reads a non-link x[o]@t-1, is a *chain* of object o
+from the event of its first pose to the event that reads its last. A plan *contains* C when it has
+distinct steps, one per event, such that each event's literals hold at its step, each chain's first
+event comes before its last, and no step strictly between them moves the chain's object; an event
+at keyframe 0 (C's `Ref` constraints exist nowhere else) must be at step 0. Events not linked by
+chains may come in any order: what one robot does while another waits, or does first, is the same
+conflict.
 
-Why that is sound: the plan's NLP then holds, at the steps τi, the very constraints of C (same kinds,
-same entities, so the same functions of the same scene's geometry) on the corresponding variables,
-and between τi and τi+1 each still object's relative pose is a chain of identity (`Equal`)
-constraints. Substituting the chain's ends for each other turns that subgraph into C itself, with
-extra constraints at most: it is infeasible whenever C is. Keyframe 0 is never shifted, a
-non-anchored keyframe of the plan is never asked for more than its identity chains, and the gaps
-never shrink below one step, so nothing is excluded on a guess. Two things are taken as given:
-C is infeasible (the oracle's verdict, as for every conflict), and the plan is in the same scene.
+Why that is sound: the plan's NLP then holds, at each event's step, the very constraints of C at
+that event (same kinds, same entities: the same functions of the same scene's geometry) on the
+corresponding variables, and along each chain the object's relative pose is a run of identity
+(`Equal`) constraints, since nothing moves it. Identifying each run's variables with each other
+turns that subgraph into C with its links identified likewise: C itself, up to renaming, with extra
+constraints at most. It is infeasible whenever C is. Only keyframe 0 is pinned, no event is asked
+to share a step, and only identity runs are stretched or shrunk, so nothing is excluded on a guess.
+Two things are taken as given: C is infeasible (the oracle's verdict, as for every conflict), and
+the plan is in the same scene.
 
-`matches` checks a whole plan; `Monitor` checks a plan as the planner grows it, step by step.
+`matches` finds the placements in a whole plan; `Monitor` tracks the open partial placements as the
+planner grows a plan step by step.
 """
 
 from __future__ import annotations
@@ -77,7 +82,7 @@ class View:
 
 @dataclass(frozen=True)
 class Event:
-    """The literals one anchored keyframe of a conflict needs, and that keyframe's variables."""
+    """The literals one event of a conflict needs, and its (non-link) variables."""
 
     step: int  # the keyframe in the plan the conflict was found in
     literals: frozenset[Literal]
@@ -89,31 +94,43 @@ class Event:
 
 
 @dataclass(frozen=True)
+class Chain:
+    """Object `obj` keeps still from event `first` (exclusive) to event `last` (exclusive), which comes later."""
+
+    obj: str
+    first: int
+    last: int
+
+
+@dataclass(frozen=True)
 class LiftedConflict:
-    """A conflict as a symbolic constraint: events in order, and per gap the objects that must keep still."""
+    """A conflict as a symbolic constraint: its events and the chains that order them."""
 
     events: tuple[Event, ...]
-    still: tuple[frozenset[str], ...]  # len(events) - 1
+    chains: tuple[Chain, ...]
     source: tuple[str, ...] = ()  # the refuted plan, as text
     text: str = ""  # the conflict in named terms
     meta: dict = field(default_factory=dict, compare=False, hash=False)
 
+    def before(self, j: int) -> frozenset[int]:
+        """The events that must come before event j."""
+        return frozenset(c.first for c in self.chains if c.last == j)
+
     def describe(self) -> str:
-        """One line per event and gap, in the plan's words."""
+        """One line per event and chain, in the plan's words."""
         lines = []
         for i, e in enumerate(self.events):
-            where = "at the start" if e.initial else f"at some step (step {e.step} of the refuted plan)"
-            facts = ", ".join(_literal_text(lit) for lit in sorted(e.literals) if lit != ("initial",)) or "—"
-            lines.append(f"{where}: {facts}")
-            if i < len(self.still):
-                objs = ", ".join(sorted(self.still[i])) or "nothing"
-                lines.append(f"  then any steps that leave {objs} where they are")
+            where = "at the start" if e.initial else f"at a step (step {e.step} of the refuted plan)"
+            facts = ", ".join(_literal_text(lit) for lit in sorted(e.literals) if lit != ("initial",)) or "any action"
+            lines.append(f"event {i + 1}, {where}: {facts}")
+        for c in self.chains:
+            lines.append(f"{c.obj} stays where it is from event {c.first + 1} until event {c.last + 1}")
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
         return {
             "events": [{"step": e.step, "literals": [list(lit) for lit in sorted(e.literals)]} for e in self.events],
-            "still": [sorted(s) for s in self.still],
+            "chains": [{"object": c.obj, "from": c.first, "to": c.last} for c in self.chains],
             "refuted_plan": list(self.source),
             "rule": self.describe(),
         }
@@ -190,54 +207,63 @@ def event_holds(e: Event, v: View) -> bool:
     return all(holds(lit, v) for lit in e.literals)
 
 
+
+
 def lift(nlp: FactoredNLP, conflict: Conflict | Iterable[int], text: str = "") -> LiftedConflict:
     """The lifted constraint of a conflict of a manipulation NLP (module docstring: the rule)."""
-    keys = conflict.variables if isinstance(conflict, Conflict) else frozenset(conflict)
-    cons = conflict.constraints if isinstance(conflict, Conflict) else frozenset(nlp.induced_constraints(keys))
-    variables: dict[int, list[tuple[str, str]]] = {}
-    for k in keys:
-        v = nlp.variables[k]
-        variables.setdefault(v.meta["step"], []).append((v.kind, v.meta["entity"]))
-    at: dict[int, list] = {t: [] for t in variables}
-    for i in cons:
-        c = nlp.constraints[i]
-        at.setdefault(c.meta["step"], []).append(c)
-    anchored = [t for t in sorted(variables) if not _chain_step(t, variables, at)]
-    events, still = [], []
-    for n, t in enumerate(anchored):
+    keys = frozenset(conflict.variables if isinstance(conflict, Conflict) else conflict)
+    cons = [nlp.constraints[i] for i in sorted(nlp.induced_constraints(keys))]
+    where = {k: (nlp.variables[k].kind, nlp.variables[k].meta["entity"], nlp.variables[k].meta["step"]) for k in keys}
+    key_of = {w: k for k, w in where.items()}
+    readers: dict[int, list] = {k: [] for k in keys}
+    for c in cons:
+        for k in c.keys:
+            readers[k].append(c)
+
+    def is_link(k: int) -> bool:
+        kind, obj, t = where[k]
+        if kind != "object_rel" or t == 0:
+            return False
+        uses = [(c.kind, c.meta["step"]) for c in readers[k]]
+        return ("Equal", t) in uses and all(
+            (kind == "Equal" and s in (t, t + 1)) or (kind.startswith("Kin") and s == t + 1) for kind, s in uses
+        )
+
+    links = {k for k in keys if is_link(k)}
+    steps = sorted({where[k][2] for k in keys - links})
+    index = {t: i for i, t in enumerate(steps)}
+    events = []
+    for t in steps:
         literals: set[Literal] = {("initial",)} if t == 0 else set()
-        for c in at.get(t, ()):
-            literals.update(constraint_literals(c.kind, c.meta["entities"]))
-        events.append(Event(t, frozenset(literals), tuple(sorted(variables[t]))))
-        if n:
-            carried = {c.meta["entities"][0] for s in range(anchored[n - 1] + 1, t + 1) for c in at.get(s, ())
-                       if c.kind == "Equal" or c.kind.startswith("Kin")}
-            still.append(frozenset(carried))
+        for c in cons:
+            if c.meta["step"] == t and not (c.kind == "Equal" and key_of.get(("object_rel", c.meta["entities"][0], t)) in links):
+                literals.update(constraint_literals(c.kind, c.meta["entities"]))
+        variables = tuple(sorted((where[k][0], where[k][1]) for k in keys - links if where[k][2] == t))
+        events.append(Event(t, frozenset(literals), variables))
+    chains = set()
+    for c in cons:
+        obj, t = c.meta["entities"][0], c.meta["step"]
+        if not (c.kind == "Equal" or c.kind.startswith("Kin")) or key_of.get(("object_rel", obj, t)) in links:
+            continue  # not a reader of x[o]@t-1, or a link's own Equal
+        k = key_of[("object_rel", obj, t - 1)]
+        while k in links:
+            k = key_of[("object_rel", obj, where[k][2] - 1)]
+        chains.add(Chain(obj, index[where[k][2]], index[t]))
     source = tuple(str(a) for a in actions_of(nlp))
-    return LiftedConflict(tuple(events), tuple(still), source, text)
-
-
-def _chain_step(t: int, variables: Mapping[int, list], at: Mapping[int, list]) -> bool:
-    """A keyframe of the conflict that holds only relative poses tied to the previous keyframe's by Equal."""
-    if t == 0 or t - 1 not in variables:
-        return False
-    cons = at.get(t, [])
-    tied = {c.meta["entities"][0] for c in cons if c.kind == "Equal"}
-    return all(c.kind == "Equal" for c in cons) and all(
-        kind == "object_rel" and entity in tied for kind, entity in variables[t]
-    )
+    return LiftedConflict(tuple(events), tuple(sorted(chains, key=lambda c: (c.first, c.last, c.obj))), source, text)
 
 
 def prefix_nogood(scene: Scene, actions: Sequence[Action]) -> LiftedConflict:
     """The constraint that excludes every plan starting with `actions` (an infeasible plan's NLP is its prefix's).
 
-    What the loop falls back on when a refuted plan yields no liftable conflict: every step is an
-    event naming its action, and a gap may hold no step (every action moves some object).
+    What the loop falls back on when a refuted plan yields no liftable conflict: each step is an event
+    naming its action, chained to the previous one by every object, so no step fits between them.
     """
-    movable = frozenset(o.name for o in scene.objects)
+    movable = sorted(o.name for o in scene.objects)
     events = [Event(0, frozenset({("initial",)}), ())]
     events += [Event(t, frozenset({("does", str(a))}), ()) for t, a in enumerate(actions, 1)]
-    return LiftedConflict(tuple(events), tuple(movable for _ in actions), tuple(map(str, actions)),
+    chains = tuple(Chain(o, t - 1, t) for t in range(1, len(actions) + 1) for o in movable)
+    return LiftedConflict(tuple(events), chains, tuple(map(str, actions)),
                           "the whole plan (no smaller conflict could be lifted)")
 
 
@@ -253,78 +279,96 @@ def views(scene: Scene, actions: Sequence[Action]) -> list[View]:
     return out
 
 
-def matches(lifted: LiftedConflict, scene: Scene, actions: Sequence[Action]) -> list[tuple[int, ...]]:
-    """Every placement (τ1, …, τk) of the lifted conflict in a plan; empty when the plan does not contain it."""
-    steps = views(scene, actions)
-    found: list[tuple[int, ...]] = []
+def advance(c: LiftedConflict, matched: frozenset[int], v: View) -> list[tuple[frozenset[int], int | None]]:
+    """The partial placements a step leads to from the events `matched` so far: (events, the one placed here).
 
-    def extend(placed: tuple[int, ...]) -> None:
-        i = len(placed)
-        if i == len(lifted.events):
-            found.append(placed)
-            return
-        first = 0 if i == 0 else placed[-1] + 1
-        for tau in range(first, len(steps)):
-            if event_holds(lifted.events[i], steps[tau]):
-                extend((*placed, tau))
-            if i > 0 and steps[tau].obj in lifted.still[i - 1]:
-                return  # a still object moved: no later step can be event i
-            if i == 0 and lifted.events[0].initial:
-                return
-
-    extend(())
-    return found
-
-
-def image(lifted: LiftedConflict, placement: Sequence[int]) -> list[tuple[str, str, int]]:
-    """The variables (kind, entity, keyframe) of the conflict's copy at a placement, identity chains included."""
-    out = [(kind, entity, tau) for e, tau in zip(lifted.events, placement) for kind, entity in e.variables]
-    for i, objs in enumerate(lifted.still):
-        out += [("object_rel", o, s) for o in sorted(objs) for s in range(placement[i] + 1, placement[i + 1])]
+    The step either places one more event whose chain predecessors are all placed, moving no object
+    of an open chain that does not end there, or places none and moves no object of an open chain.
+    """
+    open_ = [ch for ch in c.chains if ch.first in matched and ch.last not in matched]
+    out: list[tuple[frozenset[int], int | None]] = []
+    if matched and all(ch.obj != v.obj for ch in open_):
+        out.append((matched, None))
+    for j, e in enumerate(c.events):
+        if j in matched or e.initial or not c.before(j) <= matched:
+            continue
+        if all(ch.obj != v.obj for ch in open_ if ch.last != j) and event_holds(e, v):
+            out.append((matched | {j}, j))
     return out
 
 
-class Monitor:
-    """The lifted conflicts as automata the planner runs along a plan: which partial matches are open.
+def _start(c: LiftedConflict, v: View) -> frozenset[int] | None:
+    """The events placed at keyframe 0: its initial event if it holds there, none when there is none; None: never."""
+    first = next((i for i, e in enumerate(c.events) if e.initial), None)
+    if first is None:
+        return frozenset()
+    return frozenset({first}) if event_holds(c.events[first], v) else None
 
-    A state is a frozenset of (conflict index, events matched) with the conflict waiting in the gap
-    after its last matched event; a step that completes any conflict is refused.
+
+def matches(lifted: LiftedConflict, scene: Scene, actions: Sequence[Action], limit: int = 1000) -> list[tuple[int, ...]]:
+    """Placements (a step per event) of the lifted conflict in a plan; empty when the plan does not contain it."""
+    steps = views(scene, actions)
+    first = _start(lifted, steps[0])
+    if first is None:
+        return []
+    branches: list[dict[int, int]] = [dict.fromkeys(first, 0)]
+    for v in steps[1:]:
+        grown = []
+        for placed in branches[:limit]:
+            for events, j in advance(lifted, frozenset(placed), v):
+                grown.append(placed if j is None else {**placed, j: v.t})
+        if not first:  # no event at keyframe 0: a placement may begin at any later step (advance keeps no empty one)
+            grown.append({})
+        branches = grown
+    k = len(lifted.events)
+    done = {tuple(p[i] for i in range(k)) for p in branches if len(p) == k}
+    return sorted(done)
+
+
+def image(lifted: LiftedConflict, placement: Sequence[int]) -> list[tuple[str, str, int]]:
+    """The variables (kind, entity, keyframe) of the conflict's copy at a placement, its chains' poses included."""
+    out = [(kind, entity, tau) for e, tau in zip(lifted.events, placement) for kind, entity in e.variables]
+    for ch in lifted.chains:
+        out += [("object_rel", ch.obj, s) for s in range(placement[ch.first] + 1, placement[ch.last])]
+    return sorted(set(out))
+
+
+class Monitor:
+    """The lifted conflicts as automata the planner runs along a plan: the open partial placements.
+
+    A state is a frozenset of (conflict index, events placed); a conflict with no event at keyframe 0
+    also has its empty placement, implicitly, at every step. A step that places a conflict's last
+    event is refused.
     """
 
     def __init__(self, conflicts: Sequence[LiftedConflict]) -> None:
         self.conflicts = list(conflicts)
+        self.anywhere = [n for n, c in enumerate(self.conflicts) if not any(e.initial for e in c.events)]
         self.watched = frozenset(  # objects whose "has moved" matters to some literal
             arg for c in self.conflicts for e in c.events for lit in e.literals
             if lit[0] in ("moved", "moved_any") for arg in lit[1:]
         )
 
-    def start(self, v: View) -> frozenset[tuple[int, int]] | None:
-        """The open matches at keyframe 0; None when a conflict lies wholly there (no plan avoids it)."""
-        open_: set[tuple[int, int]] = set()
+    def start(self, v: View) -> frozenset[tuple[int, frozenset[int]]] | None:
+        """The open placements at keyframe 0; None when a conflict lies wholly there (no plan avoids it)."""
+        out = set()
         for n, c in enumerate(self.conflicts):
-            if c.events[0].initial and event_holds(c.events[0], v):
-                if len(c.events) == 1:
+            placed = _start(c, v)
+            if placed:
+                if len(placed) == len(c.events):
                     return None
-                open_.add((n, 1))
-        return frozenset(open_)
+                out.add((n, placed))
+        return frozenset(out)
 
-    def step(self, state: frozenset[tuple[int, int]], v: View) -> frozenset[tuple[int, int]] | None:
-        """The open matches after a step; None when the step completes a conflict."""
-        out: set[tuple[int, int]] = set()
-        for n, c in enumerate(self.conflicts):
-            if not c.events[0].initial:
-                if event_holds(c.events[0], v):
-                    if len(c.events) == 1:
-                        return None
-                    out.add((n, 1))
-        for n, i in state:
+    def step(self, state: frozenset[tuple[int, frozenset[int]]], v: View) -> frozenset[tuple[int, frozenset[int]]] | None:
+        """The open placements after a step; None when the step completes a conflict."""
+        out = set()
+        for n, placed in [*state, *((n, frozenset()) for n in self.anywhere)]:
             c = self.conflicts[n]
-            if event_holds(c.events[i], v):
-                if i + 1 == len(c.events):
+            for events, _ in advance(c, placed, v):
+                if len(events) == len(c.events):
                     return None
-                out.add((n, i + 1))
-            if v.obj not in c.still[i - 1]:
-                out.add((n, i))
+                out.add((n, events))
         return frozenset(out)
 
     def contains(self, scene: Scene, actions: Sequence[Action]) -> bool:
@@ -336,4 +380,3 @@ class Monitor:
                 return True
             state = self.step(state, v)
         return state is None
-

@@ -89,17 +89,19 @@ class MonitoredTask(Task):
         return out
 
 
-def _monitor_facts(open_: frozenset[tuple[int, int]], moved) -> frozenset[str]:
-    return frozenset([f"(open {n} {i})" for n, i in open_] + [f"(moved {o})" for o in moved])
+def _monitor_facts(open_: frozenset[tuple[int, frozenset[int]]], moved) -> frozenset[str]:
+    """The open placements and the watched moved objects as facts of the search state."""
+    placed = [f"(open {n} {'-'.join(map(str, sorted(events)))})" for n, events in open_]
+    return frozenset(placed + [f"(moved {o})" for o in moved])
 
 
-def _read_monitor(state: frozenset[str]) -> tuple[frozenset[tuple[int, int]], frozenset[str], frozenset[str]]:
+def _read_monitor(state: frozenset[str]) -> tuple[frozenset[tuple[int, frozenset[int]]], frozenset[str], frozenset[str]]:
     """The open matches, the watched objects moved so far, and the task's own facts of a state."""
     open_, moved, facts = [], [], []
     for fact in state:
         if fact.startswith("(open "):
-            n, i = fact[6:-1].split()
-            open_.append((int(n), int(i)))
+            n, events = fact[6:-1].split()
+            open_.append((int(n), frozenset(map(int, events.split("-")))))
         elif fact.startswith("(moved "):
             moved.append(fact[7:-1])
         else:
