@@ -102,7 +102,7 @@ def log_factor_graph(
                                   show_labels=len(overlay) == len(ids)),
             rr.GraphEdges(edges, graph_type="undirected"), static=static)
     if len(overlay) < len(ids):  # the labels worth reading, drawn over the same nodes
-        pick = lambda xs: [xs[i] for i in overlay]  # noqa: E731
+        pick = lambda xs: [xs[i] for i in overlay]
         rec.log(f"{entity}/labels", rr.GraphNodes(pick(ids), labels=pick(labels), colors=pick(colors), radii=pick(radii),
                                                   positions=pick(points)), static=static)
 

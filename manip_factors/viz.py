@@ -29,7 +29,13 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from gtsam_fnlp import Conflict, FactoredNLP
-from gtsam_fnlp.rerun_log import conflict_color, log_conflict_text, log_factor_graph, log_z_up, open_recording
+from gtsam_fnlp.rerun_log import (
+    conflict_color,
+    log_conflict_text,
+    log_factor_graph,
+    log_z_up,
+    open_recording,
+)
 from manip_factors.actions import Action
 from manip_factors.builder import Keys
 from manip_factors.describe import describe_conflict

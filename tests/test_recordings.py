@@ -6,7 +6,13 @@ import pytest
 import rerun as rr
 
 from gtsam_fnlp import find_conflicts
-from gtsam_fnlp.rerun_log import conflict_color, recording_entities, recording_rows, recording_texts, rgba32
+from gtsam_fnlp.rerun_log import (
+    conflict_color,
+    recording_entities,
+    recording_rows,
+    recording_texts,
+    rgba32,
+)
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
 from manip_factors.viz import TIMELINE, panda_visual, record

@@ -101,7 +101,13 @@ def test_malformed_g2o_names_the_line(tmp_path) -> None:
 
 
 def test_recording_read_back(w100: Run, tmp_path) -> None:
-    from gtsam_fnlp.rerun_log import conflict_color, recording_entities, recording_rows, recording_texts, rgba32
+    from gtsam_fnlp.rerun_log import (
+        conflict_color,
+        recording_entities,
+        recording_rows,
+        recording_texts,
+        rgba32,
+    )
     from slam_demo.viz import TIMELINE, first_conflict, save_png, save_rrd
 
     rrd, png = str(tmp_path / "slam.rrd"), str(tmp_path / "slam.png")
