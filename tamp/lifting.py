@@ -121,7 +121,8 @@ class LiftedConflict:
         lines = []
         for i, e in enumerate(self.events):
             where = "at the start" if e.initial else f"at a step (step {e.step} of the refuted plan)"
-            facts = ", ".join(_literal_text(lit) for lit in sorted(e.literals) if lit != ("initial",)) or "any action"
+            facts = ", ".join(_literal_text(lit) for lit in sorted(e.literals) if lit != ("initial",))
+            facts = facts or ("the start poses" if e.initial else "any action")
             lines.append(f"event {i + 1}, {where}: {facts}")
         for c in self.chains:
             lines.append(f"{c.obj} stays where it is from event {c.first + 1} until event {c.last + 1}")

@@ -1,10 +1,11 @@
 """The conflict-driven loop: plan, build, check, extract the minimal conflict, lift it, plan again.
 
 Each component is timed and counted apart, as the paper reports them (§VI-E): symbolic planning
-(searches, states expanded), NLP build, feasibility (the whole plan's solve, and the domain's
-keyframe search before a plan is called infeasible), and conflict extraction (the NLPs the chosen
-method solves). A GNN method is also charged the small NLPs behind its input features (the reach
-column the builder solves for every plan, `nlp.meta["feature_cost"]`), as `fnlp bench` charges them.
+(searches, states expanded), NLP build, feasibility (the whole plan's solve with restarts, and the
+domain's keyframe search when the extraction then finds no conflict), and conflict extraction (the
+NLPs the chosen method solves). A GNN method is also charged the small NLPs behind its input
+features (the reach column the builder solves for every plan, `nlp.meta["feature_cost"]`), as
+`fnlp bench` charges them.
 """
 
 from __future__ import annotations
@@ -149,30 +150,29 @@ def plan_with_conflicts(
         nlp = build_nlp(scene, actions, config=replace(SOLVER, seed=seed))
         comps["build"].add(0, time.perf_counter() - clock)
         values = _feasible(nlp, comps["feasibility"])
-        if values is not None:
+        if values is None:
+            if name == "gnn" and "model" not in options:
+                from gnn.method import prepare_model
+
+                options["model"], model_seconds = prepare_model(model, nlp)  # once, before any extraction is timed
+            found, lift_list, values = _extract(nlp, scene, actions, name, options, comps["extraction"])
+            if values is None and all(c is None for c in found):  # no conflict: try harder to solve the plan itself
+                values = _feasible(nlp, comps["feasibility"], search=True)
+        if values is not None:  # the whole plan solved, by the feasibility check or by the extraction's solves
             say(f"plan {n} ({len(actions)} actions): feasible — {'; '.join(map(str, actions))}")
             return result("feasible", "a plan whose NLP is feasible", actions, solution_summary(nlp, values), nlp, values)
-        if name == "gnn" and "model" not in options:
-            from gnn.method import prepare_model
-
-            options["model"], model_seconds = prepare_model(model, nlp)  # once, before any extraction is timed
-        found, lift_list, values = _extract(nlp, scene, actions, name, options, comps["extraction"])
-        if values is not None:  # the extraction solved the whole plan after all
-            say(f"plan {n} ({len(actions)} actions): feasible (found by the extraction) — {'; '.join(map(str, actions))}")
-            return result("feasible", "a plan whose NLP is feasible", actions, solution_summary(nlp, values), nlp, values)
-        texts = [_named(nlp, c) | {"lifted": l.to_dict()} if c is not None else {"headline": l.text, "lifted": l.to_dict()}
-                 for c, l in zip(found, lift_list)]
+        texts = [(_named(nlp, c) if c is not None else {"headline": lc.text}) | {"lifted": lc.to_dict()}
+                 for c, lc in zip(found, lift_list)]
         refuted.append(Refuted(actions, texts, lift_list, nlp if keep_nlps else None, [c for c in found if c is not None]))
         lifted.extend(lift_list)
         say(f"plan {n} ({len(actions)} actions): infeasible — {texts[0]['headline']} "
             f"[extraction {comps['extraction'].solves} NLPs, {comps['extraction'].seconds:.1f} s so far]")
 
 
-def _feasible(nlp: FactoredNLP, comp: Component) -> gtsam.Values | None:
-    """The whole plan's solution when its NLP is feasible (LM with restarts, then the keyframe search), else None."""
+def _feasible(nlp: FactoredNLP, comp: Component, search: bool = False) -> gtsam.Values | None:
+    """The whole plan's solution when LM with restarts (with `search`: the domain's keyframe search) solves its NLP."""
     oracle = FeasibilityOracle(nlp)
-    keys = nlp.keys
-    ok = oracle.is_feasible(keys) or oracle.search(keys)
+    ok = oracle.search(nlp.keys) if search else oracle.is_feasible(nlp.keys)
     comp.add(oracle.solves, oracle.seconds)
     return _solution(oracle, nlp) if ok else None
 
@@ -187,7 +187,9 @@ def _solution(oracle: FeasibilityOracle, nlp: FactoredNLP) -> gtsam.Values:
     return values
 
 
-def _extract(nlp, scene, actions, name, options, comp: Component):
+def _extract(
+    nlp: FactoredNLP, scene: Scene, actions: list[Action], name: str, options: dict[str, Any], comp: Component
+) -> tuple[list, list[LiftedConflict], gtsam.Values | None]:
     """The conflicts of an infeasible plan and their lifted constraints, or the solution if the method solved it.
 
     A conflict that cannot be lifted, or no conflict at all (an unsettled extraction), leaves the
@@ -207,7 +209,7 @@ def _extract(nlp, scene, actions, name, options, comp: Component):
         solves += int(nlp.meta.get("feature_cost", {}).get("solves", 0))
         seconds += float(nlp.meta.get("feature_cost", {}).get("seconds", 0.0))
     comp.add(solves, seconds)
-    if not conflicts and not error and oracle.known(nlp.keys) is True:
+    if not conflicts and not error and oracle.known(nlp.keys) is True:  # its solves found the whole plan feasible
         return [], [], _solution(oracle, nlp)
     out, lifted = [], []
     for c in conflicts:
