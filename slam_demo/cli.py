@@ -10,6 +10,7 @@ from gtsam_fnlp.cli import (
     ArgumentParser,
     dispatch,
     emit,
+    log,
     non_negative_int,
     positive_int,
     probability,
@@ -111,6 +112,8 @@ def main(args: argparse.Namespace) -> int:
             viz.save_png(result, args.png)
     written = ([f"recording: {args.rrd}  (open with: {script_command('rerun')} {args.rrd})"] if args.rrd else []) + (
         [f"plot: {args.png}"] if args.png else [])
+    if args.json:  # stdout is the document; the summary goes to stderr, the log
+        log(text(doc).splitlines()[0])
     emit(args, doc, "\n".join([text(doc), *written]))
     return 0
 
