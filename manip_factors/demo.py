@@ -16,7 +16,7 @@ from pathlib import Path
 from gnn.bench import METHODS as BENCH_METHODS
 from gtsam_fnlp import FactoredNLP, find_conflicts
 from gtsam_fnlp.errors import FnlpError
-from gtsam_fnlp.cli import emit, log, script_command
+from gtsam_fnlp.cli import emit, progress, script_command
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
 from manip_factors.describe import conflict_by_step, describe_conflict, headline
@@ -152,7 +152,7 @@ def _text(report: dict) -> str:
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    log("fnlp demo: building and solving the demo scene ...")
+    progress("fnlp demo: building and solving the demo scene ...")
     report = run_demo(args.rrd, tuple(args.methods.split(",")))
     emit(args, report, _text(report))
     return 0

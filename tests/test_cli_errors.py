@@ -137,9 +137,12 @@ CASES: dict[str, tuple[list[str], int, tuple[str, ...], tuple[str, ...]]] = {
                         ("learn",)),
     "bench limit": (["bench", "--data", "TMP", "--limit", "-1"], 2, ("--limit: must be an integer >= 0",),
                     ("learn", "manip")),
+    "demo unknown method": (["demo", "--methods", "nosuch", "--rrd", "TMP"], 1,
+                            ("no method could run: nosuch: unknown conflict method 'nosuch'",),
+                            ("manip", "learn", "viz")),
     "unknown command": (["nosuch"], 2, ("argument COMMAND: invalid choice: 'nosuch'",), ()),
 }
-INSTALLED = {"learn": HAS_LEARN, "manip": HAS_MANIP}
+INSTALLED = {"learn": HAS_LEARN, "manip": HAS_MANIP, "viz": importlib.util.find_spec("rerun") is not None}
 
 
 def _resolve(text: str, files: dict[str, Path], tmp: Path) -> str:
