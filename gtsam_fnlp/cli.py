@@ -64,7 +64,6 @@ def arg_type(rule: Rule) -> Callable[[str], Any]:
             raise argparse.ArgumentTypeError(f"must be {rule}, got {text!r}")
         return value
 
-    parse.__name__ = str(rule)
     return parse
 
 
