@@ -66,6 +66,7 @@ class FeasibilityOracle:
         self._confirmed: list[frozenset[int]] = []  # infeasible by a confirmation's multi-start solve
         self._stuck: dict[frozenset[int], SolveResult] = {}  # best failed result per set (local restarts only)
         self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
+        self._searched_whole = False  # `search_whole` has run
 
     def known(self, variables: Iterable[int]) -> bool | None:
         """The answer if it follows from earlier solves, else None.
@@ -286,6 +287,21 @@ class FeasibilityOracle:
             return self.witness(subset) if self.solve_start(subset, start) else None
 
         return bool(self.config.search(self.nlp, sorted(s), solve)) and self.known(s) is True
+
+    def search_whole(self) -> bool:
+        """True iff the domain search, run at most once per oracle, solves the whole problem, component by component.
+
+        Called when a conflict is refuted (`SolverConfig.search_on_refutation`): a solution of the whole problem
+        answers every later question about its subsets at once. Later calls return what is known.
+        """
+        everything = frozenset(self.nlp.keys)
+        if self._searched_whole or self.config.search is None or not self.config.search_on_refutation:
+            return self.known(everything) is True
+        self._searched_whole = True
+        if not all(self.search(c) for c in sorted(self.nlp.connected_components(everything), key=len)):
+            return False
+        self.record(everything, True)
+        return True
 
     def _solve_if_feasible(self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None) -> SolveResult | None:
         """LM `runs` on a connected G[component], counted; a feasible result is recorded with its witness, else None.

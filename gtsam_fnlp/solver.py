@@ -200,6 +200,9 @@ class SolverConfig:
     # A domain's search for a solution (`Search`), tried on a set before it is called unsettled: LM calls it
     # infeasible, yet no minimal conflict inside survives its checks. A solution found is a certificate.
     search: Search | None = None
+    # The search also runs once on the whole problem when a reduced conflict is first refuted: a refutation says
+    # LM's infeasible answers on this problem are unreliable, and a solution of the whole settles every set in it.
+    search_on_refutation: bool = True
     # Reductions an extractor tries before it calls a set unsettled (`reduce_confirmed`): first on
     # provisional answers (while screening), then on full answers only; each result is confirmed and verified.
     screened_attempts: int = 3

@@ -445,3 +445,33 @@ def test_solve_start_solves_each_component_and_keeps_one_witness() -> None:
     assert [float(witness.atVector(k)[0]) for k in (1, 2)] == pytest.approx([-1.0, -1.0])
     stuck = FeasibilityOracle(nlp)
     assert stuck.solve_start([1], nlp.values) is False and stuck.known([1]) is None  # a failed start is no answer
+
+
+def test_the_first_refuted_conflict_sends_the_whole_problem_to_the_domain_search_once() -> None:
+    import dataclasses
+
+    from gtsam_fnlp.extract import quickxplain
+    from gtsam_fnlp.extract.guided import guided_conflicts
+
+    def run(on_refutation: bool) -> tuple[list, list[tuple[int, ...]], FeasibilityOracle]:
+        nlp, _ = _unsettled_setup()
+        calls: list[tuple[int, ...]] = []
+
+        def counting(nlp: FactoredNLP, keys: list[int], solve) -> bool:
+            calls.append(tuple(keys))
+            return _root_search(nlp, keys, solve)
+
+        config = dataclasses.replace(nlp.config, search=counting, search_on_refutation=on_refutation)
+        oracle = FeasibilityOracle(nlp, config=config)
+        oracle.record([1, 2, 3], False)
+        found = guided_conflicts(nlp, oracle, {1: 0.1, 2: 0.1, 3: 0.9}, quickxplain)  # {1, 2} is the first candidate
+        return found, calls, oracle
+
+    found, calls, oracle = run(True)
+    assert found == [] and calls == [(1, 2, 3)]  # one search, on the whole problem, at the first refutation
+    witness = oracle.witness([1, 2, 3])
+    assert witness is not None and oracle.nlp.config.criterion.judge(
+        oracle.nlp, list(range(oracle.nlp.graph.size())), witness).feasible
+    early = oracle.solves
+    found, calls, late = run(False)
+    assert found == [] and calls == [(1, 2, 3)] and late.solves > early  # without it: after more reductions (7 vs 14)

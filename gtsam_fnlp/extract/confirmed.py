@@ -41,7 +41,8 @@ def reduce_confirmed(
     check leaves a certified feasible set behind, which steers the next reduction elsewhere.
     After the config's `screened_attempts` (none without screening), `strict_attempts` reductions run on
     full answers only. After each refuted conflict, with the config's `retry_from_refuted`, LM starts
-    on the whole set from that conflict's solution: None if it solves it.
+    on the whole set from that conflict's solution: None if it solves it; then, once per oracle, the domain's
+    search on the whole problem (`FeasibilityOracle.search_whole`): None if it solves it.
     If no attempt survives, G[candidates] is confirmed itself: None when it is feasible after
     all; else, with more `last_resort_strict` than the config's strict attempts, that many strict
     reductions follow (`reduce_strictly`), and then `UnsettledConflictError`. (The whole set is not
@@ -70,6 +71,8 @@ def reduce_confirmed(
             return conflict
         if oracle.config.retry_from_refuted and oracle.solve_from(candidates, conflict):
             return None  # the refuted conflict's solution led LM to one of the whole set
+        if oracle.search_whole():
+            return None  # the domain's search solved the whole problem, these candidates with it
     if not oracle.confirm(candidates):
         return None
     if oracle.search(candidates):  # the domain's search found a solution: feasible, with a certificate
