@@ -1,7 +1,8 @@
 """How much verification does a returned conflict need? Extraction under verification variants, each conflict attacked.
 
-Every conflict an extractor returns must first fail the config's verification starts
-(`SolverConfig.verify_restarts`, `verify_restarts_large`, `verify_starts`): most of a method's seconds.
+Every conflict an extractor returns must first fail the config's verification (`SolverConfig.verify_restarts`,
+`verify_restarts_large`, `verify_starts`, and the domain's search with `verify_with_search`): most of a method's
+seconds.
 On fresh plans of each setting this runs `find_conflicts(method="gnn")` and the Oracle (one Solve and one
 Reduce on the conflict the first variant found) under each variant of the manipulation solver's
 verification, then attacks every distinct conflict returned with a search stronger than any variant's:
@@ -46,10 +47,14 @@ from manip_factors.search import keyframe_search  # noqa: E402
 # name -> overrides of manip_factors.builder.SOLVER
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {},
-    "global_4_12": {"verify_restarts": 4, "verify_restarts_large": 12},
-    "global_0_12": {"verify_restarts": 0, "verify_restarts_large": 12},
-    "turns_only": {"verify_restarts": 0, "verify_restarts_large": 0},
+    # verification without the domain's search: fewer global restarts, or the grasp turns alone
+    "global_4_12": {"verify_restarts": 4, "verify_restarts_large": 12, "verify_with_search": False},
+    "global_0_12": {"verify_restarts": 0, "verify_restarts_large": 12, "verify_with_search": False},
+    "turns_only": {"verify_restarts": 0, "verify_restarts_large": 0, "verify_with_search": False},
     "no_early_search": {"search_on_refutation": False},  # the domain's search only on a set left unsettled
+    "no_verify_search": {"verify_with_search": False},  # 12 / 40 restarts and the grasp turns, no search
+    "search_4_12": {"verify_restarts": 4, "verify_restarts_large": 12},  # with the search, fewer restarts
+    "search_only": {"verify_restarts": 0, "verify_restarts_large": 0},  # the search and grasp turns alone
 }
 SETTINGS = ("train", "blocks", "robots", "actions")
 

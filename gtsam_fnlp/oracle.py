@@ -145,7 +145,8 @@ class FeasibilityOracle:
         return False
 
     def verify(self, variables: Iterable[int]) -> bool:
-        """True iff G[S], answered infeasible, also fails the config's verification starts (`verification_starts`).
+        """True iff G[S], answered infeasible, also fails the config's verification starts (`verification_starts`)
+        and, with `SolverConfig.verify_with_search`, the domain's search.
 
         Called on a conflict before an extractor returns it. False means G[S] is feasible after
         all: the answer and its witness are kept, so the next reduction looks elsewhere. With no
@@ -154,7 +155,9 @@ class FeasibilityOracle:
         s = frozenset(variables)
         if self.known(s) is True:
             return False
-        nothing_to_try = self.config.verify_starts is None and verification_count(self.config, len(s)) <= 0
+        searches = self.config.search is not None and self.config.verify_with_search
+        nothing_to_try = (self.config.verify_starts is None and verification_count(self.config, len(s)) <= 0
+                          and not searches)
         if nothing_to_try or s in self._verified:
             return True
         before = self.seconds
@@ -162,8 +165,10 @@ class FeasibilityOracle:
             for c in sorted(self.nlp.connected_components(s), key=len):
                 if self.known(c) is True:
                     continue
+                if searches and self.search(c):  # first: cheap on a conflict's few keyframes
+                    continue
                 starts = verification_starts(self.nlp, sorted(c), self.config)
-                if not starts or not self._run(c, starts):  # no start to try: the infeasible answer stands
+                if not starts or not self._run(c, starts):  # nothing solved this component: the infeasible answer stands
                     self._verified.add(s)
                     return True
             self.record(s, True)
