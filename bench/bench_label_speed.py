@@ -30,21 +30,21 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "stall_10_0.1pct": (True, {"stall_window": 10, "stall_decrease": 1e-3}),  # the core's stall rule
     "stall_5_2pct": (True, {"stall_window": 5, "stall_decrease": 0.02}),
     "stall_3_2pct": (True, {"stall_window": 3, "stall_decrease": 0.02}),
-    # "screened_1", "lm_adaptive" and "screened_only" are today's LABEL_SOLVER, the same as "default": kept under the
-    # names that earlier sessions' commands (README, model card) ran them by
-    "screened_1": (True, {"screened_attempts": 1}),  # one reduction on provisional answers (LABEL_SOLVER's since session 12)
+    # "screened_1", "lm_adaptive" and "screened_only" are LABEL_SOLVER's own settings, the same as "default": named so
+    # that a command can set each against its alternatives
+    "screened_1": (True, {"screened_attempts": 1}),  # one reduction on provisional answers (LABEL_SOLVER's)
     "screened_2": (True, {"screened_attempts": 2}),  # two
-    "screened_3": (True, {"screened_attempts": 3}),  # three (the labeller's before session 12; extraction's SOLVER)
+    "screened_3": (True, {"screened_attempts": 3}),  # three (extraction's SOLVER)
     "restart_cap_20": (True, {"restart_iterations": 20}),  # restarts stop at 20 iterations, not 30
     "attempts_1_1": (True, {"screened_attempts": 1, "strict_attempts": 1}),  # one of each, not three and two
     "no_retry": (True, {"retry_from_refuted": False}),  # no whole-set retry from a refuted conflict's solution
     "verify_12_all": (True, {"verify_restarts_large": 0}),  # 12 verification restarts for large conflicts too, not 40
-    "lm_fixed": (True, {"adaptive_lambda": False, "diagonal_damping": False}),  # GTSAM's LM damping (SOLVER before session 10)
+    "lm_fixed": (True, {"adaptive_lambda": False, "diagonal_damping": False}),  # GTSAM's LM damping
     "lm_adaptive": (True, {"adaptive_lambda": True, "diagonal_damping": False}),  # Nielsen's lambda rule
     "lm_diagonal": (True, {"adaptive_lambda": False, "diagonal_damping": True}),  # Marquardt's diagonal damping
     "lm_adaptive_diagonal": (True, {"adaptive_lambda": True, "diagonal_damping": True}),  # both
-    "screened_only": (True, {"strict_attempts": 0}),  # no reduction on full answers (SOLVER's since session 11)
-    "strict_2": (True, {"strict_attempts": 2}),  # ... two (SOLVER's before session 11)
+    "screened_only": (True, {"strict_attempts": 0}),  # no reduction on full answers (SOLVER's)
+    "strict_2": (True, {"strict_attempts": 2}),  # ... two (the core's)
     "confirm_10": (True, {"confirm_restarts": 10}),  # a conflict's confirmation: its witness starts and 10 restarts, not 30
     "confirm_3": (True, {"confirm_restarts": 3}),  # ... and 3
     "no_search": (True, {"search": None}),  # no keyframe search before a plan is called unsettled

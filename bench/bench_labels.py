@@ -9,7 +9,7 @@ error; a conflict that survives is infeasible as far as LM can tell. Also report
 whole plans the default solve calls infeasible that the 40-restart solve finds feasible.
 
     python bench/bench_labels.py --setting train --n 8 --seed 5000 --max-conflicts 3 --json
-    python bench/bench_labels.py --data data/r5/train_test --local --json     # the labels of a dataset
+    python bench/bench_labels.py --data DATA_DIR/train_test --local --json     # the labels of a dataset
 """
 
 from __future__ import annotations

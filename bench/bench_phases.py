@@ -4,10 +4,10 @@ Every solve of the oracle is timed and put under the phase that asked for it: th
 restarts, `confirm`, `solve_from` (a refuted conflict's retry), Alg. 1's `narrowed` search, the reducer
 (`deletion_filter`, `quickxplain`), a `full check` (a strict solve inside `reduce_confirmed`), Alg. 1's
 candidate `screen`, and the Oracle's `label` solve; each split by answer (F feasible, I infeasible). This is
-how Table III's gap to the Oracle was read (README, *Narrowing before the screen*). Each NLP runs every method
+how Table III's gap to the Oracle was read (docs/results.md, Table III). Each NLP runs every method
 in turn, in one process, as `fnlp bench` does.
 
-    python bench/bench_phases.py --data data/r16/actions_test [--methods gnn+g1nmc,oracle] [--limit N]
+    python bench/bench_phases.py --data DATA_DIR/actions_test [--methods gnn+g1nmc,oracle] [--limit N]
         [--model M] [--rows FILE] [--json]
 """
 

@@ -5,7 +5,7 @@ its threads wait on each other when another process holds a core. The two settin
 NLPs and repetitions; the ratio is default / one thread of the median seconds per call. `--busy K` keeps
 K other processes spinning meanwhile (a second bench, a training run), as on a shared machine.
 
-    python bench/bench_scoring_threads.py [--data data/r15/actions_test] [--n 8] [--reps 10] [--busy 1] [--model M] [--json]
+    python bench/bench_scoring_threads.py [--data data/sets/actions_test] [--n 8] [--reps 10] [--busy 1] [--model M] [--json]
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from gtsam_fnlp.dataset import load_dataset
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default="data/r15/actions_test", help="a dataset folder (fnlp generate)")
+    ap.add_argument("--data", default="data/sets/actions_test", help="a dataset folder (fnlp generate)")
     ap.add_argument("--n", type=int, default=8, help="NLPs to score")
     ap.add_argument("--reps", type=int, default=10, help="calls per NLP and setting")
     ap.add_argument("--busy", type=int, default=0, help="other processes kept spinning during the measurement")

@@ -1,13 +1,13 @@
 """What labelling a dataset cost, from its manifest: per folder NLPs, conflicts, solves and seconds per NLP.
 
-    python bench/dataset_stats.py data/r5/*  [--json]
+    python bench/dataset_stats.py DATA_DIR/*  [--json]
 
 Reads only `manifest.json` (each shard's summed labelling solves and seconds, as `fnlp generate`
 wrote them), so it works on a set still being generated. Seconds per NLP include the time spent
-on skipped NLPs where the manifest records it (sets labelled since skips carry their seconds). The paper-size estimate scales each
+on skipped NLPs where the manifest records it (a manifest whose skips carry their seconds). The paper-size estimate scales each
 setting's seconds per NLP to the paper's counts (4800 Train, 500 per evaluation setting) and
 divides by the worker count given (an upper bound on the speed-up). Runs that logged their wall time
-(the manifest's "runs", since session 13) also give measured wall seconds per NLP tried, and from them the wall hours of the README's paper-size
+(the manifest's "runs") also give measured wall seconds per NLP tried, and from them the wall hours of the README's paper-size
 commands (`PAPER_COMMANDS`: those sets and a held-out Train set of 500, `--n` counting NLPs tried).
 """
 

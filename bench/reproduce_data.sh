@@ -1,32 +1,24 @@
 #!/usr/bin/env bash
-# The labelled sets of Tables I-III at this machine's scale (the paper-size commands are in the
-# README). Resumable: rerun to continue.
-#   bash bench/reproduce_data.sh [ROOT]   (default data/r15: the shipped model's sets)
-# One conflict per NLP (MAX_CONFLICTS=1), as the shipped model's labels: on data/r3, before verification, 80-83 % of
-# the hitting-set tree's second and third conflicts were provably feasible (bench/bench_labels.py --local); since the
-# verification of session 9 the same attack refutes 3 of 42 on data/r12, all first conflicts (README, *Verification*).
-# Every conflict is verified (SolverConfig.verify_restarts, since c69afe6); an NLP with no conflict that
-# survives, or that needs more than MAX_SOLVES solves, is skipped. data/r9 was made with these defaults at
-# commit f4b025f (the labelling did not change until 5c1b573; since session 9 a conflict over 8 variables
-# must fail 40 verification restarts and a refuted conflict's solution restarts the whole set, so HEAD
-# makes slightly different sets, e.g. data/r13 with TRAIN_N=0 TRAIN_MORE_N=0; since session 10 LM's damping
-# is adaptive, data/r14; since session 11 there are no strict reductions and z0 holds initial values,
-# data/r15, the shipped model's); data/r8 (MAX_SOLVES=0, TRAIN_N=0 TRAIN_MORE_N=0) and data/r5 (before
-# verification, at 9fce56b) came before it.
+# The labelled sets of Tables I-III at this machine's scale (the paper-size commands are in
+# docs/results.md). Resumable: rerun to continue.
+#   bash bench/reproduce_data.sh [ROOT]   (default data/sets)
+# One conflict per NLP (MAX_CONFLICTS=1) by default; EXTEND=10 adds the others (below). Every conflict is
+# verified (SolverConfig.verify_restarts, docs/design.md); an NLP with no conflict that survives, or that needs
+# more than MAX_SOLVES solves, is skipped and named in its folder's manifest.
 set -euo pipefail
-ROOT=${1:-data/r15}
+ROOT=${1:-data/sets}
 MAX_CONFLICTS=${MAX_CONFLICTS:-1}
 FNLP=${FNLP:-.venv/bin/fnlp}
-TEST_N=${TEST_N:-148}  # session 12: 148 (the first 48 are the sets of sessions 5-11; a rerun with a larger n extends a set)
+TEST_N=${TEST_N:-148}  # NLPs per held-out set (a rerun with a larger n extends a set)
 TRAIN_N=${TRAIN_N:-160}
 TRAIN_MORE_N=${TRAIN_MORE_N:-1040}  # Train NLPs TRAIN_N.. (seeds continue the first set's), read with it by training
-TRAIN_MORE2_N=${TRAIN_MORE2_N:-800}  # then seeds TRAIN_N+TRAIN_MORE_N..; only with train_more (session 11: the shipped model reads all three)
+TRAIN_MORE2_N=${TRAIN_MORE2_N:-800}  # then seeds TRAIN_N+TRAIN_MORE_N..; only with train_more
 TRAIN_MORE3_N=${TRAIN_MORE3_N:-2800}  # then the seeds up to the paper's 4800 Train NLPs (2000..4799); only with train_more2
-MAX_SOLVES=${MAX_SOLVES:-100}  # a per-NLP labelling budget (fnlp generate --max-solves); 0: none (data/r8 was made without one)
+MAX_SOLVES=${MAX_SOLVES:-100}  # a per-NLP labelling budget (fnlp generate --max-solves); 0: none
 # EXTEND=10 then extends every folder to up to 10 conflicts per NLP (the paper's labels: a variable is infeasible
 # when it lies in any minimal conflict), into $ROOT/NAME_mc10, with `fnlp generate --extend`: the held-out sets
-# without a budget, the Train folders with EXTEND_SOLVES new solves per NLP (session 19: 75, after which the
-# held-out Train set found no more conflicts, only proved there were none).
+# without a budget, the Train folders with EXTEND_SOLVES new solves per NLP (75: past it the held-out Train set
+# finds no more conflicts, only proves there are none).
 EXTEND=${EXTEND:-0}
 EXTEND_SOLVES=${EXTEND_SOLVES:-75}
 gen() { nice -n 5 "$FNLP" generate --max-conflicts "$MAX_CONFLICTS" --max-solves "$MAX_SOLVES" --workers 2 --no-progress --json "$@"; }

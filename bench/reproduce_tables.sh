@@ -1,16 +1,16 @@
 #!/usr/bin/env bash
 # Tables I-III from the sets of bench/reproduce_data.sh: train the GNN and both baselines on
 # Train (same data, same budget, seed 0), evaluate them on the four held-out sets, run Table III.
-#   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/r15, out/r16: the shipped model's)
-# Env: TRAIN_LABELS (one: one conflict per plan, the default; mc10: the folders reproduce_data.sh EXTEND=10 made, session 19's model),
+#   bash bench/reproduce_tables.sh [DATA_ROOT] [OUT]   (defaults data/sets, out/tables)
+# Env: TRAIN_LABELS (one: one conflict per plan, the default; mc10: the folders reproduce_data.sh EXTEND=10 made),
 #      ROUNDS (GNN K, default 8), GNN_CONFIG (more KEY=VALUE for the GNN, e.g. "dropout=0.1"), THREADS (torch's, 0 = default), BATCH (graphs per step, default 8), BENCH_LIMIT (infeasible NLPs per set in Table III, 0 = all),
 #      METHODS, PARTIAL=1 to use the finished shards of a Train set still being generated,
 #      GNN_SEEDS (default "0": one GNN; "0 1 2": one per seed, JOBS at a time, and gnn.pt their `fnlp ensemble`).
 #      DEEP_SEEDS (default none) and DEEP_ROUNDS (default 12): ensemble members more, trained with K = DEEP_ROUNDS and
-#      early stopping after 20 epochs (the shipped model of session 18: GNN_SEEDS="0 1 2 3" DEEP_SEEDS=0).
+#      early stopping after 20 epochs (e.g. GNN_SEEDS="0 1 2 3" DEEP_SEEDS=0).
 set -euo pipefail
-DATA=${1:-data/r15}
-OUT=${2:-out/r16}
+DATA=${1:-data/sets}
+OUT=${2:-out/tables}
 FNLP=${FNLP:-.venv/bin/fnlp}
 ROUNDS=${ROUNDS:-8}
 BATCH=${BATCH:-8}
@@ -41,8 +41,8 @@ deep_cfg=(--config "rounds=$DEEP_ROUNDS"); for kv in $GNN_CONFIG; do deep_cfg+=(
 if [ "$GNN_SEEDS" = 0 ] && [ -z "$DEEP_SEEDS" ]; then
   train gnn 0 "$OUT/gnn.pt" "${gnn_cfg[@]}"
 else  # one member per seed, side by side (JOBS at a time), then their ensemble
-  # Members validate with K on every graph, as the shipped ones (trained before session 18) did; the ensemble
-  # then scales K with the diameter against the Train graphs' median (README: *K grows with the graph*).
+  # Members validate with the same K on every graph; the ensemble then scales K with the diameter against the
+  # Train graphs' median (docs/design.md, *K grows with the graph*).
   members=()
   for seed in $GNN_SEEDS; do
     train gnn "$seed" "$OUT/gnn_s$seed.pt" "${gnn_cfg[@]}" --config reference_diameter=0 &

@@ -1,6 +1,6 @@
 """Tables I-III as markdown, next to the paper's, from the JSON that `fnlp evaluate` and `fnlp bench` wrote.
 
-    python bench/tables.py out/r5        # reads eval_{set}.json, evalmc_{set}.json and bench_{set}.json there
+    python bench/tables.py OUT            # reads eval_{set}.json, evalmc_{set}.json and bench_{set}.json there
 
 `evalmc_{set}.json` is Tables I-II on the held-out sets labelled with up to ten conflicts per plan
 (`{set}_test_mc10`, the paper's labels: a variable is infeasible when it lies in any minimal conflict).
@@ -71,10 +71,10 @@ def table1_2(evals: dict[str, dict[str, Any]]) -> str:
             r = evals[s].get(arch)
             ours1.append("—" if r is None else f"({pct(r['acc_feasible'])}, {pct(r['acc_infeasible'])})")
             ours2.append("—" if r is None else f"({pct(r['found_ratio'])}, {pct(r['minimal_ratio'])})")
-            best = None if r is None else r.get("best_threshold")  # evaluations before session 22 have none
+            best = None if r is None else r.get("best_threshold")  # an evaluation may lack it
             balanced = "" if best is None else (
                 f"; {pct(min(best['acc_feasible'], best['acc_infeasible']))} @ {best['delta']:.2f}")
-            ours_auc.append(("—" if r is None else pct(r.get("auc"))) + balanced)  # before session 8: no AUC
+            ours_auc.append(("—" if r is None else pct(r.get("auc"))) + balanced)  # an evaluation may lack it
         t1 += [ours1, [f"paper {arch}"] + [str(PAPER_TABLE1[arch][SETS.index(s)]) for s in sets]]
         t2 += [ours2, [f"paper {arch}"] + [str(PAPER_TABLE2[arch][SETS.index(s)]) for s in sets]]
         auc.append(ours_auc)
@@ -159,7 +159,7 @@ def table3(benches: dict[str, dict[str, Any]]) -> str:
         + "\n\nSeconds per solve relative to the Oracle's (speed-up = solve ratio x this cost ratio)\n\n"
         + table(header, per_solve_rows(benches, sets, methods))
     )
-    if all("verify_seconds" in benches[s][m] for s in sets for m in benches[s]):  # benches since session 11
+    if all("verify_seconds" in benches[s][m] for s in sets for m in benches[s]):  # a bench may lack them
         search = speedup_rows(benches, sets, methods, lambda r: r["seconds"] - r["verify_seconds"])
         shares = ["verification, % of QuickXplain / GNN+g1 / Oracle seconds"] + [
             " / ".join(f"{100 * benches[s][m]['verify_seconds'] / benches[s][m]['seconds']:.0f}" if m in benches[s] else "—"

@@ -14,7 +14,7 @@ verification proves feasible; this writes DST with those records moved to the ma
 A kept record is the one a rerun would label (the same path, verified); a rerun would relabel
 a skipped one, which this does not do.
 
-    python bench/verify_labels.py data/r5/train_test data/r5v/train_test --workers 2
+    python bench/verify_labels.py DATA_DIR/train_test VERIFIED_DIR/train_test --workers 2
 
 `--relabel` labels a record with a refuted conflict again instead of skipping it: today's labeller, along
 SRC's own path (its `max_conflicts`, `reducer` and `max_solves`, after the labelling SRC extends, if any), so the

@@ -23,8 +23,8 @@ from gtsam_fnlp.records import GraphRecord
 
 
 def _gnn(**options: Any) -> tuple[str, dict[str, Any]]:
-    """A GNN method with every option of Alg. 1 given, so a label keeps its meaning when gnn_method's defaults change:
-    unless named, no smaller conflicts first and the narrowed set's own full check (the defaults before session 21)."""
+    """A GNN method with every option of Alg. 1 named, so a label's meaning is fixed whatever gnn_method's defaults:
+    unless given, no smaller conflicts first and the narrowed set's own full check."""
     return "gnn", {"smaller_tries": 0, "check_narrowed": True, **options}
 
 
@@ -45,10 +45,10 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "gnn+g1o": _gnn(reduce="deletion", by_score=False, narrow=False),
     "gnn+g1co": _gnn(reduce="deletion", calibrated=True, by_score=False, narrow=False),
     "gnn+ecs": _gnn(reduce="expert", calibrated=True, by_score=True, narrow=False),
-    # find_conflicts(method="gnn")'s default since session 15: each candidate narrowed by searching δ
+    # each candidate narrowed by searching δ
     # within it before the reduction (gtsam_fnlp.extract.guided.narrowed)
     "gnn+g1n": _gnn(reduce="deletion", narrow=True),
-    "gnn+g2n": _gnn(reduce="quickxplain", narrow=True),  # find_conflicts(method="gnn") in sessions 15-20
+    "gnn+g2n": _gnn(reduce="quickxplain", narrow=True),
     "gnn+en": _gnn(reduce="expert", narrow=True),
     "gnn+g1cn": _gnn(reduce="deletion", calibrated=True, narrow=True),
     "gnn+ecn": _gnn(reduce="expert", calibrated=True, narrow=True),
@@ -60,7 +60,7 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "gnn+g1nm": _gnn(reduce="deletion", narrow=True, smaller_tries=3),
     "gnn+ecnm": _gnn(reduce="expert", calibrated=True, narrow=True, smaller_tries=3),
     # and the narrowed set's full check moved to its conflict (guided_conflicts' check_narrowed)
-    "gnn+g1nmc": _gnn(reduce="deletion", narrow=True, smaller_tries=3, check_narrowed=False),  # ... since session 21
+    "gnn+g1nmc": _gnn(reduce="deletion", narrow=True, smaller_tries=3, check_narrowed=False),  # find_conflicts(method="gnn")
     "gnn+g2nmc": _gnn(reduce="quickxplain", narrow=True, smaller_tries=3, check_narrowed=False),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }
@@ -272,7 +272,7 @@ def _cmd(args: argparse.Namespace) -> int:
     # "certified_feasible": NLPs labelled infeasible that the method solved feasible (a wrong label);
     # "excluded": NLPs left out of every method's sums as some method solved them feasible
     # "verify_seconds": the part of "seconds" spent on the final conflict's verification restarts, which every
-    # method pays once per conflict however it found it (README: *Verification*)
+    # method pays once per conflict however it found it (docs/design.md, *Verify*)
     keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible", "excluded", "verify_seconds")
     doc = {k: {kk: v[kk] for kk in keys} for k, v in result["methods"].items()}
     emit(args, doc, "\n".join(lines))

@@ -3,8 +3,8 @@
 The model (the shipped GNN by default) scores every variable; the core's score-guided
 extractor thresholds the scores at δ = 0.5 · 1.2^k, solves the connected components of the
 candidates and reduces the first infeasible one — so the result is a verified minimal
-conflict however wrong the model is. `reduce` is "deletion" (GNN+g1, the default since session 21;
-QuickXplain before), "quickxplain" (GNN+g2) or a domain's reducer such as "expert" (GNN+e). By default
+conflict however wrong the model is. `reduce` is "deletion" (GNN+g1, the default),
+"quickxplain" (GNN+g2) or a domain's reducer such as "expert" (GNN+e). By default
 each candidate is first narrowed by searching δ within it, before any solve of the whole candidate
 (`gtsam_fnlp.extract.guided.narrowed`); `narrow=False` is the paper's Alg. 1 as printed.
 """
@@ -90,13 +90,10 @@ def gnn_method(
     `by_score` hands each candidate to the reducer ordered by score: the deletion filter drops the
     likely feasible variables first, QuickXplain and the Expert keep the likely infeasible ones.
     By default it is on for the deletion filter only, where it measured faster on every held-out
-    set (README: *Methods*); with the Expert it was faster but missed one NLP more.
-    `smaller_tries` and `check_narrowed` are `guided_conflicts`'; since session 21 they default to trading a
-    large conflict for a smaller one (3 tries) and to the full check on the conflict, not on the narrowed set.
-    With the deletion filter (bench's gnn+g1nmc, these defaults) two runs took 1.07/1.07, 1.02/1.05, 1.06/1.09,
-    1.09/1.01 of the Oracle's seconds on the held-out sets; with QuickXplain (gnn+g2nmc) 1.07/1.10, 1.03/1.02,
-    1.07/1.11, 1.08/1.05, and without the two options (gnn+g2n, the defaults before) 1.22/1.23, 1.03/1.06,
-    1.08/1.13, 1.18/1.08 (README *Methods*, *Narrowing before the screen*).
+    set; with the Expert it was faster but missed one NLP more.
+    `smaller_tries` and `check_narrowed` are `guided_conflicts`'; here they default to trading a large
+    conflict for a smaller one (3 tries) and to the full check on the conflict, not on the narrowed set,
+    which keeps Alg. 1 within about 1.1x the Oracle's seconds on every held-out set (docs/results.md, Table III).
     """
     m = resolve_model(model)
     if calibrated:

@@ -56,7 +56,7 @@ def diameter(nodes: Sequence[T], edges: Iterable[Sequence[T]]) -> int:
 
     Exact on trees, a lower bound in general: two BFS per component instead of one per node, cheap
     enough to compute per scored graph. It matched BFS from every node on 80–97 % of the held-out
-    manipulation graphs (the model card, session 18).
+    manipulation graphs.
     """
     edge_list = [tuple(e) for e in edges]
     incidence: dict[T, list[int]] = {n: [] for n in nodes}

@@ -316,7 +316,7 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
     solves = sum(s["solves"] for s in shards)
     kept_seconds = sum(s["seconds"] for s in shards)
     skipped_seconds = sum(s.get("skipped_seconds", 0.0) for s in shards)
-    runs = manifest.get("runs", [])  # manifests since session 13
+    runs = manifest.get("runs", [])  # a manifest without a run log has none
     return {
         "nlps": records,
         "skipped": sum(len(s.get("skipped", ())) for s in shards),

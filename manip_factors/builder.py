@@ -86,7 +86,7 @@ class _NLPWriter:
 
 # Local restarts (one hop around the worst constraint). With three conflicts per NLP they cut the
 # provably fake labels of the held-out Train set from 21 of 36 to 17 of 31 and labelling time by 15 %
-# (bench/bench_labels.py --local; gnn/models/HISTORY.md). A conflict must then also fail 12 global
+# (bench/bench_labels.py --local). A conflict must then also fail 12 global
 # restarts (`verify_restarts`): local restarts miss the solutions far from a failed run. A conflict of
 # more than 8 variables must fail 40 (`verify_restarts_large`): those were most of the fake labels left.
 #
@@ -115,8 +115,8 @@ class _NLPWriter:
 # Three confirmation restarts, not the core's 30 (`confirm_restarts`): a conflict found on screened answers is
 # confirmed by LM from each one-smaller subset's witness and three perturbed starts before it is verified. With
 # 30, 10 and 3, QuickXplain, GNN+g1n, GNN+ecn and the Oracle returned the very same conflict on all 48 NLPs
-# tried, and took 0.83, 0.91, 0.85 and 0.99x the seconds (ad hoc, the first 24 infeasible NLPs of data/r16's
-# +Robots and +Actions held-out sets, session 17). Labelling keeps 30 (`LABEL_SOLVER`): its labels stay as made.
+# tried, and took 0.83, 0.91, 0.85 and 0.99x the seconds (the first 24 infeasible NLPs of the +Robots and
+# +Actions held-out sets). Labelling keeps 30 (`LABEL_SOLVER`): its labels stay as made.
 #
 # Every conflict must also fail LM from its held blocks' other grasp faces (`restarts.grasp_turns`) before it is
 # returned: Gaussian verification almost never turns a grasp by 90°, and some labelled conflicts were picks that
@@ -135,7 +135,7 @@ SOLVER = SolverConfig(
 # 40 NLPs both ways with the attack on every conflict (bench/bench_label_speed.py --variants screened_3 default
 # --n 10 --max-solves 100 --attack --seed 8000000, the variants then named default and screened_1): 1.06x
 # (Train), 1.08x (+Blocks), 1.11x (+Robots), 1.14x (+Actions) less time, the very same conflicts, skips and
-# fakes on 40 of 40 NLPs (and on 20 of 20 at --seed 6000000 in session 11, 1.00-1.08x).
+# fakes on 40 of 40 NLPs (and on 20 of 20 at --seed 6000000, 1.00-1.08x).
 LABEL_SOLVER = replace(SOLVER, screened_attempts=1, confirm_restarts=30)
 
 

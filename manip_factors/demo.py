@@ -27,7 +27,7 @@ METHODS = ("quickxplain", "expert", "gnn+g1", "gnn+g1n", "gnn+g1nmc", "gnn+g2nmc
 # each label is `fnlp bench`'s (gnn.bench.METHODS: its find_conflicts method and options): "gnn+g1" the paper's
 # Alg. 1 with the shipped GNN and the deletion filter, "gnn+g1n" the same narrowed, "gnn+g1nmc" that with a large
 # conflict traded for a smaller one and the full check on the conflict (find_conflicts(method="gnn") with no
-# options, since session 21), "gnn+g2nmc" the same with QuickXplain, "gnn+g1c" Alg. 1 with δ starting at the
+# options), "gnn+g2nmc" the same with QuickXplain, "gnn+g1c" Alg. 1 with δ starting at the
 # model's even-odds score; another name is a method of its own
 
 

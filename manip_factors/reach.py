@@ -87,7 +87,7 @@ def _optimize(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> gtsam.
         counter[0] += 1
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(REACH_ITERATIONS)
-    params.setRelativeErrorTol(0.0)  # GTSAM's defaults stop early on penalty problems (README, *Feasibility*)
+    params.setRelativeErrorTol(0.0)  # GTSAM's defaults stop early on penalty problems (docs/design.md, *Solve*)
     params.setAbsoluteErrorTol(0.0)
     return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
 

@@ -23,7 +23,7 @@ def test_gnn_methods_give_minimal_conflicts_with_a_random_model() -> None:
     infeasible = build_nlp(two_arm_scene(), [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")])
     feasible = build_nlp(two_arm_scene(), FEASIBLE_PLANS["stack"])
     model = random_gnn([infeasible, feasible])
-    # the defaults (narrowed, smaller conflicts first, the full check on the conflict), those of sessions 15-20,
+    # the defaults (narrowed, smaller conflicts first, the full check on the conflict), narrowed alone,
     # and the paper's Alg. 1 as printed
     for options in ({}, {"smaller_tries": 0, "check_narrowed": True}, {"narrow": False}):
         for reduce in ("deletion", "quickxplain", "expert"):
