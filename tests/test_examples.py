@@ -34,8 +34,8 @@ def test_every_example_is_tested() -> None:
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_example_runs(name: str) -> None:
-    done = subprocess.run([sys.executable, str(EXAMPLES / name)], capture_output=True, text=True, timeout=120,
-                          cwd=EXAMPLES.parent)
+    command = [sys.executable, str(EXAMPLES / name)]
+    done = subprocess.run(command, check=False, capture_output=True, text=True, timeout=120, cwd=EXAMPLES.parent)
     assert done.returncode == 0, done.stderr
     for line in EXPECTED[name]:
         assert line in done.stdout, f"{name}: {line!r} not in\n{done.stdout}"
