@@ -181,6 +181,8 @@ def augmenter(records: Sequence[GraphRecord]) -> Augmenter:
     """
     from importlib.metadata import entry_points
 
+    from gtsam_fnlp.extras import load_plugin
+
     names = {(r.meta.get("builder") or {}).get("name") for r in records}
     if len(names) != 1 or None in names:
         raise ModelMismatchError(f"augmentation needs records of one builder; these name {sorted(map(str, names))}")
@@ -189,7 +191,7 @@ def augmenter(records: Sequence[GraphRecord]) -> Augmenter:
     if name not in found:
         raise ModelMismatchError(f"no training augmentation is registered for builder {name!r} "
                                  f"(known: {', '.join(sorted(found)) or 'none'})")
-    return found[name].load()
+    return load_plugin(found[name], f"the training augmentation of builder {name!r}")
 
 
 def train(

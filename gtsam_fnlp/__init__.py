@@ -23,6 +23,7 @@ from gtsam_fnlp.errors import (
     MethodNotApplicableError,
     UnknownMethodError,
 )
+from gtsam_fnlp.extras import MissingExtraError, PluginError
 from gtsam_fnlp.factors import custom_factor
 from gtsam_fnlp.nlp import Constraint, FactoredNLP, Variable
 from gtsam_fnlp.oracle import FeasibilityOracle
@@ -58,6 +59,8 @@ __all__ = [
     "JacobianShapeError",
     "MalformedGraphError",
     "MethodNotApplicableError",
+    "MissingExtraError",
+    "PluginError",
     "ResidualCriterion",
     "SolveResult",
     "SolverConfig",

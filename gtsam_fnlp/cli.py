@@ -3,7 +3,8 @@
 A package above the core adds a subcommand by declaring, in the entry-point group
 ``gtsam_fnlp.cli`` under the subcommand's name, a function ``add_parser(subparsers) -> None``
 that registers an argparse subparser whose defaults carry ``func=callable(args) -> int``
-(one function that adds several is listed under each name, and called once). Every subcommand that reports
+(one function that adds several is listed under each name, and called once); one whose import or
+``add_parser`` raises is left out with one warning line on stderr. Every subcommand that reports
 results takes ``--json`` and then prints exactly one JSON document on stdout.
 
 Every parser is an `ArgumentParser` (subparsers inherit its class): `--help` shows each option's
@@ -21,13 +22,13 @@ import os
 import shutil
 import sys
 from collections.abc import Callable
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from typing import Any, NoReturn
 
 from gtsam_fnlp.checks import NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE, POSITIVE_INT, PROBABILITY, UNIT_INTERVAL, Rule
 from gtsam_fnlp.errors import FnlpError
-from gtsam_fnlp.extras import MissingExtraError, load_plugin
+from gtsam_fnlp.extras import MissingExtraError, PluginError, load_plugin
 
 CLI_GROUP = "gtsam_fnlp.cli"
 
@@ -176,12 +177,14 @@ def find_method(name: str) -> str:
     return name
 
 
-def _unavailable(sub: Any, name: str, err: MissingExtraError) -> None:
-    """Subcommand `name`, left out of --help, whose run fails with `err` (the extra to install)."""
+def _unavailable(sub: Any, name: str, err: FnlpError) -> None:
+    """Subcommand `name`, left out of --help, whose run fails with `err` (the extra to install, the plug-in's bug)."""
 
     def fail(args: argparse.Namespace) -> int:
         raise err
 
+    if name in sub.choices:  # another plug-in's subcommand of that name stays
+        return
     p = sub.add_parser(name, add_help=False, prefix_chars="\0")  # takes any arguments, as it runs none
     p.add_argument("args", nargs="*")
     p.set_defaults(func=fail)
@@ -213,15 +216,49 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_methods)
 
-    added = set()  # one add_parser may add several subcommands, each listed under its own name
-    for ep in sorted(entry_points(group=CLI_GROUP), key=lambda e: e.name):
-        try:
-            if ep.value not in added:
-                load_plugin(ep, "this command")(sub)
-                added.add(ep.value)
-        except MissingExtraError as err:
-            _unavailable(sub, ep.name, err)
+    _add_plugins(sub)
     return parser
+
+
+def _add_plugins(sub: Any) -> None:
+    """Each ``gtsam_fnlp.cli`` entry point's subcommands. One whose extra is missing is left out of --help and,
+    run, names the extra; a broken one (its import or its add_parser raises) too, with one warning line."""
+    added: set[str] = set()  # one add_parser may add several subcommands, each listed under its own name
+    broken: dict[str, PluginError] = {}
+    for ep in sorted(entry_points(group=CLI_GROUP), key=lambda e: e.name):
+        if ep.value in added:
+            continue
+        err = broken.get(ep.value) or _add_plugin(sub, ep)
+        if err is None:
+            added.add(ep.value)
+            continue
+        if isinstance(err, PluginError) and ep.value not in broken:
+            broken[ep.value] = err
+            print(f"fnlp: warning: {' '.join(str(err).split())}; its subcommands are left out", file=sys.stderr)
+        _unavailable(sub, ep.name, err)
+
+
+def _add_plugin(sub: Any, ep: EntryPoint) -> MissingExtraError | PluginError | None:
+    """Let `ep`'s add_parser add its subcommands to `sub`; the error that keeps them out, if any."""
+    try:
+        add = load_plugin(ep, "this command")
+    except (MissingExtraError, PluginError) as err:
+        return err
+    before = set(sub.choices)
+    try:
+        add(sub)
+    except Exception as err:  # noqa: BLE001 -- a plug-in's own bug must not take the other subcommands down
+        _drop(sub, set(sub.choices) - before)
+        return PluginError(f"plug-in {ep.name!r} ({ep.value}) fails to add its subcommands: "
+                           f"{type(err).__name__}: {err}")
+    return None
+
+
+def _drop(sub: Any, names: set[str]) -> None:
+    """Take subcommands `names` (and their --help lines) out of `sub` again."""
+    for name in names:
+        del sub.choices[name]
+    sub._choices_actions[:] = [a for a in sub._choices_actions if a.dest not in names]
 
 
 def dispatch(args: argparse.Namespace) -> int:

@@ -4,11 +4,13 @@ The core needs gtsam, numpy and scipy only. The rest comes in extras: ``manip`` 
 the Panda model), ``learn`` (torch), ``viz`` (Rerun, matplotlib), ``ray``, ``tamp`` (pyperplan), and
 ``all``. A plug-in names the extras it needs on its entry point (``gnn = "gnn.method:gnn_method
 [learn]"``); one whose extra is not installed is not offered, and asking for it raises
-`MissingExtraError`, whose message is the ``pip install`` line that adds it.
+`MissingExtraError`, whose message is the ``pip install`` line that adds it. A plug-in whose import
+fails for another reason (a syntax error, an exception in its module) raises `PluginError`, naming it.
 """
 
 from __future__ import annotations
 
+import importlib
 import re
 from collections.abc import Sequence
 from importlib.metadata import (
@@ -29,6 +31,10 @@ _NAME = re.compile(r"\s*([A-Za-z0-9][A-Za-z0-9._-]*)")
 
 class MissingExtraError(FnlpError, ImportError):
     """A part of the package needs an extra that is not installed; the message says what to install."""
+
+
+class PluginError(FnlpError):
+    """A plug-in's entry point fails to load for a reason other than a missing extra; the message names it."""
 
 
 def install_hint(extras: Sequence[str]) -> str:
@@ -78,14 +84,30 @@ def unmet_extras(ep: EntryPoint) -> list[str]:
     return [e for e in ep.extras if not all(_installed(r) for r in extra_requirements(dist, e))]
 
 
+def require(what: str, extras: Sequence[str], *modules: str) -> None:
+    """Import `modules`, or raise `MissingExtraError` naming `extras` for `what` when one is not installed."""
+    for module in modules:
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as err:
+            raise missing_extra(what, extras, err) from err
+
+
 def load_plugin(ep: EntryPoint, what: str) -> Any:
-    """`ep.load()`, or `MissingExtraError` naming its extras when they are missing or its import fails for want of one."""
+    """`ep.load()`; `MissingExtraError` naming its extras when they are missing or its import fails for want of
+    one, `PluginError` naming the entry point and the error when its import fails otherwise."""
     unmet = unmet_extras(ep)
     if unmet:
         raise missing_extra(what, unmet)
     try:
         return ep.load()
     except ModuleNotFoundError as err:
-        if (err.name or "").split(".")[0] in OWN_PACKAGES:
-            raise
-        raise missing_extra(what, ep.extras, err) from err
+        if (err.name or "").split(".")[0] not in OWN_PACKAGES:
+            raise missing_extra(what, ep.extras, err) from err
+        raise _broken(ep, err) from err
+    except Exception as err:  # a plug-in's own bug: named, so that the caller can go on without it
+        raise _broken(ep, err) from err
+
+
+def _broken(ep: EntryPoint, err: Exception) -> PluginError:
+    return PluginError(f"plug-in {ep.name!r} ({ep.value}) fails to load: {type(err).__name__}: {err}")

@@ -29,6 +29,7 @@ import numpy as np
 
 from gtsam_fnlp.dataset import atomic_write
 from gtsam_fnlp.errors import FileFormatError, FnlpError
+from gtsam_fnlp.extras import load_plugin
 from gtsam_fnlp.nlp import Constraint, FactoredNLP, Variable
 from gtsam_fnlp.records import GraphRecord
 
@@ -48,7 +49,7 @@ def _builder(name: str) -> Builder:
     if name not in _BUILDERS:
         for ep in entry_points(group=BUILDER_GROUP):
             if ep.name == name:
-                register_builder(name, ep.load())
+                register_builder(name, load_plugin(ep, f"builder {name!r}"))
     if name not in _BUILDERS:
         raise FileFormatError(f"no builder registered as {name!r} to rebuild this NLP's factors")
     return _BUILDERS[name]
