@@ -93,9 +93,14 @@ def text(doc: dict) -> str:
 
 def main(args: argparse.Namespace) -> int:
     """Run the detection described by `args`."""
+    from slam_demo import viz
     from slam_demo.pipeline import run
 
-    for out in (args.rrd, args.png):  # before the detection's seconds, not after them
+    if args.rrd:  # what the pictures need, before the detection's seconds, not after them
+        viz.require_recording("--rrd")
+    if args.png:
+        viz.require_plot("--png")
+    for out in (args.rrd, args.png):
         if out:
             Path(out).parent.mkdir(parents=True, exist_ok=True)
     source = args.g2o or args.dataset
@@ -103,13 +108,10 @@ def main(args: argparse.Namespace) -> int:
     progress(f"fnlp slam: {source}{planted}: detecting inconsistent loop closures ...")
     result = run(source, args.outliers, args.seed, args.confidence, mode=args.mode, group_size=args.group_size)
     doc = report(result)
-    if args.rrd or args.png:
-        from slam_demo import viz
-
-        if args.rrd:
-            viz.save_rrd(result, args.rrd)
-        if args.png:
-            viz.save_png(result, args.png)
+    if args.rrd:
+        viz.save_rrd(result, args.rrd)
+    if args.png:
+        viz.save_png(result, args.png)
     written = ([f"recording: {args.rrd}  (open with: {script_command('rerun')} {args.rrd})"] if args.rrd else []) + (
         [f"plot: {args.png}"] if args.png else [])
     if args.json:  # stdout is the document; the summary goes to stderr, the log

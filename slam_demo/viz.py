@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from gtsam_fnlp.extras import require
 from slam_demo.io import PoseGraph
 from slam_demo.outliers import optimised
 from slam_demo.pipeline import Run
@@ -86,8 +87,19 @@ def blueprint(graph: PoseGraph):
     )
 
 
+def require_recording(what: str = "a SLAM recording (slam_demo.viz.save_rrd)") -> None:
+    """`MissingExtraError` naming the viz extra for `what` unless Rerun is installed."""
+    require(what, ["viz"], "rerun")
+
+
+def require_plot(what: str = "a SLAM plot (slam_demo.viz.save_png)") -> None:
+    """`MissingExtraError` naming the viz extra for `what` unless matplotlib is installed."""
+    require(what, ["viz"], "matplotlib")
+
+
 def save_rrd(result: Run, path: str, app: str = "fnlp_slam") -> None:
     """Write a Rerun recording of `result` to `path` (headless): the before/after timeline of the module docstring."""
+    require_recording()
     import rerun as rr
 
     from gtsam_fnlp.rerun_log import conflict_color, log_z_up, open_recording
@@ -168,6 +180,7 @@ def _legend_handles(result: Run, owner: dict[int, int]) -> list:
 
 def save_png(result: Run, path: str) -> None:
     """Plot before (every closure) and after (flagged ones removed, dotted) side by side (x-y), with a legend."""
+    require_plot()
     import matplotlib
 
     matplotlib.use("Agg")

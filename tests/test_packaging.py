@@ -112,8 +112,13 @@ def test_the_core_alone_imports_and_finds_a_conflict(core_site: Path, tmp_path: 
 
 def test_a_missing_extra_is_named_in_one_line(core_site: Path, tmp_path: Path) -> None:
     assert core_python(core_site, TINY + "nlp.save('tiny.json')", tmp_path).returncode == 0
+    rebuilt = {"format": "gtsam-fnlp/1", "graph": None, "values": "", "builder": {"name": "manip", "spec": {}}}
+    (tmp_path / "manip.json").write_text(json.dumps(rebuilt))  # an NLP that the manip builder rebuilds
     for args, extra in ((("find", "tiny.json", "--method", "gnn"), "learn"),
                         (("find", "tiny.json", "--method", "expert"), "manip"),
+                        (("info", "manip.json"), "manip"),
+                        (("slam", "--dataset", "w100.graph", "--png", "out/slam.png"), "viz"),
+                        (("slam", "--dataset", "w100.graph", "--rrd", "out/slam.rrd"), "viz"),
                         (("generate", "--setting", "tiny", "--n", "1", "--out", "d"), "manip"),
                         (("demo",), "manip,learn,viz"),
                         (("evaluate", "--help"), "learn"),
@@ -123,6 +128,7 @@ def test_a_missing_extra_is_named_in_one_line(core_site: Path, tmp_path: Path) -
         assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
         assert f"pip install 'gtsam-fnlp[{extra}]'" in out.stderr, out.stderr
         assert out.stderr.startswith(f"fnlp {args[0]}: error: "), out.stderr
+    assert not (tmp_path / "out").exists()  # fnlp slam refuses before it detects or writes anything
     code = TINY + textwrap.dedent("""
         from gtsam_fnlp.extras import MissingExtraError
         for action in (lambda: find_conflicts(nlp, method="gnn"), lambda: __import__("gtsam_fnlp.rerun_log")):
