@@ -22,7 +22,7 @@ from slam_demo.io import LOOP_CLOSURE, Edge, PoseGraph, relative_error
 
 
 class OutlierPlacementError(FnlpError, RuntimeError):
-    """The outliers asked for do not fit the graph: too few poses for their groups, or too few wrong pairs."""
+    """The outliers asked for do not fit the graph: too few poses for their groups, or too few pose pairs."""
 
 
 LOCAL_WINDOW = 20  # Vertigo's neighbourhood of a "local" outlier
@@ -63,6 +63,12 @@ def _noise(graph: PoseGraph) -> gtsam.noiseModel.Base:
     return graph.edges[closures[0] if closures else 0].noise
 
 
+def candidate_pairs(n: int, mode: str) -> int:
+    """How many pose pairs (i, j), two or more poses apart (at most `LOCAL_WINDOW` when local), `n` poses offer."""
+    farthest = n - 1 if mode == "random" else min(n - 1, LOCAL_WINDOW)
+    return sum(n - d for d in range(2, farthest + 1))
+
+
 def inject_outliers(
     graph: PoseGraph,
     count: int,
@@ -87,6 +93,11 @@ def inject_outliers(
     n = len(keys)
     if n < group_size + 3:
         raise OutlierPlacementError(f"{graph.name} has too few poses ({n}) for groups of {group_size}")
+    pairs = candidate_pairs(n, mode)
+    if count > pairs // 2:
+        raise OutlierPlacementError(
+            f"{count} outliers do not fit {graph.name}: its {n} poses offer {pairs} pose pairs for {mode} outliers, "
+            f"and at most half of them ({pairs // 2}) can be drawn at random")
     reference = optimised(graph) if reference is None else reference
     noise = _noise(graph)
     planted: set[tuple[int, int]] = set()

@@ -41,6 +41,7 @@ from gtsam_fnlp import (
 from gtsam_fnlp.cli import build_parser, script_command
 from gtsam_fnlp.factors import read_vector
 from gtsam_fnlp.registry import method_needs
+from slam_demo.outliers import LOCAL_WINDOW, candidate_pairs
 from tests.planted import iso
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -199,6 +200,22 @@ def test_slam_prints_the_flagged_closures_and_their_conflicts_on_stdout() -> Non
     for closure in flagged:  # every flagged closure is shown in a conflict, marked
         assert any(f"{closure}*" in line for line in conflicts), (closure, conflicts)
     assert "precision 1.00, recall 1.00" in lines[-1]
+
+
+def test_more_outliers_than_the_graph_holds_are_refused_before_any_draw() -> None:
+    out = subprocess.run([sys.executable, "-m", "gtsam_fnlp.cli", "slam", "--dataset", "w100.graph", "--outliers",
+                          "100000"], capture_output=True, text=True, timeout=60, check=False, cwd=ROOT)  # else minutes
+    assert out.returncode == 1 and out.stdout == ""
+    assert out.stderr.splitlines() == [("fnlp slam: error: 100000 outliers do not fit w100.graph: its 100 poses offer "
+                                        "4851 pose pairs for random outliers, and at most half of them (2425) can be "
+                                        "drawn at random")]
+
+
+@pytest.mark.parametrize("mode", ["random", "local"])
+def test_candidate_pairs_counts_the_pairs_an_outlier_can_join(mode: str) -> None:
+    for n in range(1, 40):
+        pairs = [(i, j) for i in range(n) for j in range(i + 2, n) if mode == "random" or j - i <= LOCAL_WINDOW]
+        assert candidate_pairs(n, mode) == len(pairs), n
 
 
 def test_version_and_help_defaults() -> None:
