@@ -140,6 +140,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _cmd_ensemble(args: argparse.Namespace) -> int:
     from gnn.checkpoint import save_ensemble
+    from gnn.train import plot_checkpoint
 
     reference = None
     if args.reference_data:
@@ -147,10 +148,13 @@ def _cmd_ensemble(args: argparse.Namespace) -> int:
 
         reference = median_diameter(load_records(args.reference_data))
     model = save_ensemble(args.out, args.model, reference_diameter=reference)
-    doc = {"model": str(args.out), "members": args.model, "member_arch": model.member_arch}
+    curve = Path(args.out).with_suffix(".png")
+    plot_checkpoint(args.out, curve)
+    doc = {"model": str(args.out), "members": args.model, "member_arch": model.member_arch, "curve": str(curve)}
     if reference is not None:
         doc["reference_diameter"] = reference
-    emit(args, doc, f"an ensemble of {len(args.model)} {model.member_arch} models → {args.out}")
+    emit(args, doc, f"an ensemble of {len(args.model)} {model.member_arch} models → {args.out}\n"
+                    f"training curves: {curve}")
     return 0
 
 
@@ -199,7 +203,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("ensemble", help="one checkpoint that averages the logits of trained models")
     p.add_argument("--model", action="append", required=True, metavar="MODEL",
                    help="a member checkpoint (repeatable): one architecture, one vocabulary, one class weighting")
-    p.add_argument("--out", required=True, metavar="MODEL", help="the ensemble checkpoint to write")
+    p.add_argument("--out", required=True, metavar="MODEL",
+                   help="the ensemble checkpoint to write (the members' training curves PNG beside it)")
     p.add_argument("--reference-data", nargs="+", metavar="DIR",
                    help="the members' training folders: their graphs' median diameter becomes every GNN member's "
                         "reference_diameter, so K scales at inference with a graph's diameter (members trained "

@@ -81,13 +81,15 @@ def test_mismatched_members_are_refused_and_nothing_is_written(nlps, tmp_path: P
     assert not (tmp_path / "e.pt").exists()
 
 
-def test_alg1_with_an_ensemble_gives_a_minimal_conflict_and_the_command_writes_one(nlps, tmp_path: Path, capsys) -> None:
+def test_alg1_with_an_ensemble_gives_a_minimal_conflict_and_the_command_writes_one_with_its_curves(nlps, tmp_path: Path, capsys) -> None:
     paths = members(nlps, tmp_path)
     out = tmp_path / "e.pt"
     args = _cli(["ensemble", *(a for p in paths for a in ("--model", str(p))), "--out", str(out), "--json"])
     assert args.func(args) == 0
+    curve = out.with_suffix(".png")
     assert json.loads(capsys.readouterr().out) == {"model": str(out), "members": [str(p) for p in paths],
-                                                   "member_arch": "gnn"}
+                                                   "member_arch": "gnn", "curve": str(curve)}
+    assert curve.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")  # every member's training curve
     infeasible, feasible = nlps
     found = find_conflicts(infeasible, method="gnn", model=str(out), reduce="deletion")
     assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok
