@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -39,3 +40,14 @@ def test_example_runs(name: str) -> None:
     assert done.returncode == 0, done.stderr
     for line in EXPECTED[name]:
         assert line in done.stdout, f"{name}: {line!r} not in\n{done.stdout}"
+
+
+def test_readme_snippets_run_in_order() -> None:
+    """The README's Python blocks, run one after another as a reader would paste them."""
+    readme = (EXAMPLES.parent / "README.md").read_text()
+    code = "\n".join(re.findall(r"```python\n(.*?)```", readme, re.DOTALL))
+    command = [sys.executable, "-c", code]
+    done = subprocess.run(command, check=False, capture_output=True, text=True, timeout=120, cwd=EXAMPLES.parent)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("False\n[1, 2] [0, 1, 2]"), done.stdout
+    assert "minimal conflict:" in done.stdout, done.stdout
