@@ -7,7 +7,7 @@ wrote them), so it works on a set still being generated. Seconds per NLP include
 on skipped NLPs where the manifest records it (a manifest whose skips carry their seconds). The paper-size estimate scales each
 setting's seconds per NLP to the paper's counts (4800 Train, 500 per evaluation setting) and
 divides by the worker count given (an upper bound on the speed-up). Runs that logged their wall time
-(the manifest's "runs") also give measured wall seconds per NLP tried, and from them the wall hours of the README's paper-size
+(the manifest's "runs") also give measured wall seconds per NLP tried, and from them the wall hours of the paper-size
 commands (`PAPER_COMMANDS`: those sets and a held-out Train set of 500, `--n` counting NLPs tried).
 """
 
@@ -72,7 +72,7 @@ def main() -> None:
     for setting, rate in sorted(wall.items()):
         print(f"measured wall per NLP tried, {setting}: {rate:.3f} s")
     if doc["paper_commands_wall_hours"] is not None:
-        print(f"the README's paper-size commands at these wall rates: {doc['paper_commands_wall_hours']:.2f} h")
+        print(f"the paper-size commands (docs/results.md) at these wall rates: {doc['paper_commands_wall_hours']:.2f} h")
 
 
 if __name__ == "__main__":

@@ -1,9 +1,9 @@
-"""Copy a labelled dataset with each record's z⁰ made again by today's builder; labels and costs unchanged.
+"""Copy a labelled dataset with each record's z⁰ made again by the current builder; labels and costs unchanged.
 
 Labelling is hours of solves; features are milliseconds. When only the feature encoding changes
 (`manip_factors.features`), this rebuilds every record's NLP from its builder spec, takes the new
 features, and writes a new dataset folder with the old conflicts, meta, skips and shard summaries,
-under today's schema. It refuses a record whose rebuilt NLP has other variables or constraints
+under the current schema. It refuses a record whose rebuilt NLP has other variables or constraints
 (the builder changed more than features: relabel instead). Resumable: finished shards are kept.
 
     python bench/refresh_features.py DATA_DIR/train NEW_DIR/train
@@ -24,7 +24,7 @@ from gtsam_fnlp.records import GraphRecord
 from manip_factors.datagen import SCHEMA
 
 def refreshed(record: GraphRecord, nlp: FactoredNLP | None = None) -> GraphRecord:
-    """`record` with the features of its NLP rebuilt by today's builder (`nlp`, where the caller has built it)."""
+    """`record` with the features of its NLP rebuilt by the current builder (`nlp`, where the caller has built it)."""
     fresh = GraphRecord.from_nlp(nlp if nlp is not None else rebuild_record(record))
     if (fresh.variable_kinds, fresh.constraint_kinds, fresh.constraint_vars) != (
         record.variable_kinds, record.constraint_kinds, record.constraint_vars
@@ -34,7 +34,7 @@ def refreshed(record: GraphRecord, nlp: FactoredNLP | None = None) -> GraphRecor
 
 
 def refreshable(src: str | Path, old: Schema) -> Schema:
-    """Today's schema, which a set of schema `old` is refreshed to; refused unless its kind vocabularies are today's."""
+    """The current schema, which a set of schema `old` is refreshed to; refused unless its kind vocabularies match."""
     if (old.variable_kinds, old.constraint_kinds) != (SCHEMA.variable_kinds, SCHEMA.constraint_kinds):
         raise FileFormatError(f"{src}: its kind vocabularies are not today's; relabel it")
     return SCHEMA

@@ -2,7 +2,7 @@
 
 With `--drop-conflicts` a record keeps the conflicts that survive and loses only the refuted ones
 (it is skipped when none survives): for a set labelled with several conflicts per NLP, where the
-later and larger conflicts are the ones verification refutes. Verification is today's
+later and larger conflicts are the ones verification refutes. Verification is the current labeller's
 (`SolverConfig.verify_restarts`, and `verify_restarts_large` for a conflict over `large_conflict`
 variables), so it can also clean a set labelled before a stronger verification. `--partial` reads
 the finished shards of a set still being labelled (DST is then partial too).
@@ -16,12 +16,12 @@ a skipped one, which this does not do.
 
     python bench/verify_labels.py DATA_DIR/train_test VERIFIED_DIR/train_test --workers 2
 
-`--relabel` labels a record with a refuted conflict again instead of skipping it: today's labeller, along
+`--relabel` labels a record with a refuted conflict again instead of skipping it: the current labeller, along
 SRC's own path (its `max_conflicts`, `reducer` and `max_solves`, after the labelling SRC extends, if any), so the
 record is the one a rerun of SRC's commands would write; a record it cannot label is skipped with the reason.
 A record whose every conflict survives is kept as it is: a rerun would take the same path to the same labels.
-`--refresh` also gives each kept record today's features, from the NLP verification builds anyway
-(`bench/refresh_features.py` in the same pass). Without it a relabelled record has today's features and the others
+`--refresh` also gives each kept record the current builder's features, from the NLP verification builds anyway
+(`bench/refresh_features.py` in the same pass). Without it a relabelled record has the current features and the others
 SRC's: pass it when z⁰ changed since SRC was written.
 """
 
@@ -64,7 +64,7 @@ def check_record(record: GraphRecord, drop_conflicts: bool = False, relabel: dic
     `drop_conflicts` only the refuted conflicts go (their positions in meta["refuted_conflicts"]) and
     the record is skipped when none survives; with `relabel` (SRC's params) it is labelled again
     (`label_along`), its refuted conflicts' positions in meta["relabelled"]. With `refresh` a kept record has
-    today's features (`refresh_features.refreshed`).
+    the current builder's features (`refresh_features.refreshed`).
     """
     from gtsam_fnlp.io import rebuild_record as rebuild
 
@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--drop-conflicts", action="store_true", help="keep a record's surviving conflicts, drop the refuted ones")
     p.add_argument("--partial", action="store_true", help="the finished shards of a set still being labelled")
     p.add_argument("--relabel", action="store_true", help="label a record with a refuted conflict again, as SRC was")
-    p.add_argument("--refresh", action="store_true", help="give each kept record today's features")
+    p.add_argument("--refresh", action="store_true", help="give each kept record the current builder's features")
     args = p.parse_args(argv)
     if args.drop_conflicts and args.relabel:
         p.error("--drop-conflicts and --relabel are two answers to one refuted conflict: choose one")

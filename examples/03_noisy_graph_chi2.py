@@ -58,7 +58,8 @@ def main() -> None:
     for conflict in conflicts:
         print("conflict: poses", sorted(conflict.variables), "factors", sorted(conflict.constraints))
     shared = frozenset.intersection(*(c.constraints for c in conflicts))
-    print("in every conflict:", [nlp.constraints[i].kind + f" {sorted(nlp.constraints[i].keys)}" for i in sorted(shared)])
+    named = [f"{nlp.constraints[i].kind} {sorted(nlp.constraints[i].keys)}" for i in sorted(shared)]
+    print("in every conflict:", named)
 
 
 if __name__ == "__main__":

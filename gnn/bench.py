@@ -59,8 +59,9 @@ METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     # candidates (guided_conflicts' smaller_tries); with the calibrated δ those hold few variables, so ecnm gains little
     "gnn+g1nm": _gnn(reduce="deletion", narrow=True, smaller_tries=3),
     "gnn+ecnm": _gnn(reduce="expert", calibrated=True, narrow=True, smaller_tries=3),
-    # and the narrowed set's full check moved to its conflict (guided_conflicts' check_narrowed)
-    "gnn+g1nmc": _gnn(reduce="deletion", narrow=True, smaller_tries=3, check_narrowed=False),  # find_conflicts(method="gnn")
+    # and the narrowed set's full check moved to its conflict (guided_conflicts' check_narrowed): gnn+g1nmc is
+    # find_conflicts(method="gnn") with its defaults
+    "gnn+g1nmc": _gnn(reduce="deletion", narrow=True, smaller_tries=3, check_narrowed=False),
     "gnn+g2nmc": _gnn(reduce="quickxplain", narrow=True, smaller_tries=3, check_narrowed=False),
     "oracle": ("oracle", {"reduce": "deletion"}),
 }

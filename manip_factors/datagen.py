@@ -42,7 +42,7 @@ CONSTRAINT_KINDS = (
 SCHEMA = Schema(VARIABLE_KINDS, CONSTRAINT_KINDS, FEATURE_DIM)
 PAPER_SETTINGS = ("train", "blocks", "robots", "actions")
 PAPER_SIZE = {"train": 4800, "blocks": 500, "robots": 500, "actions": 500}  # NLPs per setting in the paper
-# NLPs per setting of the README's paper-size commands: the paper's sets and a held-out Train set of 500
+# NLPs per setting of the paper-size commands (docs/results.md): the paper's sets and a held-out Train set of 500
 PAPER_COMMANDS = {**PAPER_SIZE, "train": PAPER_SIZE["train"] + 500}
 
 
@@ -291,7 +291,7 @@ def extended_source(source: str | Path, params: Mapping[str, Any], n: int
     """The parameters of the dataset `source` to extend, and its record (or skip) of each NLP by seed.
 
     Refused unless it labelled the same NLPs (setting, seeds, reducer) with fewer conflicts, covers the
-    first `n`, and has today's schema.
+    first `n`, and has the current schema.
     """
     from gtsam_fnlp.dataset import read_manifest, schema_of
 
