@@ -1,7 +1,7 @@
 """How much verification does a returned conflict need? Extraction under verification variants, each conflict attacked.
 
 Every conflict an extractor returns must first fail the config's verification (`SolverConfig.verify_restarts`,
-`verify_restarts_large`, `verify_starts`, and the domain's search with `verify_with_search`): most of a method's
+`verify_restarts_large`, `verify_starts`, and the domain's search `verify_search`): most of a method's
 seconds.
 On fresh plans of each setting this runs `find_conflicts(method="gnn")` and the Oracle (one Solve and one
 Reduce on the conflict the first variant found) under each variant of the manipulation solver's
@@ -48,12 +48,14 @@ from manip_factors.search import keyframe_search  # noqa: E402
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {},
     # verification without the domain's search: fewer global restarts, or the grasp turns alone
-    "global_4_12": {"verify_restarts": 4, "verify_restarts_large": 12, "verify_with_search": False},
-    "global_0_12": {"verify_restarts": 0, "verify_restarts_large": 12, "verify_with_search": False},
-    "turns_only": {"verify_restarts": 0, "verify_restarts_large": 0, "verify_with_search": False},
+    "global_4_12": {"verify_restarts": 4, "verify_restarts_large": 12, "verify_search": None},
+    "global_0_12": {"verify_restarts": 0, "verify_restarts_large": 12, "verify_search": None},
+    "turns_only": {"verify_restarts": 0, "verify_restarts_large": 0, "verify_search": None},
     "no_early_search": {"search_on_refutation": False},  # the domain's search only on a set left unsettled
-    "no_verify_search": {"verify_with_search": False},  # 12 / 40 restarts and the grasp turns, no search
+    "no_verify_search": {"verify_search": None},  # 12 / 40 restarts and the grasp turns, no search
+    "thorough_verify_search": {"verify_search": keyframe_search},  # every start of the keyframe search
     "search_4_12": {"verify_restarts": 4, "verify_restarts_large": 12},  # with the search, fewer restarts
+    "search_no_turns": {"verify_starts": None},  # the search, the restarts, no grasp turns from the warm start
     "search_only": {"verify_restarts": 0, "verify_restarts_large": 0},  # the search and grasp turns alone
 }
 SETTINGS = ("train", "blocks", "robots", "actions")

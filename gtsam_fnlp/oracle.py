@@ -16,7 +16,7 @@ import gtsam
 
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.errors import SolveBudgetError
-from gtsam_fnlp.solver import SolveResult, solve_component, verification_count, verification_starts
+from gtsam_fnlp.solver import Search, SolveResult, solve_component, verification_count, verification_starts
 
 if TYPE_CHECKING:
     from gtsam_fnlp.nlp import FactoredNLP
@@ -146,7 +146,7 @@ class FeasibilityOracle:
 
     def verify(self, variables: Iterable[int]) -> bool:
         """True iff G[S], answered infeasible, also fails the config's verification starts (`verification_starts`)
-        and, with `SolverConfig.verify_with_search`, the domain's search.
+        and the config's `verify_search`.
 
         Called on a conflict before an extractor returns it. False means G[S] is feasible after
         all: the answer and its witness are kept, so the next reduction looks elsewhere. With no
@@ -155,7 +155,7 @@ class FeasibilityOracle:
         s = frozenset(variables)
         if self.known(s) is True:
             return False
-        searches = self.config.search is not None and self.config.verify_with_search
+        searches = self.config.verify_search is not None
         nothing_to_try = (self.config.verify_starts is None and verification_count(self.config, len(s)) <= 0
                           and not searches)
         if nothing_to_try or s in self._verified:
@@ -165,7 +165,7 @@ class FeasibilityOracle:
             for c in sorted(self.nlp.connected_components(s), key=len):
                 if self.known(c) is True:
                     continue
-                if searches and self.search(c):  # first: cheap on a conflict's few keyframes
+                if searches and self.search(c, self.config.verify_search):  # first: cheap on a conflict's few keyframes
                     continue
                 starts = verification_starts(self.nlp, sorted(c), self.config)
                 if not starts or not self._run(c, starts):  # nothing solved this component: the infeasible answer stands
@@ -277,12 +277,14 @@ class FeasibilityOracle:
         self.record(s, True)
         return True
 
-    def search(self, variables: Iterable[int]) -> bool:
-        """True iff the config's domain search (`SolverConfig.search`) solves G[S]: S is then feasible, with a witness.
+    def search(self, variables: Iterable[int], search: Search | None = None) -> bool:
+        """True iff the domain's search (`search`, default `SolverConfig.search`) solves G[S]: S is then feasible,
+        with a witness.
 
         Its solves are counted like any other; False when no search is configured.
         """
-        if self.config.search is None:
+        search = search or self.config.search
+        if search is None:
             return False
         s = frozenset(variables)
         if self.known(s) is True:
@@ -291,7 +293,7 @@ class FeasibilityOracle:
         def solve(subset: Sequence[int], start: gtsam.Values) -> gtsam.Values | None:
             return self.witness(subset) if self.solve_start(subset, start) else None
 
-        return bool(self.config.search(self.nlp, sorted(s), solve)) and self.known(s) is True
+        return bool(search(self.nlp, sorted(s), solve)) and self.known(s) is True
 
     def search_whole(self) -> bool:
         """True iff the domain search, run at most once per oracle, solves the whole problem, component by component.

@@ -203,9 +203,9 @@ class SolverConfig:
     # The search also runs once on the whole problem when a reduced conflict is first refuted: a refutation says
     # LM's infeasible answers on this problem are unreliable, and a solution of the whole settles every set in it.
     search_on_refutation: bool = True
-    # A conflict must also survive the search before it is returned (`FeasibilityOracle.verify`): grown from its
-    # own parts, a small set is cheap to search, and it reaches solutions that restarts of the whole set miss.
-    verify_with_search: bool = True
+    # A search a conflict must also survive before it is returned (`FeasibilityOracle.verify`), tried before the
+    # restarts: a lighter one than `search` fits, as a conflict is small (None: none).
+    verify_search: Search | None = None
     # Reductions an extractor tries before it calls a set unsettled (`reduce_confirmed`): first on
     # provisional answers (while screening), then on full answers only; each result is confirmed and verified.
     screened_attempts: int = 3

@@ -24,8 +24,12 @@ Solve = Callable[[Sequence[int], gtsam.Values], gtsam.Values | None]
 REDRAWS = 6  # Gaussian redraws of a keyframe's variables, std cycling through 1, 2, 3 x the config's perturbation
 
 
-def keyframe_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:
-    """True iff G[keys] is solved prefix by prefix of its keyframes (`Search`, the module's doc)."""
+def keyframe_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve, thorough: bool = True) -> bool:
+    """True iff G[keys] is solved prefix by prefix of its keyframes (`Search`, the module's doc).
+
+    Not `thorough` (`grown_search`), a prefix gets no Gaussian redraws: only the solved keyframes with the new one at
+    the warm start, with the robots where they were, and with the held blocks turned.
+    """
     steps = {k: nlp.variables[k].meta.get("step") for k in keys}
     if any(s is None for s in steps.values()):
         return False  # not a plan: no keyframes to grow it by
@@ -33,7 +37,7 @@ def keyframe_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool
     for t in sorted(set(steps.values())):
         prefix = sorted(k for k in keys if steps[k] <= t)
         new = [k for k in prefix if steps[k] == t]
-        for start in _starts(nlp, prefix, new, solution, steps):
+        for start in _starts(nlp, prefix, new, solution, steps, thorough):
             found = solve(prefix, start)
             if found is not None:
                 solution = found.extract(prefix)
@@ -44,7 +48,7 @@ def keyframe_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool
 
 
 def _starts(
-    nlp: FactoredNLP, prefix: list[int], new: list[int], solution: gtsam.Values, steps: dict[int, int]
+    nlp: FactoredNLP, prefix: list[int], new: list[int], solution: gtsam.Values, steps: dict[int, int], thorough: bool
 ) -> Iterator[gtsam.Values]:
     """Starts of G[prefix]: the earlier keyframes at `solution`, keyframe t's variables as each alternative has them."""
     start = nlp.values.extract(prefix)
@@ -71,6 +75,18 @@ def _starts(
             for k in grasps:
                 turned.update(k, quarter_turned(turned.atPose3(k), quarters))
             yield turned
+    if not thorough:
+        return
     rng = np.random.default_rng([nlp.config.seed, keys_digest(prefix)])
     for r in range(REDRAWS):
         yield perturbed(start, new, nlp.config.perturbation * (1 + r % 3), rng)
+
+
+def grown_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:
+    """The keyframe search without redraws (`SolverConfig.verify_search`): what a conflict must also fail.
+
+    A conflict is small and its earlier keyframes are feasible without the last, so growing it from their solution
+    costs a few short solves. A block held at the last keyframe turned on top of that solution reaches what neither
+    a Gaussian restart nor a grasp turn from the warm start reaches; the redraws are the verification's own restarts.
+    """
+    return keyframe_search(nlp, keys, solve, thorough=False)

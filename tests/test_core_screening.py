@@ -461,8 +461,7 @@ def test_the_first_refuted_conflict_sends_the_whole_problem_to_the_domain_search
             calls.append(tuple(keys))
             return _root_search(nlp, keys, solve)
 
-        config = dataclasses.replace(nlp.config, search=counting, search_on_refutation=on_refutation,
-                                     verify_with_search=False)
+        config = dataclasses.replace(nlp.config, search=counting, search_on_refutation=on_refutation)
         oracle = FeasibilityOracle(nlp, config=config)
         oracle.record([1, 2, 3], False)
         found = guided_conflicts(nlp, oracle, {1: 0.1, 2: 0.1, 3: 0.9}, quickxplain)  # {1, 2} is the first candidate
@@ -482,9 +481,9 @@ def test_a_conflict_the_domain_search_solves_fails_its_verification() -> None:
     import dataclasses
 
     nlp = _nlp(*(_stuck_at_start(k) for k in (1, 2)), _loose_link(1, 2))
-    config = SolverConfig(restarts=0, verify_restarts=0, search=_root_search)  # no restart: only the search can refute
-    for searches, verified in ((True, False), (False, True)):
-        oracle = FeasibilityOracle(nlp, config=dataclasses.replace(config, verify_with_search=searches))
+    config = SolverConfig(restarts=0, verify_restarts=0)  # no restart: only the search can refute
+    for search, verified in ((_root_search, False), (None, True)):
+        oracle = FeasibilityOracle(nlp, config=dataclasses.replace(config, verify_search=search))
         oracle.record([1, 2], False)  # LM's answer
         assert oracle.verify([1, 2]) is verified
         assert oracle.known([1, 2]) is (not verified)  # refuted: feasible, with the search's witness
