@@ -51,3 +51,23 @@ def test_the_search_grows_the_plan_one_keyframe_at_a_time() -> None:
 
     assert keyframe_search(nlp, nlp.keys, always) is True
     assert len(solved) == len(steps) and solved == sorted(solved) and solved[-1] == len(nlp.keys)
+
+
+FAKE = ("robots", 9100003, ("X[b3]@3", "q[r1]@3", "q[r3]@3", "x[b3]@2", "x[b3]@3"))  # fails 12 restarts and the turns
+
+
+def test_verification_grows_a_conflict_keyframe_by_keyframe_and_refutes_what_restarts_miss() -> None:
+    from gtsam_fnlp import FeasibilityOracle
+    from manip_factors.builder import SOLVER
+
+    setting, seed, names = FAKE
+    nlp = build_nlp(*random_problem(setting, seed))
+    keys = frozenset(k for k, v in nlp.variables.items() if v.name in names)
+    assert len(keys) == len(names)
+    plain = FeasibilityOracle(nlp, config=dataclasses.replace(SOLVER, verify_search=None))
+    assert not plain.is_feasible(keys) and plain.verify(keys)  # LM, its restarts and the grasp turns all fail
+    oracle = FeasibilityOracle(nlp, config=SOLVER)
+    assert not oracle.is_feasible(keys)
+    assert not oracle.verify(keys)  # grown from its first keyframe, a block turned there: solved
+    witness = oracle.witness(keys)
+    assert nlp.config.criterion.judge(nlp, nlp.induced_constraints(keys), witness).feasible
