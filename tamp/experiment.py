@@ -113,7 +113,7 @@ def run(settings: list[str], goals: int, seed: int, methods: list[str], time_lim
                 for method in methods:
                     clock = time.perf_counter()
                     result = plan_with_conflicts(scene, goal, method=method, max_plans=max_plans, time_limit=time_limit,
-                                                 progress=lambda line: None)
+                                                 progress=lambda line: progress(f"  {line}"))
                     row = {"setting": setting, "goal_index": i, "scene_seed": scene_seed, "goal": str(goal),
                            "method": method, **result.to_dict()}
                     row["seconds"] = time.perf_counter() - clock

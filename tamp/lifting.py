@@ -254,7 +254,7 @@ def lift(nlp: FactoredNLP, conflict: Conflict | Iterable[int], text: str = "") -
     return LiftedConflict(tuple(events), tuple(sorted(chains, key=lambda c: (c.first, c.last, c.obj))), source, text)
 
 
-def prefix_nogood(scene: Scene, actions: Sequence[Action]) -> LiftedConflict:
+def prefix_nogood(scene: Scene, actions: Sequence[Action], why: str = "no smaller conflict could be lifted") -> LiftedConflict:
     """The constraint that excludes every plan starting with `actions` (an infeasible plan's NLP is its prefix's).
 
     What the loop falls back on when a refuted plan yields no liftable conflict: each step is an event
@@ -264,8 +264,7 @@ def prefix_nogood(scene: Scene, actions: Sequence[Action]) -> LiftedConflict:
     events = [Event(0, frozenset({("initial",)}), ())]
     events += [Event(t, frozenset({("does", str(a))}), ()) for t, a in enumerate(actions, 1)]
     chains = tuple(Chain(o, t - 1, t) for t in range(1, len(actions) + 1) for o in movable)
-    return LiftedConflict(tuple(events), chains, tuple(map(str, actions)),
-                          "the whole plan (no smaller conflict could be lifted)")
+    return LiftedConflict(tuple(events), chains, tuple(map(str, actions)), f"the whole plan, excluded as it is: {why}")
 
 
 def views(scene: Scene, actions: Sequence[Action]) -> list[View]:

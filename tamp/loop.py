@@ -218,15 +218,13 @@ def _extract(
             if not Monitor([lc]).contains(scene, actions):
                 raise LiftError("the lifted conflict does not match its own plan")
         except LiftError as err:
-            lc = prefix_nogood(scene, actions)
-            lc.meta["why"] = str(err)
+            lc = prefix_nogood(scene, actions, str(err))
         out.append(c)
         lifted.append(lc)
     if not lifted:
-        lc = prefix_nogood(scene, actions)
-        lc.meta["why"] = error or "the method returned no conflict"
+        why = error.split(". ")[0] if error else "the method returned no conflict"
         out.append(None)
-        lifted.append(lc)
+        lifted.append(prefix_nogood(scene, actions, why))
     return out, lifted, None
 
 
