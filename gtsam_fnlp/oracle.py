@@ -256,9 +256,10 @@ class FeasibilityOracle:
         start.update(witness)
         return self.solve_start(variables, start)
 
-    def solve_start(self, variables: Iterable[int], start: gtsam.Values) -> bool:
+    def solve_start(self, variables: Iterable[int], start: gtsam.Values, first: bool = False) -> bool:
         """True iff one LM run from `start` (holding every key of S) solves G[S]; one counted run per unknown component.
 
+        The run has a restart's iteration cap, or with `first` the first run's (a search's main solve of each set).
         Only a success is recorded, with its witness: one start failing says nothing that restarts have not.
         """
         s = frozenset(variables)
@@ -266,7 +267,10 @@ class FeasibilityOracle:
             return True
         components = sorted(self.nlp.connected_components(s), key=len)
         for c in components:
-            if self.known(c) is not True and self._solve_if_feasible(c, [start]) is None:
+            if self.known(c) is True:
+                continue
+            found = self._solve_if_feasible(c, (0,), warm=start) if first else self._solve_if_feasible(c, [start])
+            if found is None:
                 return False
         if len(components) > 1 or self.witness(s) is None:  # one witness for S: each component's, or x⁰ where it has no constraint
             witness = gtsam.Values()
@@ -291,7 +295,7 @@ class FeasibilityOracle:
             return True
 
         def solve(subset: Sequence[int], start: gtsam.Values) -> gtsam.Values | None:
-            return self.witness(subset) if self.solve_start(subset, start) else None
+            return self.witness(subset) if self.solve_start(subset, start, first=True) else None
 
         return bool(search(self.nlp, sorted(s), solve)) and self.known(s) is True
 
@@ -310,14 +314,17 @@ class FeasibilityOracle:
         self.record(everything, True)
         return True
 
-    def _solve_if_feasible(self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None) -> SolveResult | None:
-        """LM `runs` on a connected G[component], counted; a feasible result is recorded with its witness, else None.
+    def _solve_if_feasible(
+        self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None, warm: gtsam.Values | None = None
+    ) -> SolveResult | None:
+        """LM `runs` on a connected G[component] (run 0 from `warm` where given), counted; a feasible result is
+        recorded with its witness, else None.
 
         A component with no constraint is feasible without a solve: its result has `runs == 0`.
         """
         self._spend()
         clock = time.perf_counter()
-        result = solve_component(self.nlp, sorted(component), self.config, runs=runs)
+        result = solve_component(self.nlp, sorted(component), self.config, warm=warm, runs=runs)
         if result.runs == 0:
             return result
         self.seconds += time.perf_counter() - clock
