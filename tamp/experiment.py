@@ -69,13 +69,14 @@ def summarise(rows: list[dict]) -> dict:
     for r in rows:
         s = table.setdefault(r["setting"], {}).setdefault(r["method"], {
             "goals": 0, "solved": 0, "no_plan": 0, "limit": 0, "extraction_seconds": 0.0, "extraction_nlps": 0,
-            "total_seconds": 0.0, "plans_tried": 0})
+            "extractions": 0, "total_seconds": 0.0, "plans_tried": 0})
         s["goals"] += 1
         s["solved"] += r["status"] == "feasible"
         s["no_plan"] += r["status"] == "no_plan"
         s["limit"] += r["status"] == "limit"
         s["extraction_seconds"] += r["components"]["extraction"]["seconds"]
         s["extraction_nlps"] += r["components"]["extraction"]["solves"]
+        s["extractions"] += r["components"]["extraction"]["calls"]
         s["total_seconds"] += r["seconds"]
         s["plans_tried"] += r["plans_tried"]
     return table
@@ -83,13 +84,14 @@ def summarise(rows: list[dict]) -> dict:
 
 def table_text(table: dict) -> str:
     """The summary as a Markdown table, with the paper's figures where it gives them."""
-    lines = ["| setting | method | extraction s | extraction NLPs | total s | plans | solved | no plan | limit | paper (s, NLPs) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    lines = ["| setting | method | extraction s | extraction NLPs | s per extraction | total s | plans | solved | no plan "
+             "| limit | paper (s, NLPs) |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for setting, methods in table.items():
         for m, s in methods.items():
             paper = PAPER.get(setting, {}).get(m)
             lines.append(
-                f"| {setting} | {m} | {s['extraction_seconds']:.1f} | {s['extraction_nlps']} | {s['total_seconds']:.1f} | "
+                f"| {setting} | {m} | {s['extraction_seconds']:.1f} | {s['extraction_nlps']} | "
+                f"{s['extraction_seconds'] / max(s['extractions'], 1):.2f} | {s['total_seconds']:.1f} | "
                 f"{s['plans_tried']} | {s['solved']}/{s['goals']} | {s['no_plan']} | {s['limit']} | "
                 f"{f'{paper[0]}, {paper[1]}' if paper else '—'} |")
     return "\n".join(lines)
