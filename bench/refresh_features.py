@@ -36,7 +36,7 @@ def refreshed(record: GraphRecord, nlp: FactoredNLP | None = None) -> GraphRecor
 def refreshable(src: str | Path, old: Schema) -> Schema:
     """The current schema, which a set of schema `old` is refreshed to; refused unless its kind vocabularies match."""
     if (old.variable_kinds, old.constraint_kinds) != (SCHEMA.variable_kinds, SCHEMA.constraint_kinds):
-        raise FileFormatError(f"{src}: its kind vocabularies are not today's; relabel it")
+        raise FileFormatError(f"{src}: its kind vocabularies are not the installed builder's; relabel it")
     return SCHEMA
 
 

@@ -188,12 +188,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--augment", action="store_true",
                    help="redraw each training record by its domain's feasibility-keeping augmentation (GNN only)")
     p.add_argument("--init", metavar="MODEL",
-                   help="start from this trained GNN's weights and config (GNN only); z⁰ columns appended since "
-                        "enter with zero weight, so epoch 0 answers as MODEL does")
+                   help="start from this trained GNN's weights and config (GNN only); z⁰ columns that MODEL "
+                        "lacks enter with zero weight, so epoch 0 answers as MODEL does")
     p.add_argument("--init-member", type=non_negative_int, metavar="N",
                    help="with an ensemble --init: the member to start from")
     p.add_argument("--appended-only", action="store_true",
-                   help="with --init: train only the encoder's weights of the z⁰ columns appended since MODEL")
+                   help="with --init: train only the encoder's weights of the z⁰ columns that MODEL lacks")
     p.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
@@ -207,8 +207,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="the ensemble checkpoint to write (the members' training curves PNG beside it)")
     p.add_argument("--reference-data", nargs="+", metavar="DIR",
                    help="the members' training folders: their graphs' median diameter becomes every GNN member's "
-                        "reference_diameter, so K scales at inference with a graph's diameter (members trained "
-                        "before fnlp train stored it)")
+                        "reference_diameter, so K scales at inference with a graph's diameter (for members "
+                        "whose checkpoint has none)")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_ensemble)
 

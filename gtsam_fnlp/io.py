@@ -164,7 +164,7 @@ def _named(err: FnlpError, path: str | Path) -> FnlpError:
 
 
 def rebuild_record(record: GraphRecord) -> FactoredNLP:
-    """A dataset record's NLP, rebuilt from its saved builder spec by today's code.
+    """A dataset record's NLP, rebuilt from its saved builder spec by the installed builder.
 
     What benchmarking, minimality checks and feature refreshes need; a record without a spec is refused."""
     builder = record.meta.get("builder")

@@ -52,8 +52,8 @@ class FeasibilityOracle:
         self.infer = infer
         self.screen = screen and self.config.confirm_restarts > 0  # without restarts run 0 is the full solve
         # Warm start (off by default): every solve begins from the latest feasible solution known for
-        # each variable. Measured on tiny manipulation NLPs it neither cut solves nor time, and it
-        # makes a verdict depend on the order of earlier queries; kept as an option to study.
+        # each variable. On small manipulation NLPs it cuts neither solves nor time, and it makes a
+        # verdict depend on the order of earlier queries.
         self._start = gtsam.Values(nlp.values) if warm_start else None
         self._witnesses: dict[frozenset[int], gtsam.Values] = {}  # feasible solved set -> its solution
         self.solves = 0

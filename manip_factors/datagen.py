@@ -124,7 +124,7 @@ def known_conflicts(nlp: FactoredNLP, known: GraphRecord, seed: int) -> list[fro
     names = [nlp.variables[k].name for k in nlp.keys]
     if known.meta.get("seed") != seed or known.meta.get("names") != names:
         raise FnlpError(f"NLP {seed}: the record to extend (seed {known.meta.get('seed')}) holds other variables "
-                        "than today's builder makes; label it from scratch")
+                        "than the installed builder makes; label it from scratch")
     return [frozenset(nlp.keys[i] for i in c) for c in known.conflicts]
 
 
@@ -304,7 +304,7 @@ def extended_source(source: str | Path, params: Mapping[str, Any], n: int
         raise FnlpError(f"--extend {source}: it already holds up to {old['max_conflicts']} conflicts per NLP; "
                         f"ask for more than that with --max-conflicts")
     if schema_of(manifest) != SCHEMA:
-        raise FnlpError(f"--extend {source}: its schema is not today's; refresh it (bench/refresh_features.py)")
+        raise FnlpError(f"--extend {source}: its schema is not the installed builder's; refresh it (bench/refresh_features.py)")
     earlier: dict[int, GraphRecord | dict[str, Any]] = {}
     for entry in manifest["shards"].values():
         for skip in entry.get("skipped", ()):

@@ -46,7 +46,7 @@ def reduce_confirmed(
     If no attempt survives, G[candidates] is confirmed itself: None when it is feasible after
     all; else, with more `last_resort_strict` than the config's strict attempts, that many strict
     reductions follow (`reduce_strictly`), and then `UnsettledConflictError`. (The whole set is not
-    verified: 12 global restarts of a whole Train plan solved none of three such plans, ad hoc.) A
+    verified: 12 global restarts of a whole Train plan solved none of three such plans.) A
     `SelfChecking` reducer replaces the first full check: None from it means G[candidates] is feasible.
     `check_candidates=False` moves that full check from G[candidates] to each reduction's conflict, where it
     then stands in for the confirmation (the config's `confirm_accepts_full`), as for a set that is its own

@@ -140,8 +140,8 @@ def narrowed(
     not much larger than the conflict. A prefix known from earlier candidates costs nothing. The infeasible
     answers are the oracle's usual (provisional while screening). `screened=False`: G[candidate] has not
     been found infeasible yet; it is solved only if every smaller prefix is feasible (None if it is feasible
-    too), as a proper infeasible prefix already implies it. On the held-out +Actions plans (README, *Narrowing
-    before the screen*) the two cut GNN+g1nmc's seconds over the Oracle's from 1.14 to 1.07.
+    too), as a proper infeasible prefix already implies it. (The measurement behind
+    it is in docs/results.md, *Alg. 1's options*.)
     """
     order = _ordered(nlp, candidate, scores, "score")
     lo, hi = 0, len(order) + (0 if screened else 1)
