@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gtsam_fnlp.cli import log
 from gtsam_fnlp.dataset import atomic_write
 from manip_factors.generate import random_problem
 from manip_factors.scene import Scene
@@ -84,8 +85,9 @@ def summarise(rows: list[dict]) -> dict:
 
 def table_text(table: dict) -> str:
     """The summary as a Markdown table, with the paper's figures where it gives them."""
-    lines = ["| setting | method | extraction s | extraction NLPs | s per extraction | total s | plans | solved | no plan "
-             "| limit | paper (s, NLPs) |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    header = ("| setting | method | extraction s | extraction NLPs | s per extraction | total s | plans | solved | no plan "
+              "| limit | paper (s, NLPs) |")
+    lines = [header, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for setting, methods in table.items():
         for m, s in methods.items():
             paper = PAPER.get(setting, {}).get(m)
@@ -149,7 +151,6 @@ def main(argv: list[str] | None = None) -> int:
 
         scene, actions = random_problem(args.settings[0], 0)
         prepare_model(None, build_nlp(scene, actions))
-    log = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
     doc = run(args.settings, args.goals, args.seed, methods, args.time_limit, args.max_plans, args.json, log)
     print(table_text(doc["summary"]))
     return 0 if doc["complete"] else 130

@@ -222,12 +222,12 @@ def lift(nlp: FactoredNLP, conflict: Conflict | Iterable[int], text: str = "") -
             readers[k].append(c)
 
     def is_link(k: int) -> bool:
-        kind, obj, t = where[k]
+        kind, _, t = where[k]
         if kind != "object_rel" or t == 0:
             return False
         uses = [(c.kind, c.meta["step"]) for c in readers[k]]
         return ("Equal", t) in uses and all(
-            (kind == "Equal" and s in (t, t + 1)) or (kind.startswith("Kin") and s == t + 1) for kind, s in uses
+            (use == "Equal" and s in (t, t + 1)) or (use.startswith("Kin") and s == t + 1) for use, s in uses
         )
 
     links = {k for k in keys if is_link(k)}

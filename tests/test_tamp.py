@@ -12,17 +12,26 @@ import pytest
 
 pytest.importorskip("pyperplan")
 
-from gtsam_fnlp import find_conflicts  # noqa: E402
-from gtsam_fnlp.rerun_log import recording_summary  # noqa: E402
-from manip_factors.actions import Action, simulate  # noqa: E402
-from manip_factors.builder import build_nlp  # noqa: E402
-from manip_factors.demo import demo_scene  # noqa: E402
-from manip_factors.generate import random_sequence  # noqa: E402
-from manip_factors.scene import Table  # noqa: E402
-from tamp.lifting import Chain, Event, LiftedConflict, Monitor, image, lift, matches, prefix_nogood  # noqa: E402
-from tamp.loop import plan_with_conflicts  # noqa: E402
-from tamp.pddl import GoalError, parse_goal, problem_pddl  # noqa: E402
-from tamp.search import Planner  # noqa: E402
+from gtsam_fnlp import find_conflicts
+from gtsam_fnlp.rerun_log import recording_summary
+from manip_factors.actions import Action, simulate
+from manip_factors.builder import build_nlp
+from manip_factors.demo import demo_scene
+from manip_factors.generate import random_sequence
+from manip_factors.scene import Table
+from tamp.lifting import (
+    Chain,
+    Event,
+    LiftedConflict,
+    Monitor,
+    image,
+    lift,
+    matches,
+    prefix_nogood,
+)
+from tamp.loop import plan_with_conflicts
+from tamp.pddl import GoalError, parse_goal, problem_pddl
+from tamp.search import Planner
 
 SCENE = demo_scene()[0]
 UNREACHABLE = [Action("pick", "r2", "b3"), Action("place", "r2", "b3", support="t3")]  # t3 is beyond r2's reach
@@ -99,7 +108,7 @@ def test_lifting_is_sound(unreachable_conflict, waiting_conflict) -> None:
 
 
 def test_lifting_excludes_only_plans_with_the_conflict(unreachable_conflict) -> None:
-    nlp, conflict, lifted = unreachable_conflict
+    lifted = unreachable_conflict[2]
     keep = [
         [Action("pick", "r2", "b3"), Action("place", "r2", "b3", support="t1")],  # another table
         [Action("pick", "r2", "b3"), Action("handover", "r1", "b3", giver="r2"), Action("place", "r1", "b3", support="t3")],
@@ -110,7 +119,7 @@ def test_lifting_excludes_only_plans_with_the_conflict(unreachable_conflict) -> 
     rng = np.random.default_rng(1)  # the planner's automaton and the whole-plan matcher agree
     for plan in (random_sequence(SCENE, int(rng.integers(2, 7)), rng) for _ in range(300)):
         assert Monitor([lifted]).contains(SCENE, plan) == bool(matches(lifted, SCENE, plan))
-    pick = lambda r, b: Event(1, frozenset({("moves", b), ("after", b, r)}), ())  # noqa: E731
+    pick = lambda r, b: Event(1, frozenset({("moves", b), ("after", b, r)}), ())
     apart = LiftedConflict((pick("r1", "b1"), pick("r2", "b3")), ())  # no chain: either order
     both = [Action("pick", "r2", "b3"), Action("pick", "r1", "b1")]
     assert matches(apart, SCENE, both) == [(2, 1)]
@@ -132,7 +141,7 @@ def test_fnlp_plan_refutes_an_unreachable_place_then_plans_around_it(tmp_path) -
     far_table_scene().save(scene_file)
     out = subprocess.run(
         [sys.executable, "-m", "gtsam_fnlp.cli", "plan", "--scene", str(scene_file), "--goal", "on b1 t3",
-         "--method", "expert", "--rrd", str(rrd), "--json"], capture_output=True, text=True, timeout=300)
+         "--method", "expert", "--rrd", str(rrd), "--json"], check=False, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     doc = json.loads(out.stdout)
     assert doc["status"] == "feasible" and doc["solution"]["feasible"] and doc["plans_tried"] == 2
