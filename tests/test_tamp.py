@@ -81,17 +81,19 @@ def test_goal_errors_name_the_problem() -> None:
 def assert_holds_copy(nlp, conflict, lifted, plan) -> None:
     """The plan's NLP holds the conflict's constraints at the placement's steps, identity chains aside, and no
     other constraint on those variables; and that copy is infeasible when solved."""
-    placement = matches(lifted, SCENE, plan)[0]
     other = build_nlp(SCENE, plan)
     by_name = {(v.kind, v.meta["entity"], v.meta["step"]): k for k, v in other.variables.items()}
-    keys = [by_name[v] for v in image(lifted, placement)]
-    induced = {other.constraints[i].name for i in other.induced_constraints(keys)}
-    shift = dict(zip([e.step for e in lifted.events], placement))
     names = [(nlp.constraints[i].name.rsplit("@", 1)[0], nlp.constraints[i].meta["step"]) for i in conflict.constraints]
-    copy = {f"{n}@{shift[t]}" for n, t in names if t in shift}  # a link's own Equal becomes part of a chain
-    assert copy <= induced  # every constraint of the conflict, at its event's step
-    assert all(c.startswith("Equal(") for c in induced - copy)  # and only identity chains besides
-    assert not other.solve(keys).feasible
+    placements = matches(lifted, SCENE, plan)
+    assert placements
+    for placement in placements:
+        keys = [by_name[v] for v in image(lifted, placement)]
+        induced = {other.constraints[i].name for i in other.induced_constraints(keys)}
+        shift = dict(zip([e.step for e in lifted.events], placement))
+        copy = {f"{n}@{shift[t]}" for n, t in names if t in shift}  # a link's own Equal becomes part of a chain
+        assert copy <= induced  # every constraint of the conflict, at its event's step
+        assert all(c.startswith("Equal(") for c in induced - copy)  # and only identity chains besides
+        assert not other.solve(keys).feasible
 
 
 def test_lifting_is_sound(unreachable_conflict, waiting_conflict) -> None:
@@ -100,7 +102,9 @@ def test_lifting_is_sound(unreachable_conflict, waiting_conflict) -> None:
     rng = np.random.default_rng(0)
     excluded = [p for p in (random_sequence(SCENE, 5, rng) for _ in range(300)) if matches(lifted, SCENE, p)]
     assert len(excluded) >= 1
-    for plan in [WAITING, excluded[0]]:
+    regrasp = [Action("pick", "r2", "b3"), Action("place", "r2", "b3", support="t1"), *UNREACHABLE]  # only (3, 4)
+    assert matches(lifted, SCENE, regrasp) == [(3, 4)]
+    for plan in [WAITING, regrasp, excluded[0]]:
         assert_holds_copy(nlp, conflict, lifted, plan)
     nlp, conflict, lifted = waiting_conflict  # found with two steps of r1 between the grasp and the place
     assert [e.step for e in lifted.events] == [1, 4] and len(lifted.chains) == 1
