@@ -10,7 +10,7 @@ verification, then attacks every distinct conflict returned with a search strong
 - LM with 40 global restarts and 20 local ones from another seed (`bench/bench_labels.py`'s `fake`), and
   LM started from a fresh solution of each one-smaller subset;
 - every held block's grasp turned to its other faces (`manip_factors.restarts.grasp_turns`);
-- the conflict grown keyframe by keyframe (`manip_factors.search.keyframe_search`).
+- the conflict grown keyframe by keyframe (`manip_factors.search.keyframe_search`, its redraws from another seed).
 
 A conflict the attack solves is *fake*, proven by a solution that passes the criterion. Reports per variant
 the conflicts, the fakes, and seconds per conflict (all and verification alone) for both methods.
@@ -42,7 +42,7 @@ from gtsam_fnlp.solver import solve_component  # noqa: E402
 from manip_factors.builder import SOLVER, build_nlp  # noqa: E402
 from manip_factors.generate import random_problem  # noqa: E402
 from manip_factors.restarts import grasp_turns  # noqa: E402
-from manip_factors.search import keyframe_search  # noqa: E402
+from manip_factors.search import grown_search, keyframe_search  # noqa: E402
 
 # name -> overrides of manip_factors.builder.SOLVER
 VARIANTS: dict[str, dict[str, Any]] = {
@@ -53,12 +53,13 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "turns_only": {"verify_restarts": 0, "verify_restarts_large": 0, "verify_search": None},
     "no_early_search": {"search_on_refutation": False},  # the domain's search only on a set left unsettled
     "no_verify_search": {"verify_search": None},  # 12 / 40 restarts and the grasp turns, no search
-    "thorough_verify_search": {"verify_search": keyframe_search},  # every start of the keyframe search
+    "grown_verify_search": {"verify_search": grown_search},  # the keyframe search without its redraws
     "search_4_12": {"verify_restarts": 4, "verify_restarts_large": 12},  # with the search, fewer restarts
     "search_no_turns": {"verify_starts": None},  # the search, the restarts, no grasp turns from the warm start
     "search_only": {"verify_restarts": 0, "verify_restarts_large": 0},  # the search and grasp turns alone
 }
 SETTINGS = ("train", "blocks", "robots", "actions")
+ATTACK_SEED = 777  # bench_labels.py's CHECK seed
 
 
 def attack(nlp: FactoredNLP, conflict: frozenset[int]) -> bool:
@@ -77,7 +78,9 @@ def attack(nlp: FactoredNLP, conflict: frozenset[int]) -> bool:
         result = solve_component(nlp, sorted(subset), one_run, start)
         return result.values if result.feasible else None
 
-    return keyframe_search(nlp, keys, solve)
+    attacker = copy.copy(nlp)  # the search's redraws from another seed than any verification's
+    attacker.config = replace(nlp.config, seed=ATTACK_SEED)
+    return keyframe_search(attacker, keys, solve)
 
 
 def configured(nlp: FactoredNLP, variant: str) -> FactoredNLP:

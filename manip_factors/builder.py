@@ -33,7 +33,7 @@ from manip_factors.robot import Robot
 from manip_factors.scene import Scene
 from manip_factors.reach import counted_reach_errors
 from manip_factors.restarts import grasp_turns
-from manip_factors.search import grown_search, keyframe_search
+from manip_factors.search import keyframe_search
 from manip_factors.warmstart import home_config, plan_start
 
 BUILDER_NAME = "manip"
@@ -125,13 +125,13 @@ class _NLPWriter:
 # A set that no reduction settles is solved keyframe by keyframe before it is called unsettled
 # (`search.keyframe_search`): each prefix from the previous one's solution, the robots where they were, or the
 # blocks held at the new keyframe turned to another grasp face. The same search runs once on the whole plan when
-# a reduced conflict is first refuted (`SolverConfig.search_on_refutation`), and every conflict must first fail
-# to grow keyframe by keyframe into a solution (`search.grown_search`) before its restarts: the verification
-# that catches the fakes restarts miss (docs/verification.md).
+# a reduced conflict is first refuted (`SolverConfig.search_on_refutation`), and every conflict must also fail it
+# before its restarts (`SolverConfig.verify_search`): grown keyframe by keyframe, a conflict that restarts and
+# grasp turns let through is solved (docs/verification.md).
 SOLVER = SolverConfig(
     restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
     adaptive_lambda=True, strict_attempts=0, confirm_restarts=3, verify_starts=grasp_turns, search=keyframe_search,
-    verify_search=grown_search,
+    verify_search=keyframe_search,
 )
 
 # Labelling (`fnlp generate`) gives a plan up after one refuted screened reduction, not three

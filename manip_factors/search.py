@@ -83,10 +83,9 @@ def _starts(
 
 
 def grown_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:
-    """The keyframe search without redraws (`SolverConfig.verify_search`): what a conflict must also fail.
+    """The keyframe search without its Gaussian redraws: a lighter `SolverConfig.verify_search`.
 
-    A conflict is small and its earlier keyframes are feasible without the last, so growing it from their solution
-    costs a few short solves. A block held at the last keyframe turned on top of that solution reaches what neither
-    a Gaussian restart nor a grasp turn from the warm start reaches; the redraws are the verification's own restarts.
+    A conflict's earlier keyframes are feasible without its last, so growing it from their solution costs a few
+    short solves. It lets through fakes that the thorough search solves by a redraw (docs/verification.md).
     """
     return keyframe_search(nlp, keys, solve, thorough=False)
