@@ -54,6 +54,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "no_early_search": {"search_on_refutation": False},  # the domain's search only on a set left unsettled
     "no_verify_search": {"verify_search": None},  # 12 / 40 restarts and the grasp turns, no search
     "grown_verify_search": {"verify_search": grown_search},  # the keyframe search without its redraws
+    "no_searches": {"search_on_refutation": False, "verify_search": None},  # the search only on unsettled sets
     "search_4_12": {"verify_restarts": 4, "verify_restarts_large": 12},  # with the search, fewer restarts
     "search_no_turns": {"verify_starts": None},  # the search, the restarts, no grasp turns from the warm start
     "search_only": {"verify_restarts": 0, "verify_restarts_large": 0},  # the search and grasp turns alone
