@@ -44,17 +44,18 @@ from manip_factors.generate import random_problem  # noqa: E402
 from manip_factors.restarts import grasp_turns  # noqa: E402
 from manip_factors.search import grown_search, keyframe_search  # noqa: E402
 
+NO_SEARCHES: dict[str, Any] = {"search_on_refutation": False, "verify_search": None}
 # name -> overrides of manip_factors.builder.SOLVER
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {},
-    # verification without the domain's search: fewer global restarts, or the grasp turns alone
-    "global_4_12": {"verify_restarts": 4, "verify_restarts_large": 12, "verify_search": None},
-    "global_0_12": {"verify_restarts": 0, "verify_restarts_large": 12, "verify_search": None},
-    "turns_only": {"verify_restarts": 0, "verify_restarts_large": 0, "verify_search": None},
+    # no search but on unsettled sets, and fewer global restarts, or the grasp turns alone
+    "global_4_12": {"verify_restarts": 4, "verify_restarts_large": 12, **NO_SEARCHES},
+    "global_0_12": {"verify_restarts": 0, "verify_restarts_large": 12, **NO_SEARCHES},
+    "turns_only": {"verify_restarts": 0, "verify_restarts_large": 0, **NO_SEARCHES},
     "no_early_search": {"search_on_refutation": False},  # the domain's search only on a set left unsettled
     "no_verify_search": {"verify_search": None},  # 12 / 40 restarts and the grasp turns, no search
     "grown_verify_search": {"verify_search": grown_search},  # the keyframe search without its redraws
-    "no_searches": {"search_on_refutation": False, "verify_search": None},  # the search only on unsettled sets
+    "no_searches": NO_SEARCHES,  # the search only on unsettled sets
     "search_4_12": {"verify_restarts": 4, "verify_restarts_large": 12},  # with the search, fewer restarts
     "search_no_turns": {"verify_starts": None},  # the search, the restarts, no grasp turns from the warm start
     "search_only": {"verify_restarts": 0, "verify_restarts_large": 0},  # the search and grasp turns alone
