@@ -94,10 +94,9 @@ def inject_outliers(
     if n < group_size + 3:
         raise OutlierPlacementError(f"{graph.name} has too few poses ({n}) for groups of {group_size}")
     pairs = candidate_pairs(n, mode)
-    if count > pairs // 2:
+    if count > pairs:
         raise OutlierPlacementError(
-            f"{count} outliers do not fit {graph.name}: its {n} poses offer {pairs} pose pairs for {mode} outliers, "
-            f"and at most half of them ({pairs // 2}) can be drawn at random")
+            f"{count} outliers do not fit {graph.name}: its {n} poses offer {pairs} pose pairs for {mode} outliers")
     reference = optimised(graph) if reference is None else reference
     noise = _noise(graph)
     planted: set[tuple[int, int]] = set()

@@ -207,8 +207,7 @@ def test_more_outliers_than_the_graph_holds_are_refused_before_any_draw() -> Non
                           "100000"], capture_output=True, text=True, timeout=60, check=False, cwd=ROOT)  # else minutes
     assert out.returncode == 1 and out.stdout == ""
     assert out.stderr.splitlines() == [("fnlp slam: error: 100000 outliers do not fit w100.graph: its 100 poses offer "
-                                        "4851 pose pairs for random outliers, and at most half of them (2425) can be "
-                                        "drawn at random")]
+                                        "4851 pose pairs for random outliers")]
 
 
 @pytest.mark.parametrize("mode", ["random", "local"])
