@@ -165,7 +165,8 @@ class FeasibilityOracle:
             for c in sorted(self.nlp.connected_components(s), key=len):
                 if self.known(c) is True:
                     continue
-                if searches and self.search(c, self.config.verify_search):  # first: cheap on a conflict's few keyframes
+                # first, each solve with a restart's cap: cheap on a conflict's few keyframes
+                if searches and self.search(c, self.config.verify_search, first=False):
                     continue
                 starts = verification_starts(self.nlp, sorted(c), self.config)
                 if not starts or not self._run(c, starts):  # nothing solved this component: the infeasible answer stands
@@ -281,11 +282,12 @@ class FeasibilityOracle:
         self.record(s, True)
         return True
 
-    def search(self, variables: Iterable[int], search: Search | None = None) -> bool:
+    def search(self, variables: Iterable[int], search: Search | None = None, first: bool = True) -> bool:
         """True iff the domain's search (`search`, default `SolverConfig.search`) solves G[S]: S is then feasible,
         with a witness.
 
-        Its solves are counted like any other; False when no search is configured.
+        Its solves are counted like any other, each with the first run's iteration cap (`first`) or a restart's;
+        False when no search is configured.
         """
         search = search or self.config.search
         if search is None:
@@ -295,7 +297,7 @@ class FeasibilityOracle:
             return True
 
         def solve(subset: Sequence[int], start: gtsam.Values) -> gtsam.Values | None:
-            return self.witness(subset) if self.solve_start(subset, start, first=True) else None
+            return self.witness(subset) if self.solve_start(subset, start, first=first) else None
 
         return bool(search(self.nlp, sorted(s), solve)) and self.known(s) is True
 
