@@ -48,6 +48,8 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "confirm_10": (True, {"confirm_restarts": 10}),  # a conflict's confirmation: its witness starts and 10 restarts, not 30
     "confirm_3": (True, {"confirm_restarts": 3}),  # ... and 3
     "no_search": (True, {"search": None}),  # no keyframe search before a plan is called unsettled
+    # the keyframe search only before a plan is called unsettled: not at the first refutation, not in verification
+    "search_unsettled_only": (True, {"search_on_refutation": False, "verify_search": None}),
 }
 
 
