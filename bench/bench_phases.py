@@ -7,7 +7,7 @@ candidate `screen`, and the Oracle's `label` solve; each split by answer (F feas
 how Table III's gap to the Oracle was read (docs/results.md, Table III). Each NLP runs every method
 in turn, in one process, as `fnlp bench` does.
 
-    python bench/bench_phases.py --data DATA_DIR/actions_test [--methods gnn+g1nmc,oracle] [--limit N]
+    python bench/bench_phases.py --data DATA_DIR/actions_test [--methods gnn,oracle] [--limit N]
         [--model M] [--rows FILE] [--json]
 """
 
@@ -22,12 +22,14 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from gnn.bench import METHODS, method_call
+from gnn.bench import METHODS, checked_methods, method_call
 from gnn.method import prepare_model
+from gnn.presets import is_gnn
 from gtsam_fnlp.dataset import load_dataset
+from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.io import rebuild_record
 from gtsam_fnlp.oracle import FeasibilityOracle
-from gtsam_fnlp.registry import default_oracle, find_conflicts
+from gtsam_fnlp.registry import default_oracle, find_conflicts, split_methods
 
 # (function on the call stack, the end of its file's name, phase), first match wins: a verification inside a
 # reduction is a verification. The solves of Alg. 1's smaller_tries fall under the narrowing and the reducer.
@@ -84,22 +86,24 @@ def timed_solves(log: list[tuple[str, bool, float, int]]) -> Iterator[None]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a dataset folder (fnlp generate)")
-    ap.add_argument("--methods", default="gnn+g1nmc,oracle", help=f"comma-separated, of: {', '.join(METHODS)}")
+    ap.add_argument("--methods", default="gnn,oracle",
+                    help=f"comma-separated, of: {', '.join(METHODS)}, or a GNN method with options (gnn[narrow=false])")
     ap.add_argument("--model", default=None, help="GNN checkpoint (default: the shipped one)")
     ap.add_argument("--limit", type=int, default=0, help="only the first N infeasible NLPs (0: all)")
     ap.add_argument("--rows", default=None, help="also write each NLP's phases per method, as JSON")
     ap.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     args = ap.parse_args()
-    methods = args.methods.split(",")
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        ap.error(f"unknown method(s) {unknown}; known: {', '.join(METHODS)}")
+    methods = split_methods(args.methods)
+    try:
+        names = checked_methods(methods)
+    except FnlpError as err:
+        ap.error(str(err))
     records = [r for r in load_dataset(args.data) if r.conflicts]
     records = records[: args.limit] if args.limit else records
     if not records:
         ap.error(f"{args.data} holds no infeasible NLP")
     model = None
-    if any(METHODS[m][0] == "gnn" for m in methods):
+    if any(is_gnn(name) for name in names.values()):
         model, _ = prepare_model(args.model, rebuild_record(records[0]))
     totals: dict[str, dict[str, list[float]]] = {m: collections.defaultdict(lambda: [0, 0.0]) for m in methods}
     rows = []

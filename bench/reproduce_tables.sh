@@ -17,7 +17,7 @@ BATCH=${BATCH:-8}
 GNN_CONFIG=${GNN_CONFIG:-}
 THREADS=${THREADS:-0}
 BENCH_LIMIT=${BENCH_LIMIT:-0}
-METHODS=${METHODS:-quickxplain,expert,gnn+g1,gnn+g1n,gnn+g1nm,gnn+g1nmc,gnn+g2n,gnn+g2nmc,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle}
+METHODS=${METHODS:-quickxplain,expert,gnn-g1,gnn-e,gnn,gnn[reduce=quickxplain],gnn-g1[reduce=quickxplain,narrow=true],oracle}
 PART=${PARTIAL:+--partial}
 GNN_SEEDS=${GNN_SEEDS:-0}
 DEEP_SEEDS=${DEEP_SEEDS:-}

@@ -33,8 +33,8 @@ PAPER_TABLE2 = {
     "mlp_seq": ((65.7, 26.0), (28.6, 21.2), (61.3, 9.5), (36.3, 11.0)),
 }
 PAPER_TABLE3 = {
-    "gnn+e": ((1.57, 2.25), (1.44, 2.09), (1.66, 2.14), (1.50, 2.19)),
-    "gnn+g1": ((1, 1), (1, 1), (1, 1), (1, 1)),
+    "gnn-e": ((1.57, 2.25), (1.44, 2.09), (1.66, 2.14), (1.50, 2.19)),
+    "gnn-g1": ((1, 1), (1, 1), (1, 1), (1, 1)),
     "oracle": ((0.83, 0.97), (0.62, 0.79), (0.83, 0.84), (0.71, 0.86)),
     "expert": ((3.66, 4.32), (3.13, 5.06), (4.33, 4.62), (3.33, 4.56)),
     "quickxplain": ((3.50, 64.1), (3.30, 163), (3.50, 66.5), (3.83, 128)),
@@ -142,15 +142,15 @@ def table3(benches: dict[str, dict[str, Any]]) -> str:
             r = benches[s].get(m)
             row.append("—" if r is None else f"({num(r['solves_rel'])}, {num(r['seconds_rel'])})")
         rows.append(row)
-        if m in PAPER_TABLE3:  # methods of our own (gnn+g1c, gnn+ec) have no paper row
+        if m in PAPER_TABLE3:  # methods of our own (gnn, gnn[calibrated=true]) have no paper row
             rows.append([f"paper {m}"] + [str(PAPER_TABLE3[m][SETS.index(s)]) for s in sets])
     speedups = speedup_rows(benches, sets, methods, lambda r: r["seconds"])
-    absolute = ["GNN+g1 solves / s"] + [
-        f"{benches[s]['gnn+g1']['solves']} / {benches[s]['gnn+g1']['seconds']:.1f}" if "gnn+g1" in benches[s] else "—"
+    absolute = ["gnn-g1 solves / s"] + [
+        f"{benches[s]['gnn-g1']['solves']} / {benches[s]['gnn-g1']['seconds']:.1f}" if "gnn-g1" in benches[s] else "—"
         for s in sets
     ]
     out = (
-        "Table III — (solves, seconds) relative to GNN+g1\n\n" + table(header, rows + [absolute])
+        "Table III — (solves, seconds) relative to gnn-g1\n\n" + table(header, rows + [absolute])
         + "\n\nSpeed-up over QuickXplain (its seconds / the method's)\n\n" + table(header, speedups)
         + "\n\nSpeed-up over the Expert (issue #6's goal: >= 5x)\n\n"
         + table(header, speedup_rows(benches, sets, methods, lambda r: r["seconds"], base="expert"))
@@ -161,9 +161,9 @@ def table3(benches: dict[str, dict[str, Any]]) -> str:
     )
     if all("verify_seconds" in benches[s][m] for s in sets for m in benches[s]):  # a bench may lack them
         search = speedup_rows(benches, sets, methods, lambda r: r["seconds"] - r["verify_seconds"])
-        shares = ["verification, % of QuickXplain / GNN+g1 / Oracle seconds"] + [
+        shares = ["verification, % of QuickXplain / gnn-g1 / Oracle seconds"] + [
             " / ".join(f"{100 * benches[s][m]['verify_seconds'] / benches[s][m]['seconds']:.0f}" if m in benches[s] else "—"
-                       for m in ("quickxplain", "gnn+g1", "oracle")) for s in sets]
+                       for m in ("quickxplain", "gnn-g1", "oracle")) for s in sets]
         out += ("\n\nSpeed-up over QuickXplain of the search alone (seconds less the final conflict's verification "
                 "restarts, which every method pays once)\n\n" + table(header, search + [shares]))
     return out

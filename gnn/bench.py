@@ -2,8 +2,10 @@
 
 On the infeasible NLPs of a dataset (each rebuilt from its record's builder spec through the
 core's `gtsam_fnlp.io` registry, so gnn/ stays domain-free), every method finds one minimal
-conflict with a fresh oracle; solves and seconds are summed and normalised by GNN+g1, as in
+conflict with a fresh oracle; solves and seconds are summed and normalised by gnn-g1, as in
 the paper. "oracle" is the lower bound: one Solve and one Reduce on the first labelled conflict.
+Methods are named as everywhere (`gnn.presets`): deletion, quickxplain, expert, gnn-g1, gnn-e, gnn,
+oracle, and a GNN method with options, ``gnn[reduce=quickxplain,narrow=false]``.
 """
 
 from __future__ import annotations
@@ -16,82 +18,66 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from gnn.presets import is_gnn, method_spec
 from gtsam_fnlp.errors import FnlpError, UnsettledConflictError
 from gtsam_fnlp.io import rebuild_record
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.records import GraphRecord
+from gtsam_fnlp.registry import method_needs, split_methods
+
+# the methods a user needs; any other is options of a GNN method, "gnn[reduce=expert,narrow=false]" (gnn_method)
+METHODS = ("deletion", "quickxplain", "expert", "gnn-g1", "gnn-e", "gnn", "oracle")
+DEFAULT_METHODS = ",".join(METHODS)
+BASE = "gnn-g1"  # what the relative columns divide by, as the paper's Table III
 
 
-def _gnn(**options: Any) -> tuple[str, dict[str, Any]]:
-    """A GNN method with every option of Alg. 1 named, so a label's meaning is fixed whatever gnn_method's defaults:
-    unless given, no smaller conflicts first and the narrowed set's own full check."""
-    return "gnn", {"smaller_tries": 0, "check_narrowed": True, **options}
+def method_call(spec: str, record: GraphRecord, nlp: FactoredNLP, model: Any) -> tuple[str, dict[str, Any]]:
+    """`find_conflicts`' method and options for one bench method on one record: the GNN's model, the Oracle's label.
 
-
-# method label -> (find_conflicts method, its options)
-METHODS: dict[str, tuple[str, dict[str, Any]]] = {
-    "deletion": ("deletion", {}),
-    "quickxplain": ("quickxplain", {}),
-    "expert": ("expert", {}),
-    # the paper's Alg. 1: each infeasible candidate goes to the reducer whole
-    "gnn+g1": _gnn(reduce="deletion", narrow=False),
-    "gnn+g2": _gnn(reduce="quickxplain", narrow=False),
-    "gnn+e": _gnn(reduce="expert", narrow=False),
-    # δ starting at the model's even-odds score instead of the paper's 0.5 (gnn.method.even_odds_delta)
-    "gnn+g1c": _gnn(reduce="deletion", calibrated=True, narrow=False),
-    "gnn+ec": _gnn(reduce="expert", calibrated=True, narrow=False),
-    # the deletion filter gets each candidate ordered by the model's score by default (gnn_method's
-    # by_score); these keep the graph's order, or order the Expert's candidates too
-    "gnn+g1o": _gnn(reduce="deletion", by_score=False, narrow=False),
-    "gnn+g1co": _gnn(reduce="deletion", calibrated=True, by_score=False, narrow=False),
-    "gnn+ecs": _gnn(reduce="expert", calibrated=True, by_score=True, narrow=False),
-    # each candidate narrowed by searching δ
-    # within it before the reduction (gtsam_fnlp.extract.guided.narrowed)
-    "gnn+g1n": _gnn(reduce="deletion", narrow=True),
-    "gnn+g2n": _gnn(reduce="quickxplain", narrow=True),
-    "gnn+en": _gnn(reduce="expert", narrow=True),
-    "gnn+g1cn": _gnn(reduce="deletion", calibrated=True, narrow=True),
-    "gnn+ecn": _gnn(reduce="expert", calibrated=True, narrow=True),
-    # the candidates of one δ solved smallest first, not lowest mean score first (guided_conflicts' candidates_by)
-    "gnn+g1ns": _gnn(reduce="deletion", narrow=True, candidates_by="size"),
-    "gnn+ecns": _gnn(reduce="expert", calibrated=True, narrow=True, candidates_by="size"),
-    # a conflict that would be verified with the larger restart count first traded for a smaller one among δ's
-    # candidates (guided_conflicts' smaller_tries); with the calibrated δ those hold few variables, so ecnm gains little
-    "gnn+g1nm": _gnn(reduce="deletion", narrow=True, smaller_tries=3),
-    "gnn+ecnm": _gnn(reduce="expert", calibrated=True, narrow=True, smaller_tries=3),
-    # and the narrowed set's full check moved to its conflict (guided_conflicts' check_narrowed): gnn+g1nmc is
-    # find_conflicts(method="gnn") with its defaults
-    "gnn+g1nmc": _gnn(reduce="deletion", narrow=True, smaller_tries=3, check_narrowed=False),
-    "gnn+g2nmc": _gnn(reduce="quickxplain", narrow=True, smaller_tries=3, check_narrowed=False),
-    "oracle": ("oracle", {"reduce": "deletion"}),
-}
-DEFAULT_METHODS = (
-    "deletion,quickxplain,expert,gnn+g1,gnn+g1n,gnn+g1nmc,gnn+g2n,gnn+g2nmc,gnn+e,gnn+en,gnn+ec,gnn+ecn,oracle"
-)
-
-
-def method_call(method_label: str, record: GraphRecord, nlp: FactoredNLP, model: Any) -> tuple[str, dict[str, Any]]:
-    """`find_conflicts`' method and options for one bench label on one record: the GNN's model, the Oracle's label."""
-    method, options = METHODS[method_label]
-    options = dict(options)
-    if method == "gnn":
-        options["model"] = model
+    The Oracle reduces its label with the deletion filter unless told otherwise: on a minimal set, one solve
+    per variable, the lower bound.
+    """
+    method, options = method_spec(spec)
+    if is_gnn(method):
+        options.setdefault("model", model)  # the spec's own model=, else the one bench loaded
     if method == "oracle":
-        options["label"] = [nlp.keys[i] for i in record.conflicts[0]]
+        options = {"reduce": "deletion", **options, "label": [nlp.keys[i] for i in record.conflicts[0]]}
     return method, options
 
 
+def checked_methods(specs: Sequence[str]) -> dict[str, str]:
+    """Each bench method spec -> its `find_conflicts` method; a one-line `FnlpError` for one bench cannot run."""
+    names = {}
+    for spec in specs:
+        name, _ = method_spec(spec)
+        needs = method_needs(name)
+        if needs and name != "oracle":
+            raise FnlpError(f"bench method {spec!r} needs {needs}, which a dataset does not give")
+        names[spec] = name
+    return names
+
+
+def method_list(text: str) -> list[str]:
+    """`--methods`: the comma-separated method specs, each checked at once, so that a wrong one is a usage error."""
+    specs = split_methods(text)
+    try:
+        checked_methods(specs)
+    except FnlpError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return specs
+
+
 def model_labels(methods: Sequence[str], models: dict[str, Any]) -> list[tuple[str, str, Any]]:
-    """(row label, method label, model) per run: with several models each GNN method runs once per model,
+    """(row label, method spec, model) per run: with several models each GNN method runs once per model,
     labelled `METHOD@NAME`; the other methods run once."""
     runs: list[tuple[str, str, Any]] = []
-    for label in methods:
-        if METHODS[label][0] != "gnn":
+    for label, name in checked_methods(methods).items():
+        if not is_gnn(name):
             runs.append((label, label, None))
         elif len(models) <= 1:
             runs.append((label, label, next(iter(models.values()), None)))
         else:
-            runs.extend((f"{label}@{name}", label, model) for name, model in models.items())
+            runs.extend((f"{label}@{model_name}", label, model) for model_name, model in models.items())
     return runs
 
 
@@ -101,14 +87,14 @@ def _prepared(runs: list[tuple[str, str, Any]], nlp: FactoredNLP) -> tuple[list[
     Loading (torch's import, the checkpoint, the first forward pass) is a once-per-process cost that
     would otherwise fall inside the first GNN method's first extraction; it is reported apart.
     """
-    if not any(METHODS[m][0] == "gnn" for _, m, _ in runs):
+    if not any(is_gnn(method_spec(m)[0]) for _, m, _ in runs):
         return runs, 0.0
     from gnn.method import prepare_model
 
     loaded: dict[Any, Any] = {}  # the model as given (a path, a module or None: the shipped one) -> the warmed module
     seconds = 0.0
     for _, method_label, model in runs:
-        if METHODS[method_label][0] == "gnn" and model not in loaded:
+        if is_gnn(method_spec(method_label)[0]) and model not in loaded:
             loaded[model], took = prepare_model(model, nlp)
             seconds += took
     return [(label, m, loaded.get(model, model)) for label, m, model in runs], seconds
@@ -127,15 +113,12 @@ def run_bench(
     `proven_feasible` lists their seeds, and every record keeps its row.
 
     `models` (name -> checkpoint or module) A/Bs several models on the same NLPs in one process: the GNN
-    methods run once per model (`gnn+g1@NAME`), the others once; the first model's gnn+g1 is the base.
+    methods run once per model (`gnn-g1@NAME`), the others once; the first model's gnn-g1 is the base.
     """
     from tqdm import tqdm
 
     from gtsam_fnlp.registry import default_oracle, find_conflicts
 
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise FnlpError(f"unknown bench method(s) {unknown}; known: {', '.join(METHODS)}")
     if models is not None and model is not None:
         raise FnlpError("give run_bench either model or models, not both")
     runs = model_labels(methods, models if models is not None else {"model": model})
@@ -166,7 +149,7 @@ def run_bench(
                 print(f"bench: {label} on NLP {record.meta.get('seed')}: {err}", file=sys.stderr)
                 count = 0
             seconds, solves = time.perf_counter() - start, oracle.solves
-            if METHODS[method_label][0] == "gnn":  # z⁰'s reach column was solved for the GNN when the plan was built
+            if is_gnn(method):  # z⁰'s reach column was solved for the GNN when the plan was built
                 seconds += float(feature_cost.get("seconds", 0.0))
                 solves += int(feature_cost.get("solves", 0))
             row[label] = {"solves": solves, "seconds": seconds, "found": count,
@@ -187,7 +170,7 @@ def run_bench(
             "certified_feasible": sum(r[label]["certified_feasible"] for r in rows),
             "excluded": len(proven),
         }
-    base = summary.get(next((label for label, m, _ in runs if m == "gnn+g1"), ""))  # the first model's gnn+g1
+    base = summary.get(next((label for label, m, _ in runs if m == BASE), ""))  # the first model's gnn-g1
     for label, s in summary.items():
         s["solves_rel"] = s["solves"] / base["solves"] if base and base["solves"] else None
         s["seconds_rel"] = s["seconds"] / base["seconds"] if base and base["seconds"] else None
@@ -250,12 +233,12 @@ def _cmd(args: argparse.Namespace) -> int:
     names = [Path(m).stem if m else "shipped" for m in models]
     if len(set(names)) < len(names):
         raise FnlpError(f"--model files must have distinct names to label their rows; got {names}")
-    result = run_bench(records, args.methods.split(","), models=dict(zip(names, models)))
+    result = run_bench(records, args.methods, models=dict(zip(names, models)))
     if args.png:
         plot(result, args.png)
     if args.rows:  # beside --json's {method: ...} document, which stays the issue's shape
         atomic_write(Path(args.rows), json.dumps(result["rows"], indent=1).encode())
-    lines = [f"{result['nlps']} infeasible NLPs; relative to gnn+g1 (solves, seconds):"]
+    lines = [f"{result['nlps']} infeasible NLPs; relative to {BASE} (solves, seconds):"]
     if result["proven_feasible"]:
         lines[0] += (f" (and {len(result['proven_feasible'])} labelled infeasible that a method proved feasible, "
                      f"left out of the sums: seeds {result['proven_feasible']})")
@@ -288,7 +271,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--data", required=True, metavar="DIR", help="a dataset folder (fnlp generate)")
     p.add_argument("--model", action="append", default=None,
                    help="GNN checkpoint (default: the shipped one); repeat it to A/B models on the same NLPs (rows METHOD@FILE-STEM)")
-    p.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated, of: {', '.join(METHODS)}")
+    p.add_argument("--methods", type=method_list, default=DEFAULT_METHODS,
+                   help=f"comma-separated, of: {', '.join(METHODS)}; a GNN method takes options, "
+                        "e.g. gnn[reduce=expert,calibrated=true] (gnn.method.gnn_method lists them)")
     p.add_argument("--limit", type=non_negative_int, default=0, help="only the first N infeasible NLPs (0: all)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
     p.add_argument("--png", default=None, help="also plot solves and time against NLP size")

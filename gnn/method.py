@@ -3,15 +3,16 @@
 The model (the shipped GNN by default) scores every variable; the core's score-guided
 extractor thresholds the scores at δ = 0.5 · 1.2^k, solves the connected components of the
 candidates and reduces the first infeasible one — so the result is a verified minimal
-conflict however wrong the model is. `reduce` is "deletion" (GNN+g1, the default),
-"quickxplain" (GNN+g2) or a domain's reducer such as "expert" (GNN+e). By default
-each candidate is first narrowed by searching δ within it, before any solve of the whole candidate
-(`gtsam_fnlp.extract.guided.narrowed`); `narrow=False` is the paper's Alg. 1 as printed.
+conflict however wrong the model is. Three names run it (`gnn.presets.PRESETS`): "gnn" with
+`gnn_method`'s defaults, and the paper's "gnn-g1" and "gnn-e" (Alg. 1 as printed, with the
+deletion filter and with the Expert). Each takes `gnn_method`'s options, as keyword arguments of
+`find_conflicts` or on a command line as ``gnn[reduce=expert,narrow=false]``.
 """
 
 from __future__ import annotations
 
 import functools
+import inspect
 import time
 from pathlib import Path
 from typing import Any
@@ -20,9 +21,15 @@ from torch import nn
 
 from gnn.errors import ModelMismatchError
 from gnn.predict import load_model, scores
+from gnn.presets import PRESETS
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.errors import FnlpError, MethodNotApplicableError
-from gtsam_fnlp.extract.guided import guided_conflicts
+from gtsam_fnlp.extract.guided import (
+    DELTA_RATE,
+    DELTA_START,
+    LAST_RESORT_STRICT,
+    guided_conflicts,
+)
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.oracle import FeasibilityOracle
 from gtsam_fnlp.registry import reducer
@@ -75,34 +82,50 @@ def gnn_method(
     max_conflicts: int,
     model: nn.Module | str | Path | None = None,
     reduce: str = "deletion",
-    rounds: int | None = None,
-    calibrated: bool = False,
-    by_score: bool | None = None,
+    narrow: bool = True,
     smaller_tries: int = 3,
     check_narrowed: bool = False,
-    **options: Any,
+    calibrated: bool = False,
+    delta: float | None = None,
+    delta_rate: float = DELTA_RATE,
+    by_score: bool | None = None,
+    order: str | None = None,
+    candidates_by: str = "score",
+    last_resort_strict: int = LAST_RESORT_STRICT,
+    rounds: int | None = None,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
-    """Alg. 1: model scores → thresholded candidates → Solve → Reduce.
+    """Alg. 1: model scores → thresholded candidates → Solve → Reduce; its options and their defaults.
 
-    The paper starts δ at 0.5; `calibrated` starts it at the model's even-odds score instead
-    (`even_odds_delta`), so the first candidates hold only the variables more likely infeasible than
-    not: small sets, whose feasible answers are cheap, grown by δ_r until one is infeasible.
-    `by_score` hands each candidate to the reducer ordered by score: the deletion filter drops the
-    likely feasible variables first, QuickXplain and the Expert keep the likely infeasible ones.
-    By default it is on for the deletion filter only, where it measured faster on every held-out
-    set; with the Expert it was faster but missed one NLP more.
-    `smaller_tries` and `check_narrowed` are `guided_conflicts`'; here they default to trading a large
-    conflict for a smaller one (3 tries) and to the full check on the conflict, not on the narrowed set,
-    which keeps Alg. 1 within about 1.1x the Oracle's seconds on every held-out set (docs/results.md, Table III).
+    - `model`: a module or checkpoint path; None: the shipped model.
+    - `reduce`: "deletion" (the deletion filter), "quickxplain" or a domain's reducer such as "expert".
+    - `narrow`: each candidate is first narrowed by searching δ within it, and reduced whole only if that part
+      is feasible or unsettled (`gtsam_fnlp.extract.guided.narrowed`); False is Alg. 1 as printed.
+    - `smaller_tries`: a large conflict is traded for a smaller one among δ's candidates, up to this many
+      tries, before it is checked (`guided_conflicts`' `preferring_smaller`); 0: none sought.
+    - `check_narrowed`: True gives the narrowed set itself the full check, False gives it to its conflict.
+    - `calibrated`: δ starts at the model's even-odds score (`even_odds_delta`), not the paper's 0.5, so the
+      first candidates hold only the variables more likely infeasible than not; excludes `delta`.
+    - `delta`, `delta_rate`: δ's start (None: 0.5) and growth per round.
+    - `by_score`: each candidate reaches the reducer ordered by score (the deletion filter drops the likely
+      feasible variables first, QuickXplain and the Expert keep the likely infeasible ones); None: on for the
+      deletion filter only, where it measured faster on every held-out set. `order` sets the order itself
+      ("graph", "score", "score_reversed") and excludes `by_score=True`.
+    - `candidates_by`: which candidate of one δ is solved first, "score" (lowest mean) or "size" (fewest).
+    - `last_resort_strict`: strict reductions of an unsettled whole graph before the search gives up.
+    - `rounds`: message-passing rounds of the model (None: its own).
+
+    The defaults keep Alg. 1 within about 1.1x the Oracle's seconds on every held-out set (docs/results.md).
     """
     m = resolve_model(model)
+    options: dict[str, Any] = {}
     if calibrated:
-        if "delta" in options:
+        if delta is not None:
             raise TypeError("calibrated=True sets delta; pass one or the other")
-        options["delta"] = even_odds_delta(m)
-    if "order" in options:
+        delta = even_odds_delta(m)
+    if order is not None:
         if by_score:
             raise TypeError("by_score=True sets order; pass one or the other")
+        options["order"] = order
     elif by_score or (by_score is None and reduce == "deletion"):
         options["order"] = "score_reversed" if reduce == "deletion" else "score"
     try:
@@ -111,5 +134,19 @@ def gnn_method(
         raise MethodNotApplicableError(f"method 'gnn' does not apply to this NLP: its model reads the features and "
                                        f"constraint kinds of the NLPs it was trained on ({err})") from err
     by_key = dict(zip(nlp.keys, (float(v) for v in p)))
-    return guided_conflicts(nlp, oracle, by_key, reducer(reduce, nlp), max_conflicts, smaller_tries=smaller_tries,
-                            check_narrowed=check_narrowed, **options)
+    return guided_conflicts(nlp, oracle, by_key, reducer(reduce, nlp), max_conflicts,
+                            delta=DELTA_START if delta is None else delta, delta_rate=delta_rate, narrow=narrow,
+                            last_resort_strict=last_resort_strict, candidates_by=candidates_by,
+                            smaller_tries=smaller_tries, check_narrowed=check_narrowed, **options)
+
+
+def gnn_options(name: str = "gnn", **options: Any) -> dict[str, Any]:
+    """Every option the GNN method `name` runs with given `options`: gnn_method's defaults, the preset's, then theirs."""
+    params = list(inspect.signature(gnn_method).parameters.values())[3:]
+    return {**{q.name: q.default for q in params}, **PRESETS[name], **options}
+
+
+# `find_conflicts(nlp, method="gnn-g1")` and `"gnn-e"` (entry points of gtsam_fnlp.methods): gnn_method
+# with the preset's options, which a caller's own options override
+gnn_g1_method = functools.partial(gnn_method, **PRESETS["gnn-g1"])
+gnn_e_method = functools.partial(gnn_method, **PRESETS["gnn-e"])

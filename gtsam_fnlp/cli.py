@@ -109,11 +109,12 @@ def progress(message: str) -> None:
 
 def _cmd_find(args: argparse.Namespace) -> int:
     from gtsam_fnlp.nlp import FactoredNLP
-    from gtsam_fnlp.registry import find_conflicts
+    from gtsam_fnlp.registry import find_conflicts, parse_method
 
     nlp = FactoredNLP.load(args.nlp)
     progress(f"fnlp find: {nlp}: up to {args.max_conflicts} conflict(s) with {args.method} ...")
-    conflicts = find_conflicts(nlp, method=args.method, max_conflicts=args.max_conflicts)
+    method, options = parse_method(args.method)
+    conflicts = find_conflicts(nlp, method=method, max_conflicts=args.max_conflicts, **options)
     doc = {
         "feasible": conflicts.feasible,
         "method": args.method,
@@ -160,21 +161,21 @@ def _cmd_methods(args: argparse.Namespace) -> int:
     return 0
 
 
-def find_method(name: str) -> str:
-    """`fnlp find --method`: a method the NLP alone lets run (loaded now); one that needs an option only the
-    API passes, an unknown one, or one whose extra is missing is a usage error."""
-    from gtsam_fnlp.registry import available_methods, get_method, method_needs
+def find_method(spec: str) -> str:
+    """`fnlp find --method`: a method spec (`registry.parse_method`) the NLP alone lets run, checked now; one that
+    needs an option only the API passes, an unknown one or option, or one whose extra is missing is a usage error."""
+    from gtsam_fnlp.registry import available_methods, method_needs, parse_method
 
-    runs = ", ".join(m for m in available_methods() if not method_needs(m))
-    needs = method_needs(name)
-    if needs:
-        raise argparse.ArgumentTypeError(f"method {name!r} needs {needs}, which only find_conflicts() takes; "
-                                         f"fnlp find runs: {runs}")
     try:
-        get_method(name)
+        name, _ = parse_method(spec)
     except FnlpError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
-    return name
+    needs = method_needs(name)
+    if needs:
+        runs = ", ".join(m for m in available_methods() if not method_needs(m))
+        raise argparse.ArgumentTypeError(f"method {name!r} needs {needs}, which only find_conflicts() takes; "
+                                         f"fnlp find runs: {runs}")
+    return spec
 
 
 def _unavailable(sub: Any, name: str, err: FnlpError) -> None:
@@ -202,7 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("find", help="find minimal conflicts of a saved Factored-NLP")
     p.add_argument("nlp", help="a file written by FactoredNLP.save")
     p.add_argument("--method", type=find_method, default="quickxplain",
-                   help="deletion, quickxplain, or a plugged-in method (fnlp methods lists them)")
+                   help="deletion, quickxplain, or a plugged-in method (fnlp methods lists them), "
+                        "with options as NAME[key=value,...], e.g. gnn[reduce=expert,narrow=false]")
     p.add_argument("--max-conflicts", type=positive_int, default=1, metavar="N", help="stop after N minimal conflicts")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_find)

@@ -3,17 +3,22 @@
 Built-in methods: "deletion" and "quickxplain". Packages above the core (the GNN's "gnn",
 manipulation's "expert") register theirs with `register_method` or, so that they load on
 first use, through the entry-point group ``gtsam_fnlp.methods``. The core never imports them.
+
+Every command line names a method as ``NAME`` or ``NAME[key=value,...]`` (`parse_method`): the
+options are `find_conflicts`' keyword arguments, e.g. ``gnn[reduce=expert,narrow=false]``.
 """
 
 from __future__ import annotations
 
+import inspect
+import re
 import time
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Any, Protocol
 
 from gtsam_fnlp.checks import POSITIVE_INT, check
 from gtsam_fnlp.conflicts import Conflict, ConflictList, ConflictStats
-from gtsam_fnlp.errors import UnknownMethodError
+from gtsam_fnlp.errors import BadArgumentError, UnknownMethodError
 from gtsam_fnlp.extract import deletion_filter, enumerate_conflicts, quickxplain
 from gtsam_fnlp.extract.confirmed import Reducer
 from gtsam_fnlp.extract.guided import guided_conflicts, labelled_conflict
@@ -139,6 +144,68 @@ def get_method(name: str) -> Extractor:
 def available_methods() -> list[str]:
     """Names `find_conflicts` accepts: registered ones and the entry points whose extras are installed."""
     return sorted(set(_METHODS) | {name for name, ep in _entry_points().items() if not unmet_extras(ep)})
+
+
+_SPEC = re.compile(r"([A-Za-z0-9_.-]+)(?:\[(.*)\])?")
+_OPTION = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)=([^=\[\]]*)")
+SPEC_SYNTAX = "NAME or NAME[key=value,...], e.g. gnn[reduce=expert,narrow=false]"
+
+
+def option_value(text: str) -> Any:
+    """An option's value as a method spec writes it: true/false, none, an int, a float, or the text itself."""
+    word = text.strip()
+    if word.lower() in ("true", "false", "none"):
+        return {"true": True, "false": False, "none": None}[word.lower()]
+    for kind in (int, float):
+        try:
+            return kind(word)
+        except ValueError:
+            pass
+    return word
+
+
+def method_options(name: str) -> list[str] | None:
+    """The options `find_conflicts(nlp, method=name)` takes (its extractor's keyword parameters); None: any."""
+    params = list(inspect.signature(get_method(name)).parameters.values())[3:]
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return None
+    return [p.name for p in params]
+
+
+def parse_method(spec: str) -> tuple[str, dict[str, Any]]:
+    """`find_conflicts`' method and options for a method spec, ``NAME`` or ``NAME[key=value,...]``.
+
+    The one syntax of every command's method options; the name must be available and each option one the
+    method takes, else a one-line `FnlpError`.
+    """
+    match = _SPEC.fullmatch(spec.strip())
+    if match is None:
+        raise BadArgumentError(f"malformed method {spec!r}; write {SPEC_SYNTAX}")
+    name, inside = match.group(1), match.group(2)
+    options: dict[str, Any] = {}
+    for part in (inside.split(",") if inside and inside.strip() else []):
+        option = _OPTION.fullmatch(part.strip())
+        if option is None or option.group(1) in options:
+            raise BadArgumentError(f"malformed option {part.strip()!r} in method {spec!r}; write {SPEC_SYNTAX}")
+        options[option.group(1)] = option_value(option.group(2))
+    known = method_options(name)
+    unknown = sorted(set(options) - set(known)) if known is not None else []
+    if unknown:
+        raise BadArgumentError(f"method {name!r} has no option {', '.join(unknown)}; its options: "
+                               f"{', '.join(known) or 'none'}")
+    return name, options
+
+
+def split_methods(text: str) -> list[str]:
+    """Comma-separated method specs, split at the commas outside brackets: "gnn[reduce=expert,narrow=false],oracle"."""
+    specs, depth, start = [], 0, 0
+    for i, char in enumerate(text):
+        depth += {"[": 1, "]": -1}.get(char, 0)
+        if char == "," and depth == 0:
+            specs.append(text[start:i].strip())
+            start = i + 1
+    specs.append(text[start:].strip())
+    return [s for s in specs if s]
 
 
 def default_oracle(nlp: FactoredNLP) -> FeasibilityOracle:

@@ -13,22 +13,20 @@ import math
 import time
 from pathlib import Path
 
-from gnn.bench import METHODS as BENCH_METHODS
+from gnn.presets import is_gnn, method_spec
 from gtsam_fnlp import FactoredNLP, find_conflicts
-from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.cli import emit, progress, script_command
+from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.registry import split_methods
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
 from manip_factors.describe import conflict_by_step, describe_conflict, headline
 from manip_factors.scene import MovableObject, RobotPlacement, Scene, Table
 
 DEFAULT_RRD = "out/demo.rrd"
-METHODS = ("quickxplain", "expert", "gnn+g1", "gnn+g1n", "gnn+g1nmc", "gnn+g2nmc", "gnn+e", "gnn+g1c")
-# each label is `fnlp bench`'s (gnn.bench.METHODS: its find_conflicts method and options): "gnn+g1" the paper's
-# Alg. 1 with the shipped GNN and the deletion filter, "gnn+g1n" the same narrowed, "gnn+g1nmc" that with a large
-# conflict traded for a smaller one and the full check on the conflict (find_conflicts(method="gnn") with no
-# options), "gnn+g2nmc" the same with QuickXplain, "gnn+g1c" Alg. 1 with δ starting at the
-# model's even-odds score; another name is a method of its own
+# the user's methods, named as in `fnlp bench` and find_conflicts (gnn.presets); a GNN method takes options too,
+# "gnn[reduce=quickxplain]"
+METHODS = ("quickxplain", "expert", "gnn-g1", "gnn-e", "gnn")
 
 
 def demo_scene() -> tuple[Scene, list[Action]]:
@@ -66,9 +64,13 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
     nlp = build_nlp(scene, actions)
     results = {}
     first = None
-    runs = {m: BENCH_METHODS.get(m, (m, {})) for m in methods}
-    model_seconds = _load_model(nlp) if any(name == "gnn" for name, _ in runs.values()) else None
-    for method, (name, options) in runs.items():
+    runs = {m: _method(m) for m in methods}
+    model_seconds = _load_model(nlp) if any(isinstance(r, tuple) and is_gnn(r[0]) for r in runs.values()) else None
+    for method, run in runs.items():
+        if isinstance(run, FnlpError):
+            results[method] = {"unavailable": str(run)}
+            continue
+        name, options = run
         start = time.perf_counter()
         try:
             conflicts = find_conflicts(nlp, method=name, **options)
@@ -76,7 +78,7 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
             results[method] = {"unavailable": str(err)}
             continue
         seconds, solves = time.perf_counter() - start, conflicts.stats.solves
-        if name == "gnn":  # the GNN reads z⁰, whose reach column was solved when the plan was built
+        if is_gnn(name):  # the GNN reads z⁰, whose reach column was solved when the plan was built
             seconds += nlp.meta["feature_cost"]["seconds"]
             solves += nlp.meta["feature_cost"]["solves"]
         results[method] = {"solves": solves, "seconds": seconds}
@@ -107,6 +109,15 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
         report["model_load_seconds"] = model_seconds
         report["feature_cost"] = nlp.meta["feature_cost"]
     return report
+
+
+def _method(spec: str) -> tuple[str, dict] | FnlpError:
+    """`find_conflicts`' method and options for one of the demo's methods, or why it cannot run (an unknown name,
+    an extra missing), which its row reports."""
+    try:
+        return method_spec(spec)
+    except FnlpError as err:
+        return err
 
 
 def _load_model(nlp: FactoredNLP) -> float | None:
@@ -153,7 +164,7 @@ def _text(report: dict) -> str:
 
 def _cmd(args: argparse.Namespace) -> int:
     progress("fnlp demo: building and solving the demo scene ...")
-    report = run_demo(args.rrd, tuple(args.methods.split(",")))
+    report = run_demo(args.rrd, tuple(split_methods(args.methods)))
     emit(args, report, _text(report))
     return 0
 
@@ -162,6 +173,8 @@ def add_parser(subparsers) -> None:
     """Register `fnlp demo`."""
     p = subparsers.add_parser("demo", help="find and explain the conflict of a built-in infeasible manipulation plan")
     p.add_argument("--rrd", default=DEFAULT_RRD, help="where to write the Rerun recording")
-    p.add_argument("--methods", default=",".join(METHODS), help="comma-separated extraction methods to compare")
+    p.add_argument("--methods", default=",".join(METHODS),
+                   help="comma-separated extraction methods to compare, as fnlp bench names them "
+                        "(a GNN method with options: gnn[reduce=quickxplain])")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd)

@@ -6,5 +6,5 @@ conflict, found by any `find_conflicts` method, is lifted to a symbolic constrai
 every plan containing the same conflict at any step, and the planner plans again.
 
     from tamp.loop import plan_with_conflicts
-    result = plan_with_conflicts(scene, parse_goal("on b1 b2"), method="gnn+e")
+    result = plan_with_conflicts(scene, parse_goal("on b1 b2"), method="gnn-e")
 """

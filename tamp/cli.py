@@ -11,7 +11,7 @@ from manip_factors.scene import Scene
 from tamp.loop import PlanResult, plan_with_conflicts
 from tamp.pddl import parse_goal
 
-METHODS = ("gnn+e", "gnn", "expert", "quickxplain")
+METHODS = ("gnn-e", "gnn", "expert", "quickxplain")
 
 
 def load_scene(spec: str) -> Scene:
@@ -85,7 +85,9 @@ def add_parser(subparsers) -> None:
     p = subparsers.add_parser("plan", help="plan a goal with the conflict-driven loop (symbolic plans refuted by their minimal conflicts)")
     p.add_argument("--scene", required=True, help="a scene JSON file (Scene.save), 'demo', or SETTING:SEED (e.g. blocks:3)")
     p.add_argument("--goal", required=True, help='e.g. "on b1 b2, on b2 b3" (blocks on blocks or tables)')
-    p.add_argument("--method", default="gnn+e", help=f"conflict extraction: {', '.join(METHODS)} or any `fnlp bench` label")
+    p.add_argument("--method", default="gnn-e",
+                   help=f"conflict extraction: {', '.join(METHODS)}, deletion, or a GNN method with options "
+                        "(gnn[reduce=expert,calibrated=true]), as fnlp bench names them")
     p.add_argument("--max-plans", type=int, default=50, help="stop after this many refuted plans")
     p.add_argument("--time-limit", type=float, default=None, help="stop after this many seconds (checked between components)")
     p.add_argument("--max-length", type=int, default=None, help="longest plan the planner considers (default: any)")

@@ -1,7 +1,7 @@
 """The paper's TAMP experiment (§VI-E): goals per setting, each planned with every conflict extractor.
 
     python -m tamp.experiment --settings blocks robots actions --goals 10 --seed 0 \\
-        --methods gnn+e,gnn,expert,quickxplain --time-limit 120 --json out.json
+        --methods gnn-e,gnn,expert,quickxplain --time-limit 120 --json out.json
 
 Goal i of a setting is planned in scene `manip_factors.generate.random_problem(setting, seed·1000 + i)`
 (the generator of that setting's data sets): even goals build a tower, odd ones rearrange blocks onto
@@ -21,17 +21,20 @@ from pathlib import Path
 
 import numpy as np
 
+from gnn.presets import is_gnn, method_spec
 from gtsam_fnlp.cli import log
 from gtsam_fnlp.dataset import atomic_write
+from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.registry import split_methods
 from manip_factors.generate import random_problem
 from manip_factors.scene import Scene
 from tamp.loop import plan_with_conflicts
 from tamp.pddl import Goal
 
 PAPER = {  # §VI-E: conflict extraction summed over 10 goals (seconds, NLPs)
-    "actions": {"gnn+e": (8.33, 511), "expert": (24.2, 731)},
-    "robots": {"gnn+e": (9.83, 603), "expert": (38.7, 1116)},
-    "blocks": {"gnn+e": (63.9, 1979), "expert": (137.9, 2554)},
+    "actions": {"gnn-e": (8.33, 511), "expert": (24.2, 731)},
+    "robots": {"gnn-e": (9.83, 603), "expert": (38.7, 1116)},
+    "blocks": {"gnn-e": (63.9, 1979), "expert": (137.9, 2554)},
 }
 
 
@@ -139,13 +142,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--settings", nargs="+", default=["blocks", "robots", "actions"])
     p.add_argument("--goals", type=int, default=10, help="goals per setting")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--methods", default="gnn+e,gnn,expert,quickxplain", help="comma-separated `fnlp bench` labels")
+    p.add_argument("--methods", default="gnn-e,gnn,expert,quickxplain",
+                   help="comma-separated, named as `fnlp bench` names them (a GNN method with options: gnn[narrow=true])")
     p.add_argument("--time-limit", type=float, default=120.0, help="seconds per goal and method")
     p.add_argument("--max-plans", type=int, default=50, help="refuted plans per goal and method before giving up")
     p.add_argument("--json", type=Path, default=None, help="write the rows and the summary here (after every run)")
     args = p.parse_args(argv)
-    methods = args.methods.split(",")
-    if any(m.startswith("gnn") for m in methods):  # the model's load and warm-up is paid once, before any timing
+    methods = split_methods(args.methods)
+    try:
+        names = [method_spec(m)[0] for m in methods]
+    except FnlpError as err:
+        p.error(str(err))
+    if any(is_gnn(name) for name in names):  # the model's load and warm-up is paid once, before any timing
         from gnn.method import prepare_model
         from manip_factors.builder import build_nlp
 

@@ -18,6 +18,7 @@ from typing import Any
 
 import gtsam
 
+from gnn.presets import is_gnn, method_spec
 from gtsam_fnlp import FactoredNLP, FeasibilityOracle, find_conflicts
 from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.registry import default_oracle
@@ -36,12 +37,9 @@ NO_PLAN = {
 }
 
 
-def method_call(label: str) -> tuple[str, dict[str, Any]]:
-    """`find_conflicts`' method and options for a label of `fnlp bench` (e.g. "gnn+e"), or the label itself."""
-    from gnn.bench import METHODS
-
-    name, options = METHODS.get(label, (label, {}))
-    return name, dict(options)
+def method_call(spec: str) -> tuple[str, dict[str, Any]]:
+    """`find_conflicts`' method and options for a method named as `fnlp bench` names it ("gnn-e", "gnn[narrow=false]")."""
+    return method_spec(spec)
 
 
 @dataclass
@@ -104,7 +102,7 @@ class PlanResult:
 def plan_with_conflicts(
     scene: Scene,
     goal: Goal,
-    method: str = "gnn+e",
+    method: str = "gnn-e",
     max_plans: int = 50,
     time_limit: float | None = None,
     max_length: int | None = None,
@@ -151,7 +149,7 @@ def plan_with_conflicts(
         comps["build"].add(0, time.perf_counter() - clock)
         values = _feasible(nlp, comps["feasibility"])
         if values is None:
-            if name == "gnn" and "model" not in options:
+            if is_gnn(name) and "model" not in options:
                 from gnn.method import prepare_model
 
                 options["model"], model_seconds = prepare_model(model, nlp)  # once, before any extraction is timed

@@ -57,7 +57,7 @@ def test_demo_json(tmp_path) -> None:
     assert "place b3 on t3 with r2" in conflict["text"]
     for method in ("quickxplain", "expert"):
         assert doc["methods"][method]["solves"] > 0 and doc["methods"][method]["seconds"] > 0
-    gnn = doc["methods"]["gnn+g1"]  # Alg. 1 with the shipped model, which must read today's features
+    gnn = doc["methods"]["gnn-g1"]  # Alg. 1 with the shipped model, which must read today's features
     assert "unavailable" not in gnn, gnn
     assert gnn["solves"] > 0 and doc["model_load_seconds"] > 0  # loaded before the clocks, reported apart
     assert doc["recording"] == str(rrd) and "/factor_graph" in recording_summary(rrd)
