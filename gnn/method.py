@@ -24,12 +24,14 @@ from gnn.predict import load_model, scores
 from gnn.presets import PRESETS
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.errors import FnlpError, MethodNotApplicableError
+from gtsam_fnlp.extract import quickxplain
 from gtsam_fnlp.extract.guided import (
     DELTA_RATE,
     DELTA_START,
     LAST_RESORT_STRICT,
     guided_conflicts,
 )
+from gtsam_fnlp.extract.sized import LARGE_CANDIDATE, by_size
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.oracle import FeasibilityOracle
 from gtsam_fnlp.registry import reducer
@@ -93,6 +95,7 @@ def gnn_method(
     candidates_by: str = "score",
     last_resort_strict: int = LAST_RESORT_STRICT,
     rounds: int | None = None,
+    large_candidate: int | None = LARGE_CANDIDATE,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: model scores → thresholded candidates → Solve → Reduce; its options and their defaults.
 
@@ -113,6 +116,9 @@ def gnn_method(
     - `candidates_by`: which candidate of one δ is solved first, "score" (lowest mean) or "size" (fewest).
     - `last_resort_strict`: strict reductions of an unsettled whole graph before the search gives up.
     - `rounds`: message-passing rounds of the model (None: its own).
+    - `large_candidate`: with the deletion filter, a candidate of more than this many variables is reduced by
+      QuickXplain (`gtsam_fnlp.extract.sized`): the filter's solves grow with the candidate, QuickXplain's with
+      the conflict; None: the deletion filter on every candidate, as in the paper's Alg. 1.
 
     The defaults keep Alg. 1 within about 1.1x the Oracle's seconds on every held-out set (docs/results.md).
     """
@@ -134,7 +140,10 @@ def gnn_method(
         raise MethodNotApplicableError(f"method 'gnn' does not apply to this NLP: its model reads the features and "
                                        f"constraint kinds of the NLPs it was trained on ({err})") from err
     by_key = dict(zip(nlp.keys, (float(v) for v in p)))
-    return guided_conflicts(nlp, oracle, by_key, reducer(reduce, nlp), max_conflicts,
+    reduce_by = reducer(reduce, nlp)
+    if reduce == "deletion" and large_candidate is not None:
+        reduce_by = by_size(reduce_by, quickxplain, large_candidate)
+    return guided_conflicts(nlp, oracle, by_key, reduce_by, max_conflicts,
                             delta=DELTA_START if delta is None else delta, delta_rate=delta_rate, narrow=narrow,
                             last_resort_strict=last_resort_strict, candidates_by=candidates_by,
                             smaller_tries=smaller_tries, check_narrowed=check_narrowed, **options)

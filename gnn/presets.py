@@ -2,7 +2,8 @@
 
 ``gnn`` is `gnn.method.gnn_method` with its defaults; ``gnn-g1`` and ``gnn-e`` are the paper's Alg. 1
 as printed, with the deletion filter and with the Expert: each infeasible candidate goes to the reducer
-whole (no narrowing), no smaller conflict sought first, the narrowed set's own full check. Any other
+whole (no narrowing), no smaller conflict sought first, the narrowed set's own full check, the deletion
+filter however large the candidate. Any other
 variant is options over one of them, ``gnn[reduce=expert,calibrated=true]`` (`method_spec`); this module
 needs no torch, so that a command can tell a GNN method before it loads one.
 """
@@ -14,7 +15,7 @@ from typing import Any
 from gtsam_fnlp.errors import UnknownMethodError
 from gtsam_fnlp.registry import parse_method
 
-_ALG1 = {"narrow": False, "smaller_tries": 0, "check_narrowed": True}
+_ALG1 = {"narrow": False, "smaller_tries": 0, "check_narrowed": True, "large_candidate": None}
 # method name -> its options over gnn_method's defaults
 PRESETS: dict[str, dict[str, Any]] = {
     "gnn": {},
@@ -22,7 +23,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "gnn-e": {"reduce": "expert", **_ALG1},
 }
 
-# the bench labels of the "+" spelling -> the same method and options in this one
+# the bench labels of the "+" spelling -> the same method and options in this one (they reduced every candidate,
+# however large, with the deletion filter)
 RENAMED: dict[str, str] = {
     "gnn+g1": "gnn-g1",
     "gnn+g2": "gnn-g1[reduce=quickxplain]",
@@ -39,10 +41,10 @@ RENAMED: dict[str, str] = {
     "gnn+ecn": "gnn-e[calibrated=true,narrow=true]",
     "gnn+g1ns": "gnn-g1[narrow=true,candidates_by=size]",
     "gnn+ecns": "gnn-e[calibrated=true,narrow=true,candidates_by=size]",
-    "gnn+g1nm": "gnn[check_narrowed=true]",
-    "gnn+ecnm": "gnn[reduce=expert,calibrated=true,check_narrowed=true]",
-    "gnn+g1nmc": "gnn",
-    "gnn+g2nmc": "gnn[reduce=quickxplain]",
+    "gnn+g1nm": "gnn[check_narrowed=true,large_candidate=none]",
+    "gnn+ecnm": "gnn[reduce=expert,calibrated=true,check_narrowed=true,large_candidate=none]",
+    "gnn+g1nmc": "gnn[large_candidate=none]",
+    "gnn+g2nmc": "gnn[reduce=quickxplain,large_candidate=none]",
 }
 
 

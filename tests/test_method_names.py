@@ -23,8 +23,8 @@ from tamp.loop import method_call as plan_method
 from tests.test_gnn_alg1 import random_gnn
 from tests.test_manip_builder import two_arm_scene
 
-# each "+" label's options as `fnlp bench` ran it, over gnn_method's defaults
-_ALG1 = {"smaller_tries": 0, "check_narrowed": True}
+# each "+" label's options as `fnlp bench` ran it, over gnn_method's defaults (every candidate to its reducer)
+_ALG1 = {"smaller_tries": 0, "check_narrowed": True, "large_candidate": None}
 PLUS_LABELS = {
     "gnn+g1": {**_ALG1, "reduce": "deletion", "narrow": False},
     "gnn+g2": {**_ALG1, "reduce": "quickxplain", "narrow": False},
@@ -43,8 +43,10 @@ PLUS_LABELS = {
     "gnn+ecns": {**_ALG1, "reduce": "expert", "calibrated": True, "narrow": True, "candidates_by": "size"},
     "gnn+g1nm": {**_ALG1, "reduce": "deletion", "narrow": True, "smaller_tries": 3},
     "gnn+ecnm": {**_ALG1, "reduce": "expert", "calibrated": True, "narrow": True, "smaller_tries": 3},
-    "gnn+g1nmc": {"reduce": "deletion", "narrow": True, "smaller_tries": 3, "check_narrowed": False},
-    "gnn+g2nmc": {"reduce": "quickxplain", "narrow": True, "smaller_tries": 3, "check_narrowed": False},
+    "gnn+g1nmc": {"reduce": "deletion", "narrow": True, "smaller_tries": 3, "check_narrowed": False,
+                  "large_candidate": None},
+    "gnn+g2nmc": {"reduce": "quickxplain", "narrow": True, "smaller_tries": 3, "check_narrowed": False,
+                  "large_candidate": None},
 }
 
 
@@ -64,10 +66,12 @@ def test_a_name_gives_the_same_options_in_bench_demo_the_planner_and_the_api() -
         assert (bench_name, bench_options) == (name, {"model": "M"})
         assert demo_method(name) == plan_method(name) == (name, {})
         assert _runs_with(name, {}) == gnn_options(name)
-    assert gnn_options("gnn") == gnn_options("gnn", **PLUS_LABELS["gnn+g1nmc"])  # "gnn" is gnn_method's defaults
+    # "gnn" is gnn_method's defaults: gnn+g1nmc, with QuickXplain for candidates over 40 variables
+    assert gnn_options("gnn", large_candidate=None) == gnn_options("gnn", **PLUS_LABELS["gnn+g1nmc"])
+    assert gnn_options("gnn")["large_candidate"] == 40
     assert gnn_options("gnn-g1") == gnn_options("gnn", **PLUS_LABELS["gnn+g1"])  # the paper's Alg. 1
     assert gnn_options("gnn-e") == gnn_options("gnn", **PLUS_LABELS["gnn+e"])
-    spec = "gnn[reduce=expert,narrow=false,smaller_tries=0,check_narrowed=true]"
+    spec = "gnn[reduce=expert,narrow=false,smaller_tries=0,check_narrowed=true,large_candidate=none]"
     assert _runs_with(*method_call(spec, record, nlp, model=None)) == gnn_options("gnn-e", model=None)
     assert method_call("oracle", record, nlp, None)[1]["reduce"] == "deletion"  # the lower bound's reducer
 
