@@ -96,13 +96,14 @@ class FactoredNLP:
         self.graph = graph
         self.values = values
         self.variables: dict[int, Variable] = {v.key: v for v in variables}
+        self._keys = tuple(self.variables)
         self.constraints: list[Constraint] = list(constraints)
         self.config = config if config is not None else SolverConfig()
         self.meta: dict[str, Any] = dict(meta or {})
         self.terms: dict[int, Term] = dict(terms or {})
         self._batches = BatchCache()
         self._validate()
-        self._order = {k: i for i, k in enumerate(self.variables)}
+        self._order = {k: i for i, k in enumerate(self._keys)}
         self.dims: dict[int, int] = {int(k): int(d) for k, d in self.values.dims().items()}
         self.rows: list[int] = [self.graph.at(c.index).dim() for c in self.constraints]
         self._constraints_of: dict[int, list[int]] = {k: [] for k in self.variables}
@@ -192,9 +193,9 @@ class FactoredNLP:
 
     # ------------------------------------------------------------------ structure
     @property
-    def keys(self) -> list[int]:
-        """All variable keys, in insertion order (the order extractors split on)."""
-        return list(self.variables)
+    def keys(self) -> tuple[int, ...]:
+        """All variable keys, in insertion order (the order extractors split on); made once, not per call."""
+        return self._keys
 
     def __len__(self) -> int:
         return len(self.variables)
