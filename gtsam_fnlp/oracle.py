@@ -270,8 +270,8 @@ class FeasibilityOracle:
         for c in components:
             if self.known(c) is True:
                 continue
-            found = self._solve_if_feasible(c, (0,), warm=start) if first else self._solve_if_feasible(c, [start])
-            if found is None:
+            runs, warm = ((0,), start) if first else ([start], None)  # run 0 from `start`, or `start` as a restart
+            if self._solve_if_feasible(c, runs, warm=warm) is None:
                 return False
         if len(components) > 1 or self.witness(s) is None:  # one witness for S: each component's, or x⁰ where it has no constraint
             witness = gtsam.Values()
@@ -302,19 +302,15 @@ class FeasibilityOracle:
         return bool(search(self.nlp, sorted(s), solve)) and self.known(s) is True
 
     def search_whole(self) -> bool:
-        """True iff the domain search, run at most once per oracle, solves the whole problem, component by component.
+        """True iff the domain search, run at most once per oracle, solves the whole problem (`search`).
 
         Called when a conflict is refuted (`SolverConfig.search_on_refutation`): a solution of the whole problem
         answers every later question about its subsets at once. Later calls return what is known.
         """
-        everything = frozenset(self.nlp.keys)
-        if self._searched_whole or self.config.search is None or not self.config.search_on_refutation:
-            return self.known(everything) is True
+        if self._searched_whole or not self.config.search_on_refutation:
+            return self.known(self.nlp.keys) is True
         self._searched_whole = True
-        if not all(self.search(c) for c in sorted(self.nlp.connected_components(everything), key=len)):
-            return False
-        self.record(everything, True)
-        return True
+        return self.search(self.nlp.keys)
 
     def _solve_if_feasible(
         self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None, warm: gtsam.Values | None = None
