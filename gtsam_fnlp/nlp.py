@@ -110,6 +110,21 @@ class FactoredNLP:
         for c in self.constraints:
             for k in c.keys:
                 self._constraints_of[k].append(c.index)
+        self._owned = self._owners()
+
+    def _owners(self) -> dict[int, list[int]]:
+        """Each constraint filed under one of its keys, the one read by the fewest constraints (first on ties).
+
+        A constraint is in G[X'] only if its owner is in X', so `induced_constraints` looks at each
+        candidate once, from its owner alone: on a pose graph with closure variables a closure's two
+        factors belong to its variable, and a pose owns only its odometry.
+        """
+        owned: dict[int, list[int]] = {}
+        for c in self.constraints:
+            if c.keys:
+                owner = min(c.keys, key=lambda k: len(self._constraints_of[k]))
+                owned.setdefault(owner, []).append(c.index)
+        return owned
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -222,15 +237,11 @@ class FactoredNLP:
         """Constraints of G[X']: those whose every variable is in X' (paper §III-A)."""
         if variables is None:
             return [c.index for c in self.constraints]
-        chosen = set(variables)
-        seen: set[int] = set()
-        out = []
-        for k in chosen:
-            for ci in self._constraints_of.get(k, ()):
-                if ci not in seen:
-                    seen.add(ci)
-                    if all(kk in chosen for kk in self.constraints[ci].keys):
-                        out.append(ci)
+        chosen = variables if isinstance(variables, (set, frozenset)) else set(variables)
+        owned, constraints = self._owned, self.constraints
+        out = [
+            ci for k in chosen for ci in owned.get(k, ()) if all(kk in chosen for kk in constraints[ci].keys)
+        ]
         out.sort()
         return out
 

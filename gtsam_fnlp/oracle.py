@@ -23,6 +23,64 @@ if TYPE_CHECKING:
     from gtsam_fnlp.solver import SolverConfig
 
 
+class _SubsetIndex:
+    """Sets filed under their smallest key, for "is a stored set inside S?" without a scan of them all.
+
+    A stored set lies inside S only if its smallest key is in S, so a query looks at the sets filed
+    under S's own keys (and the empty set) alone: its cost follows |S| and the sets near it, not
+    how many are stored. Insertion order is kept, for whoever lists the sets.
+    """
+
+    def __init__(self) -> None:
+        self._sets: dict[frozenset[int], None] = {}
+        self._by_key: dict[int | None, dict[frozenset[int], None]] = {}
+
+    @staticmethod
+    def _key(s: frozenset[int]) -> int | None:
+        return min(s) if s else None
+
+    def __contains__(self, s: object) -> bool:
+        return s in self._sets
+
+    def __iter__(self) -> Iterator[frozenset[int]]:
+        return iter(self._sets)
+
+    def __len__(self) -> int:
+        return len(self._sets)
+
+    def add(self, s: frozenset[int]) -> None:
+        if s not in self._sets:
+            self._sets[s] = None
+            self._by_key.setdefault(self._key(s), {})[s] = None
+
+    def discard(self, s: frozenset[int]) -> None:
+        if self._sets.pop(s, 0) is None:
+            bucket = self._by_key[self._key(s)]
+            del bucket[s]
+
+    def subsets_of(self, s: frozenset[int]) -> list[frozenset[int]]:
+        """The stored sets inside `s`."""
+        by_key = self._by_key
+        out = [i for i in by_key.get(None, ())]
+        if len(by_key) < len(s):
+            return out + [i for k, bucket in by_key.items() if k in s for i in bucket if i <= s]
+        return out + [i for k in s for i in by_key.get(k, ()) if i <= s]
+
+    def any_subset_of(self, s: frozenset[int]) -> bool:
+        """True iff some stored set lies inside `s`."""
+        by_key = self._by_key
+        if None in by_key and by_key[None]:
+            return True
+        if len(by_key) < len(s):
+            return any(i <= s for k, bucket in by_key.items() if k in s for i in bucket)
+        return any(i <= s for k in s for i in by_key.get(k, ()))
+
+    def drop_subsets_of(self, s: frozenset[int]) -> None:
+        """Remove every stored set inside `s`."""
+        for i in self.subsets_of(s):
+            self.discard(i)
+
+
 class FeasibilityOracle:
     """Answers "is G[S] feasible?" for one NLP, counting the NLPs it actually solves.
 
@@ -61,9 +119,9 @@ class FeasibilityOracle:
         self.verify_seconds = 0.0  # of `seconds`, spent in `verify`: what each returned conflict costs once, however found
         self._known: dict[frozenset[int], bool] = {}  # full (non-provisional) answers
         self._feasible: list[frozenset[int]] = []
-        self._infeasible: list[frozenset[int]] = []  # confirmed by the full solve
-        self._provisional: dict[frozenset[int], None] = {}  # infeasible by the first run alone (ordered set)
-        self._confirmed: list[frozenset[int]] = []  # infeasible by a confirmation's multi-start solve
+        self._infeasible = _SubsetIndex()  # confirmed by the full solve
+        self._provisional = _SubsetIndex()  # infeasible by the first run alone
+        self._confirmed = _SubsetIndex()  # infeasible by a confirmation's multi-start solve
         self._stuck: dict[frozenset[int], SolveResult] = {}  # best failed result per set (local restarts only)
         self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
         self._searched_whole = False  # `search_whole` has run
@@ -81,9 +139,9 @@ class FeasibilityOracle:
         if exact is False or (self.screen and s in self._provisional):
             return False
         if self.infer:
-            if any(i <= s for i in self._infeasible):
+            if self._infeasible.any_subset_of(s):
                 return False
-            if self.screen and any(i <= s for i in self._provisional):
+            if self.screen and self._provisional.any_subset_of(s):
                 return False
         return None
 
@@ -91,13 +149,15 @@ class FeasibilityOracle:
         """Take an answer learned elsewhere (a label, a solve from another process)."""
         s = frozenset(variables)
         self._known[s] = feasible
-        (self._feasible if feasible else self._infeasible).append(s)
-        self._provisional.pop(s, None)
+        if feasible:
+            self._feasible.append(s)
+        else:
+            self._infeasible.add(s)
+        self._provisional.discard(s)
         if feasible:  # a certified answer overturns every infeasible one on S or a subset of it
-            self._infeasible = [i for i in self._infeasible if not i <= s]
-            self._confirmed = [i for i in self._confirmed if not i <= s]
-            for p in [p for p in self._provisional if p <= s]:
-                del self._provisional[p]
+            self._infeasible.drop_subsets_of(s)
+            self._confirmed.drop_subsets_of(s)
+            self._provisional.drop_subsets_of(s)
 
     def is_feasible(self, variables: Iterable[int]) -> bool:
         """G[S] is feasible iff each connected component is; each unknown component is one solve."""
@@ -136,7 +196,7 @@ class FeasibilityOracle:
             return False
         components = sorted(self.nlp.connected_components(s), key=len)
         settled = self._infeasible if self.config.confirm_accepts_full else self._confirmed
-        if any(i <= c for c in (s, *components) for i in settled):  # a full answer / a confirmation says so
+        if any(settled.any_subset_of(c) for c in (s, *components)):  # a full answer / a confirmation says so
             return True
         for c in components:
             if self.known(c) is not True and not self._solve(c, full=True):
@@ -221,7 +281,7 @@ class FeasibilityOracle:
         runs = [*starts, *range(first, 1 + self.config.confirm_restarts)]
         feasible = bool(runs) and self._run(component, runs)  # no run left: the full answer is all there is
         if not feasible:
-            self._confirmed.append(component)
+            self._confirmed.add(component)
         return feasible
 
     def _spend(self) -> None:
@@ -346,7 +406,7 @@ class FeasibilityOracle:
         if result.feasible or runs != (0,):
             self.record(component, result.feasible)
         else:
-            self._provisional[component] = None
+            self._provisional.add(component)
         if result.runs == 0:  # nothing to solve: solve_component found no constraint in G[S]
             return True
         self.seconds += time.perf_counter() - clock
