@@ -10,7 +10,9 @@ verification, then attacks every distinct conflict returned with a search strong
 - LM with 40 global restarts and 20 local ones from another seed (`bench/bench_labels.py`'s `fake`), and
   LM started from a fresh solution of each one-smaller subset;
 - every held block's grasp turned to its other faces (`manip_factors.restarts.grasp_turns`);
-- the conflict grown keyframe by keyframe (`manip_factors.search.keyframe_search`, its redraws from another seed).
+- the conflict grown keyframe by keyframe (`manip_factors.search.keyframe_search`, its redraws from another seed);
+- a whole-plan solution that some variant found (checked against the criterion on every constraint): on a
+  feasible plan every conflict is fake.
 
 A conflict the attack solves is *fake*, proven by a solution that passes the criterion. Reports per variant
 the conflicts, the fakes, and seconds per conflict (all and verification alone) for both methods.
@@ -59,6 +61,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "search_4_12": {"verify_restarts": 4, "verify_restarts_large": 12},  # with the search, fewer restarts
     "search_no_turns": {"verify_starts": None},  # the search, the restarts, no grasp turns from the warm start
     "search_only": {"verify_restarts": 0, "verify_restarts_large": 0},  # the search and grasp turns alone
+    # every restart, verification start and search solve may run as long as the first run (the stall rule still stops it)
+    "cap_100": {"restart_iterations": 100},
+    "cap_100_search_4_12": {"restart_iterations": 100, "verify_restarts": 4, "verify_restarts_large": 12},
 }
 SETTINGS = ("train", "blocks", "robots", "actions")
 ATTACK_SEED = 777  # bench_labels.py's CHECK seed
@@ -94,7 +99,8 @@ def configured(nlp: FactoredNLP, variant: str) -> FactoredNLP:
 
 
 def _extract(nlp: FactoredNLP, method: str, options: dict[str, Any]) -> dict[str, Any]:
-    """One conflict by `method` with a fresh oracle: the conflict (or None), seconds, verification seconds, solves."""
+    """One conflict by `method` with a fresh oracle: the conflict (or None), seconds, verification seconds, solves,
+    and for a plan answered feasible whether its witness passes the criterion on every constraint."""
     oracle = default_oracle(nlp)
     start = time.perf_counter()
     try:
@@ -103,8 +109,15 @@ def _extract(nlp: FactoredNLP, method: str, options: dict[str, Any]) -> dict[str
         outcome = "conflict" if conflict else "feasible"
     except UnsettledConflictError:
         conflict, outcome = None, "unsettled"
-    return {"conflict": conflict, "outcome": outcome, "seconds": time.perf_counter() - start,
-            "verify_seconds": oracle.verify_seconds, "solves": oracle.solves}
+    seconds = time.perf_counter() - start
+    witness = oracle.witness(nlp.keys) if outcome == "feasible" else None
+    return {"conflict": conflict, "outcome": outcome, "seconds": seconds, "verify_seconds": oracle.verify_seconds,
+            "solves": oracle.solves, "witnessed": witness is not None and solves_whole(nlp, witness)}
+
+
+def solves_whole(nlp: FactoredNLP, values: gtsam.Values) -> bool:
+    """The criterion's verdict on every constraint of the plan at `values`."""
+    return nlp.config.criterion.judge(nlp, list(range(len(nlp.constraints))), values).feasible
 
 
 def run(settings: list[str], n: int, seed: int, variants: list[str]) -> dict[str, Any]:
@@ -125,12 +138,14 @@ def run(settings: list[str], n: int, seed: int, variants: list[str]) -> dict[str
                 nlp = configured(base, variant)
                 if label is not None:
                     row[variant]["oracle"] = _extract(nlp, "oracle", {"label": sorted(label), "reduce": "deletion"})
+            # A plan some variant solved whole, its witness checked, is feasible: every conflict found on it is fake.
+            row["witnessed"] = any(row[v]["gnn"]["witnessed"] for v in variants)
             attacked: dict[frozenset[int], bool] = {}
             for variant in variants:
                 for result in row[variant].values():
                     c = result["conflict"]
                     if c is not None and c not in attacked:
-                        attacked[c] = attack(base, c)
+                        attacked[c] = row["witnessed"] or attack(base, c)
                     result["fake"] = attacked.get(c, False) if c is not None else False
                     result["conflict"] = sorted(c) if c is not None else None
             rows.append(row)
