@@ -39,7 +39,7 @@ from gtsam_fnlp.extract import deletion_filter
 from slam_demo.hitting import HittingSet, minimum_hitting_set
 from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraph
 from slam_demo.nlp import build_nlp, closure_key, plain_nlp
-from slam_demo.search import shortest_path
+from slam_demo.search import TrustedGraph
 
 STALL = 20  # a pass deciding under 1/STALL of its closures raises the hop limit
 
@@ -67,7 +67,8 @@ class _State:
     def __init__(self, graph: PoseGraph, nlp: FactoredNLP) -> None:
         self.graph, self.nlp = graph, nlp
         self.oracle = FeasibilityOracle(nlp, infer=False)  # inference scans every answer: O(n) per call
-        self.trusted: dict[int, set[int]] = {k: set() for k in graph.keys}  # adjacency of trusted edges
+        self.search = TrustedGraph(graph.keys, [(e.i, e.j) for e in graph.edges])
+        self.trusted = self.search.adjacency  # pose -> poses it shares a trusted edge with
         self.via: dict[tuple[int, int], list[int]] = {}  # pose pair -> trusted edges joining it
         self.conflicts: list[frozenset[int]] = []
         self.by_key: dict[int, list[int]] = {}
@@ -85,8 +86,7 @@ class _State:
         edges = self.via.setdefault(self._pair(e.i, e.j), [])
         if n not in edges:
             edges.append(n)
-        self.trusted[e.i].add(e.j)
-        self.trusted[e.j].add(e.i)
+        self.search.switch(e.i, e.j, True)
 
     def untrust(self, n: int) -> None:
         e = self.graph.edges[n]
@@ -94,8 +94,7 @@ class _State:
         if n in edges:
             edges.remove(n)
         if not edges:
-            self.trusted[e.i].discard(e.j)
-            self.trusted[e.j].discard(e.i)
+            self.search.switch(e.i, e.j, False)
 
     def _edge_variables(self, p: int, q: int) -> list[int]:
         """Variables beyond p, q that G[·] needs to hold a trusted edge p–q: none for odometry."""
@@ -107,7 +106,7 @@ class _State:
     def cycle(self, n: int, max_hops: int, banned: set[int]) -> tuple[list[int], frozenset[int]] | None:
         """(poses, variables) of the shortest trusted path i→j closed by closure n, or None."""
         e = self.graph.edges[n]
-        path = shortest_path(self.trusted, e.i, e.j, max_hops, banned)
+        path = self.search.path(e.i, e.j, max_hops, banned)
         if path is None:
             return None
         variables = set(path)

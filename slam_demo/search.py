@@ -1,8 +1,8 @@
-"""Shortest cycles for a loop closure: bounded bidirectional BFS over the trusted edges."""
+"""Shortest cycles for a loop closure: bounded bidirectional BFS for short ones, Dijkstra over a switched CSR matrix for long ones."""
 
 from __future__ import annotations
 
-from collections.abc import Set
+from collections.abc import Iterable, Sequence, Set
 
 
 def shortest_path(
@@ -47,3 +47,81 @@ def _join(parents: tuple[dict[int, int | None], dict[int, int | None]], meet: in
         left.append(u)
         u = parents[1][u]
     return left
+
+
+OFF = 1e9  # the weight of an edge switched off: beyond any hop limit, so no path within the limit uses it
+EXACT_HOPS = 8  # paths up to this many hops come from the breadth-first search as they always did
+
+
+class TrustedGraph:
+    """The trusted edges among a fixed set of candidate pose pairs, switched on and off, and their shortest paths.
+
+    Short paths (up to `EXACT_HOPS` hops, nearly all of them once trust is dense) come from the
+    bidirectional BFS over `adjacency`. Longer ones, and searches that find none, come from scipy's
+    Dijkstra (unit weights, stopped at the hop limit) over one CSR matrix of every candidate pair,
+    built once: a switched-off edge weighs `OFF`, and a banned pose's outgoing edges are switched off
+    for the one search, so nothing is rebuilt per call. In Python such a search walked balls of
+    thousands of poses per closure; on w10000 with 5 % wrong closures it was 80 % of the detector's time.
+    """
+
+    def __init__(self, keys: Sequence[int], pairs: Iterable[tuple[int, int]]) -> None:
+        import numpy as np
+        from scipy.sparse import csr_matrix
+
+        self.keys = list(keys)
+        self._index = {k: n for n, k in enumerate(self.keys)}
+        self.adjacency: dict[int, set[int]] = {k: set() for k in self.keys}
+        distinct = sorted({(min(p, q), max(p, q)) for p, q in pairs if p != q})
+        rows = np.array([self._index[p] for p, _ in distinct] + [self._index[q] for _, q in distinct], dtype=np.int64)
+        cols = np.array([self._index[q] for _, q in distinct] + [self._index[p] for p, _ in distinct], dtype=np.int64)
+        order = np.arange(len(rows))
+        n = len(self.keys)
+        matrix = csr_matrix((order + 1.0, (rows, cols)), shape=(n, n))  # data: 1 + the entry's position in rows
+        matrix.sort_indices()
+        slot_of_entry = np.empty(len(rows), dtype=np.int64)
+        slot_of_entry[matrix.data.astype(np.int64) - 1] = np.arange(len(rows))
+        half = len(distinct)
+        self._slots = {pair: (int(slot_of_entry[m]), int(slot_of_entry[m + half])) for m, pair in enumerate(distinct)}
+        matrix.data[:] = OFF
+        self._matrix = matrix
+
+    def switch(self, p: int, q: int, on: bool) -> None:
+        """Trust (`on`) or distrust the edge p–q, a candidate pair."""
+        a, b = self._slots[(p, q) if p < q else (q, p)]
+        self._matrix.data[a] = self._matrix.data[b] = 1.0 if on else OFF
+        if on:
+            self.adjacency[p].add(q)
+            self.adjacency[q].add(p)
+        else:
+            self.adjacency[p].discard(q)
+            self.adjacency[q].discard(p)
+
+    def path(self, source: int, target: int, max_hops: int, banned: Set[int] = frozenset()) -> list[int] | None:
+        """Fewest-hop trusted path source→target of at most `max_hops` edges avoiding `banned` poses, else None."""
+        path = shortest_path(self.adjacency, source, target, min(max_hops, EXACT_HOPS), banned)
+        if path is not None or max_hops <= EXACT_HOPS:
+            return path
+        return self._dijkstra(source, target, max_hops, banned)
+
+    def _dijkstra(self, source: int, target: int, max_hops: int, banned: Set[int]) -> list[int] | None:
+        import numpy as np
+        from scipy.sparse.csgraph import dijkstra
+
+        m, index = self._matrix, self._index
+        blocked = [index[b] for b in banned if b != source and b != target and b in index]
+        slots = np.concatenate([np.arange(m.indptr[b], m.indptr[b + 1]) for b in blocked]) if blocked else None
+        saved = m.data[slots] if slots is not None else None
+        if slots is not None:
+            m.data[slots] = OFF
+        try:
+            s, t = index[source], index[target]
+            dist, pred = dijkstra(m, directed=True, indices=s, limit=float(max_hops), return_predecessors=True)
+        finally:
+            if slots is not None:
+                m.data[slots] = saved
+        if not dist[t] <= max_hops:
+            return None
+        out = [t]
+        while out[-1] != s:
+            out.append(int(pred[out[-1]]))
+        return [self.keys[n] for n in reversed(out)]

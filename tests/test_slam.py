@@ -144,3 +144,35 @@ def test_cli_json() -> None:
     flagged = {tuple(p) for p in doc["flagged_edges"]}
     assert flagged <= {tuple(p) for c in doc["conflicts"] for p in c["loop_closures"]}
     assert doc["solves"] > 0 and out.stderr
+
+
+def test_trusted_graph_paths_are_shortest_trusted_and_avoid_banned_poses() -> None:
+    """Long paths come from Dijkstra over the switched CSR matrix: as short as the BFS's, on trusted edges only."""
+    import random
+
+    from slam_demo.search import EXACT_HOPS, TrustedGraph, shortest_path
+
+    g = load("w100.graph")
+    graph = TrustedGraph(g.keys, [(e.i, e.j) for e in g.edges])
+    rng = random.Random(0)
+    for e in g.edges:  # odometry and a tenth of the closures trusted: many paths longer than EXACT_HOPS
+        if e.kind == ODOMETRY or rng.random() < 0.1:
+            graph.switch(e.i, e.j, True)
+    longer = 0
+    for e in g.edges:
+        banned: frozenset[int] = frozenset()
+        for limit in (5, 40, 200):
+            bfs = shortest_path(graph.adjacency, e.i, e.j, limit, banned)
+            path = graph.path(e.i, e.j, limit, banned)
+            assert (bfs is None) == (path is None), (e, limit)
+            if path is None:
+                continue
+            assert len(path) == len(bfs) and path[0] == e.i and path[-1] == e.j
+            assert all(q in graph.adjacency[p] for p, q in zip(path, path[1:]))
+            assert not set(path[1:-1]) & banned
+            longer += len(path) - 1 > EXACT_HOPS
+            banned = frozenset(path[1:-1])
+    assert longer > 20
+    a, b = g.edges[0].i, g.edges[0].j
+    graph.switch(a, b, False)  # switched off: the edge is in no path, and the matrix is as it was after
+    assert graph.path(a, b, 200) != [a, b] and b not in graph.adjacency[a]
