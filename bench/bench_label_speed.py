@@ -36,6 +36,8 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "screened_2": (True, {"screened_attempts": 2}),  # two
     "screened_3": (True, {"screened_attempts": 3}),  # three (extraction's SOLVER)
     "restart_cap_20": (True, {"restart_iterations": 20}),  # restarts stop at 20 iterations, not 30
+    "restart_cap_100": (True, {"restart_iterations": 100}),  # restarts as long as the first run: the stall rule stops them
+    "short_verification": (True, {"verify_iterations": 30}),  # verification starts under a restart's cap, not 100
     "attempts_1_1": (True, {"screened_attempts": 1, "strict_attempts": 1}),  # one of each, not three and two
     "no_retry": (True, {"retry_from_refuted": False}),  # no whole-set retry from a refuted conflict's solution
     "verify_12_all": (True, {"verify_restarts_large": 0}),  # 12 verification restarts for large conflicts too, not 40

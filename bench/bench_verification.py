@@ -61,7 +61,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "search_4_12": {"verify_restarts": 4, "verify_restarts_large": 12},  # with the search, fewer restarts
     "search_no_turns": {"verify_starts": None},  # the search, the restarts, no grasp turns from the warm start
     "search_only": {"verify_restarts": 0, "verify_restarts_large": 0},  # the search and grasp turns alone
-    # every restart, verification start and search solve may run as long as the first run (the stall rule still stops it)
+    # verification starts under a restart's cap of 30 iterations, not the first run's 100
+    "short_verification": {"verify_iterations": 30},
+    # every restart may run as long as the first run, not only the verification starts
     "cap_100": {"restart_iterations": 100},
     "cap_100_search_4_12": {"restart_iterations": 100, "verify_restarts": 4, "verify_restarts_large": 12},
 }

@@ -225,11 +225,13 @@ class FeasibilityOracle:
             for c in sorted(self.nlp.connected_components(s), key=len):
                 if self.known(c) is True:
                     continue
-                # first, each solve with a restart's cap: cheap on a conflict's few keyframes
-                if searches and self.search(c, self.config.verify_search, first=False):
+                # Verification solves run long: the search's as first runs, the starts under `verify_iterations`.
+                if searches and self.search(c, self.config.verify_search, first=True):
                     continue
                 starts = verification_starts(self.nlp, sorted(c), self.config)
-                if not starts or not self._run(c, starts):  # nothing solved this component: the infeasible answer stands
+                cap = self.config.verify_iterations
+                cap = self.config.max_iterations if cap is None else cap
+                if not starts or not self._run(c, starts, start_cap=cap):  # none solved it: the answer stands
                     self._verified.add(s)
                     return True
             self.record(s, True)
@@ -393,14 +395,18 @@ class FeasibilityOracle:
         self._witnesses[component] = result.values
         return result
 
-    def _run(self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None) -> bool:
-        """One solve: LM `runs` (see `solve_component`) on G[component], counted and remembered.
+    def _run(
+        self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None, start_cap: int | None = None
+    ) -> bool:
+        """One solve: LM `runs` (see `solve_component`, as its `start_cap`) on G[component], counted and remembered.
 
         An infeasible result is a full answer unless it came from run 0 alone while screening.
         """
         self._spend()
         clock = time.perf_counter()
-        result = solve_component(self.nlp, sorted(component), self.config, self._start, runs, self._stuck.get(component))
+        result = solve_component(
+            self.nlp, sorted(component), self.config, self._start, runs, self._stuck.get(component), start_cap
+        )
         if not result.feasible and self.config.restart_hops is not None:
             self._stuck[component] = result
         if result.feasible or runs != (0,):

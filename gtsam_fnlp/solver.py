@@ -13,7 +13,7 @@ rule instead: success as soon as the error is below the level at which the crite
 guaranteed to hold (derived from the criterion and the noise models); failure when the
 error fell by less than 0.1 % over the last 10 iterations (a window, not one step, so a
 slow valley is not mistaken for a minimum), when LM rejects its step at the largest
-damping, or at the iteration cap. Restarts get a smaller cap.
+damping, or at the iteration cap. Restarts get a smaller cap; verification starts the first run's.
 """
 
 from __future__ import annotations
@@ -167,6 +167,10 @@ class SolverConfig:
     criterion: Criterion = field(default_factory=ResidualCriterion)
     max_iterations: int = 100  # cap of the first LM run
     restart_iterations: int = 30  # cap of each restart
+    # Cap of each verification start (None: the first run's). A verification start is a claim's last test, and LM from
+    # a far start is slow but steady: of the starts that refuted manipulation conflicts, half ran past 30 iterations,
+    # while a failing start stalls after about 20 either way (bench/bench_restart_length.py, docs/verification.md).
+    verify_iterations: int | None = None
     stall_window: int = 10  # stop a run whose error fell by less than stall_decrease
     stall_decrease: float = 1e-3  # (relative) over the last stall_window iterations
     restarts: int = 2  # extra LM runs from perturbed initial values when the first fails
@@ -267,7 +271,7 @@ def _run_lm(
     start: gtsam.Values,
     params: gtsam.LevenbergMarquardtParams,
     config: SolverConfig,
-    run: int,
+    cap: int,
 ) -> tuple[gtsam.Values, int]:
     """LM step by step under our stopping rule; returns the values and the iterations used.
 
@@ -276,7 +280,6 @@ def _run_lm(
     by less than `stall_decrease` (relative) over the last `stall_window` iterations.
     """
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, start, params)
-    cap = config.max_iterations if run == 0 else config.restart_iterations
     threshold = params.getErrorTol()
     history = [optimizer.error()]
     while len(history) <= cap and history[-1] > threshold:
@@ -389,6 +392,7 @@ def solve_component(
     warm: gtsam.Values | None = None,
     runs: Sequence[int | gtsam.Values] | None = None,
     stuck: SolveResult | None = None,
+    start_cap: int | None = None,
 ) -> SolveResult:
     """LM (plus restarts) on G[chosen] as one problem; `chosen` should be connected.
 
@@ -398,6 +402,7 @@ def solve_component(
     `runs` lists the runs to try in order until one succeeds (default 0..restarts): an int is
     run r, a `gtsam.Values` a start of its own (holding every key; a restart's iteration cap).
     The oracle screens with run 0 alone and confirms a conflict with witness starts and restarts.
+    A start of its own runs under `start_cap` iterations (default: a restart's cap); verification gives it more.
 
     Local restarts (`config.restart_hops` not None): a restart re-draws only the variables within that
     many hops of the best run's worst constraint (from the initial values, perturbed) and keeps the
@@ -422,8 +427,10 @@ def solve_component(
         best = (Verdict(False, stuck.worst_constraint, stuck.worst_score), stuck.error, stuck.values.extract(keys))
     iterations = used_runs = 0
     for run in range(1 + config.restarts) if runs is None else runs:
+        cap = config.restart_iterations
         if isinstance(run, gtsam.Values):
             start_values, run = run.extract(keys), 1
+            cap = cap if start_cap is None else start_cap
         elif run > 0 and config.sampler is not None and run % 2 == 0:
             start_values = config.sampler(nlp, keys, _seed_for(config, keys, run)).extract(keys)
         elif run > 0 and config.restart_hops is not None and best is not None and best[0].worst_constraint is not None:
@@ -437,7 +444,7 @@ def solve_component(
             start_values = perturbed(initial, keys, restart_scale(config, run), rng)
         else:
             start_values = first
-        result, used = _run_lm(graph, start_values, params, config, run)
+        result, used = _run_lm(graph, start_values, params, config, config.max_iterations if run == 0 else cap)
         iterations += used
         used_runs += 1
         verdict = config.criterion.judge(nlp, factors, result)

@@ -53,21 +53,43 @@ def test_the_search_grows_the_plan_one_keyframe_at_a_time() -> None:
     assert len(solved) == len(steps) and solved == sorted(solved) and solved[-1] == len(nlp.keys)
 
 
-FAKE = ("robots", 9100003, ("X[b3]@3", "q[r1]@3", "q[r3]@3", "x[b3]@2", "x[b3]@3"))  # fails 12 restarts and the turns
+# A fake conflict: LM from its 12 global verification starts and its grasp turns fails when each run stops at a
+# restart's 30 iterations, and the grasp turns alone fail however long they run.
+FAKE = ("robots", 9100003, ("X[b3]@3", "q[r1]@3", "q[r3]@3", "x[b3]@2", "x[b3]@3"))
 
 
-def test_verification_grows_a_conflict_keyframe_by_keyframe_and_refutes_what_restarts_miss() -> None:
-    from gtsam_fnlp import FeasibilityOracle
+def _fake() -> tuple:
     from manip_factors.builder import SOLVER
 
     setting, seed, names = FAKE
     nlp = build_nlp(*random_problem(setting, seed))
     keys = frozenset(k for k, v in nlp.variables.items() if v.name in names)
     assert len(keys) == len(names)
-    plain = FeasibilityOracle(nlp, config=dataclasses.replace(SOLVER, verify_search=None))
+    return nlp, keys, SOLVER
+
+
+def test_verification_grows_a_conflict_keyframe_by_keyframe_and_refutes_what_restarts_miss() -> None:
+    from gtsam_fnlp import FeasibilityOracle
+
+    nlp, keys, solver = _fake()
+    turns_only = dataclasses.replace(solver, verify_restarts=0, verify_restarts_large=0)
+    plain = FeasibilityOracle(nlp, config=dataclasses.replace(turns_only, verify_search=None))
     assert not plain.is_feasible(keys) and plain.verify(keys)  # LM, its restarts and the grasp turns all fail
-    oracle = FeasibilityOracle(nlp, config=SOLVER)
+    oracle = FeasibilityOracle(nlp, config=turns_only)
     assert not oracle.is_feasible(keys)
     assert not oracle.verify(keys)  # grown from its first keyframe, a block turned there: solved
     witness = oracle.witness(keys)
     assert nlp.config.criterion.judge(nlp, nlp.induced_constraints(keys), witness).feasible
+
+
+def test_verification_starts_run_as_long_as_a_first_run() -> None:
+    from gtsam_fnlp import FeasibilityOracle
+    from gtsam_fnlp.solver import solve_component, verification_starts
+
+    nlp, keys, solver = _fake()
+    starts = verification_starts(nlp, sorted(keys), solver)
+    assert not solve_component(nlp, sorted(keys), solver, runs=starts).feasible  # each stopped at 30 iterations
+    long = solve_component(nlp, sorted(keys), solver, runs=starts, start_cap=solver.max_iterations)
+    assert long.feasible and nlp.config.criterion.judge(nlp, nlp.induced_constraints(keys), long.values).feasible
+    oracle = FeasibilityOracle(nlp, config=dataclasses.replace(solver, verify_search=None))
+    assert not oracle.is_feasible(keys) and not oracle.verify(keys)  # the oracle's verification runs them long

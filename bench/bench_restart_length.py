@@ -1,0 +1,108 @@
+"""How long may a restart run? Verification starts on returned conflicts, LM under each iteration cap.
+
+On fresh plans that LM from the warm start calls infeasible, `find_conflicts(method="gnn")` returns one
+conflict each, verified under the shortest cap asked for (`SolverConfig.verify_iterations`). Every conflict then gets 40 global verification starts from each of three seed streams and its
+grasp turns (`gtsam_fnlp.solver.verification_starts`), and LM runs from each start under every cap asked for.
+A start that solves the conflict refutes it. Reports per cap the starts that solve their conflict, the conflicts
+refuted, and the mean iterations of the starts that fail (the cost a cap saves). The stall rule of the solver
+stops most runs before any cap.
+
+    python bench/bench_restart_length.py --caps 30 60 100 --n 8 --seed 9600000 [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from gtsam_fnlp import find_conflicts
+from gtsam_fnlp.errors import UnsettledConflictError
+from gtsam_fnlp.solver import solve_component, verification_starts
+from manip_factors.builder import SOLVER, build_nlp
+from manip_factors.generate import random_problem
+
+SETTINGS = ("train", "blocks", "robots", "actions")
+SEEDS = (0, 777, 778)  # seed streams of the verification starts
+STARTS = 40  # global starts per stream
+
+
+def conflicts(settings: list[str], n: int, seed: int, cap: int) -> list[tuple[str, int, list[int]]]:
+    """(setting, plan seed, conflict) for each plan of seed..seed+n-1 that LM calls infeasible and gnn answers, its
+    verification starts under `cap` iterations."""
+    found = []
+    for setting in settings:
+        for i in range(n):
+            scene, actions = random_problem(setting, seed + i)
+            nlp = build_nlp(scene, actions, replace(SOLVER, verify_iterations=cap))
+            if nlp.solve().feasible:
+                continue
+            try:
+                result = find_conflicts(nlp, method="gnn", max_conflicts=1)
+            except UnsettledConflictError:
+                continue
+            if len(result):
+                found.append((setting, seed + i, sorted(result[0].variables)))
+                print(f"[{setting} {i + 1}/{n}] conflict of {len(result[0].variables)} variables", file=sys.stderr)
+    return found
+
+
+def runs(setting: str, seed: int, keys: list[int], cap: int) -> list[tuple[bool, int]]:
+    """(solved, iterations) of every verification start of the conflict under the cap."""
+    nlp = build_nlp(*random_problem(setting, seed))
+    out = []
+    for stream in SEEDS:
+        config = replace(nlp.config, seed=stream, verify_restarts=STARTS, verify_restarts_large=STARTS,
+                         restart_iterations=cap)
+        for start in verification_starts(nlp, keys, config):
+            result = solve_component(nlp, keys, config, runs=[start])
+            out.append((result.feasible, result.iterations))
+    return out
+
+
+def run(settings: list[str], n: int, seed: int, caps: list[int]) -> dict[str, Any]:
+    found = conflicts(settings, n, seed, min(caps))
+    summary: dict[str, Any] = {}
+    for cap in caps:
+        solved = failed = refuted = failed_iterations = 0
+        for setting, plan, keys in found:
+            outcomes = runs(setting, plan, keys, cap)
+            hits = [it for ok, it in outcomes if ok]
+            solved += len(hits)
+            refuted += bool(hits)
+            failed += len(outcomes) - len(hits)
+            failed_iterations += sum(it for ok, it in outcomes if not ok)
+        summary[str(cap)] = {"conflicts": len(found), "refuted": refuted, "solving_starts": solved,
+                             "failing_starts": failed, "mean_failed_iterations": failed_iterations / max(failed, 1)}
+        print(f"cap {cap}: {summary[str(cap)]}", file=sys.stderr)
+    return {"settings": settings, "n": n, "seed": seed, "caps": caps, "summary": summary,
+            "conflicts": [{"setting": s, "seed": p, "conflict": k} for s, p, k in found]}
+
+
+def report(out: dict[str, Any]) -> str:
+    lines = ["| cap | conflicts | refuted | starts that solve | mean iterations of a failing start |", "|---|---|---|---|---|"]
+    for cap, s in out["summary"].items():
+        lines.append(f"| {cap} | {s['conflicts']} | {s['refuted']} | {s['solving_starts']} | "
+                     f"{s['mean_failed_iterations']:.1f} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--settings", nargs="+", choices=SETTINGS, default=list(SETTINGS))
+    ap.add_argument("--n", type=int, default=8, help="plans per setting (those LM solves are skipped)")
+    ap.add_argument("--seed", type=int, default=9600000, help="plan i uses seed + i")
+    ap.add_argument("--caps", nargs="+", type=int, default=[30, 60, 100], help="restart iteration caps to compare")
+    ap.add_argument("--json", metavar="PATH", help="also write the summary and the conflicts to PATH")
+    args = ap.parse_args()
+    out = run(args.settings, args.n, args.seed, args.caps)
+    print(report(out))
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
