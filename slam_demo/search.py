@@ -62,6 +62,7 @@ class TrustedGraph:
     built once: a switched-off edge weighs `OFF`, and a banned pose's outgoing edges are switched off
     for the one search, so nothing is rebuilt per call. In Python such a search walked balls of
     thousands of poses per closure; on w10000 with 5 % wrong closures it was 80 % of the detector's time.
+    A long path is as short as the BFS's, but where several are, Dijkstra may pick another one.
     """
 
     def __init__(self, keys: Sequence[int], pairs: Iterable[tuple[int, int]]) -> None:
@@ -86,7 +87,9 @@ class TrustedGraph:
         self._matrix = matrix
 
     def switch(self, p: int, q: int, on: bool) -> None:
-        """Trust (`on`) or distrust the edge p–q, a candidate pair."""
+        """Trust (`on`) or distrust the edge p–q, a candidate pair (a self-loop is on no shortest path: ignored)."""
+        if p == q:
+            return
         a, b = self._slots[(p, q) if p < q else (q, p)]
         self._matrix.data[a] = self._matrix.data[b] = 1.0 if on else OFF
         if on:
