@@ -24,27 +24,52 @@ Solve = Callable[[Sequence[int], gtsam.Values], gtsam.Values | None]
 REDRAWS = 6  # Gaussian redraws of a keyframe's variables, std cycling through 1, 2, 3 x the config's perturbation
 
 
-def keyframe_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve, thorough: bool = True) -> bool:
+def keyframe_search(
+    nlp: FactoredNLP, keys: Sequence[int], solve: Solve, thorough: bool = True, backtracks: int = 0
+) -> bool:
     """True iff G[keys] is solved prefix by prefix of its keyframes (`Search`, the module's doc).
 
     Not `thorough` (`grown_search`), a prefix gets no Gaussian redraws: only the solved keyframes with the new one at
-    the warm start, with the robots where they were, and with the held blocks turned.
+    the warm start, with the robots where they were, and with the held blocks turned. With `backtracks` > 0, a
+    keyframe that no start solves sends the search back to the keyframe before it, which goes on to its next start
+    (an earlier choice, a grasp face say, can make a later step impossible), that many times in all.
     """
     steps = {k: nlp.variables[k].meta.get("step") for k in keys}
     if any(s is None for s in steps.values()):
         return False  # not a plan: no keyframes to grow it by
-    solution = gtsam.Values()
-    for t in sorted(set(steps.values())):
-        prefix = sorted(k for k in keys if steps[k] <= t)
-        new = [k for k in prefix if steps[k] == t]
+    frames = sorted(set(steps.values()))
+    left = [backtracks]
+
+    def grow(i: int, solution: gtsam.Values) -> bool:
+        """Keyframes i.. solved on top of `solution`, the prefix before them."""
+        if i == len(frames):
+            return True
+        prefix = sorted(k for k in keys if steps[k] <= frames[i])
+        new = [k for k in prefix if steps[k] == frames[i]]
         for start in _starts(nlp, prefix, new, solution, steps, thorough):
             found = solve(prefix, start)
-            if found is not None:
-                solution = found.extract(prefix)
-                break
-        else:
-            return False
-    return True
+            if found is None:
+                continue
+            if grow(i + 1, found.extract(prefix)):
+                return True
+            if left[0] <= 0:
+                return False
+            left[0] -= 1
+        return False
+
+    return grow(0, gtsam.Values())
+
+
+BACKTRACKS = 4  # `backtracking_search`: measured in docs/verification.md
+
+
+def backtracking_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:
+    """The keyframe search with `BACKTRACKS` returns to earlier keyframes: the search of a whole plan or an unsettled set.
+
+    A plan's warm start and its greedy growth fix each keyframe's discrete choices one by one; a handover's grasp,
+    say, can leave the block unplaceable two steps later, and only another choice at that handover solves the plan.
+    """
+    return keyframe_search(nlp, keys, solve, backtracks=BACKTRACKS)
 
 
 def _starts(

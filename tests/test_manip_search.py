@@ -11,7 +11,7 @@ from gtsam_fnlp import find_conflicts
 from gtsam_fnlp.errors import UnsettledConflictError
 from manip_factors.builder import LABEL_SOLVER, build_nlp
 from manip_factors.generate import random_problem
-from manip_factors.search import keyframe_search
+from manip_factors.search import backtracking_search, keyframe_search
 
 UNSETTLED = ("train", 4000007)  # 4 steps, 60 variables: LM fails the whole plan; the labeller's one reduction is refuted
 
@@ -51,6 +51,31 @@ def test_the_search_grows_the_plan_one_keyframe_at_a_time() -> None:
 
     assert keyframe_search(nlp, nlp.keys, always) is True
     assert len(solved) == len(steps) and solved == sorted(solved) and solved[-1] == len(nlp.keys)
+
+
+def test_backtracking_returns_to_the_keyframe_whose_first_solution_blocks_the_next() -> None:
+    nlp = build_nlp(*random_problem(*UNSETTLED))
+    steps = {k: int(v.meta["step"]) for k, v in nlp.variables.items()}
+    last = max(steps.values())
+    before = sorted(k for k in nlp.keys if steps[k] == last - 1)
+    first: list[gtsam.Values] = []
+    tried: list[int] = []
+
+    def solve(subset, start: gtsam.Values):
+        """Every prefix solves from any start, except the whole plan on top of keyframe last-1's first solution."""
+        t = max(steps[k] for k in subset)
+        tried.append(t)
+        if t == last - 1 and not first:
+            first.append(start.extract(before))
+        if t == last and start.extract(before).equals(first[0], 1e-12):
+            return None
+        return start.extract(sorted(subset))
+
+    assert keyframe_search(nlp, nlp.keys, solve) is False  # greedy: keyframe last-1's first solution is kept
+    tried.clear()
+    first.clear()
+    assert backtracking_search(nlp, nlp.keys, solve) is True
+    assert tried.count(last - 1) == 2  # keyframe last-1 solved again, from its next start
 
 
 # A fake conflict: LM from its 12 global verification starts and its grasp turns fails when each run stops at a
