@@ -44,7 +44,7 @@ from gtsam_fnlp.solver import solve_component  # noqa: E402
 from manip_factors.builder import SOLVER, build_nlp  # noqa: E402
 from manip_factors.generate import random_problem  # noqa: E402
 from manip_factors.restarts import grasp_turns  # noqa: E402
-from manip_factors.search import backtracking_search, grown_search, keyframe_search  # noqa: E402
+from manip_factors.search import grown_search, keyframe_search  # noqa: E402
 
 NO_SEARCHES: dict[str, Any] = {"search_on_refutation": False, "verify_search": None}
 # name -> overrides of manip_factors.builder.SOLVER
@@ -61,8 +61,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "search_4_12": {"verify_restarts": 4, "verify_restarts_large": 12},  # with the search, fewer restarts
     "search_no_turns": {"verify_starts": None},  # the search, the restarts, no grasp turns from the warm start
     "search_only": {"verify_restarts": 0, "verify_restarts_large": 0},  # the search and grasp turns alone
-    # the whole-plan and unsettled searches return to earlier keyframes (`manip_factors.search.backtracking_search`)
-    "backtracking": {"search": backtracking_search},
+    # the whole-plan and unsettled searches never return to an earlier keyframe (`keyframe_search` without backtracks)
+    "greedy_search": {"search": keyframe_search},
     # verification starts under a restart's cap of 30 iterations, not the first run's 100
     "short_verification": {"verify_iterations": 30},
     # every restart may run as long as the first run, not only the verification starts
@@ -85,7 +85,7 @@ def attack(nlp: FactoredNLP, conflict: frozenset[int]) -> bool:
         if solve_component(nlp, keys, one_run, full).feasible:
             return True
 
-    def solve(subset: list[int] | tuple[int, ...], start: gtsam.Values) -> gtsam.Values | None:
+    def solve(subset: list[int] | tuple[int, ...], start: gtsam.Values, fresh: bool = False) -> gtsam.Values | None:
         result = solve_component(nlp, sorted(subset), one_run, start)
         return result.values if result.feasible else None
 

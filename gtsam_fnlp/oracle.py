@@ -344,6 +344,23 @@ class FeasibilityOracle:
         self.record(s, True)
         return True
 
+    def solve_afresh(self, variables: Iterable[int], start: gtsam.Values, first: bool = False) -> gtsam.Values | None:
+        """The solution LM reaches from `start` on each component of G[S], known feasible or not; None if one fails.
+
+        A backtracking search asks for it: the solution on record is the one it is backing away from.
+        """
+        s = frozenset(variables)
+        runs, warm = ((0,), start) if first else ([start], None)
+        solution = gtsam.Values()
+        for c in sorted(self.nlp.connected_components(s), key=len):
+            result = self._solve_if_feasible(c, runs, warm=warm)
+            if result is None:
+                return None
+            solution.insert(result.values.extract(sorted(c)))
+        self.record(s, True)
+        self._witnesses[s] = solution
+        return solution
+
     def search(self, variables: Iterable[int], search: Search | None = None, first: bool = True) -> bool:
         """True iff the domain's search (`search`, default `SolverConfig.search`) solves G[S]: S is then feasible,
         with a witness.
@@ -358,7 +375,9 @@ class FeasibilityOracle:
         if self.known(s) is True:
             return True
 
-        def solve(subset: Sequence[int], start: gtsam.Values) -> gtsam.Values | None:
+        def solve(subset: Sequence[int], start: gtsam.Values, fresh: bool = False) -> gtsam.Values | None:
+            if fresh:
+                return self.solve_afresh(subset, start, first=first)
             return self.witness(subset) if self.solve_start(subset, start, first=first) else None
 
         return bool(search(self.nlp, sorted(s), solve)) and self.known(s) is True

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import time
 import zlib
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import TYPE_CHECKING, Protocol
@@ -147,17 +147,23 @@ class StartSet(Protocol):
     def __call__(self, nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]: ...
 
 
+class SearchSolve(Protocol):
+    """One solve a `Search` asks for: G[subset] from `start`, afresh or not; the solution or None."""
+
+    def __call__(self, subset: Sequence[int], start: gtsam.Values, fresh: bool = False) -> gtsam.Values | None: ...
+
+
 class Search(Protocol):
     """A domain's search for a solution of G[keys] that LM from the plain starts missed.
 
     `solve(subset, start)` is one counted LM run on G[subset] from `start` (a `gtsam.Values` holding at
-    least `subset`): the solution when it satisfies the criterion, else None. The search may solve smaller
+    least `subset`): the solution when it satisfies the criterion, else None; a subset already known feasible
+    may be answered with the solution on record. `solve(subset, start, True)` always runs from `start`: a
+    search that backtracks needs another solution, not the remembered one. The search may solve smaller
     sets on the way (a plan keyframe by keyframe, say) and returns True iff it solved G[keys] itself.
     """
 
-    def __call__(
-        self, nlp: FactoredNLP, keys: Sequence[int], solve: Callable[[Sequence[int], gtsam.Values], gtsam.Values | None]
-    ) -> bool: ...
+    def __call__(self, nlp: FactoredNLP, keys: Sequence[int], solve: SearchSolve) -> bool: ...
 
 
 @dataclass(frozen=True)

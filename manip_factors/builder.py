@@ -33,7 +33,7 @@ from manip_factors.robot import Robot
 from manip_factors.scene import Scene
 from manip_factors.reach import counted_reach_errors
 from manip_factors.restarts import grasp_turns
-from manip_factors.search import keyframe_search
+from manip_factors.search import backtracking_search, keyframe_search
 from manip_factors.warmstart import home_config, plan_start
 
 BUILDER_NAME = "manip"
@@ -127,11 +127,13 @@ class _NLPWriter:
 # blocks held at the new keyframe turned to another grasp face. The same search runs once on the whole plan when
 # a reduced conflict is first refuted (`SolverConfig.search_on_refutation`), and every conflict must also fail it
 # before its restarts (`SolverConfig.verify_search`): grown keyframe by keyframe, a conflict that restarts and
-# grasp turns let through is solved (docs/verification.md).
+# grasp turns let through is solved (docs/verification.md). The search of a whole plan or an unsettled set backtracks
+# (`search.backtracking_search`): an earlier keyframe's choice, a handover's grasp say, can make a later step
+# impossible; the verification's search of a small conflict does not.
 SOLVER = SolverConfig(
     restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
-    adaptive_lambda=True, strict_attempts=0, confirm_restarts=3, verify_starts=grasp_turns, search=keyframe_search,
-    verify_search=keyframe_search,
+    adaptive_lambda=True, strict_attempts=0, confirm_restarts=3, verify_starts=grasp_turns,
+    search=backtracking_search, verify_search=keyframe_search,
 )
 
 # Labelling (`fnlp generate`) gives a plan up after one refuted screened reduction, not three

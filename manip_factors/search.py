@@ -10,17 +10,17 @@ A prefix that no start solves ends the search: the set stays as undecided as it 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 
 import gtsam
 import numpy as np
 
 from gtsam_fnlp import FactoredNLP
+from gtsam_fnlp.solver import SearchSolve as Solve
 from gtsam_fnlp.solver import keys_digest
 from gtsam_fnlp.values import perturbed
 from manip_factors.restarts import QUARTER_TURNS, held, quarter_turned
 
-Solve = Callable[[Sequence[int], gtsam.Values], gtsam.Values | None]
 REDRAWS = 6  # Gaussian redraws of a keyframe's variables, std cycling through 1, 2, 3 x the config's perturbation
 
 
@@ -39,6 +39,7 @@ def keyframe_search(
         return False  # not a plan: no keyframes to grow it by
     frames = sorted(set(steps.values()))
     left = [backtracks]
+    fresh = [False]  # after a first backtrack every solve runs from its start: the sets on record hold the old choice
 
     def grow(i: int, solution: gtsam.Values) -> bool:
         """Keyframes i.. solved on top of `solution`, the prefix before them."""
@@ -47,7 +48,7 @@ def keyframe_search(
         prefix = sorted(k for k in keys if steps[k] <= frames[i])
         new = [k for k in prefix if steps[k] == frames[i]]
         for start in _starts(nlp, prefix, new, solution, steps, thorough):
-            found = solve(prefix, start)
+            found = solve(prefix, start, fresh[0])
             if found is None:
                 continue
             if grow(i + 1, found.extract(prefix)):
@@ -55,6 +56,7 @@ def keyframe_search(
             if left[0] <= 0:
                 return False
             left[0] -= 1
+            fresh[0] = True
         return False
 
     return grow(0, gtsam.Values())

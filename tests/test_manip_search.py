@@ -35,7 +35,7 @@ def test_the_search_grows_the_plan_one_keyframe_at_a_time() -> None:
     nlp = build_nlp(*random_problem(*UNSETTLED))
     asked: list[int] = []
 
-    def solve(subset, start: gtsam.Values):
+    def solve(subset, start: gtsam.Values, fresh: bool = False):
         asked.append(max(int(nlp.variables[k].meta["step"]) for k in subset))
         assert all(start.exists(k) for k in subset)
         return None  # no start solves anything: the search stops at the first keyframe
@@ -45,7 +45,7 @@ def test_the_search_grows_the_plan_one_keyframe_at_a_time() -> None:
     steps = {int(v.meta["step"]) for v in nlp.variables.values()}
     solved: list[int] = []
 
-    def always(subset, start: gtsam.Values):
+    def always(subset, start: gtsam.Values, fresh: bool = False):
         solved.append(len(subset))
         return start.extract(sorted(subset))
 
@@ -61,7 +61,7 @@ def test_backtracking_returns_to_the_keyframe_whose_first_solution_blocks_the_ne
     first: list[gtsam.Values] = []
     tried: list[int] = []
 
-    def solve(subset, start: gtsam.Values):
+    def solve(subset, start: gtsam.Values, fresh: bool = False):
         """Every prefix solves from any start, except the whole plan on top of keyframe last-1's first solution."""
         t = max(steps[k] for k in subset)
         tried.append(t)
@@ -118,3 +118,23 @@ def test_verification_starts_run_as_long_as_a_first_run() -> None:
     assert long.feasible and nlp.config.criterion.judge(nlp, nlp.induced_constraints(keys), long.values).feasible
     oracle = FeasibilityOracle(nlp, config=dataclasses.replace(solver, verify_search=None))
     assert not oracle.is_feasible(keys) and not oracle.verify(keys)  # the oracle's verification runs them long
+
+
+def test_backtracking_settles_a_plan_that_the_greedy_search_leaves_unsettled() -> None:
+    from gtsam_fnlp.solver import solve_component
+
+    nlp = build_nlp(*random_problem("actions", 9600003))  # 9 steps, two handovers, 120 variables
+    one_run = dataclasses.replace(nlp.config, restarts=0)
+    solutions: list[gtsam.Values] = []
+
+    def solve(subset, start: gtsam.Values, fresh: bool = False):
+        result = solve_component(nlp, sorted(subset), one_run, start)
+        if result.feasible and len(subset) == len(nlp.keys):
+            solutions.append(result.values)
+        return result.values if result.feasible else None
+
+    assert not nlp.solve().feasible
+    assert keyframe_search(nlp, nlp.keys, solve) is False  # keyframe 4's placement fails on keyframe 3's handover
+    assert backtracking_search(nlp, nlp.keys, solve) is True
+    verdict = nlp.config.criterion.judge(nlp, list(range(len(nlp.constraints))), solutions[-1])
+    assert verdict.feasible  # a certificate for the whole plan
