@@ -5,7 +5,8 @@ LM on a whole plan from the warm start can stall where the plan, grown one keyfr
 from there fails, from the previous keyframe's configurations (the robots stay where they were), then with the
 blocks held at t turned to their other grasp faces, the discrete choice a Gaussian restart almost never makes,
 then from `REDRAWS` Gaussian redraws of keyframe t's variables alone (the earlier keyframes kept as solved).
-A prefix that no start solves ends the search: the set stays as undecided as it was.
+A prefix that no start solves ends the search, the set as undecided as it was, or with backtracking sends it back
+to the keyframe before, to that keyframe's next start (`backtracking_search`).
 """
 
 from __future__ import annotations
@@ -62,14 +63,14 @@ def keyframe_search(
     return grow(0, gtsam.Values())
 
 
-BACKTRACKS = 4  # `backtracking_search`: measured in docs/verification.md
+BACKTRACKS = 4  # `backtracking_search`'s returns in all; 3 settle +Actions 9600003 (docs/verification.md)
 
 
 def backtracking_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:
     """The keyframe search with `BACKTRACKS` returns to earlier keyframes: the search of a whole plan or an unsettled set.
 
     A plan's warm start and its greedy growth fix each keyframe's discrete choices one by one; a handover's grasp,
-    say, can leave the block unplaceable two steps later, and only another choice at that handover solves the plan.
+    say, can leave the block unplaceable a step later, and only another choice at that handover solves the plan.
     """
     return keyframe_search(nlp, keys, solve, backtracks=BACKTRACKS)
 
