@@ -121,20 +121,12 @@ def test_verification_starts_run_as_long_as_a_first_run() -> None:
 
 
 def test_backtracking_settles_a_plan_that_the_greedy_search_leaves_unsettled() -> None:
-    from gtsam_fnlp.solver import solve_component
+    from gtsam_fnlp import FeasibilityOracle
 
     nlp = build_nlp(*random_problem("actions", 9600003))  # 9 steps, two handovers, 120 variables
-    one_run = dataclasses.replace(nlp.config, restarts=0)
-    solutions: list[gtsam.Values] = []
-
-    def solve(subset, start: gtsam.Values, fresh: bool = False):
-        result = solve_component(nlp, sorted(subset), one_run, start)
-        if result.feasible and len(subset) == len(nlp.keys):
-            solutions.append(result.values)
-        return result.values if result.feasible else None
-
-    assert not nlp.solve().feasible
-    assert keyframe_search(nlp, nlp.keys, solve) is False  # keyframe 4's placement fails on keyframe 3's handover
-    assert backtracking_search(nlp, nlp.keys, solve) is True
-    verdict = nlp.config.criterion.judge(nlp, list(range(len(nlp.constraints))), solutions[-1])
+    oracle = FeasibilityOracle(nlp)
+    assert not oracle.is_feasible(nlp.keys)
+    assert not oracle.search(nlp.keys, keyframe_search)  # keyframe 4's placement fails on keyframe 3's handover
+    assert oracle.search(nlp.keys, backtracking_search)  # the same oracle, whose record holds the greedy choices
+    verdict = nlp.config.criterion.judge(nlp, list(range(len(nlp.constraints))), oracle.witness(nlp.keys))
     assert verdict.feasible  # a certificate for the whole plan
