@@ -22,7 +22,7 @@ from typing import Any
 
 from manip_factors.builder import LABEL_SOLVER
 from manip_factors.datagen import PAPER_SETTINGS, label_or_skip
-from manip_factors.search import keyframe_search
+from manip_factors.search import backtracking_search
 
 # name -> (whole_first, overrides of manip_factors.builder.LABEL_SOLVER, the labeller's solver)
 VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
@@ -39,7 +39,7 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "restart_cap_20": (True, {"restart_iterations": 20}),  # restarts stop at 20 iterations, not 30
     "restart_cap_100": (True, {"restart_iterations": 100}),  # restarts as long as the first run: the stall rule stops them
     "short_verification": (True, {"verify_iterations": 30}),  # verification starts under a restart's cap, not 100
-    "greedy_search": (True, {"search": keyframe_search}),  # the whole-plan search never returns to an earlier keyframe
+    "backtracking": (True, {"search": backtracking_search}),  # the whole-plan search returns to earlier keyframes
     "attempts_1_1": (True, {"screened_attempts": 1, "strict_attempts": 1}),  # one of each, not three and two
     "no_retry": (True, {"retry_from_refuted": False}),  # no whole-set retry from a refuted conflict's solution
     "verify_12_all": (True, {"verify_restarts_large": 0}),  # 12 verification restarts for large conflicts too, not 40

@@ -142,7 +142,12 @@ SOLVER = SolverConfig(
 # --n 10 --max-solves 100 --attack --seed 8000000, the variants then named default and screened_1): 1.06x
 # (Train), 1.08x (+Blocks), 1.11x (+Robots), 1.14x (+Actions) less time, the very same conflicts, skips and
 # fakes on 40 of 40 NLPs (and on 20 of 20 at --seed 6000000, 1.00-1.08x).
-LABEL_SOLVER = replace(SOLVER, screened_attempts=1, confirm_restarts=30)
+#
+# Labelling's search does not backtrack (`search=keyframe_search`): on a plan that stays unsettled, backtracking
+# re-solves every later prefix afresh and spends the labeller's solve budget (+Robots 9700005 runs into it, and
+# +Robots takes 1.74x the seconds per NLP: `bench/bench_label_speed.py --variants default backtracking --settings
+# robots --n 6 --seed 9700000 --max-solves 100`), while a user's one plan is worth the answer it may get.
+LABEL_SOLVER = replace(SOLVER, screened_attempts=1, confirm_restarts=30, search=keyframe_search)
 
 
 def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:

@@ -63,7 +63,7 @@ def keyframe_search(
     return grow(0, gtsam.Values())
 
 
-BACKTRACKS = 4  # `backtracking_search`'s returns in all; 3 settle +Actions 9600003 (docs/verification.md)
+BACKTRACKS = 4  # `backtracking_search`'s returns in all: 2 to 4 settle +Actions 9600003, each costs solves (docs/verification.md)
 
 
 def backtracking_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:
