@@ -19,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from gtsam_fnlp import find_conflicts
+from gtsam_fnlp import FactoredNLP, find_conflicts
 from gtsam_fnlp.errors import UnsettledConflictError
 from gtsam_fnlp.solver import solve_component, verification_starts
 from manip_factors.builder import SOLVER, build_nlp
@@ -30,9 +30,9 @@ SEEDS = (0, 777, 778)  # seed streams of the verification starts
 STARTS = 40  # global starts per stream
 
 
-def conflicts(settings: list[str], n: int, seed: int, cap: int) -> list[tuple[str, int, list[int]]]:
-    """(setting, plan seed, conflict) for each plan of seed..seed+n-1 that LM calls infeasible and gnn answers, its
-    verification starts under `cap` iterations."""
+def conflicts(settings: list[str], n: int, seed: int, cap: int) -> list[tuple[str, int, list[int], FactoredNLP]]:
+    """(setting, plan seed, conflict, the plan's NLP) for each plan of seed..seed+n-1 that LM calls infeasible and gnn
+    answers, its verification starts under `cap` iterations."""
     found = []
     for setting in settings:
         for i in range(n):
@@ -45,41 +45,37 @@ def conflicts(settings: list[str], n: int, seed: int, cap: int) -> list[tuple[st
             except UnsettledConflictError:
                 continue
             if len(result):
-                found.append((setting, seed + i, sorted(result[0].variables)))
+                found.append((setting, seed + i, sorted(result[0].variables), nlp))
                 print(f"[{setting} {i + 1}/{n}] conflict of {len(result[0].variables)} variables", file=sys.stderr)
     return found
 
 
-def runs(setting: str, seed: int, keys: list[int], cap: int) -> list[tuple[bool, int]]:
-    """(solved, iterations) of every verification start of the conflict under the cap."""
-    nlp = build_nlp(*random_problem(setting, seed))
-    out = []
+def runs(nlp: FactoredNLP, keys: list[int], caps: list[int]) -> dict[int, list[tuple[bool, int]]]:
+    """Per cap, (solved, iterations) of every verification start of the conflict: the same starts under each cap."""
+    out: dict[int, list[tuple[bool, int]]] = {cap: [] for cap in caps}
     for stream in SEEDS:
-        config = replace(nlp.config, seed=stream, verify_restarts=STARTS, verify_restarts_large=STARTS,
-                         restart_iterations=cap)
+        config = replace(nlp.config, seed=stream, verify_restarts=STARTS, verify_restarts_large=STARTS)
         for start in verification_starts(nlp, keys, config):
-            result = solve_component(nlp, keys, config, runs=[start])
-            out.append((result.feasible, result.iterations))
+            for cap in caps:
+                result = solve_component(nlp, keys, config, runs=[start], start_cap=cap)
+                out[cap].append((result.feasible, result.iterations))
     return out
 
 
 def run(settings: list[str], n: int, seed: int, caps: list[int]) -> dict[str, Any]:
     found = conflicts(settings, n, seed, min(caps))
+    outcomes = [runs(nlp, keys, caps) for _, _, keys, nlp in found]
     summary: dict[str, Any] = {}
     for cap in caps:
-        solved = failed = refuted = failed_iterations = 0
-        for setting, plan, keys in found:
-            outcomes = runs(setting, plan, keys, cap)
-            hits = [it for ok, it in outcomes if ok]
-            solved += len(hits)
-            refuted += bool(hits)
-            failed += len(outcomes) - len(hits)
-            failed_iterations += sum(it for ok, it in outcomes if not ok)
-        summary[str(cap)] = {"conflicts": len(found), "refuted": refuted, "solving_starts": solved,
-                             "failing_starts": failed, "mean_failed_iterations": failed_iterations / max(failed, 1)}
+        per_conflict = [o[cap] for o in outcomes]
+        hits = [[it for ok, it in runs_ if ok] for runs_ in per_conflict]
+        failed = [it for runs_ in per_conflict for ok, it in runs_ if not ok]
+        summary[str(cap)] = {"conflicts": len(found), "refuted": sum(bool(h) for h in hits),
+                             "solving_starts": sum(len(h) for h in hits), "failing_starts": len(failed),
+                             "mean_failed_iterations": sum(failed) / max(len(failed), 1)}
         print(f"cap {cap}: {summary[str(cap)]}", file=sys.stderr)
     return {"settings": settings, "n": n, "seed": seed, "caps": caps, "summary": summary,
-            "conflicts": [{"setting": s, "seed": p, "conflict": k} for s, p, k in found]}
+            "conflicts": [{"setting": s, "seed": p, "conflict": k} for s, p, k, _ in found]}
 
 
 def report(out: dict[str, Any]) -> str:

@@ -54,26 +54,26 @@ class _SubsetIndex:
             self._by_key.setdefault(self._key(s), {})[s] = None
 
     def discard(self, s: frozenset[int]) -> None:
-        if self._sets.pop(s, 0) is None:
-            bucket = self._by_key[self._key(s)]
-            del bucket[s]
+        if s in self._sets:
+            del self._sets[s]
+            del self._by_key[self._key(s)][s]
+
+    def _inside(self, s: frozenset[int]) -> Iterator[frozenset[int]]:
+        """The stored sets inside `s`, from the buckets of its keys (or, when fewer, from every bucket)."""
+        by_key = self._by_key
+        yield from by_key.get(None, ())
+        if len(by_key) < len(s):
+            yield from (i for k, bucket in by_key.items() if k in s for i in bucket if i <= s)
+        else:
+            yield from (i for k in s for i in by_key.get(k, ()) if i <= s)
 
     def subsets_of(self, s: frozenset[int]) -> list[frozenset[int]]:
         """The stored sets inside `s`."""
-        by_key = self._by_key
-        out = [i for i in by_key.get(None, ())]
-        if len(by_key) < len(s):
-            return out + [i for k, bucket in by_key.items() if k in s for i in bucket if i <= s]
-        return out + [i for k in s for i in by_key.get(k, ()) if i <= s]
+        return list(self._inside(s))
 
     def any_subset_of(self, s: frozenset[int]) -> bool:
         """True iff some stored set lies inside `s`."""
-        by_key = self._by_key
-        if None in by_key and by_key[None]:
-            return True
-        if len(by_key) < len(s):
-            return any(i <= s for k, bucket in by_key.items() if k in s for i in bucket)
-        return any(i <= s for k in s for i in by_key.get(k, ()))
+        return next(self._inside(s), None) is not None
 
     def drop_subsets_of(self, s: frozenset[int]) -> None:
         """Remove every stored set inside `s`."""
@@ -319,18 +319,22 @@ class FeasibilityOracle:
         start.update(witness)
         return self.solve_start(variables, start)
 
-    def solve_start(self, variables: Iterable[int], start: gtsam.Values, first: bool = False) -> bool:
+    def solve_start(
+        self, variables: Iterable[int], start: gtsam.Values, first: bool = False, fresh: bool = False
+    ) -> bool:
         """True iff one LM run from `start` (holding every key of S) solves G[S]; one counted run per unknown component.
 
         The run has a restart's iteration cap, or with `first` the first run's (a search's main solve of each set).
+        With `fresh`, components known feasible are solved again from `start` and S's witness becomes the new
+        solution: a backtracking search backs away from the solution on record.
         Only a success is recorded, with its witness: one start failing says nothing that restarts have not.
         """
         s = frozenset(variables)
-        if self.known(s) is True:
+        if not fresh and self.known(s) is True:
             return True
         components = sorted(self.nlp.connected_components(s), key=len)
         for c in components:
-            if self.known(c) is True:
+            if not fresh and self.known(c) is True:
                 continue
             runs, warm = ((0,), start) if first else ([start], None)  # run 0 from `start`, or `start` as a restart
             if self._solve_if_feasible(c, runs, warm=warm) is None:
@@ -343,23 +347,6 @@ class FeasibilityOracle:
             self._witnesses[s] = witness
         self.record(s, True)
         return True
-
-    def solve_afresh(self, variables: Iterable[int], start: gtsam.Values, first: bool = False) -> gtsam.Values | None:
-        """The solution LM reaches from `start` on each component of G[S], known feasible or not; None if one fails.
-
-        A backtracking search asks for it: the solution on record is the one it is backing away from.
-        """
-        s = frozenset(variables)
-        runs, warm = ((0,), start) if first else ([start], None)
-        solution = gtsam.Values()
-        for c in sorted(self.nlp.connected_components(s), key=len):
-            result = self._solve_if_feasible(c, runs, warm=warm)
-            if result is None:
-                return None
-            solution.insert(result.values.extract(sorted(c)))
-        self.record(s, True)
-        self._witnesses[s] = solution
-        return solution
 
     def search(self, variables: Iterable[int], search: Search | None = None, first: bool = True) -> bool:
         """True iff the domain's search (`search`, default `SolverConfig.search`) solves G[S]: S is then feasible,
@@ -376,9 +363,7 @@ class FeasibilityOracle:
             return True
 
         def solve(subset: Sequence[int], start: gtsam.Values, fresh: bool = False) -> gtsam.Values | None:
-            if fresh:
-                return self.solve_afresh(subset, start, first=first)
-            return self.witness(subset) if self.solve_start(subset, start, first=first) else None
+            return self.witness(subset) if self.solve_start(subset, start, first=first, fresh=fresh) else None
 
         return bool(search(self.nlp, sorted(s), solve)) and self.known(s) is True
 
@@ -448,8 +433,11 @@ class FeasibilityOracle:
         return [f for f in self._witnesses if s <= f]
 
     def witness(self, variables: Iterable[int]) -> gtsam.Values | None:
-        """Values satisfying every constraint of G[S], from a solved feasible superset of S, if any."""
+        """Values satisfying every constraint of G[S]: S's own latest solution, else a solved feasible superset's."""
         s = frozenset(variables)
+        own = self._witnesses.get(s)
+        if own is not None:
+            return own
         for f, values in self._witnesses.items():
             if s <= f:
                 return values

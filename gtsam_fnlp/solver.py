@@ -435,7 +435,7 @@ def solve_component(
     for run in range(1 + config.restarts) if runs is None else runs:
         cap = config.restart_iterations
         if isinstance(run, gtsam.Values):
-            start_values, run = run.extract(keys), 1
+            start_values = run.extract(keys)
             cap = cap if start_cap is None else start_cap
         elif run > 0 and config.sampler is not None and run % 2 == 0:
             start_values = config.sampler(nlp, keys, _seed_for(config, keys, run)).extract(keys)
@@ -449,8 +449,8 @@ def solve_component(
             rng = _seed_for(config, keys, run)
             start_values = perturbed(initial, keys, restart_scale(config, run), rng)
         else:
-            start_values = first
-        result, used = _run_lm(graph, start_values, params, config, config.max_iterations if run == 0 else cap)
+            start_values, cap = first, config.max_iterations
+        result, used = _run_lm(graph, start_values, params, config, cap)
         iterations += used
         used_runs += 1
         verdict = config.criterion.judge(nlp, factors, result)

@@ -39,31 +39,33 @@ def keyframe_search(
     if any(s is None for s in steps.values()):
         return False  # not a plan: no keyframes to grow it by
     frames = sorted(set(steps.values()))
-    left = [backtracks]
-    fresh = [False]  # after a first backtrack every solve runs from its start: the sets on record hold the old choice
+    left = backtracks
+    fresh = False  # after a first backtrack every solve runs from its start: the sets on record hold the old choice
 
     def grow(i: int, solution: gtsam.Values) -> bool:
         """Keyframes i.. solved on top of `solution`, the prefix before them."""
+        nonlocal left, fresh
         if i == len(frames):
             return True
         prefix = sorted(k for k in keys if steps[k] <= frames[i])
         new = [k for k in prefix if steps[k] == frames[i]]
         for start in _starts(nlp, prefix, new, solution, steps, thorough):
-            found = solve(prefix, start, fresh[0])
+            found = solve(prefix, start, fresh)
             if found is None:
                 continue
             if grow(i + 1, found.extract(prefix)):
                 return True
-            if left[0] <= 0:
+            if left <= 0:
                 return False
-            left[0] -= 1
-            fresh[0] = True
+            left, fresh = left - 1, True
         return False
 
     return grow(0, gtsam.Values())
 
 
-BACKTRACKS = 4  # `backtracking_search`'s returns in all: 2 to 4 settle +Actions 9600003, each costs solves (docs/verification.md)
+# `backtracking_search`'s returns in all: through an oracle that already ran the greedy search on +Actions 9600003,
+# 2 do not settle it and 4 do (tests/test_manip_search.py); each one costs solves (docs/verification.md).
+BACKTRACKS = 4
 
 
 def backtracking_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:

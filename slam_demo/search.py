@@ -73,18 +73,15 @@ class TrustedGraph:
         self._index = {k: n for n, k in enumerate(self.keys)}
         self.adjacency: dict[int, set[int]] = {k: set() for k in self.keys}
         distinct = sorted({(min(p, q), max(p, q)) for p, q in pairs if p != q})
-        rows = np.array([self._index[p] for p, _ in distinct] + [self._index[q] for _, q in distinct], dtype=np.int64)
-        cols = np.array([self._index[q] for _, q in distinct] + [self._index[p] for p, _ in distinct], dtype=np.int64)
-        order = np.arange(len(rows))
-        n = len(self.keys)
-        matrix = csr_matrix((order + 1.0, (rows, cols)), shape=(n, n))  # data: 1 + the entry's position in rows
-        matrix.sort_indices()
-        slot_of_entry = np.empty(len(rows), dtype=np.int64)
-        slot_of_entry[matrix.data.astype(np.int64) - 1] = np.arange(len(rows))
-        half = len(distinct)
-        self._slots = {pair: (int(slot_of_entry[m]), int(slot_of_entry[m + half])) for m, pair in enumerate(distinct)}
-        matrix.data[:] = OFF
-        self._matrix = matrix
+        a = np.array([self._index[p] for p, _ in distinct], dtype=np.int64)
+        b = np.array([self._index[q] for _, q in distinct], dtype=np.int64)
+        rows, cols = np.concatenate([a, b]), np.concatenate([b, a])  # both directions of every pair
+        order = np.lexsort((cols, rows))  # CSR's own order of its entries: by row, then by column
+        slot = np.empty_like(order)
+        slot[order] = np.arange(len(order))  # entry -> its position in the matrix's data
+        n, half = len(self.keys), len(distinct)
+        self._matrix = csr_matrix((np.full(len(order), OFF), (rows[order], cols[order])), shape=(n, n))
+        self._slots = {pair: (int(slot[m]), int(slot[m + half])) for m, pair in enumerate(distinct)}
 
     def switch(self, p: int, q: int, on: bool) -> None:
         """Trust (`on`) or distrust the edge p–q, a candidate pair (a self-loop is on no shortest path: ignored)."""
