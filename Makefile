@@ -3,7 +3,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench constraints clean
+.PHONY: demo test lint bench constraints clean
 
 # everything (the core and its extras manip, learn, viz, ray, tamp) plus the test tools, at the tested versions
 $(STAMP): pyproject.toml constraints.txt
@@ -17,6 +17,12 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+# the linter, the formatter's check and the type checker on the core: fast, and green on main
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 bench: $(STAMP)
 	$(PY) bench/bench_core.py

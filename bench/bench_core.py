@@ -216,8 +216,9 @@ def pose_graph(n_poses: int, n_chords: int, rng: np.random.Generator) -> GraphSp
 
 
 # ---------------------------------------------------------------------------- 1. solve time
-def check_custom(spec: GraphSpec, builtin: gtsam.NonlinearFactorGraph, custom: gtsam.NonlinearFactorGraph,
-                 values: gtsam.Values) -> dict[str, float]:
+def check_custom(
+    spec: GraphSpec, builtin: gtsam.NonlinearFactorGraph, custom: gtsam.NonlinearFactorGraph, values: gtsam.Values
+) -> dict[str, float]:
     """Largest differences custom vs built-in: residuals, linearized systems, numerical Jacobians."""
     error_diff = max(
         float(np.max(np.abs(builtin.at(i).unwhitenedError(values) - custom.at(i).unwhitenedError(values))))
@@ -233,9 +234,7 @@ def check_custom(spec: GraphSpec, builtin: gtsam.NonlinearFactorGraph, custom: g
         "max_residual_diff": error_diff,
         "max_linearized_jacobian_diff": float(np.max(np.abs(a_builtin - a_custom))) * SIGMA,
         "max_linearized_rhs_diff": float(np.max(np.abs(b_builtin - b_custom))) * SIGMA,
-        "max_numerical_jacobian_diff": max(
-            float(np.max(np.abs(a - n))) for a, n in zip(residual(*args)[1], numeric)
-        ),
+        "max_numerical_jacobian_diff": max(float(np.max(np.abs(a - n))) for a, n in zip(residual(*args)[1], numeric)),
     }
 
 
@@ -359,9 +358,7 @@ def planted_conflict(n: int, size: int, rng: np.random.Generator) -> tuple[Graph
             i = int(rng.integers(lo, hi - 1))
             spec.add_edge(i, min(hi, i + int(rng.integers(2, 9))))
     variables = frozenset(key(i) for i in range(first, last + 1))
-    factors = frozenset(
-        1 + e for e, (i, j, _) in enumerate(spec.edges) if first <= min(i, j) and max(i, j) <= last
-    )
+    factors = frozenset(1 + e for e, (i, j, _) in enumerate(spec.edges) if first <= min(i, j) and max(i, j) <= last)
     assert planted_factor in factors and len(factors) == size
     return spec, variables, factors
 
@@ -417,18 +414,39 @@ def report(result: dict[str, Any]) -> str:
     solve = format_table(
         ["factors", "build", "median ms", "min ms", "linearize ms", "LM iters", "feasible"],
         [
-            [st["factors"], name, f"{st[name]['median_ms']:.2f}", f"{st[name]['min_ms']:.2f}",
-             f"{st[name]['linearize_median_ms']:.3f}", st[name]["iterations"], st[name]["feasible"]]
+            [
+                st["factors"],
+                name,
+                f"{st[name]['median_ms']:.2f}",
+                f"{st[name]['min_ms']:.2f}",
+                f"{st[name]['linearize_median_ms']:.3f}",
+                st[name]["iterations"],
+                st[name]["feasible"],
+            ]
             for name in ("builtin", "custom")
         ],
     )
     fi = result["false_infeasible"]
     rates = format_table(
-        ["max rotation", "stopping rule", "judged infeasible", "rate", "Point2/Pose2/Pose3", "median iters",
-         "median ms"],
         [
-            [f"{level['max_rotation']:.2f}", name, f"{c['infeasible']}/{fi['graphs']}", f"{c['rate']:.3f}",
-             "/".join(str(c["by_space"][s.name]) for s in SPACES), c["median_iterations"], f"{c['median_ms']:.2f}"]
+            "max rotation",
+            "stopping rule",
+            "judged infeasible",
+            "rate",
+            "Point2/Pose2/Pose3",
+            "median iters",
+            "median ms",
+        ],
+        [
+            [
+                f"{level['max_rotation']:.2f}",
+                name,
+                f"{c['infeasible']}/{fi['graphs']}",
+                f"{c['rate']:.3f}",
+                "/".join(str(c["by_space"][s.name]) for s in SPACES),
+                c["median_iterations"],
+                f"{c['median_ms']:.2f}",
+            ]
             for level in fi["levels"]
             for name, c in level["configs"].items()
         ],
@@ -437,8 +455,14 @@ def report(result: dict[str, Any]) -> str:
     conflicts = format_table(
         ["variables", "factors", "method", "solves", "seconds", "recovered"],
         [
-            [r["variables"], r["factors"], r["method"], f"{r['solves']:.1f}", f"{r['seconds']:.3f}",
-             f"{r['recovered']}/{r['trials']}"]
+            [
+                r["variables"],
+                r["factors"],
+                r["method"],
+                f"{r['solves']:.1f}",
+                f"{r['seconds']:.3f}",
+                f"{r['recovered']}/{r['trials']}",
+            ]
             for r in cf["rows"]
         ],
     )
@@ -495,8 +519,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "seed": args.seed,
         "quick": quick,
-        "environment": {"python": platform.python_version(), "machine": platform.machine(),
-                        "gtsam": getattr(gtsam, "__version__", "unknown")},
+        "environment": {
+            "python": platform.python_version(),
+            "machine": platform.machine(),
+            "gtsam": getattr(gtsam, "__version__", "unknown"),
+        },
         "solve_time": solve_time,
         "false_infeasible": false_infeasible,
         "conflicts": conflicts,

@@ -26,12 +26,26 @@ def measure(setting: str, n: int, seed: int, max_conflicts: int, workers: int, b
     """One fresh `generate` run; wall time includes starting the workers."""
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        manifest = generate(setting, n, seed, out, workers=workers, backend=backend, max_conflicts=max_conflicts,
-                            shard_size=max(n, 1), progress=False)
+        manifest = generate(
+            setting,
+            n,
+            seed,
+            out,
+            workers=workers,
+            backend=backend,
+            max_conflicts=max_conflicts,
+            shard_size=max(n, 1),
+            progress=False,
+        )
         wall = time.perf_counter() - start
     cost = labelling_cost(manifest)
     return {
-        "setting": setting, "n": n, "workers": workers, "backend": backend, "wall_s": wall, "nlps_per_s": n / wall,
+        "setting": setting,
+        "n": n,
+        "workers": workers,
+        "backend": backend,
+        "wall_s": wall,
+        "nlps_per_s": n / wall,
         **{k: cost[k] for k in ("solves_per_nlp", "label_s_per_nlp", "feasible", "conflicts")},
         "skipped": manifest["skipped"],
     }
@@ -59,25 +73,41 @@ def main() -> None:
     for s in args.settings:
         per_setting.append(measure(s, args.n, args.seed, args.max_conflicts, args.workers))
         print(json.dumps(per_setting[-1]), file=sys.stderr, flush=True)
-    speedup = {b: next(r["nlps_per_s"] for r in scaling if r["backend"] == b and r["workers"] == 2)
-               / next(r["nlps_per_s"] for r in scaling if r["backend"] == b and r["workers"] == 1) for b in backends}
+    speedup = {
+        b: next(r["nlps_per_s"] for r in scaling if r["backend"] == b and r["workers"] == 2)
+        / next(r["nlps_per_s"] for r in scaling if r["backend"] == b and r["workers"] == 1)
+        for b in backends
+    }
     label = {r["setting"]: r["label_s_per_nlp"] for r in per_setting}
     serial = paper_size_hours(label) * 3600
-    estimate = {"nlps": {s: PAPER_SIZE[s] for s in label if s in PAPER_SIZE}, "serial_hours": serial / 3600,
-                "two_worker_hours": serial / speedup["local"] / 3600, "max_conflicts": args.max_conflicts}
-    doc = {"per_setting": per_setting, "scaling": scaling, "speedup_2_workers": speedup, "paper_size_estimate": estimate}
+    estimate = {
+        "nlps": {s: PAPER_SIZE[s] for s in label if s in PAPER_SIZE},
+        "serial_hours": serial / 3600,
+        "two_worker_hours": serial / speedup["local"] / 3600,
+        "max_conflicts": args.max_conflicts,
+    }
+    doc = {
+        "per_setting": per_setting,
+        "scaling": scaling,
+        "speedup_2_workers": speedup,
+        "paper_size_estimate": estimate,
+    }
     if args.json:
         print(json.dumps(doc, indent=2))
         return
     print(f"{'setting':8} {'n':>3} {'NLP/s':>7} {'solves/NLP':>10} {'s/NLP':>7} feasible conflicts skipped")
     for r in per_setting:
-        print(f"{r['setting']:8} {r['n']:3d} {r['nlps_per_s']:7.3f} {r['solves_per_nlp']:10.1f} "
-              f"{r['label_s_per_nlp']:7.2f} {r['feasible']:8d} {r['conflicts']:9d} {r['skipped']:7d}")
+        print(
+            f"{r['setting']:8} {r['n']:3d} {r['nlps_per_s']:7.3f} {r['solves_per_nlp']:10.1f} "
+            f"{r['label_s_per_nlp']:7.2f} {r['feasible']:8d} {r['conflicts']:9d} {r['skipped']:7d}"
+        )
     for r in scaling:
         print(f"scaling {r['backend']:5} workers={r['workers']}: {r['nlps_per_s']:.3f} NLP/s ({r['wall_s']:.1f} s)")
     print("2-worker speed-up: " + ", ".join(f"{b} {v:.2f}x" for b, v in speedup.items()))
-    print(f"paper-size set {estimate['nlps']} at K={args.max_conflicts}: {estimate['serial_hours']:.1f} h serial, "
-          f"{estimate['two_worker_hours']:.1f} h on 2 workers")
+    print(
+        f"paper-size set {estimate['nlps']} at K={args.max_conflicts}: {estimate['serial_hours']:.1f} h serial, "
+        f"{estimate['two_worker_hours']:.1f} h on 2 workers"
+    )
 
 
 if __name__ == "__main__":

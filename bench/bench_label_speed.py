@@ -37,7 +37,10 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "screened_2": (True, {"screened_attempts": 2}),  # two
     "screened_3": (True, {"screened_attempts": 3}),  # three (extraction's SOLVER)
     "restart_cap_20": (True, {"restart_iterations": 20}),  # restarts stop at 20 iterations, not 30
-    "restart_cap_100": (True, {"restart_iterations": 100}),  # restarts as long as the first run: the stall rule stops them
+    "restart_cap_100": (
+        True,
+        {"restart_iterations": 100},
+    ),  # restarts as long as the first run: the stall rule stops them
     "short_verification": (True, {"verify_iterations": 30}),  # verification starts under a restart's cap, not 100
     "backtracking": (True, {"search": backtracking_search}),  # the whole-plan search returns to earlier keyframes
     "attempts_1_1": (True, {"screened_attempts": 1, "strict_attempts": 1}),  # one of each, not three and two
@@ -49,7 +52,10 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "lm_adaptive_diagonal": (True, {"adaptive_lambda": True, "diagonal_damping": True}),  # both
     "screened_only": (True, {"strict_attempts": 0}),  # no reduction on full answers (SOLVER's)
     "strict_2": (True, {"strict_attempts": 2}),  # ... two (the core's)
-    "confirm_10": (True, {"confirm_restarts": 10}),  # a conflict's confirmation: its witness starts and 10 restarts, not 30
+    "confirm_10": (
+        True,
+        {"confirm_restarts": 10},
+    ),  # a conflict's confirmation: its witness starts and 10 restarts, not 30
     "confirm_3": (True, {"confirm_restarts": 3}),  # ... and 3
     "no_search": (True, {"search": None}),  # no keyframe search before a plan is called unsettled
     # the keyframe search only before a plan is called unsettled: not at the first refutation, not in verification
@@ -60,8 +66,14 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
 def _label(setting: str, seed: int, max_conflicts: int, variant: str, max_solves: int | None) -> tuple[Any, float, int]:
     """(the conflicts, or why the NLP was skipped), labelling seconds, solves; a skip costs its time, as in `fnlp generate`."""
     whole_first, overrides = VARIANTS[variant]
-    record, skip = label_or_skip(setting, seed, max_conflicts, whole_first=whole_first, max_solves=max_solves,
-                                 config=dataclasses.replace(LABEL_SOLVER, **overrides))
+    record, skip = label_or_skip(
+        setting,
+        seed,
+        max_conflicts,
+        whole_first=whole_first,
+        max_solves=max_solves,
+        config=dataclasses.replace(LABEL_SOLVER, **overrides),
+    )
     if record is None:
         return skip["error"], skip["seconds"], 0
     return record.conflicts, record.meta["seconds"], record.meta["solves"]
@@ -78,12 +90,19 @@ def _fake_count(setting: str, seed: int, conflicts: list[list[int]]) -> int:
     return sum(fake(nlp, frozenset(nlp.keys[i] for i in c), local=True) for c in conflicts)
 
 
-def compare(setting: str, n: int, seed: int, max_conflicts: int, variants: list[str],
-            max_solves: int | None = None, attack: bool = False) -> dict:
+def compare(
+    setting: str,
+    n: int,
+    seed: int,
+    max_conflicts: int,
+    variants: list[str],
+    max_solves: int | None = None,
+    attack: bool = False,
+) -> dict:
     """Every variant on NLPs seed..seed+n-1 of `setting`; the first is the baseline."""
     totals = {v: {"seconds": 0.0, "solves": 0, "skipped": 0, "same": 0, "conflicts": 0, "fake": 0} for v in variants}
     for i in range(n):
-        order = variants[i % len(variants):] + variants[:i % len(variants)]
+        order = variants[i % len(variants) :] + variants[: i % len(variants)]
         runs = {v: _label(setting, seed + i, max_conflicts, v, max_solves) for v in order}
         for v, (outcome, seconds, solves) in runs.items():
             totals[v]["seconds"] += seconds  # labelling only, as `fnlp generate` counts it
@@ -96,11 +115,21 @@ def compare(setting: str, n: int, seed: int, max_conflicts: int, variants: list[
                     totals[v]["fake"] += _fake_count(setting, seed + i, outcome)
     base = totals[variants[0]]["seconds"]
     return {
-        "setting": setting, "n": n, "seed": seed, "max_conflicts": max_conflicts, "max_solves": max_solves,
+        "setting": setting,
+        "n": n,
+        "seed": seed,
+        "max_conflicts": max_conflicts,
+        "max_solves": max_solves,
         "variants": {
-            v: {"s_per_nlp": t["seconds"] / n, "solves_per_nlp": t["solves"] / n, "skipped": t["skipped"],
-                "same_as_baseline": t["same"], "speedup": base / t["seconds"], "conflicts": t["conflicts"],
-                **({"fake": t["fake"]} if attack else {})}
+            v: {
+                "s_per_nlp": t["seconds"] / n,
+                "solves_per_nlp": t["solves"] / n,
+                "skipped": t["skipped"],
+                "same_as_baseline": t["same"],
+                "speedup": base / t["seconds"],
+                "conflicts": t["conflicts"],
+                **({"fake": t["fake"]} if attack else {}),
+            }
             for v, t in totals.items()
         },
     }
@@ -108,18 +137,27 @@ def compare(setting: str, n: int, seed: int, max_conflicts: int, variants: list[
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variants", nargs="+", default=["default", "prefix_first"], choices=list(VARIANTS),
-                    help="the first is the baseline")
+    ap.add_argument(
+        "--variants",
+        nargs="+",
+        default=["default", "prefix_first"],
+        choices=list(VARIANTS),
+        help="the first is the baseline",
+    )
     ap.add_argument("--settings", nargs="*", default=list(PAPER_SETTINGS))
     ap.add_argument("--n", type=int, default=8, help="NLPs per setting")
     ap.add_argument("--seed", type=int, default=4000000, help="NLP i uses seed + i")
     ap.add_argument("--max-conflicts", type=int, default=1)
     ap.add_argument("--max-solves", type=int, default=None, help="a labelling budget, as fnlp generate --max-solves")
-    ap.add_argument("--attack", action="store_true", help="count each variant's conflicts that bench_labels.py proves feasible")
+    ap.add_argument(
+        "--attack", action="store_true", help="count each variant's conflicts that bench_labels.py proves feasible"
+    )
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    rows = [compare(s, args.n, args.seed, args.max_conflicts, args.variants, args.max_solves, args.attack)
-            for s in args.settings]
+    rows = [
+        compare(s, args.n, args.seed, args.max_conflicts, args.variants, args.max_solves, args.attack)
+        for s in args.settings
+    ]
     if args.json:
         print(json.dumps(rows, indent=2))
         return
@@ -127,8 +165,10 @@ def main() -> None:
     for r in rows:
         for v, m in r["variants"].items():
             fakes = f"{m['fake']}/{m['conflicts']}" if "fake" in m else "-"
-            print(f"{r['setting']:8} {v:16} {m['s_per_nlp']:6.2f} {m['speedup']:7.2f}x {m['solves_per_nlp']:10.1f} "
-                  f"{m['skipped']:7d} {m['same_as_baseline']}/{r['n']}  {fakes}")
+            print(
+                f"{r['setting']:8} {v:16} {m['s_per_nlp']:6.2f} {m['speedup']:7.2f}x {m['solves_per_nlp']:10.1f} "
+                f"{m['skipped']:7d} {m['same_as_baseline']}/{r['n']}  {fakes}"
+            )
 
 
 if __name__ == "__main__":

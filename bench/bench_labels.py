@@ -63,13 +63,26 @@ def run(setting: str, n: int, seed: int, max_conflicts: int, local: bool = False
         found, oracle = label_nlp(nlp, max_conflicts)
         seconds = time.perf_counter() - start
         fakes = [fake(nlp, c, local) for c, _ in found]
-        rows.append({"seed": seed + i, "variables": len(nlp), "plan_feasible": plan_feasible,
-                     "plan_strong_feasible": plan_strong, "conflicts": len(found), "fake": sum(fakes),
-                     "sizes": [len(c) for c, _ in found], "solves": oracle.solves, "seconds": round(seconds, 2)})
+        rows.append(
+            {
+                "seed": seed + i,
+                "variables": len(nlp),
+                "plan_feasible": plan_feasible,
+                "plan_strong_feasible": plan_strong,
+                "conflicts": len(found),
+                "fake": sum(fakes),
+                "sizes": [len(c) for c, _ in found],
+                "solves": oracle.solves,
+                "seconds": round(seconds, 2),
+            }
+        )
         print(f"[{setting} {i + 1}/{n}] {rows[-1]}", file=sys.stderr, flush=True)
     conflicts = sum(r["conflicts"] for r in rows)
     return {
-        "setting": setting, "n": n, "seed": seed, "max_conflicts": max_conflicts,
+        "setting": setting,
+        "n": n,
+        "seed": seed,
+        "max_conflicts": max_conflicts,
         "plans_infeasible_default": sum(not r["plan_feasible"] for r in rows),
         "plans_false_infeasible": sum(r["plan_strong_feasible"] and not r["plan_feasible"] for r in rows),
         "conflicts": conflicts,
@@ -87,8 +100,8 @@ def attack_dataset(folder: str, limit: int = 0, local: bool = False, plans: bool
     With `plans`, each whole plan labelled infeasible is also solved with 20 local restarts: one
     found feasible is an NLP whose every label is wrong.
     """
-    from gtsam_fnlp.io import rebuild_record as rebuild
     from gtsam_fnlp.dataset import load_dataset
+    from gtsam_fnlp.io import rebuild_record as rebuild
 
     records = load_dataset(folder, allow_partial=True)
     records = [r for r in records if r.conflicts][: limit or None]
@@ -96,8 +109,14 @@ def attack_dataset(folder: str, limit: int = 0, local: bool = False, plans: bool
     for r in records:
         nlp = rebuild(r)
         for position, c in enumerate(r.conflicts):
-            rows.append({"seed": r.meta.get("seed"), "position": position, "size": len(c),
-                         "fake": fake(nlp, frozenset(nlp.keys[i] for i in c), local)})
+            rows.append(
+                {
+                    "seed": r.meta.get("seed"),
+                    "position": position,
+                    "size": len(c),
+                    "fake": fake(nlp, frozenset(nlp.keys[i] for i in c), local),
+                }
+            )
             print(f"[attack] {rows[-1]}", file=sys.stderr, flush=True)
         if plans and solve(nlp, None, LOCAL_CHECK).feasible:
             feasible_plans.append(r.meta.get("seed"))
@@ -105,10 +124,15 @@ def attack_dataset(folder: str, limit: int = 0, local: bool = False, plans: bool
     share = lambda rs: sum(x["fake"] for x in rs) / len(rs) if rs else None  # noqa: E731
     return {
         "plans_feasible_after_all": feasible_plans if plans else None,
-        "data": folder, "local": local, "nlps": len(records), "conflicts": len(rows),
+        "data": folder,
+        "local": local,
+        "nlps": len(records),
+        "conflicts": len(rows),
         "fake_conflicts": sum(x["fake"] for x in rows),
         "fake_share": share(rows),
-        "fake_share_by_position": {p: share([x for x in rows if x["position"] == p]) for p in sorted({x["position"] for x in rows})},
+        "fake_share_by_position": {
+            p: share([x for x in rows if x["position"] == p]) for p in sorted({x["position"] for x in rows})
+        },
         "fake_share_size_le_8": share([x for x in rows if x["size"] <= 8]),
         "fake_share_size_gt_8": share([x for x in rows if x["size"] > 8]),
         "rows": rows,
@@ -127,8 +151,11 @@ def main() -> None:
     ap.add_argument("--plans", action="store_true", help="with --data: also solve each infeasible-labelled whole plan")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    out = (attack_dataset(args.data, args.limit, args.local, args.plans) if args.data
-           else run(args.setting, args.n, args.seed, args.max_conflicts, args.local))
+    out = (
+        attack_dataset(args.data, args.limit, args.local, args.plans)
+        if args.data
+        else run(args.setting, args.n, args.seed, args.max_conflicts, args.local)
+    )
     if args.json:
         print(json.dumps(out, indent=1))
     else:

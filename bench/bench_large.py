@@ -35,8 +35,13 @@ def _plan(seed: int, method: str, options: dict[str, Any], out: Any) -> None:
     actions = random_sequence(scene, int(rng.integers(LARGE.min_length, LARGE.max_length + 1)), rng)
     start = time.perf_counter()
     nlp = build_nlp(scene, actions)
-    row: dict[str, Any] = {"seed": seed, "steps": len(actions), "variables": len(nlp),
-                           "constraints": len(nlp.constraints), "build_seconds": time.perf_counter() - start}
+    row: dict[str, Any] = {
+        "seed": seed,
+        "steps": len(actions),
+        "variables": len(nlp),
+        "constraints": len(nlp.constraints),
+        "build_seconds": time.perf_counter() - start,
+    }
     out.put(row)  # what is known before the extraction, should it run out of time
     oracle = FeasibilityOracle(nlp, screen=True)
     start = time.perf_counter()
@@ -83,17 +88,28 @@ def main() -> None:
     options = {"reduce": args.reduce} if args.reduce else {}
     rows = run(args.n, args.seed, args.method, options, args.limit)
     answered = [r for r in rows if r.get("seconds") is not None]
-    summary = {"method": args.method, **options, "limit": args.limit, "plans": len(rows), "answered": len(answered),
-               "max_seconds": max((r["seconds"] + r["build_seconds"] for r in answered), default=None), "rows": rows}
+    summary = {
+        "method": args.method,
+        **options,
+        "limit": args.limit,
+        "plans": len(rows),
+        "answered": len(answered),
+        "max_seconds": max((r["seconds"] + r["build_seconds"] for r in answered), default=None),
+        "rows": rows,
+    }
     if args.json:
         print(json.dumps(summary, indent=1))
     else:
-        print(f"{summary['answered']} of {summary['plans']} plans answered within {args.limit:g} s "
-              f"({args.method}{', ' + args.reduce if args.reduce else ''}); slowest answer "
-              f"{summary['max_seconds'] if summary['max_seconds'] is None else round(summary['max_seconds'], 1)} s")
+        print(
+            f"{summary['answered']} of {summary['plans']} plans answered within {args.limit:g} s "
+            f"({args.method}{', ' + args.reduce if args.reduce else ''}); slowest answer "
+            f"{summary['max_seconds'] if summary['max_seconds'] is None else round(summary['max_seconds'], 1)} s"
+        )
         for r in rows:
-            print(f"  seed {r['seed']}: {r.get('variables', '?')} variables, {r['answer']}"
-                  + (f", {r['seconds']:.1f} s, {r['solves']} solves" if r.get("seconds") is not None else ""))
+            print(
+                f"  seed {r['seed']}: {r.get('variables', '?')} variables, {r['answer']}"
+                + (f", {r['seconds']:.1f} s, {r['solves']} solves" if r.get("seconds") is not None else "")
+            )
 
 
 if __name__ == "__main__":

@@ -43,8 +43,16 @@ def run(
         start = time.perf_counter()
         r = nlp.solve()
         seconds = time.perf_counter() - start
-        row = {"seed": seed + i, "variables": len(nlp), "constraints": len(nlp.constraints), "length": len(actions),
-               "feasible": r.feasible, "seconds": seconds, "iterations": r.iterations, "strong_feasible": r.feasible}
+        row = {
+            "seed": seed + i,
+            "variables": len(nlp),
+            "constraints": len(nlp.constraints),
+            "length": len(actions),
+            "feasible": r.feasible,
+            "seconds": seconds,
+            "iterations": r.iterations,
+            "strong_feasible": r.feasible,
+        }
         if not r.feasible:
             row["strong_feasible"] = nlp.solve(config=STRONG).feasible if strong else None
             if conflicts and not row["strong_feasible"]:

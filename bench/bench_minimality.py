@@ -37,14 +37,30 @@ def main() -> None:
         found = find_conflicts(nlp, method=args.method, max_conflicts=args.max_conflicts, oracle=oracle)
         for c in found:
             check = verify_conflict(nlp, c.variables, witnesses=oracle)
-            rows.append({"seed": seed, "size": len(c.variables), "infeasible": check.infeasible,
-                         "minimal": check.minimal, "needless": [nlp.variables[k].name for k in check.needless]})
+            rows.append(
+                {
+                    "seed": seed,
+                    "size": len(c.variables),
+                    "infeasible": check.infeasible,
+                    "minimal": check.minimal,
+                    "needless": [nlp.variables[k].name for k in check.needless],
+                }
+            )
             print(f"seed {seed}: {rows[-1]}", file=sys.stderr, flush=True)
-        print(f"seed {seed}: {len(found)} conflict(s), {found.stats.solves} solves, "
-              f"{time.perf_counter() - start:.1f} s", file=sys.stderr, flush=True)
+        print(
+            f"seed {seed}: {len(found)} conflict(s), {found.stats.solves} solves, {time.perf_counter() - start:.1f} s",
+            file=sys.stderr,
+            flush=True,
+        )
     ok = sum(r["infeasible"] and r["minimal"] for r in rows)
-    out = {"setting": args.setting, "seeds": list(args.seeds), "method": args.method,
-           "conflicts": len(rows), "verified_minimal": ok, "rows": rows}
+    out = {
+        "setting": args.setting,
+        "seeds": list(args.seeds),
+        "method": args.method,
+        "conflicts": len(rows),
+        "verified_minimal": ok,
+        "rows": rows,
+    }
     print(json.dumps(out, indent=1) if args.json else f"{ok}/{len(rows)} conflicts verified infeasible and minimal")
 
 

@@ -57,8 +57,14 @@ def phase_of_caller() -> str:
             break
         calls.append((frame.f_code.co_name, frame.f_code.co_filename))
         frame = frame.f_back
-    return next((phase for function, file, phase in PHASES
-                 if any(name == function and path.endswith(file) for name, path in calls)), "other")
+    return next(
+        (
+            phase
+            for function, file, phase in PHASES
+            if any(name == function and path.endswith(file) for name, path in calls)
+        ),
+        "other",
+    )
 
 
 @contextmanager
@@ -86,8 +92,11 @@ def timed_solves(log: list[tuple[str, bool, float, int]]) -> Iterator[None]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True, help="a dataset folder (fnlp generate)")
-    ap.add_argument("--methods", default="gnn,oracle",
-                    help=f"comma-separated, of: {', '.join(METHODS)}, or a GNN method with options (gnn[narrow=false])")
+    ap.add_argument(
+        "--methods",
+        default="gnn,oracle",
+        help=f"comma-separated, of: {', '.join(METHODS)}, or a GNN method with options (gnn[narrow=false])",
+    )
     ap.add_argument("--model", default=None, help="GNN checkpoint (default: the shipped one)")
     ap.add_argument("--limit", type=int, default=0, help="only the first N infeasible NLPs (0: all)")
     ap.add_argument("--rows", default=None, help="also write each NLP's phases per method, as JSON")
@@ -130,11 +139,19 @@ def main() -> None:
                 size = len(found[0].variables) if len(found) else 0
                 row[label] = {"seconds": seconds, "solves": oracle.solves, "conflict": size, "phases": dict(phases)}
             rows.append(row)
-            print(f"[{i + 1}/{len(records)}] seed {row['seed']}: "
-                  + ", ".join(f"{m} {row[m]['conflict']} vars {row[m]['solves']} solves {row[m]['seconds']:.2f} s"
-                              for m in methods), file=sys.stderr, flush=True)
-    summary = {m: {k: {"solves": int(v[0]), "seconds": round(v[1], 3)} for k, v in sorted(t.items())}
-               for m, t in totals.items()}
+            print(
+                f"[{i + 1}/{len(records)}] seed {row['seed']}: "
+                + ", ".join(
+                    f"{m} {row[m]['conflict']} vars {row[m]['solves']} solves {row[m]['seconds']:.2f} s"
+                    for m in methods
+                ),
+                file=sys.stderr,
+                flush=True,
+            )
+    summary = {
+        m: {k: {"solves": int(v[0]), "seconds": round(v[1], 3)} for k, v in sorted(t.items())}
+        for m, t in totals.items()
+    }
     if args.rows:
         with open(args.rows, "w") as f:
             json.dump(rows, f, indent=1)

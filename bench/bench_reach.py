@@ -41,9 +41,11 @@ def robot_errors(rec: GraphRecord, clear: bool = False) -> tuple[list[tuple[int,
     errors = reach_errors(scene, frames, poses, robots, starts, clear=clear)
     seconds = time.perf_counter() - t0
     steps, entities = rec.meta["steps"], rec.meta["entities"]
-    out = [(i, starts[steps[i]][entities[i]][1], errors[steps[i]][entities[i]])
-           for i, kind in enumerate(rec.variable_kinds)
-           if kind == "robot_q" and switched(frames, steps[i], entities[i])]
+    out = [
+        (i, starts[steps[i]][entities[i]][1], errors[steps[i]][entities[i]])
+        for i, kind in enumerate(rec.variable_kinds)
+        if kind == "robot_q" and switched(frames, steps[i], entities[i])
+    ]
     return out, seconds
 
 
@@ -79,8 +81,12 @@ def main() -> None:
     start_e, reach_e, clear_e = np.array(start), np.array(reach), np.array(clear)
     inf = np.array(infeasible, dtype=bool)
     doc = {
-        "data": args.data, "records": len(records), "variables": int(inf.size), "infeasible": int(inf.sum()),
-        "threshold": THRESHOLD, "reach_seconds_over_build": reach_s / build_s if build_s else None,
+        "data": args.data,
+        "records": len(records),
+        "variables": int(inf.size),
+        "infeasible": int(inf.sum()),
+        "threshold": THRESHOLD,
+        "reach_seconds_over_build": reach_s / build_s if build_s else None,
         "clear_reach_seconds_over_build": clear_s / build_s if build_s else None,
     }
     for name, e in (("start_error", start_e), ("reach_error", reach_e), ("clear_reach_error", clear_e)):
@@ -92,13 +98,17 @@ def main() -> None:
     if args.json:
         print(json.dumps(doc, indent=1))
         return
-    print(f"{args.data}: {doc['variables']} robot variables at a pick or release ({doc['infeasible']} infeasible), "
-          f"reach errors cost {doc['reach_seconds_over_build']:.2f}x the builds, clear ones "
-          f"{doc['clear_reach_seconds_over_build']:.2f}x")
+    print(
+        f"{args.data}: {doc['variables']} robot variables at a pick or release ({doc['infeasible']} infeasible), "
+        f"reach errors cost {doc['reach_seconds_over_build']:.2f}x the builds, clear ones "
+        f"{doc['clear_reach_seconds_over_build']:.2f}x"
+    )
     for name in ("start_error", "reach_error", "clear_reach_error"):
         d = doc[name]
-        print(f"  {name:17} AUC {d['auc']:.3f}  over {THRESHOLD:g}: feasible {d['feasible_over_threshold']:.3f}, "
-              f"infeasible {d['infeasible_over_threshold']:.3f}")
+        print(
+            f"  {name:17} AUC {d['auc']:.3f}  over {THRESHOLD:g}: feasible {d['feasible_over_threshold']:.3f}, "
+            f"infeasible {d['infeasible_over_threshold']:.3f}"
+        )
 
 
 if __name__ == "__main__":

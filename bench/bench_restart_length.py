@@ -70,19 +70,33 @@ def run(settings: list[str], n: int, seed: int, caps: list[int]) -> dict[str, An
         per_conflict = [o[cap] for o in outcomes]
         hits = [[it for ok, it in runs_ if ok] for runs_ in per_conflict]
         failed = [it for runs_ in per_conflict for ok, it in runs_ if not ok]
-        summary[str(cap)] = {"conflicts": len(found), "refuted": sum(bool(h) for h in hits),
-                             "solving_starts": sum(len(h) for h in hits), "failing_starts": len(failed),
-                             "mean_failed_iterations": sum(failed) / max(len(failed), 1)}
+        summary[str(cap)] = {
+            "conflicts": len(found),
+            "refuted": sum(bool(h) for h in hits),
+            "solving_starts": sum(len(h) for h in hits),
+            "failing_starts": len(failed),
+            "mean_failed_iterations": sum(failed) / max(len(failed), 1),
+        }
         print(f"cap {cap}: {summary[str(cap)]}", file=sys.stderr)
-    return {"settings": settings, "n": n, "seed": seed, "caps": caps, "summary": summary,
-            "conflicts": [{"setting": s, "seed": p, "conflict": k} for s, p, k, _ in found]}
+    return {
+        "settings": settings,
+        "n": n,
+        "seed": seed,
+        "caps": caps,
+        "summary": summary,
+        "conflicts": [{"setting": s, "seed": p, "conflict": k} for s, p, k, _ in found],
+    }
 
 
 def report(out: dict[str, Any]) -> str:
-    lines = ["| cap | conflicts | refuted | starts that solve | mean iterations of a failing start |", "|---|---|---|---|---|"]
+    lines = [
+        "| cap | conflicts | refuted | starts that solve | mean iterations of a failing start |",
+        "|---|---|---|---|---|",
+    ]
     for cap, s in out["summary"].items():
-        lines.append(f"| {cap} | {s['conflicts']} | {s['refuted']} | {s['solving_starts']} | "
-                     f"{s['mean_failed_iterations']:.1f} |")
+        lines.append(
+            f"| {cap} | {s['conflicts']} | {s['refuted']} | {s['solving_starts']} | {s['mean_failed_iterations']:.1f} |"
+        )
     return "\n".join(lines)
 
 

@@ -53,8 +53,14 @@ def main() -> None:
             p.wait()
     medians = {name: statistics.median(t) for name, t in times.items()}
     (one, one_t), (_, many_t) = medians.items()
-    result = {"nlps": len(records), "calls": len(times[one]), "busy": args.busy, "median_ms": {k: 1000 * v for k, v in medians.items()},
-              "min_ms": {k: 1000 * min(v) for k, v in times.items()}, "default_over_one_thread": many_t / one_t}
+    result = {
+        "nlps": len(records),
+        "calls": len(times[one]),
+        "busy": args.busy,
+        "median_ms": {k: 1000 * v for k, v in medians.items()},
+        "min_ms": {k: 1000 * min(v) for k, v in times.items()},
+        "default_over_one_thread": many_t / one_t,
+    }
     if args.json:
         print(json.dumps(result, indent=1))
     else:

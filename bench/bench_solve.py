@@ -66,8 +66,12 @@ def timed_solve(nlp: FactoredNLP) -> dict:
     start = time.perf_counter()
     result = nlp.solve()
     seconds = time.perf_counter() - start
-    return {"feasible": result.feasible, "seconds": seconds, "iterations": result.iterations,
-            "ms_per_iteration": 1000 * seconds / result.iterations if result.iterations else None}
+    return {
+        "feasible": result.feasible,
+        "seconds": seconds,
+        "iterations": result.iterations,
+        "ms_per_iteration": 1000 * seconds / result.iterations if result.iterations else None,
+    }
 
 
 def median(xs: list[float]) -> float | None:
@@ -81,14 +85,26 @@ def run(setting: str, n: int, seed: int) -> dict:
     for i in range(n):
         nlp = build_nlp(*random_problem(setting, seed + i))
         plain = per_term(nlp)
-        ways = {"per_term": timed_solve(plain), "batched": timed_solve(nlp)} if i % 2 else {
-            "batched": timed_solve(nlp), "per_term": timed_solve(plain)}
-        row = {"seed": seed + i, "variables": len(nlp), "constraints": len(nlp.constraints), **ways,
-               "floor_ms_per_iteration": 1000 * floor_iteration_seconds(nlp, rng)}
+        ways = (
+            {"per_term": timed_solve(plain), "batched": timed_solve(nlp)}
+            if i % 2
+            else {"batched": timed_solve(nlp), "per_term": timed_solve(plain)}
+        )
+        row = {
+            "seed": seed + i,
+            "variables": len(nlp),
+            "constraints": len(nlp.constraints),
+            **ways,
+            "floor_ms_per_iteration": 1000 * floor_iteration_seconds(nlp, rng),
+        }
         rows.append(row)
-        print(f"[{setting} {i + 1}/{n}] seed {seed + i}: batched {ways['batched']['seconds']:.3f} s "
-              f"({ways['batched']['iterations']} it), per-term {ways['per_term']['seconds']:.3f} s "
-              f"({ways['per_term']['iterations']} it)", file=sys.stderr, flush=True)
+        print(
+            f"[{setting} {i + 1}/{n}] seed {seed + i}: batched {ways['batched']['seconds']:.3f} s "
+            f"({ways['batched']['iterations']} it), per-term {ways['per_term']['seconds']:.3f} s "
+            f"({ways['per_term']['iterations']} it)",
+            file=sys.stderr,
+            flush=True,
+        )
 
     def summary(way: str) -> dict:
         return {
@@ -99,9 +115,15 @@ def run(setting: str, n: int, seed: int) -> dict:
             "seconds": sum(r[way]["seconds"] for r in rows),
         }
 
-    out = {"setting": setting, "n": n, "seed": seed, "batched": summary("batched"), "per_term": summary("per_term"),
-           "floor_median_ms_per_iteration": median([r["floor_ms_per_iteration"] for r in rows]),
-           "same_verdict": sum(r["batched"]["feasible"] == r["per_term"]["feasible"] for r in rows)}
+    out = {
+        "setting": setting,
+        "n": n,
+        "seed": seed,
+        "batched": summary("batched"),
+        "per_term": summary("per_term"),
+        "floor_median_ms_per_iteration": median([r["floor_ms_per_iteration"] for r in rows]),
+        "same_verdict": sum(r["batched"]["feasible"] == r["per_term"]["feasible"] for r in rows),
+    }
     b, p = out["batched"], out["per_term"]
     out["per_term_over_batched_seconds"] = p["seconds"] / b["seconds"]
     out["per_term_over_batched_ms_per_iteration"] = p["median_ms_per_iteration"] / b["median_ms_per_iteration"]
@@ -118,7 +140,8 @@ def report(out: dict) -> str:
 
     lines = [
         f"{out['setting']}, {out['n']} NLPs from seed {out['seed']} (same verdict: {out['same_verdict']}/{out['n']})",
-        "| | per-term | batched | ratio |", "|---|---|---|---|",
+        "| | per-term | batched | ratio |",
+        "|---|---|---|---|",
         f"| median solve, feasible | {ms(p['median_seconds_feasible'])} | {ms(b['median_seconds_feasible'])} | "
         f"{(p['median_seconds_feasible'] or 0) / (b['median_seconds_feasible'] or 1):.2f} |",
         f"| median solve, infeasible | {ms(p['median_seconds_infeasible'])} | {ms(b['median_seconds_infeasible'])} | "

@@ -34,17 +34,17 @@ from typing import Any
 import gtsam
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_labels import fake  # noqa: E402  (a sibling script)
+from bench_labels import fake
 
-from gtsam_fnlp import FactoredNLP, find_conflicts  # noqa: E402
-from gtsam_fnlp.batch import BatchCache  # noqa: E402
-from gtsam_fnlp.errors import UnsettledConflictError  # noqa: E402
-from gtsam_fnlp.registry import default_oracle  # noqa: E402
-from gtsam_fnlp.solver import solve_component  # noqa: E402
-from manip_factors.builder import SOLVER, build_nlp  # noqa: E402
-from manip_factors.generate import random_problem  # noqa: E402
-from manip_factors.restarts import grasp_turns  # noqa: E402
-from manip_factors.search import grown_search, keyframe_search  # noqa: E402
+from gtsam_fnlp import FactoredNLP, find_conflicts
+from gtsam_fnlp.batch import BatchCache
+from gtsam_fnlp.errors import UnsettledConflictError
+from gtsam_fnlp.registry import default_oracle
+from gtsam_fnlp.solver import solve_component
+from manip_factors.builder import SOLVER, build_nlp
+from manip_factors.generate import random_problem
+from manip_factors.restarts import grasp_turns
+from manip_factors.search import grown_search, keyframe_search
 
 NO_SEARCHES: dict[str, Any] = {"search_on_refutation": False, "verify_search": None}
 # name -> overrides of manip_factors.builder.SOLVER
@@ -115,8 +115,14 @@ def _extract(nlp: FactoredNLP, method: str, options: dict[str, Any]) -> dict[str
         conflict, outcome = None, "unsettled"
     seconds = time.perf_counter() - start
     witness = oracle.witness(nlp.keys) if outcome == "feasible" else None
-    return {"conflict": conflict, "outcome": outcome, "seconds": seconds, "verify_seconds": oracle.verify_seconds,
-            "solves": oracle.solves, "witnessed": witness is not None and solves_whole(nlp, witness)}
+    return {
+        "conflict": conflict,
+        "outcome": outcome,
+        "seconds": seconds,
+        "verify_seconds": oracle.verify_seconds,
+        "solves": oracle.solves,
+        "witnessed": witness is not None and solves_whole(nlp, witness),
+    }
 
 
 def solves_whole(nlp: FactoredNLP, values: gtsam.Values) -> bool:
@@ -134,7 +140,7 @@ def run(settings: list[str], n: int, seed: int, variants: list[str]) -> dict[str
             if base.solve().feasible:
                 continue
             row: dict[str, Any] = {"setting": setting, "seed": seed + i, "variables": len(base)}
-            for variant in variants[i % len(variants):] + variants[: i % len(variants)]:
+            for variant in variants[i % len(variants) :] + variants[: i % len(variants)]:
                 nlp = configured(base, variant)
                 row[variant] = {"gnn": _extract(nlp, "gnn", {})}
             label = row[variants[0]]["gnn"]["conflict"]
@@ -153,9 +159,15 @@ def run(settings: list[str], n: int, seed: int, variants: list[str]) -> dict[str
                     result["fake"] = attacked.get(c, False) if c is not None else False
                     result["conflict"] = sorted(c) if c is not None else None
             rows.append(row)
-            print(f"[{setting} {i + 1}/{n}] seed {seed + i}: " + ", ".join(
-                f"{v} {row[v]['gnn']['outcome']}{' FAKE' if row[v]['gnn']['fake'] else ''} {row[v]['gnn']['seconds']:.2f} s"
-                for v in variants), file=sys.stderr, flush=True)
+            print(
+                f"[{setting} {i + 1}/{n}] seed {seed + i}: "
+                + ", ".join(
+                    f"{v} {row[v]['gnn']['outcome']}{' FAKE' if row[v]['gnn']['fake'] else ''} {row[v]['gnn']['seconds']:.2f} s"
+                    for v in variants
+                ),
+                file=sys.stderr,
+                flush=True,
+            )
     return {"settings": settings, "n": n, "seed": seed, "summary": summarise(rows, variants), "rows": rows}
 
 
@@ -168,9 +180,12 @@ def summarise(rows: list[dict[str, Any]], variants: list[str]) -> dict[str, Any]
             conflicts = [x for x in results if x["conflict"] is not None]
             seconds = sum(x["seconds"] for x in results)
             out[variant][method] = {
-                "plans": len(results), "conflicts": len(conflicts), "fakes": sum(x["fake"] for x in conflicts),
+                "plans": len(results),
+                "conflicts": len(conflicts),
+                "fakes": sum(x["fake"] for x in conflicts),
                 "unsettled": sum(x["outcome"] == "unsettled" for x in results),
-                "seconds": seconds, "verify_seconds": sum(x["verify_seconds"] for x in results),
+                "seconds": seconds,
+                "verify_seconds": sum(x["verify_seconds"] for x in results),
                 "seconds_per_conflict": seconds / len(conflicts) if conflicts else None,
                 "solves": sum(x["solves"] for x in results),
             }
@@ -178,14 +193,18 @@ def summarise(rows: list[dict[str, Any]], variants: list[str]) -> dict[str, Any]
 
 
 def report(out: dict[str, Any]) -> str:
-    lines = ["| variant | method | conflicts | fakes | unsettled | s per conflict | of it verification | solves |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| variant | method | conflicts | fakes | unsettled | s per conflict | of it verification | solves |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for variant, methods in out["summary"].items():
         for method, s in methods.items():
             per = f"{s['seconds_per_conflict']:.2f}" if s["seconds_per_conflict"] else "-"
             share = f"{s['verify_seconds'] / s['seconds']:.0%}" if s["seconds"] else "-"
-            lines.append(f"| {variant} | {method} | {s['conflicts']} | {s['fakes']} | {s['unsettled']} | {per} | "
-                         f"{share} | {s['solves']} |")
+            lines.append(
+                f"| {variant} | {method} | {s['conflicts']} | {s['fakes']} | {s['unsettled']} | {per} | "
+                f"{share} | {s['solves']} |"
+            )
     return "\n".join(lines)
 
 

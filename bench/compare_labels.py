@@ -42,17 +42,28 @@ def compare(a: str | Path, b: str | Path, partial: bool = False) -> dict[str, An
     for s in shared:
         x, y = ra[s], rb[s]
         if x.num_variables != y.num_variables:
-            raise ValueError(f"seed {s}: {x.num_variables} variables in {a}, {y.num_variables} in {b}: not the same NLP")
+            raise ValueError(
+                f"seed {s}: {x.num_variables} variables in {a}, {y.num_variables} in {b}: not the same NLP"
+            )
         if not np.array_equal(x.labels, y.labels):
             in_b = {frozenset(d) for d in y.conflicts}
             kept = [frozenset(c) in in_b for c in x.conflicts]
-            changed.append({"seed": s, "conflicts": [len(x.conflicts), len(y.conflicts)],
-                            "infeasible_variables": [int((x.labels == 0).sum()), int((y.labels == 0).sum())],
-                            "a_conflicts_in_b": kept})
+            changed.append(
+                {
+                    "seed": s,
+                    "conflicts": [len(x.conflicts), len(y.conflicts)],
+                    "infeasible_variables": [int((x.labels == 0).sum()), int((y.labels == 0).sum())],
+                    "a_conflicts_in_b": kept,
+                }
+            )
     return {
-        "a": str(a), "b": str(b), "shared": len(shared),
-        "only_a": sorted(set(ra) - set(rb)), "only_b": sorted(set(rb) - set(ra)),
-        "a_stats": side([ra[s] for s in shared]), "b_stats": side([rb[s] for s in shared]),
+        "a": str(a),
+        "b": str(b),
+        "shared": len(shared),
+        "only_a": sorted(set(ra) - set(rb)),
+        "only_b": sorted(set(rb) - set(ra)),
+        "a_stats": side([ra[s] for s in shared]),
+        "b_stats": side([rb[s] for s in shared]),
         "changed": changed,
     }
 
@@ -71,12 +82,16 @@ def main() -> None:
     print(f"{doc['shared']} shared seeds; only in A: {doc['only_a']}; only in B: {doc['only_b']}")
     for name in ("a", "b"):
         s = doc[f"{name}_stats"]
-        print(f"{name.upper()} {doc[name]}: {s['infeasible_records']} infeasible, {s['conflicts']} conflicts, "
-              f"{s['infeasible_variables']} infeasible variables, {s['solves_per_record']:.1f} solves and "
-              f"{s['seconds_per_record']:.1f} s per NLP")
+        print(
+            f"{name.upper()} {doc[name]}: {s['infeasible_records']} infeasible, {s['conflicts']} conflicts, "
+            f"{s['infeasible_variables']} infeasible variables, {s['solves_per_record']:.1f} solves and "
+            f"{s['seconds_per_record']:.1f} s per NLP"
+        )
     for c in doc["changed"]:
-        print(f"  seed {c['seed']}: conflicts {c['conflicts'][0]} -> {c['conflicts'][1]}, infeasible variables "
-              f"{c['infeasible_variables'][0]} -> {c['infeasible_variables'][1]}, A's conflicts in B: {c['a_conflicts_in_b']}")
+        print(
+            f"  seed {c['seed']}: conflicts {c['conflicts'][0]} -> {c['conflicts'][1]}, infeasible variables "
+            f"{c['infeasible_variables'][0]} -> {c['infeasible_variables'][1]}, A's conflicts in B: {c['a_conflicts_in_b']}"
+        )
     print(f"{len(doc['changed'])} of {doc['shared']} NLPs labelled differently")
 
 

@@ -24,8 +24,13 @@ from manip_factors.datagen import PAPER_COMMANDS, paper_size_hours
 
 def stats(folder: str | Path) -> dict[str, Any]:
     m = read_manifest(folder)
-    return {"folder": str(folder), "setting": m["params"]["setting"], "code_version": m.get("code_version"),
-            **labelling_cost(m), "complete": m.get("complete", False)}
+    return {
+        "folder": str(folder),
+        "setting": m["params"]["setting"],
+        "code_version": m.get("code_version"),
+        **labelling_cost(m),
+        "complete": m.get("complete", False),
+    }
 
 
 def wall_per_nlp(rows: list[dict[str, Any]], workers: int) -> dict[str, float]:
@@ -53,26 +58,42 @@ def main() -> None:
             seconds[setting] = sum(r["label_s_per_nlp"] * r["nlps"] for r in mine) / sum(r["nlps"] for r in mine)
     hours = paper_size_hours(seconds)
     wall = wall_per_nlp(rows, args.workers)
-    doc = {"sets": rows, "paper_size_worker_hours": hours, "paper_size_hours_on_workers": hours / args.workers,
-           "workers": args.workers, "settings_measured": sorted(seconds), "wall_s_per_nlp_tried": wall,
-           "paper_commands_wall_hours": paper_size_hours(wall, PAPER_COMMANDS) if set(wall) >= set(PAPER_COMMANDS) else None}
+    doc = {
+        "sets": rows,
+        "paper_size_worker_hours": hours,
+        "paper_size_hours_on_workers": hours / args.workers,
+        "workers": args.workers,
+        "settings_measured": sorted(seconds),
+        "wall_s_per_nlp_tried": wall,
+        "paper_commands_wall_hours": paper_size_hours(wall, PAPER_COMMANDS)
+        if set(wall) >= set(PAPER_COMMANDS)
+        else None,
+    }
     if args.json:
         print(json.dumps(doc, indent=2))
         return
     print(f"{'folder':34} {'NLPs':>5} {'skip':>4} {'feas':>4} {'confl':>5} {'solves/NLP':>10} {'s/NLP':>7}")
     for r in rows:
-        print(f"{r['folder']:34} {r['nlps']:5d} {r['skipped']:4d} {r['feasible']:4d} {r['conflicts']:5d} "
-              f"{r['solves_per_nlp']:10.1f} {r['label_s_per_nlp']:7.1f}")
+        print(
+            f"{r['folder']:34} {r['nlps']:5d} {r['skipped']:4d} {r['feasible']:4d} {r['conflicts']:5d} "
+            f"{r['solves_per_nlp']:10.1f} {r['label_s_per_nlp']:7.1f}"
+        )
         total = r["kept_seconds"] + sum(e["seconds"] for e in r["skipped_by_error"].values())
         for error, e in sorted(r["skipped_by_error"].items()):
-            print(f"{'':34}   skipped by {error}: {e['nlps']} NLPs, {e['seconds']:.0f} s "
-                  f"({100 * e['seconds'] / max(total, 1e-9):.0f} % of the folder's labelling time)")
-    print(f"paper-size sets ({', '.join(doc['settings_measured'])} measured): {hours:.1f} worker-hours, "
-          f"{doc['paper_size_hours_on_workers']:.1f} h on {args.workers} workers")
+            print(
+                f"{'':34}   skipped by {error}: {e['nlps']} NLPs, {e['seconds']:.0f} s "
+                f"({100 * e['seconds'] / max(total, 1e-9):.0f} % of the folder's labelling time)"
+            )
+    print(
+        f"paper-size sets ({', '.join(doc['settings_measured'])} measured): {hours:.1f} worker-hours, "
+        f"{doc['paper_size_hours_on_workers']:.1f} h on {args.workers} workers"
+    )
     for setting, rate in sorted(wall.items()):
         print(f"measured wall per NLP tried, {setting}: {rate:.3f} s")
     if doc["paper_commands_wall_hours"] is not None:
-        print(f"the paper-size commands (docs/results.md) at these wall rates: {doc['paper_commands_wall_hours']:.2f} h")
+        print(
+            f"the paper-size commands (docs/results.md) at these wall rates: {doc['paper_commands_wall_hours']:.2f} h"
+        )
 
 
 if __name__ == "__main__":

@@ -14,8 +14,8 @@ import argparse
 import json
 
 import numpy as np
-
 from bench_reach import THRESHOLD, robot_errors
+
 from gnn.cli import DEFAULT_MODEL
 from gnn.predict import load_model, predict
 from gtsam_fnlp.dataset import load_dataset
@@ -38,17 +38,26 @@ def main() -> None:
     in_feasible_plan = np.concatenate([np.full(r.num_variables, not r.conflicts) for r in records])
     false_inf, false_feas = (p < args.delta) & y, (p >= args.delta) & ~y
     doc = {
-        "data": args.data, "model": args.model, "delta": args.delta, "records": len(records),
-        "feasible_plans": int(sum(not r.conflicts for r in records)), "variables": int(y.size),
-        "infeasible": int((~y).sum()), "false_infeasible": int(false_inf.sum()), "false_feasible": int(false_feas.sum()),
-        "false_infeasible_in_feasible_plans": int((false_inf & in_feasible_plan).sum()), "classes": {},
+        "data": args.data,
+        "model": args.model,
+        "delta": args.delta,
+        "records": len(records),
+        "feasible_plans": int(sum(not r.conflicts for r in records)),
+        "variables": int(y.size),
+        "infeasible": int((~y).sum()),
+        "false_infeasible": int(false_inf.sum()),
+        "false_feasible": int(false_feas.sum()),
+        "false_infeasible_in_feasible_plans": int((false_inf & in_feasible_plan).sum()),
+        "classes": {},
     }
     for c, name in enumerate(CLASSES):
         m = cls == c
         doc["classes"][name] = {
-            "feasible": int((m & y).sum()), "false_infeasible": int((m & false_inf).sum()),
+            "feasible": int((m & y).sum()),
+            "false_infeasible": int((m & false_inf).sum()),
             "false_infeasible_in_feasible_plans": int((m & false_inf & in_feasible_plan).sum()),
-            "infeasible": int((m & ~y).sum()), "false_feasible": int((m & false_feas).sum()),
+            "infeasible": int((m & ~y).sum()),
+            "false_feasible": int((m & false_feas).sum()),
         }
     offsets = np.cumsum([0] + [r.num_variables for r in records])
     robots = fixable = 0
@@ -57,21 +66,32 @@ def main() -> None:
             if false_inf[off + i]:
                 robots += 1
                 fixable += start > THRESHOLD >= reach
-    doc["reach"] = {"threshold": THRESHOLD, "false_infeasible_robots_at_a_switch": robots,
-                    "start_over_reach_under": fixable}
+    doc["reach"] = {
+        "threshold": THRESHOLD,
+        "false_infeasible_robots_at_a_switch": robots,
+        "start_over_reach_under": fixable,
+    }
     if args.json:
         print(json.dumps(doc, indent=1))
         return
-    print(f"{args.data}: {doc['records']} plans ({doc['feasible_plans']} feasible), {doc['variables']} variables "
-          f"({doc['infeasible']} infeasible); at δ = {args.delta}: {doc['false_infeasible']} false infeasible "
-          f"({doc['false_infeasible_in_feasible_plans']} in feasible plans), {doc['false_feasible']} false feasible")
-    print(f"  {'class':10} {'false inf.':>10} {'in feas. plans':>14} {'of feasible':>11} {'false feas.':>11} {'of infeas.':>10}")
+    print(
+        f"{args.data}: {doc['records']} plans ({doc['feasible_plans']} feasible), {doc['variables']} variables "
+        f"({doc['infeasible']} infeasible); at δ = {args.delta}: {doc['false_infeasible']} false infeasible "
+        f"({doc['false_infeasible_in_feasible_plans']} in feasible plans), {doc['false_feasible']} false feasible"
+    )
+    print(
+        f"  {'class':10} {'false inf.':>10} {'in feas. plans':>14} {'of feasible':>11} {'false feas.':>11} {'of infeas.':>10}"
+    )
     for name, d in doc["classes"].items():
-        print(f"  {name:10} {d['false_infeasible']:>10} {d['false_infeasible_in_feasible_plans']:>14} "
-              f"{d['feasible']:>11} {d['false_feasible']:>11} {d['infeasible']:>10}")
+        print(
+            f"  {name:10} {d['false_infeasible']:>10} {d['false_infeasible_in_feasible_plans']:>14} "
+            f"{d['feasible']:>11} {d['false_feasible']:>11} {d['infeasible']:>10}"
+        )
     r = doc["reach"]
-    print(f"  false infeasible robots at a pick or release: {r['false_infeasible_robots_at_a_switch']}, of which start "
-          f"error > {THRESHOLD:g} >= reach error (what a reach column could correct): {r['start_over_reach_under']}")
+    print(
+        f"  false infeasible robots at a pick or release: {r['false_infeasible_robots_at_a_switch']}, of which start "
+        f"error > {THRESHOLD:g} >= reach error (what a reach column could correct): {r['start_over_reach_under']}"
+    )
 
 
 if __name__ == "__main__":

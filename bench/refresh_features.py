@@ -16,18 +16,21 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from gtsam_fnlp.dataset import DatasetWriter, Schema, code_version, read_manifest, read_shard, schema_of, shard_summary
 from gtsam_fnlp import FactoredNLP
+from gtsam_fnlp.dataset import DatasetWriter, Schema, code_version, read_manifest, read_shard, schema_of, shard_summary
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.io import rebuild_record
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.datagen import SCHEMA
 
+
 def refreshed(record: GraphRecord, nlp: FactoredNLP | None = None) -> GraphRecord:
     """`record` with the features of its NLP rebuilt by the current builder (`nlp`, where the caller has built it)."""
     fresh = GraphRecord.from_nlp(nlp if nlp is not None else rebuild_record(record))
     if (fresh.variable_kinds, fresh.constraint_kinds, fresh.constraint_vars) != (
-        record.variable_kinds, record.constraint_kinds, record.constraint_vars
+        record.variable_kinds,
+        record.constraint_kinds,
+        record.constraint_vars,
     ):
         raise FileFormatError(f"NLP {record.meta.get('seed')}: the builder now makes another graph; relabel it")
     return dataclasses.replace(record, features=fresh.features)
@@ -45,8 +48,14 @@ def refresh(src: str | Path, dst: str | Path) -> dict:
     manifest = read_manifest(src)
     old = schema_of(manifest)
     refreshable(src, old)
-    writer = DatasetWriter(dst, manifest["params"], manifest["n"], manifest["shard_size"], SCHEMA,
-                           f"{code_version()} (features refreshed from {manifest.get('code_version', '?')})")
+    writer = DatasetWriter(
+        dst,
+        manifest["params"],
+        manifest["n"],
+        manifest["shard_size"],
+        SCHEMA,
+        f"{code_version()} (features refreshed from {manifest.get('code_version', '?')})",
+    )
     pending = set(writer.pending())
     for k, entry in sorted(manifest["shards"].items(), key=lambda kv: int(kv[0])):
         if int(k) not in pending:

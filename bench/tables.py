@@ -72,8 +72,11 @@ def table1_2(evals: dict[str, dict[str, Any]]) -> str:
             ours1.append("—" if r is None else f"({pct(r['acc_feasible'])}, {pct(r['acc_infeasible'])})")
             ours2.append("—" if r is None else f"({pct(r['found_ratio'])}, {pct(r['minimal_ratio'])})")
             best = None if r is None else r.get("best_threshold")  # an evaluation may lack it
-            balanced = "" if best is None else (
-                f"; {pct(min(best['acc_feasible'], best['acc_infeasible']))} @ {best['delta']:.2f}")
+            balanced = (
+                ""
+                if best is None
+                else (f"; {pct(min(best['acc_feasible'], best['acc_infeasible']))} @ {best['delta']:.2f}")
+            )
             ours_auc.append(("—" if r is None else pct(r.get("auc"))) + balanced)  # an evaluation may lack it
         t1 += [ours1, [f"paper {arch}"] + [str(PAPER_TABLE1[arch][SETS.index(s)]) for s in sets]]
         t2 += [ours2, [f"paper {arch}"] + [str(PAPER_TABLE2[arch][SETS.index(s)]) for s in sets]]
@@ -83,19 +86,27 @@ def table1_2(evals: dict[str, dict[str, Any]]) -> str:
         for s in sets
     ]
     return (
-        "Table I — accuracy (feasible, infeasible variables), %\n\n" + table(header, t1 + [counts])
-        + "\n\nTable II — (found / total, minimal / found), %\n\n" + table(header, t2)
+        "Table I — accuracy (feasible, infeasible variables), %\n\n"
+        + table(header, t1 + [counts])
+        + "\n\nTable II — (found / total, minimal / found), %\n\n"
+        + table(header, t2)
         + "\n\nAUC of telling infeasible from feasible variables (threshold-free; not in the paper), %; then the best "
         + "min(acc) over δ @ that δ, chosen on the graded set (an upper bound for a calibrated δ = 0.5)\n\n"
         + table(header, auc)
     )
 
 
-def speedup_rows(benches: dict[str, dict[str, Any]], sets: list[str], methods: list[str],
-                 cost: Callable[[dict[str, Any]], float], base: str = "quickxplain",
-                 slowdown: bool = False) -> list[list[str]]:
+def speedup_rows(
+    benches: dict[str, dict[str, Any]],
+    sets: list[str],
+    methods: list[str],
+    cost: Callable[[dict[str, Any]], float],
+    base: str = "quickxplain",
+    slowdown: bool = False,
+) -> list[list[str]]:
     """Per method, `base`'s `cost` over the method's on each set ("—" where either is missing or zero);
     with `slowdown`, the method's over `base`'s."""
+
     def cell(s: str, m: str) -> str:
         if m not in benches[s] or base not in benches[s] or not cost(benches[s][m]) or not cost(benches[s][base]):
             return "—"
@@ -112,6 +123,7 @@ def per_solve_rows(benches: dict[str, dict[str, Any]], sets: list[str], methods:
     A method's speed-up over another is its solve ratio times this cost ratio: where the paper's QuickXplain
     and ours solve about as many NLPs more than the Oracle, a gap in speed-up is a gap in what a solve costs.
     """
+
     def ours(s: str, m: str) -> str:
         r, o = benches[s].get(m), benches[s].get("oracle")
         if not r or not o or not r["solves"] or not o["solves"] or not o["seconds"]:
@@ -150,8 +162,10 @@ def table3(benches: dict[str, dict[str, Any]]) -> str:
         for s in sets
     ]
     out = (
-        "Table III — (solves, seconds) relative to gnn-g1\n\n" + table(header, rows + [absolute])
-        + "\n\nSpeed-up over QuickXplain (its seconds / the method's)\n\n" + table(header, speedups)
+        "Table III — (solves, seconds) relative to gnn-g1\n\n"
+        + table(header, rows + [absolute])
+        + "\n\nSpeed-up over QuickXplain (its seconds / the method's)\n\n"
+        + table(header, speedups)
         + "\n\nSpeed-up over the Expert (issue #6's goal: >= 5x)\n\n"
         + table(header, speedup_rows(benches, sets, methods, lambda r: r["seconds"], base="expert"))
         + "\n\nSeconds over the Oracle's (issue #6's goal: <= 1.1)\n\n"
@@ -162,10 +176,16 @@ def table3(benches: dict[str, dict[str, Any]]) -> str:
     if all("verify_seconds" in benches[s][m] for s in sets for m in benches[s]):  # a bench may lack them
         search = speedup_rows(benches, sets, methods, lambda r: r["seconds"] - r["verify_seconds"])
         shares = ["verification, % of QuickXplain / gnn-g1 / Oracle seconds"] + [
-            " / ".join(f"{100 * benches[s][m]['verify_seconds'] / benches[s][m]['seconds']:.0f}" if m in benches[s] else "—"
-                       for m in ("quickxplain", "gnn-g1", "oracle")) for s in sets]
-        out += ("\n\nSpeed-up over QuickXplain of the search alone (seconds less the final conflict's verification "
-                "restarts, which every method pays once)\n\n" + table(header, search + [shares]))
+            " / ".join(
+                f"{100 * benches[s][m]['verify_seconds'] / benches[s][m]['seconds']:.0f}" if m in benches[s] else "—"
+                for m in ("quickxplain", "gnn-g1", "oracle")
+            )
+            for s in sets
+        ]
+        out += (
+            "\n\nSpeed-up over QuickXplain of the search alone (seconds less the final conflict's verification "
+            "restarts, which every method pays once)\n\n" + table(header, search + [shares])
+        )
     return out
 
 
@@ -179,8 +199,10 @@ def main() -> None:
     if evals:
         parts.append(table1_2(evals))
     if every:
-        parts.append("On the held-out sets labelled with every conflict (up to ten per plan, the paper's labels)\n\n"
-                     + table1_2(every))
+        parts.append(
+            "On the held-out sets labelled with every conflict (up to ten per plan, the paper's labels)\n\n"
+            + table1_2(every)
+        )
     if benches:
         parts.append(table3(benches))
     print("\n\n".join(parts) if parts else f"no eval_*.json or bench_*.json in {args.folder}")

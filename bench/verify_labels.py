@@ -36,11 +36,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from refresh_features import refreshable, refreshed
+
 from gtsam_fnlp import FeasibilityOracle
 from gtsam_fnlp.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.records import GraphRecord
-from refresh_features import refreshable, refreshed
 
 
 def label_along(params: dict[str, Any], setting: str, seed: int) -> tuple[GraphRecord | None, dict[str, Any] | None]:
@@ -52,12 +53,19 @@ def label_along(params: dict[str, Any], setting: str, seed: int) -> tuple[GraphR
         known, skip = label_along(params["extends"], setting, seed)
         if known is None:
             return None, skip
-    return label_or_skip(setting, seed, params["max_conflicts"], reducer=params.get("reducer", "expert"),
-                         max_solves=params.get("max_solves") or None, known=known)
+    return label_or_skip(
+        setting,
+        seed,
+        params["max_conflicts"],
+        reducer=params.get("reducer", "expert"),
+        max_solves=params.get("max_solves") or None,
+        known=known,
+    )
 
 
-def check_record(record: GraphRecord, drop_conflicts: bool = False, relabel: dict[str, Any] | None = None,
-                 refresh: bool = False) -> tuple[GraphRecord | None, dict[str, Any] | None]:
+def check_record(
+    record: GraphRecord, drop_conflicts: bool = False, relabel: dict[str, Any] | None = None, refresh: bool = False
+) -> tuple[GraphRecord | None, dict[str, Any] | None]:
     """The record as verification leaves it, or None and why it is skipped.
 
     By default any refuted conflict skips the record (verification stops at the first); with
@@ -90,13 +98,23 @@ def check_record(record: GraphRecord, drop_conflicts: bool = False, relabel: dic
     kept = [c for j, c in enumerate(record.conflicts) if j not in wrong] if drop_conflicts else []
     if not kept:
         n = len(record.conflicts[wrong[0]])
-        return None, {"seed": record.meta.get("seed"), "error": "RefutedLabel",
-                      "reason": f"RefutedLabel: conflict {wrong[0]} ({n} variables) solved feasible by verification restarts"}
+        return None, {
+            "seed": record.meta.get("seed"),
+            "error": "RefutedLabel",
+            "reason": f"RefutedLabel: conflict {wrong[0]} ({n} variables) solved feasible by verification restarts",
+        }
     return dataclasses.replace(record, conflicts=kept, meta={**record.meta, "refuted_conflicts": wrong}), None
 
 
-def verify_dataset(src: str | Path, dst: str | Path, workers: int = 1, drop_conflicts: bool = False,
-                   partial: bool = False, relabel: bool = False, refresh: bool = False) -> dict[str, Any]:
+def verify_dataset(
+    src: str | Path,
+    dst: str | Path,
+    workers: int = 1,
+    drop_conflicts: bool = False,
+    partial: bool = False,
+    relabel: bool = False,
+    refresh: bool = False,
+) -> dict[str, Any]:
     """Write DST from SRC (resumable: finished shards of DST are kept); returns DST's manifest."""
     from tqdm import tqdm
 
@@ -107,13 +125,16 @@ def verify_dataset(src: str | Path, dst: str | Path, workers: int = 1, drop_conf
     if drop_conflicts and relabel:
         raise ValueError("--drop-conflicts and --relabel are two answers to one refuted conflict: choose one")
     if relabel and "max_conflicts" not in manifest["params"]:
-        raise FileFormatError(f"{src}: its manifest does not say how it was labelled (no max_conflicts): cannot relabel")
+        raise FileFormatError(
+            f"{src}: its manifest does not say how it was labelled (no max_conflicts): cannot relabel"
+        )
     options = {"drop_conflicts": True} if drop_conflicts else {"relabel": True} if relabel else {}
     params = {**manifest["params"], "verified_from": str(src), **options, **({"refresh": True} if refresh else {})}
     written = refreshable(src, schema) if refresh else schema
     writer = DatasetWriter(dst, params, manifest["n"], manifest["shard_size"], written, code_version())
-    check = functools.partial(check_record, drop_conflicts=drop_conflicts,
-                              relabel=manifest["params"] if relabel else None, refresh=refresh)
+    check = functools.partial(
+        check_record, drop_conflicts=drop_conflicts, relabel=manifest["params"] if relabel else None, refresh=refresh
+    )
     pool = mp.get_context("spawn").Pool(workers) if workers > 1 else None
     bar = tqdm(total=manifest["n"], unit="NLP", file=sys.stderr, desc=f"verify {src.name}")
     try:
@@ -143,11 +164,17 @@ def refuted(dst: str | Path) -> dict[str, int]:
 
     marks = [r.meta.get("relabelled", r.meta.get("refuted_conflicts")) for r in load_dataset(dst)]
     marks = [m for m in marks if m]
-    skips = [s for e in read_manifest(dst)["shards"].values() for s in e.get("skipped", [])
-             if "relabelled" in s or s.get("error") == "RefutedLabel"]
-    return {"refuted_records": len(marks) + len(skips),
-            "refuted_conflicts": sum(map(len, marks)) + sum(len(s.get("relabelled", [0])) for s in skips),
-            "refuted_and_skipped": len(skips)}
+    skips = [
+        s
+        for e in read_manifest(dst)["shards"].values()
+        for s in e.get("skipped", [])
+        if "relabelled" in s or s.get("error") == "RefutedLabel"
+    ]
+    return {
+        "refuted_records": len(marks) + len(skips),
+        "refuted_conflicts": sum(map(len, marks)) + sum(len(s.get("relabelled", [0])) for s in skips),
+        "refuted_and_skipped": len(skips),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -155,15 +182,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("src")
     p.add_argument("dst")
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--drop-conflicts", action="store_true", help="keep a record's surviving conflicts, drop the refuted ones")
+    p.add_argument(
+        "--drop-conflicts", action="store_true", help="keep a record's surviving conflicts, drop the refuted ones"
+    )
     p.add_argument("--partial", action="store_true", help="the finished shards of a set still being labelled")
     p.add_argument("--relabel", action="store_true", help="label a record with a refuted conflict again, as SRC was")
     p.add_argument("--refresh", action="store_true", help="give each kept record the current builder's features")
     args = p.parse_args(argv)
     if args.drop_conflicts and args.relabel:
         p.error("--drop-conflicts and --relabel are two answers to one refuted conflict: choose one")
-    m = verify_dataset(args.src, args.dst, args.workers, args.drop_conflicts, args.partial, args.relabel,
-                       args.refresh)
+    m = verify_dataset(args.src, args.dst, args.workers, args.drop_conflicts, args.partial, args.relabel, args.refresh)
     print(json.dumps({"dst": args.dst, "records": m["records"], "skipped": m["skipped"], **refuted(args.dst)}))
     return 0
 

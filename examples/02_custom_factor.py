@@ -51,8 +51,11 @@ def main() -> None:
     nlp = FactoredNLP.from_gtsam(graph, values, constraint_kinds=kinds, variable_names={a: "a", b: "b"})
     print("feasible:", nlp.is_feasible(), "| b alone:", nlp.is_feasible([b]))
     (conflict,) = find_conflicts(nlp, method="deletion")
-    print("conflict:", sorted(nlp.variables[k].name for k in conflict.variables),
-          sorted(nlp.constraints[i].kind for i in conflict.constraints))
+    print(
+        "conflict:",
+        sorted(nlp.variables[k].name for k in conflict.variables),
+        sorted(nlp.constraints[i].kind for i in conflict.constraints),
+    )
 
     wrong = custom_factor("Skewed", [a], [read_vector], [2], lambda p: (p[:1], [np.eye(1, 3)]), HARD)
     try:

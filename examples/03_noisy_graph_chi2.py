@@ -30,8 +30,10 @@ def measured(truth: gtsam.Pose2, rng: np.random.Generator) -> gtsam.Pose2:
 def pose_ring(wrong_closure: bool, seed: int = 0) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
     """N poses on a circle: a prior on pose 0, noisy odometry, a loop closure N-1 -> 0, maybe a wrong 2 -> 5."""
     rng = np.random.default_rng(seed)
-    truth = [gtsam.Pose2(np.cos(2 * np.pi * i / N), np.sin(2 * np.pi * i / N), 2 * np.pi * i / N + np.pi / 2)
-             for i in range(N)]
+    truth = [
+        gtsam.Pose2(np.cos(2 * np.pi * i / N), np.sin(2 * np.pi * i / N), 2 * np.pi * i / N + np.pi / 2)
+        for i in range(N)
+    ]
     graph = gtsam.NonlinearFactorGraph()
     graph.add(gtsam.PriorFactorPose2(0, truth[0], NOISE))
     for i in range(N):

@@ -107,8 +107,10 @@ def main() -> None:
     print("feasible:", loaded.is_feasible())
     for method in ("busiest-first", "quickxplain"):
         for conflict in find_conflicts(loaded, method=method, max_conflicts=2):
-            print(f"{method}: conflict {sorted(loaded.variables[k].name for k in conflict.variables)},"
-                  f" {conflict.stats.solves} solves")
+            print(
+                f"{method}: conflict {sorted(loaded.variables[k].name for k in conflict.variables)},"
+                f" {conflict.stats.solves} solves"
+            )
 
 
 if __name__ == "__main__":

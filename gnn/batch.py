@@ -94,8 +94,14 @@ class Batch:
     def to(self, device: torch.device | str) -> Batch:
         """The same batch on `device`."""
         move = lambda t: t.to(device)  # noqa: E731
-        return Batch(move(self.x), [move(e) for e in self.edges], move(self.y), move(self.graph), self.sizes,
-                     {k: move(v) for k, v in self.extra.items()})
+        return Batch(
+            move(self.x),
+            [move(e) for e in self.edges],
+            move(self.y),
+            move(self.graph),
+            self.sizes,
+            {k: move(v) for k, v in self.extra.items()},
+        )
 
     def split(self, values: torch.Tensor) -> list[np.ndarray]:
         """Per-variable `values` (N,) back into one array per record."""
@@ -127,7 +133,11 @@ def collate(records: Sequence[GraphRecord], vocab: Vocabulary, edges: bool = Tru
         for r, (_, arity) in zip(rows, vocab.edge_types)
     ]
     sizes = [rec.num_variables for rec in records]
-    x = np.concatenate([rec.features for rec in records]).astype(np.float32) if records else np.zeros((0, vocab.feature_dim))
+    x = (
+        np.concatenate([rec.features for rec in records]).astype(np.float32)
+        if records
+        else np.zeros((0, vocab.feature_dim))
+    )
     y = np.concatenate([rec.labels for rec in records]) if records else np.zeros(0)
     return Batch(
         x=torch.as_tensor(x, dtype=torch.float32),

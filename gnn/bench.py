@@ -11,6 +11,7 @@ oracle, and a GNN method with options, ``gnn[reduce=quickxplain,narrow=false]``.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 import time
@@ -101,7 +102,10 @@ def _prepared(runs: list[tuple[str, str, Any]], nlp: FactoredNLP) -> tuple[list[
 
 
 def run_bench(
-    records: Sequence[GraphRecord], methods: Sequence[str], model: Any = None, progress: bool = True,
+    records: Sequence[GraphRecord],
+    methods: Sequence[str],
+    model: Any = None,
+    progress: bool = True,
     models: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Per method: summed solves and seconds over the infeasible records, and per-NLP rows.
@@ -139,12 +143,18 @@ def run_bench(
             try:
                 count = len(find_conflicts(nlp, method=method, oracle=oracle, **options))
                 if method == "oracle" and count == 0:  # the label was solved feasible: a certificate, not a miss of LM
-                    print(f"bench: oracle on NLP {record.meta.get('seed')}: the labelled conflict was solved "
-                          "feasible (the label is wrong)", file=sys.stderr)
+                    print(
+                        f"bench: oracle on NLP {record.meta.get('seed')}: the labelled conflict was solved "
+                        "feasible (the label is wrong)",
+                        file=sys.stderr,
+                    )
                 elif count == 0:
                     certified = True
-                    print(f"bench: {label} on NLP {record.meta.get('seed')}: the whole NLP was solved feasible "
-                          "(its infeasible label is wrong)", file=sys.stderr)
+                    print(
+                        f"bench: {label} on NLP {record.meta.get('seed')}: the whole NLP was solved feasible "
+                        "(its infeasible label is wrong)",
+                        file=sys.stderr,
+                    )
             except UnsettledConflictError as err:  # counted as missed
                 print(f"bench: {label} on NLP {record.meta.get('seed')}: {err}", file=sys.stderr)
                 count = 0
@@ -152,8 +162,13 @@ def run_bench(
             if is_gnn(method):  # z⁰'s reach column was solved for the GNN when the plan was built
                 seconds += float(feature_cost.get("seconds", 0.0))
                 solves += int(feature_cost.get("solves", 0))
-            row[label] = {"solves": solves, "seconds": seconds, "found": count,
-                          "certified_feasible": certified, "verify_seconds": oracle.verify_seconds}
+            row[label] = {
+                "solves": solves,
+                "seconds": seconds,
+                "found": count,
+                "certified_feasible": certified,
+                "verify_seconds": oracle.verify_seconds,
+            }
         rows.append(row)
     # An NLP that any method solved feasible has a wrong label, whoever proved it: the sums leave it out for
     # every method, as a fake conflict returned fast there would otherwise count as a win.
@@ -171,11 +186,16 @@ def run_bench(
             "excluded": len(proven),
         }
     base = summary.get(next((label for label, m, _ in runs if m == BASE), ""))  # the first model's gnn-g1
-    for label, s in summary.items():
+    for s in summary.values():
         s["solves_rel"] = s["solves"] / base["solves"] if base and base["solves"] else None
         s["seconds_rel"] = s["seconds"] / base["seconds"] if base and base["seconds"] else None
-    return {"nlps": len(kept), "methods": summary, "rows": rows, "model_seconds": model_seconds,
-            "proven_feasible": [r["seed"] for r in proven]}
+    return {
+        "nlps": len(kept),
+        "methods": summary,
+        "rows": rows,
+        "model_seconds": model_seconds,
+        "proven_feasible": [r["seed"] for r in proven],
+    }
 
 
 def plot(result: dict[str, Any], path: str | Path) -> None:
@@ -195,7 +215,7 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
     proven = set(result.get("proven_feasible", ()))
     rows = [r for r in result["rows"] if r["seed"] not in proven]  # as in the sums
     sizes = sorted({r["variables"] for r in rows})
-    gap = min((b - a for a, b in zip(sizes, sizes[1:])), default=10)
+    gap = min((b - a for a, b in itertools.pairwise(sizes)), default=10)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
     for j, label in enumerate(methods):
         offset = (j - (len(methods) - 1) / 2) * 0.7 * gap / max(len(methods), 1)
@@ -240,8 +260,10 @@ def _cmd(args: argparse.Namespace) -> int:
         atomic_write(Path(args.rows), json.dumps(result["rows"], indent=1).encode())
     lines = [f"{result['nlps']} infeasible NLPs; relative to {BASE} (solves, seconds):"]
     if result["proven_feasible"]:
-        lines[0] += (f" (and {len(result['proven_feasible'])} labelled infeasible that a method proved feasible, "
-                     f"left out of the sums: seeds {result['proven_feasible']})")
+        lines[0] += (
+            f" (and {len(result['proven_feasible'])} labelled infeasible that a method proved feasible, "
+            f"left out of the sums: seeds {result['proven_feasible']})"
+        )
     width = max(12, *(len(label) for label in result["methods"]))
     for label, s in result["methods"].items():
         rel = f"({s['solves_rel']:.2f}, {s['seconds_rel']:.2f})" if s["solves_rel"] is not None else ""
@@ -250,14 +272,26 @@ def _cmd(args: argparse.Namespace) -> int:
             missed += f"  proved {s['certified_feasible']} labelled-infeasible NLP(s) feasible"
         lines.append(f"{label:>{width}}: {s['solves']:6d} solves {s['seconds']:9.2f} s  {rel}{missed}")
     if result["model_seconds"]:  # stderr, so that --json's stdout stays one {method: ...} document
-        print(f"bench: loading and warming up the model took {result['model_seconds']:.2f} s, once, before any "
-              "method was timed", file=sys.stderr)
+        print(
+            f"bench: loading and warming up the model took {result['model_seconds']:.2f} s, once, before any "
+            "method was timed",
+            file=sys.stderr,
+        )
     # the issue's four keys; "missed": NLPs on which the method found no conflict and no certificate;
     # "certified_feasible": NLPs labelled infeasible that the method solved feasible (a wrong label);
     # "excluded": NLPs left out of every method's sums as some method solved them feasible
     # "verify_seconds": the part of "seconds" spent on the final conflict's verification restarts, which every
     # method pays once per conflict however it found it (docs/design.md, *Verify*)
-    keys = ("solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible", "excluded", "verify_seconds")
+    keys = (
+        "solves",
+        "seconds",
+        "solves_rel",
+        "seconds_rel",
+        "missed",
+        "certified_feasible",
+        "excluded",
+        "verify_seconds",
+    )
     doc = {k: {kk: v[kk] for kk in keys} for k, v in result["methods"].items()}
     emit(args, doc, "\n".join(lines))
     return 0
@@ -269,18 +303,34 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
     p = subparsers.add_parser("bench", help="Table III: NLPs solved and time to one minimal conflict, per method")
     p.add_argument("--data", required=True, metavar="DIR", help="a dataset folder (fnlp generate)")
-    p.add_argument("--model", action="append", default=None,
-                   help="GNN checkpoint (default: the shipped one); repeat it to A/B models on the same NLPs (rows METHOD@FILE-STEM)")
-    p.add_argument("--methods", type=method_list, default=DEFAULT_METHODS,
-                   help=f"comma-separated, of: {', '.join(METHODS)}; a GNN method takes options, "
-                        "e.g. gnn[reduce=expert,calibrated=true] (gnn.method.gnn_method lists them)")
+    p.add_argument(
+        "--model",
+        action="append",
+        default=None,
+        help="GNN checkpoint (default: the shipped one); repeat it to A/B models on the same NLPs (rows METHOD@FILE-STEM)",
+    )
+    p.add_argument(
+        "--methods",
+        type=method_list,
+        default=DEFAULT_METHODS,
+        help=f"comma-separated, of: {', '.join(METHODS)}; a GNN method takes options, "
+        "e.g. gnn[reduce=expert,calibrated=true] (gnn.method.gnn_method lists them)",
+    )
     p.add_argument("--limit", type=non_negative_int, default=0, help="only the first N infeasible NLPs (0: all)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
     p.add_argument("--png", default=None, help="also plot solves and time against NLP size")
-    p.add_argument("--rows", default=None, metavar="FILE",
-                   help="also write one JSON row per NLP (its seed, size, and each method's solves, seconds, found)")
-    p.add_argument("--threads", type=non_negative_int, default=0,
-                   help="torch CPU threads (0: torch's default); the GNN scores each NLP on one thread whatever "
-                        "this says (gnn.predict.scores)")
+    p.add_argument(
+        "--rows",
+        default=None,
+        metavar="FILE",
+        help="also write one JSON row per NLP (its seed, size, and each method's solves, seconds, found)",
+    )
+    p.add_argument(
+        "--threads",
+        type=non_negative_int,
+        default=0,
+        help="torch CPU threads (0: torch's default); the GNN scores each NLP on one thread whatever "
+        "this says (gnn.predict.scores)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd)

@@ -63,7 +63,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from gnn.train import train
 
     if not 0.0 <= args.class_balance <= 1.0:  # before the records load (minutes), not in `class_weights` after them
-        raise FnlpError(f"--class-balance must lie in [0, 1] (1: balanced, 0: no class weights), got {args.class_balance}")
+        raise FnlpError(
+            f"--class-balance must lie in [0, 1] (1: balanced, 0: no class weights), got {args.class_balance}"
+        )
     if args.threads:
         torch.set_num_threads(args.threads)
     records = load_records(args.data, args.partial)
@@ -88,10 +90,25 @@ def _cmd_train(args: argparse.Namespace) -> int:
         log(f"resuming from {state} (--fresh starts over)")
     try:
         result = train(
-            records, args.arch, args.epochs, args.seed, config=parse_config(args.config), batch_size=args.batch_size,
-            lr=args.lr, weight_decay=args.weight_decay, val_fraction=args.val_fraction, patience=args.patience,
-            select=args.select, out=args.out, progress=True, device=args.device, augment=augment,
-            class_balance=args.class_balance, schedule=args.schedule, resume=not args.fresh, init=init,
+            records,
+            args.arch,
+            args.epochs,
+            args.seed,
+            config=parse_config(args.config),
+            batch_size=args.batch_size,
+            lr=args.lr,
+            weight_decay=args.weight_decay,
+            val_fraction=args.val_fraction,
+            patience=args.patience,
+            select=args.select,
+            out=args.out,
+            progress=True,
+            device=args.device,
+            augment=augment,
+            class_balance=args.class_balance,
+            schedule=args.schedule,
+            resume=not args.fresh,
+            init=init,
             appended_only=args.appended_only,
         )
     except KeyboardInterrupt:
@@ -126,14 +143,22 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         log(f"evaluating {key} ({path}) on {len(records)} records")
         doc[key] = evaluate(model, records, args.delta, oracle, args.rounds)
     width = max(10, *(len(key) for key in doc))  # a long key (`gnn:PATH`) widens the first column
-    lines = [f"{'':{width}} {'acc feas':>9} {'acc infeas':>10} {'found':>7} {'minimal':>8} {'AUC':>6} {'best min(acc) @ δ':>17}"]
+    lines = [
+        f"{'':{width}} {'acc feas':>9} {'acc infeas':>10} {'found':>7} {'minimal':>8} {'AUC':>6} {'best min(acc) @ δ':>17}"
+    ]
     for key, r in doc.items():
         cells = (r["acc_feasible"], r["acc_infeasible"], r["found_ratio"], r["minimal_ratio"], r["auc"])
         best = r["best_threshold"]
-        balanced = "—" if best is None else (
-            f"{_percent(min(best['acc_feasible'], best['acc_infeasible']))} @ {best['delta']:.2f}")
-        lines.append(f"{key:{width}} " + " ".join(f"{_percent(c):>{w}}" for c, w in zip(cells, (9, 10, 7, 8, 6)))
-                     + f" {balanced:>17}")
+        balanced = (
+            "—"
+            if best is None
+            else (f"{_percent(min(best['acc_feasible'], best['acc_infeasible']))} @ {best['delta']:.2f}")
+        )
+        lines.append(
+            f"{key:{width}} "
+            + " ".join(f"{_percent(c):>{w}}" for c, w in zip(cells, (9, 10, 7, 8, 6)))
+            + f" {balanced:>17}"
+        )
     emit(args, doc, "\n".join(lines))
     return 0
 
@@ -153,8 +178,9 @@ def _cmd_ensemble(args: argparse.Namespace) -> int:
     doc = {"model": str(args.out), "members": args.model, "member_arch": model.member_arch, "curve": str(curve)}
     if reference is not None:
         doc["reference_diameter"] = reference
-    emit(args, doc, f"an ensemble of {len(args.model)} {model.member_arch} models → {args.out}\n"
-                    f"training curves: {curve}")
+    emit(
+        args, doc, f"an ensemble of {len(args.model)} {model.member_arch} models → {args.out}\ntraining curves: {curve}"
+    )
     return 0
 
 
@@ -162,38 +188,79 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     """Register `train`, `ensemble` and `evaluate` (the `gtsam_fnlp.cli` entry-point hook)."""
     p = subparsers.add_parser("train", help="train the GNN or a baseline on labelled datasets")
     p.add_argument("--data", nargs="+", required=True, metavar="DIR", help="dataset folders (fnlp generate)")
-    p.add_argument("--out", required=True, metavar="MODEL",
-                   help="checkpoint to write (curve PNG beside it); MODEL.state holds the finished epochs until then")
-    p.add_argument("--arch", choices=("gnn", "mlp", "mlp_seq"), default="gnn",
-                   help="the GNN, or a baseline: an MLP on each variable, or on the plan's sequence")
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="MODEL",
+        help="checkpoint to write (curve PNG beside it); MODEL.state holds the finished epochs until then",
+    )
+    p.add_argument(
+        "--arch",
+        choices=("gnn", "mlp", "mlp_seq"),
+        default="gnn",
+        help="the GNN, or a baseline: an MLP on each variable, or on the plan's sequence",
+    )
     p.add_argument("--epochs", type=positive_int, default=50, help="epochs at most")
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of the split, the weights and the batches")
     p.add_argument("--batch-size", type=positive_int, default=32, help="graphs per optimiser step")
     p.add_argument("--lr", type=positive_float, default=1e-3, help="learning rate")
-    p.add_argument("--weight-decay", type=non_negative_float, default=0.0,
-                   help="AdamW's decoupled weight decay (0: plain Adam)")
+    p.add_argument(
+        "--weight-decay", type=non_negative_float, default=0.0, help="AdamW's decoupled weight decay (0: plain Adam)"
+    )
     p.add_argument("--val-fraction", type=unit_interval, default=0.1, help="share of the records held out to validate")
-    p.add_argument("--patience", type=positive_int, default=10,
-                   help="epochs without a better validation score before stopping")
-    p.add_argument("--select", choices=("loss", "accuracy", "auc"), default="loss",
-                   help="validation score that picks the epoch: weighted BCE, the mean of the two accuracies, or the AUC")
-    p.add_argument("--schedule", choices=("constant", "cosine"), default="constant",
-                   help="learning rate: constant, or cosine from --lr to 0 over --epochs")
-    p.add_argument("--fresh", action="store_true",
-                   help="discard the state an interrupted run left beside --out (MODEL.state) instead of resuming it")
-    p.add_argument("--config", action="append", default=[], metavar="KEY=VALUE",
-                   help="model size, repeatable: for the GNN rounds (K), hidden (n_z), message (n_mu), width")
-    p.add_argument("--class-balance", type=float, default=1.0, metavar="B",
-                   help="class weights (n / 2 n_c)^B of the loss: 1 balanced, 0 none")
-    p.add_argument("--augment", action="store_true",
-                   help="redraw each training record by its domain's feasibility-keeping augmentation (GNN only)")
-    p.add_argument("--init", metavar="MODEL",
-                   help="start from this trained GNN's weights and config (GNN only); z⁰ columns that MODEL "
-                        "lacks enter with zero weight, so epoch 0 answers as MODEL does")
-    p.add_argument("--init-member", type=non_negative_int, metavar="N",
-                   help="with an ensemble --init: the member to start from")
-    p.add_argument("--appended-only", action="store_true",
-                   help="with --init: train only the encoder's weights of the z⁰ columns that MODEL lacks")
+    p.add_argument(
+        "--patience", type=positive_int, default=10, help="epochs without a better validation score before stopping"
+    )
+    p.add_argument(
+        "--select",
+        choices=("loss", "accuracy", "auc"),
+        default="loss",
+        help="validation score that picks the epoch: weighted BCE, the mean of the two accuracies, or the AUC",
+    )
+    p.add_argument(
+        "--schedule",
+        choices=("constant", "cosine"),
+        default="constant",
+        help="learning rate: constant, or cosine from --lr to 0 over --epochs",
+    )
+    p.add_argument(
+        "--fresh",
+        action="store_true",
+        help="discard the state an interrupted run left beside --out (MODEL.state) instead of resuming it",
+    )
+    p.add_argument(
+        "--config",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="model size, repeatable: for the GNN rounds (K), hidden (n_z), message (n_mu), width",
+    )
+    p.add_argument(
+        "--class-balance",
+        type=float,
+        default=1.0,
+        metavar="B",
+        help="class weights (n / 2 n_c)^B of the loss: 1 balanced, 0 none",
+    )
+    p.add_argument(
+        "--augment",
+        action="store_true",
+        help="redraw each training record by its domain's feasibility-keeping augmentation (GNN only)",
+    )
+    p.add_argument(
+        "--init",
+        metavar="MODEL",
+        help="start from this trained GNN's weights and config (GNN only); z⁰ columns that MODEL "
+        "lacks enter with zero weight, so epoch 0 answers as MODEL does",
+    )
+    p.add_argument(
+        "--init-member", type=non_negative_int, metavar="N", help="with an ensemble --init: the member to start from"
+    )
+    p.add_argument(
+        "--appended-only",
+        action="store_true",
+        help="with --init: train only the encoder's weights of the z⁰ columns that MODEL lacks",
+    )
     p.add_argument("--threads", type=non_negative_int, default=0, help="torch CPU threads (0: torch's default)")
     p.add_argument("--device", default="cpu", help="torch device to train on (cpu, cuda)")
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
@@ -201,26 +268,48 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_train)
 
     p = subparsers.add_parser("ensemble", help="one checkpoint that averages the logits of trained models")
-    p.add_argument("--model", action="append", required=True, metavar="MODEL",
-                   help="a member checkpoint (repeatable): one architecture, one vocabulary, one class weighting")
-    p.add_argument("--out", required=True, metavar="MODEL",
-                   help="the ensemble checkpoint to write (the members' training curves PNG beside it)")
-    p.add_argument("--reference-data", nargs="+", metavar="DIR",
-                   help="the members' training folders: their graphs' median diameter becomes every GNN member's "
-                        "reference_diameter, so K scales at inference with a graph's diameter (for members "
-                        "whose checkpoint has none)")
+    p.add_argument(
+        "--model",
+        action="append",
+        required=True,
+        metavar="MODEL",
+        help="a member checkpoint (repeatable): one architecture, one vocabulary, one class weighting",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="MODEL",
+        help="the ensemble checkpoint to write (the members' training curves PNG beside it)",
+    )
+    p.add_argument(
+        "--reference-data",
+        nargs="+",
+        metavar="DIR",
+        help="the members' training folders: their graphs' median diameter becomes every GNN member's "
+        "reference_diameter, so K scales at inference with a graph's diameter (for members "
+        "whose checkpoint has none)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_ensemble)
 
     p = subparsers.add_parser("evaluate", help="Tables I–II (accuracy, found/minimal subgraphs) of trained models")
     p.add_argument("--data", required=True, metavar="DIR", help="a dataset folder (fnlp generate)")
-    p.add_argument("--model", action="append", metavar="MODEL", help="a checkpoint (repeatable); default: the shipped GNN")
+    p.add_argument(
+        "--model", action="append", metavar="MODEL", help="a checkpoint (repeatable); default: the shipped GNN"
+    )
     p.add_argument("--delta", type=unit_interval, default=0.5, help="threshold δ on p(feasible)")
-    p.add_argument("--rounds", type=positive_int, default=None,
-                   help="message-passing rounds for every graph (default: the model's K, grown with a graph's "
-                        "diameter where the model stores a reference diameter)")
+    p.add_argument(
+        "--rounds",
+        type=positive_int,
+        default=None,
+        help="message-passing rounds for every graph (default: the model's K, grown with a graph's "
+        "diameter where the model stores a reference diameter)",
+    )
     p.add_argument("--partial", action="store_true", help="use the finished shards of a dataset still being generated")
-    p.add_argument("--check-minimal", action="store_true",
-                   help="verify predicted subgraphs that hold no labelled conflict with the oracle (slow)")
+    p.add_argument(
+        "--check-minimal",
+        action="store_true",
+        help="verify predicted subgraphs that hold no labelled conflict with the oracle (slow)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_evaluate)

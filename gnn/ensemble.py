@@ -17,7 +17,6 @@ from gnn.batch import Batch, graph_diameters
 from gnn.errors import ModelMismatchError
 from gtsam_fnlp.records import GraphRecord
 
-
 WEIGHT_TOLERANCE = 1.25  # the most two members' odds ratios w_feas / w_inf may differ by
 
 
@@ -34,7 +33,8 @@ def mean_class_weights(weights: Sequence[tuple[float, float] | None]) -> tuple[f
     if max(ratios) > WEIGHT_TOLERANCE * min(ratios):
         raise ModelMismatchError(
             f"ensemble members were trained with other class weights (w_feas / w_inf from {min(ratios):.3g} to "
-            f"{max(ratios):.3g}): their scores mean different odds; ensemble models of one --class-balance")
+            f"{max(ratios):.3g}): their scores mean different odds; ensemble models of one --class-balance"
+        )
     logs = np.log(np.asarray(weights, dtype=np.float64)).mean(0)
     return float(np.exp(logs[0])), float(np.exp(logs[1]))
 
@@ -51,13 +51,16 @@ class Ensemble(nn.Module):
         first = members[0]
         for m in members[1:]:
             if "ensemble" in (m.arch, first.arch) and m.arch != first.arch:
-                raise ModelMismatchError("an ensemble cannot be a member beside single models: pass its members' "
-                                         "checkpoints instead (its card or `fnlp ensemble --json` names them)")
+                raise ModelMismatchError(
+                    "an ensemble cannot be a member beside single models: pass its members' "
+                    "checkpoints instead (its card or `fnlp ensemble --json` names them)"
+                )
             if m.arch != first.arch or m.vocab != first.vocab:
                 raise ModelMismatchError(
                     f"ensemble members must share architecture and vocabulary: {first.arch} over "
                     f"{first.vocab.edge_types} ({first.vocab.feature_dim} features) against {m.arch} over "
-                    f"{m.vocab.edge_types} ({m.vocab.feature_dim})")
+                    f"{m.vocab.edge_types} ({m.vocab.feature_dim})"
+                )
         self.members = nn.ModuleList(members)
         self.vocab = first.vocab
         weights = [getattr(m, "class_weights", None) for m in members]

@@ -137,16 +137,29 @@ def gnn_method(
     try:
         p = scores(m, nlp, rounds=rounds)
     except ModelMismatchError as err:
-        raise MethodNotApplicableError(f"method 'gnn' does not apply to this NLP: its model reads the features and "
-                                       f"constraint kinds of the NLPs it was trained on ({err})") from err
+        raise MethodNotApplicableError(
+            f"method 'gnn' does not apply to this NLP: its model reads the features and "
+            f"constraint kinds of the NLPs it was trained on ({err})"
+        ) from err
     by_key = dict(zip(nlp.keys, (float(v) for v in p)))
     reduce_by = reducer(reduce, nlp)
     if reduce == "deletion" and large_candidate is not None:
         reduce_by = by_size(reduce_by, quickxplain, large_candidate)
-    return guided_conflicts(nlp, oracle, by_key, reduce_by, max_conflicts,
-                            delta=DELTA_START if delta is None else delta, delta_rate=delta_rate, narrow=narrow,
-                            last_resort_strict=last_resort_strict, candidates_by=candidates_by,
-                            smaller_tries=smaller_tries, check_narrowed=check_narrowed, **options)
+    return guided_conflicts(
+        nlp,
+        oracle,
+        by_key,
+        reduce_by,
+        max_conflicts,
+        delta=DELTA_START if delta is None else delta,
+        delta_rate=delta_rate,
+        narrow=narrow,
+        last_resort_strict=last_resort_strict,
+        candidates_by=candidates_by,
+        smaller_tries=smaller_tries,
+        check_narrowed=check_narrowed,
+        **options,
+    )
 
 
 def gnn_options(name: str = "gnn", **options: Any) -> dict[str, Any]:

@@ -18,6 +18,7 @@ index tensor per kind plus one `scatter_reduce("amax")` is that, directly.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -33,7 +34,7 @@ from gtsam_fnlp.records import GraphRecord
 def mlp(sizes: Sequence[int], dropout: float = 0.0) -> nn.Sequential:
     """Linear layers with ReLU (and dropout, when > 0) between them, none after the last."""
     layers: list[nn.Module] = []
-    for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
+    for i, (a, b) in enumerate(itertools.pairwise(sizes)):
         layers.append(nn.Linear(a, b))
         if i < len(sizes) - 2:
             layers.append(nn.ReLU())
@@ -92,7 +93,7 @@ def scaled_rounds(rounds: int, diameter: int, reference: float) -> int:
     as it crossed the graphs of the training set (paper §IV-C: K can be raised at inference for bigger graphs)."""
     if reference <= 0:
         return rounds
-    return max(rounds, int(round(rounds * diameter / reference)))
+    return max(rounds, round(rounds * diameter / reference))
 
 
 def median_diameter(records: Sequence[GraphRecord]) -> float:

@@ -34,8 +34,8 @@ def records_digest(records: Sequence[GraphRecord]) -> str:
     """A hash of the records' features, graphs and labels: a resumed run must train on the same data."""
     h = hashlib.sha256()
     for r in records:
-        for a in (r.features, r.labels):
-            a = np.ascontiguousarray(a)
+        for array in (r.features, r.labels):
+            a = np.ascontiguousarray(array)
             h.update(str(a.shape).encode())
             h.update(a.tobytes())
         h.update(repr(r.constraint_kinds).encode())
@@ -62,16 +62,20 @@ def load_state(path: Path, signature: dict[str, Any]) -> dict[str, Any]:
     try:
         doc = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as err:  # a truncated or foreign file: torch raises pickle/zip errors of many types
-        raise ModelMismatchError(f"{path}: not a readable training state ({type(err).__name__}: {err}); "
-                                 "delete it or pass --fresh to start over") from err
+        raise ModelMismatchError(
+            f"{path}: not a readable training state ({type(err).__name__}: {err}); "
+            "delete it or pass --fresh to start over"
+        ) from err
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise ModelMismatchError(f"{path}: not a {FORMAT} file; delete it or pass --fresh to start over")
     saved = doc["signature"]
     differ = sorted(k for k in set(saved) | set(signature) if saved.get(k) != signature.get(k))
     if differ:
         what = "; ".join(f"{k}: {saved.get(k)!r} there, {signature.get(k)!r} now" for k in differ)
-        raise ModelMismatchError(f"{path} is the state of a run with other settings ({what}); "
-                                 "rerun with those, or pass --fresh to discard it")
+        raise ModelMismatchError(
+            f"{path} is the state of a run with other settings ({what}); "
+            "rerun with those, or pass --fresh to discard it"
+        )
     return doc
 
 

@@ -42,7 +42,7 @@ class TrainResult:
 def split(records: Sequence[GraphRecord], val_fraction: float, rng: np.random.Generator) -> tuple[list, list]:
     """Records (not variables) into train and validation; at least one training record."""
     order = rng.permutation(len(records))
-    n_val = min(int(round(val_fraction * len(records))), len(records) - 1)
+    n_val = min(round(val_fraction * len(records)), len(records) - 1)
     return [records[i] for i in order[n_val:]], [records[i] for i in order[:n_val]]
 
 
@@ -102,8 +102,9 @@ def _plot_member(axes, color: str, label: str, history: Sequence[dict[str, Any]]
     return Line2D([], [], color=color, lw=2, label=f"{label}: epoch {best} of {epochs[-1]} kept"), accuracies
 
 
-def plot_curves(members: Sequence[tuple[str, Sequence[dict[str, Any]], int | None]], path: str | Path,
-                title: str) -> list[str]:
+def plot_curves(
+    members: Sequence[tuple[str, Sequence[dict[str, Any]], int | None]], path: str | Path, title: str
+) -> list[str]:
     """Each (label, history, selected epoch) in its colour: loss left (train dashed, validation solid),
     validation accuracies right (feasible solid, infeasible dotted), the selected epoch a line and a star.
     Returns the legend's labels."""
@@ -119,8 +120,13 @@ def plot_curves(members: Sequence[tuple[str, Sequence[dict[str, Any]], int | Non
         handle, accs = _plot_member(axes, f"C{i}", label, history, best)
         handles.append(handle)
         accuracies += accs
-    styles = [("train loss", "--", None), ("validation loss", "-", None), ("feasible accuracy", "-", None),
-              ("infeasible accuracy", ":", None), ("selected epoch (the weights kept)", "none", "*")]
+    styles = [
+        ("train loss", "--", None),
+        ("validation loss", "-", None),
+        ("feasible accuracy", "-", None),
+        ("infeasible accuracy", ":", None),
+        ("selected epoch (the weights kept)", "none", "*"),
+    ]
     handles += [Line2D([], [], color="0.3", ls=ls, marker=m, ms=11, label=name) for name, ls, m in styles]
     low = max(0.0, np.nanmin(accuracies) - 0.05) if np.isfinite(accuracies).any() else 0.0  # zoomed on the curves
     axes[0].set(xlabel="epoch", ylabel="weighted BCE", title="loss")
@@ -129,8 +135,7 @@ def plot_curves(members: Sequence[tuple[str, Sequence[dict[str, Any]], int | Non
         ax.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=min(len(handles), 4),
-               frameon=False)
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=min(len(handles), 4), frameon=False)
     fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
     return [h.get_label() for h in handles]
@@ -143,8 +148,14 @@ def plot_checkpoint(model: str | Path, path: str | Path) -> list[str]:
 
     _, doc = load_checkpoint(model)
     members = doc["members"] if doc["arch"] == "ensemble" else [doc]
-    curves = [(f"{m['arch']}, seed {m['metrics'].get('seed')}", m["metrics"].get("history", []),
-               m["metrics"].get("best_epoch")) for m in members]
+    curves = [
+        (
+            f"{m['arch']}, seed {m['metrics'].get('seed')}",
+            m["metrics"].get("history", []),
+            m["metrics"].get("best_epoch"),
+        )
+        for m in members
+    ]
     kind = f"ensemble of {len(members)}" if doc["arch"] == "ensemble" else doc["arch"]
     return plot_curves(curves, path, f"{Path(model).name} ({kind}): training curves, selected epoch starred")
 
@@ -189,8 +200,9 @@ def augmenter(records: Sequence[GraphRecord]) -> Augmenter:
     name = names.pop()
     found = {ep.name: ep for ep in entry_points(group=AUGMENTER_GROUP)}
     if name not in found:
-        raise ModelMismatchError(f"no training augmentation is registered for builder {name!r} "
-                                 f"(known: {', '.join(sorted(found)) or 'none'})")
+        raise ModelMismatchError(
+            f"no training augmentation is registered for builder {name!r} (known: {', '.join(sorted(found)) or 'none'})"
+        )
     return load_plugin(found[name], f"the training augmentation of builder {name!r}")
 
 
@@ -245,8 +257,10 @@ def train(
     if init is not None and arch != "gnn":
         raise ModelMismatchError(f"a trained GNN can start a GNN only, not a {arch}")
     if appended_only and (init is None or weight_decay):
-        raise ValueError("appended_only trains the appended columns of an init model, without weight decay "
-                         "(AdamW would decay the frozen columns)")
+        raise ValueError(
+            "appended_only trains the appended columns of an init model, without weight decay "
+            "(AdamW would decay the frozen columns)"
+        )
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     train_set, val_set = split(records, val_fraction, rng)
@@ -274,12 +288,24 @@ def train(
     best, best_state, best_epoch, waited = float("inf"), copy.deepcopy(model.state_dict()), 0, 0
     saved_seconds = 0.0
     signature = {
-        "arch": arch, "seed": seed, "epochs": epochs, "config": config, "batch_size": batch_size, "lr": lr,
-        "weight_decay": weight_decay, "val_fraction": val_fraction, "patience": patience, "select": select,
-        "class_balance": class_balance, "schedule": schedule, "device": device,
+        "arch": arch,
+        "seed": seed,
+        "epochs": epochs,
+        "config": config,
+        "batch_size": batch_size,
+        "lr": lr,
+        "weight_decay": weight_decay,
+        "val_fraction": val_fraction,
+        "patience": patience,
+        "select": select,
+        "class_balance": class_balance,
+        "schedule": schedule,
+        "device": device,
         "augment": getattr(augment, "__qualname__", None) if augment else None,
-        "records": len(records), "data": records_digest(records),
-        "init": weights_digest(init) if init is not None else None, "appended_only": appended_only,
+        "records": len(records),
+        "data": records_digest(records),
+        "init": weights_digest(init) if init is not None else None,
+        "appended_only": appended_only,
     }
     state = state_path(out) if out is not None else None
     if state is not None and state.exists():
@@ -296,8 +322,12 @@ def train(
             state.unlink()
     start = time.perf_counter()
     if init is not None and not history:  # epoch 0 is the start itself: training keeps it unless an epoch beats it
-        row = {"epoch": 0, "train_loss": evaluate_batches(model, [model.collate(c).to(device) for c in
-                                                                   chunks(train_set, batch_size)], weights)["loss"]}
+        row = {
+            "epoch": 0,
+            "train_loss": evaluate_batches(
+                model, [model.collate(c).to(device) for c in chunks(train_set, batch_size)], weights
+            )["loss"],
+        }
         if val_batches:
             row.update({f"val_{k}": v for k, v in evaluate_batches(model, val_batches, weights).items()})
         history.append(row)
@@ -305,8 +335,15 @@ def train(
     first = history[-1]["epoch"] + 1 if history else 1
     if waited >= patience:  # the interrupted run had already stopped early
         first = epochs + 1
-    bar = tqdm(range(first, epochs + 1), desc=f"train {arch}", file=sys.stderr, disable=not progress, leave=False,
-               initial=first - 1, total=epochs)
+    bar = tqdm(
+        range(first, epochs + 1),
+        desc=f"train {arch}",
+        file=sys.stderr,
+        disable=not progress,
+        leave=False,
+        initial=first - 1,
+        total=epochs,
+    )
     for epoch in bar:
         model.train()
         total, count = 0.0, 0
@@ -331,12 +368,22 @@ def train(
         else:
             waited += 1
         if state is not None:
-            save_state(state, signature, {
-                "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict() if scheduler is not None else None, **rng_states(rng),
-                "history": history, "best_state": best_state, "best": best, "best_epoch": best_epoch,
-                "waited": waited, "seconds": saved_seconds + time.perf_counter() - start,
-            })
+            save_state(
+                state,
+                signature,
+                {
+                    "model": model.state_dict(),
+                    "optimizer": optimizer.state_dict(),
+                    "scheduler": scheduler.state_dict() if scheduler is not None else None,
+                    **rng_states(rng),
+                    "history": history,
+                    "best_state": best_state,
+                    "best": best,
+                    "best_epoch": best_epoch,
+                    "waited": waited,
+                    "seconds": saved_seconds + time.perf_counter() - start,
+                },
+            )
         bar.set_postfix(loss=f"{row['train_loss']:.3f}", val=f"{row.get('val_loss', float('nan')):.3f}")
         if waited >= patience:
             break

@@ -28,8 +28,10 @@ def load_init(path: str | Path, member: int | None = None) -> GNN:
     model = load_checkpoint(path)[0]
     if isinstance(model, Ensemble):
         if member is None:
-            raise ModelMismatchError(f"{path} is an ensemble of {len(model.members)}: name the member to start "
-                                     f"from (--init-member 0..{len(model.members) - 1})")
+            raise ModelMismatchError(
+                f"{path} is an ensemble of {len(model.members)}: name the member to start "
+                f"from (--init-member 0..{len(model.members) - 1})"
+            )
         if not 0 <= member < len(model.members):
             raise ModelMismatchError(f"{path} has members 0..{len(model.members) - 1}; there is no member {member}")
         model = model.members[member]
@@ -40,8 +42,9 @@ def load_init(path: str | Path, member: int | None = None) -> GNN:
     return model
 
 
-def warm_start(init: GNN, vocab: Vocabulary, train_set: Sequence[GraphRecord],
-               config: dict[str, Any] | None = None) -> GNN:
+def warm_start(
+    init: GNN, vocab: Vocabulary, train_set: Sequence[GraphRecord], config: dict[str, Any] | None = None
+) -> GNN:
     """A GNN with `init`'s weights and message networks, reading `vocab`'s feature width; appended feature columns
     start with zero encoder weight. The data may lack kinds `init` knows, not hold new ones.
 
@@ -51,12 +54,14 @@ def warm_start(init: GNN, vocab: Vocabulary, train_set: Sequence[GraphRecord],
     if missing:
         raise ModelMismatchError(
             f"the data has {len(missing)} constraint kind/arity the initial model has no message network for "
-            f"({', '.join(f'{k}/{a}' for k, a in missing)})")
+            f"({', '.join(f'{k}/{a}' for k, a in missing)})"
+        )
     vocab = Vocabulary(init.vocab.edge_types, vocab.feature_dim)  # a kind the data lacks keeps its network
     old, new = init.vocab.feature_dim, vocab.feature_dim
     if new < old:
-        raise ModelMismatchError(f"the data has feature width {new}; the initial model reads {old}, and columns can "
-                                 "only be appended")
+        raise ModelMismatchError(
+            f"the data has feature width {new}; the initial model reads {old}, and columns can only be appended"
+        )
     model = build_model("gnn", vocab, {**init.config_dict(), **(config or {})})
     observe_all(model, train_set)  # the appended columns' statistics; the old ones are init's, below
     state = {k: v.clone() for k, v in init.state_dict().items()}

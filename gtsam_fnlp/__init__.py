@@ -28,9 +28,8 @@ from gtsam_fnlp.factors import custom_factor
 from gtsam_fnlp.nlp import Constraint, FactoredNLP, Variable
 from gtsam_fnlp.oracle import FeasibilityOracle
 from gtsam_fnlp.registry import available_methods, find_conflicts, register_method
-from gtsam_fnlp.solver import ChiSquareCriterion, ResidualCriterion, SolveResult, SolverConfig
+from gtsam_fnlp.solver import ChiSquareCriterion, ResidualCriterion, SolverConfig, SolveResult
 from gtsam_fnlp.verify import Verification, verify_conflict
-
 
 
 def _version() -> str:

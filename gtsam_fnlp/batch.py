@@ -45,7 +45,9 @@ class TermBatch:
         for term in self.terms:
             for key, read, dim in zip(term.keys, term.readers, term.dims):
                 if columns.setdefault(key, (read, dim))[1] != dim:
-                    raise JacobianShapeError(f"{term.name}: key {key} has dimension {dim} here, {columns[key][1]} elsewhere")
+                    raise JacobianShapeError(
+                        f"{term.name}: key {key} has dimension {dim} here, {columns[key][1]} elsewhere"
+                    )
         self.keys = tuple(columns)
         self._readers = tuple(read for read, _ in columns.values())
         self.dims = tuple(dim for _, dim in columns.values())
@@ -70,7 +72,9 @@ class TermBatch:
         )
         # A factor of more rows than width + 1 is packed to width + 1 rows of unit noise.
         self.packed = self.rows > self.width + 1
-        self.noise = gtsam.noiseModel.Unit.Create(self.width + 1) if self.packed else gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+        self.noise = (
+            gtsam.noiseModel.Unit.Create(self.width + 1) if self.packed else gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+        )
         self._last: tuple[bytes | None, Any, Any] = (None, None, None)  # stamp, error, stacked Jacobian
         self._last_packed: tuple[Any, Any, Any] = (None, None, None)
 
@@ -148,7 +152,9 @@ class TermBatch:
         """The batch as one `gtsam.CustomFactor` (packed when it has more rows than width + 1)."""
         if not self.packed:
 
-            def error_function(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+            def error_function(
+                this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None
+            ) -> np.ndarray:
                 error, jacobians = self.evaluate(values)
                 if H is not None:
                     for i, J in enumerate(jacobians):
@@ -157,7 +163,9 @@ class TermBatch:
 
         else:
 
-            def error_function(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+            def error_function(
+                this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None
+            ) -> np.ndarray:
                 if H is None:
                     return self.norm(values)
                 error, jacobians = self.pack(values)

@@ -22,7 +22,7 @@ class Integer:
     minimum: int = 0
 
     def accepts(self, value: Any) -> bool:
-        return isinstance(value, numbers.Integral) and not isinstance(value, bool) and value >= self.minimum
+        return isinstance(value, numbers.Integral) and not isinstance(value, bool) and int(value) >= self.minimum
 
     def parse(self, text: str) -> int:
         return int(text)
@@ -43,6 +43,7 @@ class Real:
     def accepts(self, value: Any) -> bool:
         if not isinstance(value, numbers.Real) or isinstance(value, bool) or not math.isfinite(value):
             return False
+        value = float(value)
         above = value > self.low if self.open_low else value >= self.low
         below = value < self.high if self.open_high else value <= self.high
         return above and below

@@ -173,8 +173,9 @@ def find_method(spec: str) -> str:
     needs = method_needs(name)
     if needs:
         runs = ", ".join(m for m in available_methods() if not method_needs(m))
-        raise argparse.ArgumentTypeError(f"method {name!r} needs {needs}, which only find_conflicts() takes; "
-                                         f"fnlp find runs: {runs}")
+        raise argparse.ArgumentTypeError(
+            f"method {name!r} needs {needs}, which only find_conflicts() takes; fnlp find runs: {runs}"
+        )
     return spec
 
 
@@ -202,9 +203,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("find", help="find minimal conflicts of a saved Factored-NLP")
     p.add_argument("nlp", help="a file written by FactoredNLP.save")
-    p.add_argument("--method", type=find_method, default="quickxplain",
-                   help="deletion, quickxplain, or a plugged-in method (fnlp methods lists them), "
-                        "with options as NAME[key=value,...], e.g. gnn[reduce=expert,narrow=false]")
+    p.add_argument(
+        "--method",
+        type=find_method,
+        default="quickxplain",
+        help="deletion, quickxplain, or a plugged-in method (fnlp methods lists them), "
+        "with options as NAME[key=value,...], e.g. gnn[reduce=expert,narrow=false]",
+    )
     p.add_argument("--max-conflicts", type=positive_int, default=1, metavar="N", help="stop after N minimal conflicts")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_find)
@@ -249,10 +254,11 @@ def _add_plugin(sub: Any, ep: EntryPoint) -> MissingExtraError | PluginError | N
     before = set(sub.choices)
     try:
         add(sub)
-    except Exception as err:  # noqa: BLE001 -- a plug-in's own bug must not take the other subcommands down
+    except Exception as err:
         _drop(sub, set(sub.choices) - before)
-        return PluginError(f"plug-in {ep.name!r} ({ep.value}) fails to add its subcommands: "
-                           f"{type(err).__name__}: {err}")
+        return PluginError(
+            f"plug-in {ep.name!r} ({ep.value}) fails to add its subcommands: {type(err).__name__}: {err}"
+        )
     return None
 
 

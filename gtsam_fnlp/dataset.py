@@ -67,8 +67,11 @@ class Schema:
     feature_dim: int
 
     def to_dict(self) -> dict[str, Any]:
-        return {"variable_kinds": list(self.variable_kinds), "constraint_kinds": list(self.constraint_kinds),
-                "feature_dim": self.feature_dim}
+        return {
+            "variable_kinds": list(self.variable_kinds),
+            "constraint_kinds": list(self.constraint_kinds),
+            "feature_dim": self.feature_dim,
+        }
 
 
 def code_version() -> str:
@@ -82,10 +85,20 @@ def code_version() -> str:
         v = "unknown"
     here = Path(__file__).resolve().parent
     try:
-        sha = subprocess.run(["git", "-C", str(here), "rev-parse", "--short", "HEAD"], capture_output=True,
-                             text=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=10).stdout.strip()
+        sha = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return v
     return f"{v}+g{sha}{'.dirty' if dirty else ''}" if sha else v
@@ -129,14 +142,15 @@ def encode_shard(records: Sequence[GraphRecord], schema: Schema, first: int) -> 
         if r.features.shape[1] != schema.feature_dim:
             raise ValueError(f"record {first + j} has feature width {r.features.shape[1]}, not {schema.feature_dim}")
     cvars = [v for r in records for vs in r.constraint_vars for v in vs]
-    arrays = {
+    arrays: dict[str, np.ndarray] = {
         "num_variables": np.array([r.num_variables for r in records], dtype=np.int64),
         "num_constraints": np.array([len(r.constraint_kinds) for r in records], dtype=np.int64),
         "num_conflicts": np.array([len(r.conflicts) for r in records], dtype=np.int64),
         "feasible": np.array([-1 if r.feasible is None else int(r.feasible) for r in records], dtype=np.int8),
         "variable_kind": np.array([vk[k] for r in records for k in r.variable_kinds], dtype=np.int16),
         "features": np.concatenate([r.features.astype(np.float32) for r in records])
-        if records else np.zeros((0, schema.feature_dim), dtype=np.float32),
+        if records
+        else np.zeros((0, schema.feature_dim), dtype=np.float32),
         "constraint_kind": np.array([ck[k] for r in records for k in r.constraint_kinds], dtype=np.int16),
         "constraint_arity": np.array([len(vs) for r in records for vs in r.constraint_vars], dtype=np.int16),
         "constraint_vars": np.array(cvars, dtype=np.int32),
@@ -146,18 +160,19 @@ def encode_shard(records: Sequence[GraphRecord], schema: Schema, first: int) -> 
         "meta": _json_bytes([r.meta for r in records]),
     }
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]  # (its keys are array names; the stubs fear allow_pickle)
     return buf.getvalue()
 
 
 def _split(flat: np.ndarray, counts: np.ndarray, what: str, where: str) -> list[np.ndarray]:
-    if counts.size and counts.min() < 0 or int(counts.sum()) != len(flat):
+    if (counts.size and counts.min() < 0) or int(counts.sum()) != len(flat):
         raise FileFormatError(f"{where}: {what} holds {len(flat)} entries, its counts sum to {int(counts.sum())}")
     return np.split(flat, np.cumsum(counts)[:-1]) if counts.size else []
 
 
-def read_shard(path: Path | IO[bytes], schema: Schema, first: int | None = None, count: int | None = None,
-               where: str | None = None) -> list[GraphRecord]:
+def read_shard(
+    path: Path | IO[bytes], schema: Schema, first: int | None = None, count: int | None = None, where: str | None = None
+) -> list[GraphRecord]:
     """The records of one shard (a file, or its bytes with `where` naming them), checked against `schema`
     (and the range the manifest expects)."""
     where = where or str(path)
@@ -173,27 +188,43 @@ def read_shard(path: Path | IO[bytes], schema: Schema, first: int | None = None,
         raise FileFormatError(f"{where}: unreadable shard ({type(err).__name__}: {err})") from err
     for name, (kind, ndim) in ARRAYS.items():
         if a[name].dtype.kind != kind or a[name].ndim != ndim:
-            raise FileFormatError(f"{where}: array {name!r} is {a[name].dtype}[{a[name].ndim}-d], expected kind {kind!r}, {ndim}-d")
+            raise FileFormatError(
+                f"{where}: array {name!r} is {a[name].dtype}[{a[name].ndim}-d], expected kind {kind!r}, {ndim}-d"
+            )
     try:
         header = json.loads(a["header"].tobytes())
         metas = json.loads(a["meta"].tobytes())
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise FileFormatError(f"{where}: header or meta is not valid JSON ({err})") from err
     if not isinstance(header, dict) or header.get("format") != FORMAT:
-        raise FileFormatError(f"{where}: format {header.get('format') if isinstance(header, dict) else None!r}, expected {FORMAT!r}")
-    theirs = Schema(tuple(header.get("variable_kinds", ())), tuple(header.get("constraint_kinds", ())),
-                    int(header.get("feature_dim", -1)))
+        raise FileFormatError(
+            f"{where}: format {header.get('format') if isinstance(header, dict) else None!r}, expected {FORMAT!r}"
+        )
+    theirs = Schema(
+        tuple(header.get("variable_kinds", ())),
+        tuple(header.get("constraint_kinds", ())),
+        int(header.get("feature_dim", -1)),
+    )
     if theirs != schema:
-        raise FileFormatError(f"{where}: written for another schema (kinds or feature width differ from the manifest's)")
+        raise FileFormatError(
+            f"{where}: written for another schema (kinds or feature width differ from the manifest's)"
+        )
     if (first is not None and header.get("first") != first) or (count is not None and header.get("count") != count):
-        raise FileFormatError(f"{where}: holds records from {header.get('first')} ({header.get('count')}), "
-                              f"the manifest expects {first} ({count})")
+        raise FileFormatError(
+            f"{where}: holds records from {header.get('first')} ({header.get('count')}), "
+            f"the manifest expects {first} ({count})"
+        )
     n = len(a["num_variables"])
-    if not all(len(a[k]) == n for k in ("num_constraints", "num_conflicts", "feasible")) or len(metas) != n \
-            or header.get("count") != n:
+    if (
+        not all(len(a[k]) == n for k in ("num_constraints", "num_conflicts", "feasible"))
+        or len(metas) != n
+        or header.get("count") != n
+    ):
         raise FileFormatError(f"{where}: per-record arrays disagree on the number of records")
     if a["features"].shape[1] != schema.feature_dim:
-        raise FileFormatError(f"{where}: features are {a['features'].shape[1]} wide, the schema says {schema.feature_dim}")
+        raise FileFormatError(
+            f"{where}: features are {a['features'].shape[1]} wide, the schema says {schema.feature_dim}"
+        )
     for name, vocab in (("variable_kind", schema.variable_kinds), ("constraint_kind", schema.constraint_kinds)):
         if a[name].size and (a[name].min() < 0 or a[name].max() >= len(vocab)):
             raise FileFormatError(f"{where}: {name} indices outside the vocabulary of {len(vocab)} kinds")
@@ -213,15 +244,17 @@ def read_shard(path: Path | IO[bytes], schema: Schema, first: int | None = None,
         if any(v < 0 or v >= nv for vs in cons + conf for v in vs):
             raise FileFormatError(f"{where}: record {j} names a variable index outside 0..{nv - 1}")
         flag = int(a["feasible"][j])
-        records.append(GraphRecord(
-            variable_kinds=[schema.variable_kinds[i] for i in vkinds[j]],
-            features=feats[j],
-            constraint_kinds=[schema.constraint_kinds[i] for i in ckinds[j]],
-            constraint_vars=cons,
-            conflicts=conf,
-            feasible=None if flag < 0 else bool(flag),
-            meta=metas[j],
-        ))
+        records.append(
+            GraphRecord(
+                variable_kinds=[schema.variable_kinds[i] for i in vkinds[j]],
+                features=feats[j],
+                constraint_kinds=[schema.constraint_kinds[i] for i in ckinds[j]],
+                constraint_vars=cons,
+                conflicts=conf,
+                feasible=None if flag < 0 else bool(flag),
+                meta=metas[j],
+            )
+        )
     return records
 
 
@@ -290,7 +323,9 @@ def read_manifest(folder: str | Path) -> dict[str, Any]:
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise FileFormatError(f"{path}: not valid JSON ({err})") from err
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise FileFormatError(f"{path}: format {doc.get('format') if isinstance(doc, dict) else None!r}, expected {FORMAT!r}")
+        raise FileFormatError(
+            f"{path}: format {doc.get('format') if isinstance(doc, dict) else None!r}, expected {FORMAT!r}"
+        )
     missing = [k for k in ("params", "n", "shard_size", "schema", "shards") if k not in doc]
     if missing:
         raise FileFormatError(f"{path}: missing fields {missing}")
@@ -309,7 +344,9 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
     per = max(records, 1)
     by_error: dict[str, dict[str, float]] = {}  # why NLPs were skipped: how many, and the seconds they took
     for skip in (k for s in shards for k in s.get("skipped", ())):
-        error = skip.get("error") or str(skip.get("reason", "")).split(":")[0] or "unknown"  # older skips: the reason's prefix
+        error = (
+            skip.get("error") or str(skip.get("reason", "")).split(":")[0] or "unknown"
+        )  # older skips: the reason's prefix
         row = by_error.setdefault(error, {"nlps": 0, "seconds": 0.0})
         row["nlps"] += 1
         row["seconds"] += float(skip.get("seconds", 0.0))
@@ -334,7 +371,14 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-WRITER_FIELDS = ("file", "first", "count", "skipped", "sha256", "code_version")  # what `DatasetWriter.write` lists itself
+WRITER_FIELDS = (
+    "file",
+    "first",
+    "count",
+    "skipped",
+    "sha256",
+    "code_version",
+)  # what `DatasetWriter.write` lists itself
 
 
 def shard_summary(entry: dict[str, Any]) -> dict[str, Any]:
@@ -354,15 +398,17 @@ def shard_range(k: int, n: int, shard_size: int) -> range:
 def _lock_folder(folder: Path) -> IO[str]:
     """An exclusive lock on `folder` for this writer: two writers would clear each other's temporary
     files and overwrite each other's manifest, so a second one is refused while the first lives."""
-    handle = open(folder / LOCK, "a+")
+    handle = open(folder / LOCK, "a+")  # noqa: SIM115 (held open by the caller for the lock's life)
     try:
         fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         handle.seek(0)
         holder = handle.read().strip() or "another process"
         handle.close()
-        raise FileFormatError(f"{folder}: another writer ({holder}) is generating this dataset; "
-                              "stop it or wait for it, then rerun to resume") from None
+        raise FileFormatError(
+            f"{folder}: another writer ({holder}) is generating this dataset; "
+            "stop it or wait for it, then rerun to resume"
+        ) from None
     handle.seek(0)
     handle.truncate()
     handle.write(f"pid {os.getpid()}")
@@ -380,8 +426,15 @@ class DatasetWriter:
     items). A shard is done when the manifest lists it and its checksum matches.
     """
 
-    def __init__(self, folder: str | Path, params: dict[str, Any], n: int, shard_size: int, schema: Schema,
-                 code_version: str = "") -> None:
+    def __init__(
+        self,
+        folder: str | Path,
+        params: dict[str, Any],
+        n: int,
+        shard_size: int,
+        schema: Schema,
+        code_version: str = "",
+    ) -> None:
         if n < 0 or shard_size < 1:
             raise ValueError(f"need n >= 0 and shard_size >= 1, got {n}, {shard_size}")
         self.folder = Path(folder)
@@ -394,8 +447,10 @@ class DatasetWriter:
             old = read_manifest(self.folder)
             for key, value in fresh.items():
                 if key != "n" and json.loads(json.dumps(old[key])) != json.loads(json.dumps(value)):
-                    raise FileFormatError(f"{self.folder}: holds a dataset with other {key} ({old[key]!r}, "
-                                          f"this run: {value!r}); use another --out or the same command")
+                    raise FileFormatError(
+                        f"{self.folder}: holds a dataset with other {key} ({old[key]!r}, "
+                        f"this run: {value!r}); use another --out or the same command"
+                    )
             self.manifest = {**old, "n": n}
             # a shrink sets the shards past the new n aside, listed and untouched, so a later grow re-adopts them
             listed = {**old.get("set_aside", {}), **old["shards"]}
@@ -449,15 +504,19 @@ class DatasetWriter:
         items, intact, problem = read_journal(path, self.schema)
         if problem is not None:
             size = path.stat().st_size
-            LOG.warning("%s; dropped its last %d bytes (the item in progress when the writer stopped), "
-                        "the %d entries before are kept", problem, size - intact, len(items))
+            LOG.warning(
+                "%s; dropped its last %d bytes (the item in progress when the writer stopped), "
+                "the %d entries before are kept",
+                problem,
+                size - intact,
+                len(items),
+            )
             with open(path, "r+b") as f:
                 f.truncate(intact)
                 os.fsync(f.fileno())
         return {i: item for i, item in items.items() if i in self.range(k)}
 
-    def append(self, k: int, index: int, record: GraphRecord | None = None,
-               skip: dict[str, Any] | None = None) -> None:
+    def append(self, k: int, index: int, record: GraphRecord | None = None, skip: dict[str, Any] | None = None) -> None:
         """Journal finished item `index` of shard k (its record, or why it was skipped), synced to disk."""
         if index not in self.range(k):
             raise ValueError(f"item {index} is not in shard {k} ({self.range(k)})")
@@ -466,8 +525,13 @@ class DatasetWriter:
             f.flush()
             os.fsync(f.fileno())
 
-    def write(self, k: int, records: Sequence[GraphRecord], skipped: Sequence[dict[str, Any]] = (),
-              summary: dict[str, Any] | None = None) -> None:
+    def write(
+        self,
+        k: int,
+        records: Sequence[GraphRecord],
+        skipped: Sequence[dict[str, Any]] = (),
+        summary: dict[str, Any] | None = None,
+    ) -> None:
         """Write shard k, then list it in the manifest, then drop its journal; every item of its range is a
         record or `skipped`."""
         r = self.range(k)
@@ -476,9 +540,15 @@ class DatasetWriter:
         path = self.folder / shard_name(k)
         self.manifest.get("set_aside", {}).pop(str(k), None)  # its file is about to be replaced
         atomic_write(path, encode_shard(records, self.schema, r.start))
-        self.manifest["shards"][str(k)] = {"file": path.name, "first": r.start, "count": len(records),
-                                           "skipped": list(skipped), "sha256": sha256(path),
-                                           "code_version": self.manifest["code_version"], **(summary or {})}
+        self.manifest["shards"][str(k)] = {
+            "file": path.name,
+            "first": r.start,
+            "count": len(records),
+            "skipped": list(skipped),
+            "sha256": sha256(path),
+            "code_version": self.manifest["code_version"],
+            **(summary or {}),
+        }
         self._save()
         (self.folder / journal_name(k)).unlink(missing_ok=True)
 
@@ -511,8 +581,10 @@ def iter_dataset(folder: str | Path, allow_partial: bool = False) -> Iterator[Gr
     n, size = int(manifest["n"]), int(manifest["shard_size"])
     total = -(-n // size)
     if not manifest.get("complete") and not allow_partial:
-        raise FileFormatError(f"{folder}: incomplete dataset ({len(manifest['shards'])} of {total} shards); "
-                              "rerun the command that generated it to finish")
+        raise FileFormatError(
+            f"{folder}: incomplete dataset ({len(manifest['shards'])} of {total} shards); "
+            "rerun the command that generated it to finish"
+        )
     for key, entry in sorted(manifest["shards"].items(), key=lambda kv: int(kv[0])):
         k = int(key)
         path = folder / entry.get("file", shard_name(k))

@@ -161,9 +161,7 @@ def custom_factor(
     return Term(name, tuple(keys), tuple(readers), tuple(dims), residual, noise).factor()
 
 
-def numerical_jacobians(
-    residual: Residual, args: Sequence[Any], eps: float = 1e-6
-) -> list[np.ndarray]:
+def numerical_jacobians(residual: Residual, args: Sequence[Any], eps: float = 1e-6) -> list[np.ndarray]:
     """Central-difference Jacobians of `residual` w.r.t. each argument's tangent space.
 
     Vectors are perturbed additively, gtsam manifold objects with `retract` (their own

@@ -74,8 +74,14 @@ def to_document(nlp: FactoredNLP) -> dict[str, Any]:
             for v in nlp.variables.values()
         ],
         "constraints": [
-            {"index": c.index, "kind": c.kind, "keys": list(c.keys), "name": c.name,
-             "tolerance": c.tolerance, "meta": dict(c.meta)}
+            {
+                "index": c.index,
+                "kind": c.kind,
+                "keys": list(c.keys),
+                "name": c.name,
+                "tolerance": c.tolerance,
+                "meta": dict(c.meta),
+            }
             for c in nlp.constraints
         ],
         "meta": {k: v for k, v in nlp.meta.items() if k != "builder"},
@@ -92,8 +98,10 @@ def from_document(doc: dict[str, Any]) -> FactoredNLP:
         raise FileFormatError(f"not a {FORMAT} document (format: {found!r})")
     for name in ("graph", "values"):
         if not isinstance(doc.get(name, ""), str) and not (name == "graph" and doc[name] is None):
-            raise FileFormatError(f"malformed {FORMAT} document: {name!r} must be GTSAM's serialization text, "
-                                  f"got {type(doc[name]).__name__}")
+            raise FileFormatError(
+                f"malformed {FORMAT} document: {name!r} must be GTSAM's serialization text, "
+                f"got {type(doc[name]).__name__}"
+            )
     try:
         if doc["graph"] is None:
             builder = doc.get("builder") or {}
@@ -108,8 +116,9 @@ def from_document(doc: dict[str, Any]) -> FactoredNLP:
                 for v in doc["variables"]
             ]
             constraints = [
-                Constraint(int(c["index"]), c["kind"], tuple(int(k) for k in c["keys"]), c["name"],
-                           c["tolerance"], c["meta"])
+                Constraint(
+                    int(c["index"]), c["kind"], tuple(int(k) for k in c["keys"]), c["name"], c["tolerance"], c["meta"]
+                )
                 for c in doc["constraints"]
             ]
             nlp = FactoredNLP(graph, values, variables, constraints, meta=doc["meta"])
@@ -117,7 +126,9 @@ def from_document(doc: dict[str, Any]) -> FactoredNLP:
         raise
     except (KeyError, TypeError, ValueError) as err:
         first_line = str(err).strip().split("\n")[0]  # pybind's TypeErrors go on to list every overload
-        raise FileFormatError(f"malformed {FORMAT} document: missing or bad field ({type(err).__name__}: {first_line})") from err
+        raise FileFormatError(
+            f"malformed {FORMAT} document: missing or bad field ({type(err).__name__}: {first_line})"
+        ) from err
     except RuntimeError as err:
         raise FileFormatError(f"corrupt GTSAM serialization in {FORMAT} document: {err}") from err
     return nlp

@@ -17,14 +17,14 @@ import gtsam
 import numpy as np
 
 from gtsam_fnlp.batch import BatchCache, TermBatch
-from gtsam_fnlp.components import components
 from gtsam_fnlp.checks import POSITIVE, check
+from gtsam_fnlp.components import components
 from gtsam_fnlp.errors import FnlpError, JacobianShapeError, MalformedGraphError
 from gtsam_fnlp.factors import Term, check_residual
 from gtsam_fnlp.values import non_finite_keys, value_type_name
 
 if TYPE_CHECKING:
-    from gtsam_fnlp.solver import SolveResult, SolverConfig
+    from gtsam_fnlp.solver import SolverConfig, SolveResult
 
 
 @dataclass(frozen=True)
@@ -185,7 +185,9 @@ class FactoredNLP:
             if c.index != pos:
                 raise MalformedGraphError(f"constraint {c.name!r} has index {c.index}, expected {pos}")
             if c.tolerance is not None:  # 0 divides by zero, a negative one switches the constraint off, NaN fails it
-                check(f"constraint {c.name!r} (factor {c.index}): tolerance", c.tolerance, POSITIVE, MalformedGraphError)
+                check(
+                    f"constraint {c.name!r} (factor {c.index}): tolerance", c.tolerance, POSITIVE, MalformedGraphError
+                )
             missing = [k for k in c.keys if k not in self.variables]
             if missing:
                 names = ", ".join(gtsam.DefaultKeyFormatter(k) for k in missing)
@@ -239,20 +241,21 @@ class FactoredNLP:
             return [c.index for c in self.constraints]
         chosen = variables if isinstance(variables, (set, frozenset)) else set(variables)
         owned, constraints = self._owned, self.constraints
-        out = [
-            ci for k in chosen for ci in owned.get(k, ()) if all(kk in chosen for kk in constraints[ci].keys)
-        ]
+        out = [ci for k in chosen for ci in owned.get(k, ()) if all(kk in chosen for kk in constraints[ci].keys)]
         out.sort()
         return out
 
     def connected_components(self, variables: Iterable[int] | None = None) -> list[frozenset[int]]:
         """Connected components of G[X'], each a set of variable keys, ordered by first key."""
+        chosen: Sequence[int]
         if variables is None:
             chosen = self.keys
         else:
             wanted = set(variables)
-            chosen = [k for k in self.keys if k in wanted] if len(wanted) * 8 > len(self.keys) else sorted(
-                wanted, key=self._order.__getitem__
+            chosen = (
+                [k for k in self.keys if k in wanted]
+                if len(wanted) * 8 > len(self.keys)
+                else sorted(wanted, key=self._order.__getitem__)
             )
         edges = (self.constraints[ci].keys for ci in self.induced_constraints(chosen))
         return [frozenset(g) for g in components(chosen, edges)]
@@ -309,10 +312,11 @@ class FactoredNLP:
     def unwhitened_errors(self, factors: Sequence[int], values: gtsam.Values) -> list[np.ndarray]:
         """Each constraint's unwhitened residual at `values`, in `factors`' order (a batch evaluates once)."""
         single, groups = self._grouped(factors)
-        out: dict[int, np.ndarray] = {i: np.asarray(self.graph.at(i).unwhitenedError(values)) for i in single}
+        graph = self.graph  # a noise-model factor each (checked when the NLP is built); the stubs say NonlinearFactor
+        out: dict[int, np.ndarray] = {i: np.asarray(graph.at(i).unwhitenedError(values)) for i in single}  # type: ignore[attr-defined]
         for members in groups:
             if len(members) == 1:
-                out[members[0]] = np.asarray(self.graph.at(members[0]).unwhitenedError(values))
+                out[members[0]] = np.asarray(graph.at(members[0]).unwhitenedError(values))  # type: ignore[attr-defined]
             else:
                 out.update(zip(members, self._batch(members)[0].errors(values)))
         return [out[i] for i in factors]

@@ -116,7 +116,9 @@ class FeasibilityOracle:
         self._witnesses: dict[frozenset[int], gtsam.Values] = {}  # feasible solved set -> its solution
         self.solves = 0
         self.seconds = 0.0
-        self.verify_seconds = 0.0  # of `seconds`, spent in `verify`: what each returned conflict costs once, however found
+        self.verify_seconds = (
+            0.0  # of `seconds`, spent in `verify`: what each returned conflict costs once, however found
+        )
         self._known: dict[frozenset[int], bool] = {}  # full (non-provisional) answers
         self._feasible: list[frozenset[int]] = []
         self._infeasible = _SubsetIndex()  # confirmed by the full solve
@@ -216,8 +218,9 @@ class FeasibilityOracle:
         if self.known(s) is True:
             return False
         searches = self.config.verify_search is not None
-        nothing_to_try = (self.config.verify_starts is None and verification_count(self.config, len(s)) <= 0
-                          and not searches)
+        nothing_to_try = (
+            self.config.verify_starts is None and verification_count(self.config, len(s)) <= 0 and not searches
+        )
         if nothing_to_try or s in self._verified:
             return True
         before = self.seconds
@@ -339,7 +342,9 @@ class FeasibilityOracle:
             runs, warm = ((0,), start) if first else ([start], None)  # run 0 from `start`, or `start` as a restart
             if self._solve_if_feasible(c, runs, warm=warm) is None:
                 return False
-        if len(components) > 1 or self.witness(s) is None:  # one witness for S: each component's, or x⁰ where it has no constraint
+        if (
+            len(components) > 1 or self.witness(s) is None
+        ):  # one witness for S: each component's, or x⁰ where it has no constraint
             witness = gtsam.Values()
             for c in components:
                 known = self.witness(c)

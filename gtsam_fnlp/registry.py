@@ -97,8 +97,12 @@ def reducer(name: str | Reducer, nlp: FactoredNLP | None = None) -> Reducer:
 
 
 def _guided(
-    nlp: FactoredNLP, oracle: FeasibilityOracle, max_conflicts: int, scores: Any = None,
-    reduce: str | Reducer = "quickxplain", **options: Any,
+    nlp: FactoredNLP,
+    oracle: FeasibilityOracle,
+    max_conflicts: int,
+    scores: Any = None,
+    reduce: str | Reducer = "quickxplain",
+    **options: Any,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """`method="guided"`: Alg. 1 on caller-given scores (`scores`: key → probability of feasible)."""
     if scores is None:
@@ -110,8 +114,12 @@ def _guided(
 
 
 def _labelled(
-    nlp: FactoredNLP, oracle: FeasibilityOracle, max_conflicts: int, label: Any = None,
+    nlp: FactoredNLP,
+    oracle: FeasibilityOracle,
+    max_conflicts: int,
+    label: Any = None,
     reduce: str | Reducer = "quickxplain",
+    **options: Any,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """`method="oracle"`: one Solve and one Reduce on a labelled conflict (`label`: its keys)."""
     if label is None:
@@ -183,7 +191,7 @@ def parse_method(spec: str) -> tuple[str, dict[str, Any]]:
         raise BadArgumentError(f"malformed method {spec!r}; write {SPEC_SYNTAX}")
     name, inside = match.group(1), match.group(2)
     options: dict[str, Any] = {}
-    for part in (inside.split(",") if inside and inside.strip() else []):
+    for part in inside.split(",") if inside and inside.strip() else []:
         option = _OPTION.fullmatch(part.strip())
         if option is None or option.group(1) in options:
             raise BadArgumentError(f"malformed option {part.strip()!r} in method {spec!r}; write {SPEC_SYNTAX}")
@@ -191,8 +199,9 @@ def parse_method(spec: str) -> tuple[str, dict[str, Any]]:
     known = method_options(name)
     unknown = sorted(set(options) - set(known)) if known is not None else []
     if unknown:
-        raise BadArgumentError(f"method {name!r} has no option {', '.join(unknown)}; its options: "
-                               f"{', '.join(known) or 'none'}")
+        raise BadArgumentError(
+            f"method {name!r} has no option {', '.join(unknown)}; its options: {', '.join(known or []) or 'none'}"
+        )
     return name, options
 
 
@@ -237,7 +246,5 @@ def find_conflicts(
     start = time.perf_counter()
     found = extractor(nlp, oracle, max_conflicts, **options)
     seconds = time.perf_counter() - start
-    conflicts = [
-        Conflict(frozenset(v), frozenset(nlp.induced_constraints(v)), stats, method) for v, stats in found
-    ]
+    conflicts = [Conflict(frozenset(v), frozenset(nlp.induced_constraints(v)), stats, method) for v, stats in found]
     return ConflictList(conflicts, ConflictStats(oracle.solves - before.solves, seconds), method, oracle)

@@ -28,8 +28,16 @@ except ImportError as err:  # the core installs without Rerun; recordings need t
 GREY = (150, 150, 150, 255)
 BLUE = (70, 130, 180, 255)
 CONFLICT_COLORS = (  # distinct from BLUE and GREY and from each other: conflicts 0-9; `conflict_color` goes on
-    (220, 50, 47, 255), (255, 140, 0, 255), (211, 54, 130, 255), (181, 137, 0, 255), (133, 60, 200, 255),
-    (0, 160, 140, 255), (140, 86, 75, 255), (230, 200, 0, 255), (23, 190, 207, 255), (120, 160, 30, 255),
+    (220, 50, 47, 255),
+    (255, 140, 0, 255),
+    (211, 54, 130, 255),
+    (181, 137, 0, 255),
+    (133, 60, 200, 255),
+    (0, 160, 140, 255),
+    (140, 86, 75, 255),
+    (230, 200, 0, 255),
+    (23, 190, 207, 255),
+    (120, 160, 30, 255),
 )
 BOOKKEEPING_COLUMNS = ("rerun.controls.RowId",)  # a chunk's columns that are neither component nor time
 
@@ -78,8 +86,8 @@ def log_factor_graph(
     of an entity, and a plan's hundreds of constraint names would hide the conflict.
     Static by default: the graph and its conflicts show at every time of the timeline.
     """
-    var_color = {}
-    con_color = {}
+    var_color: dict[int, tuple[int, int, int, int]] = {}
+    con_color: dict[int, tuple[int, int, int, int]] = {}
     for i, c in enumerate(conflicts):
         for k in c.variables:
             var_color.setdefault(k, conflict_color(i))
@@ -93,18 +101,35 @@ def log_factor_graph(
     ]
     edges = [(f"c{c.index}", f"v{k}") for c in nlp.constraints for k in c.keys]
     if positions is None:  # the force layout: one entity, every node labelled
-        rec.log(entity, rr.GraphNodes(ids, labels=labels, colors=colors, radii=radii),
-                rr.GraphEdges(edges, graph_type="undirected"), static=static)
+        rec.log(
+            entity,
+            rr.GraphNodes(ids, labels=labels, colors=colors, radii=radii),
+            rr.GraphEdges(edges, graph_type="undirected"),
+            static=static,
+        )
         return
     points = [positions[k] for k in nlp.keys] + [_constraint_position(c, positions) for c in nlp.constraints]
     overlay = [i for i, node in enumerate(ids) if node[0] == "v" or not con_color or int(node[1:]) in con_color]
-    rec.log(entity, rr.GraphNodes(ids, labels=labels, colors=colors, radii=radii, positions=points,
-                                  show_labels=len(overlay) == len(ids)),
-            rr.GraphEdges(edges, graph_type="undirected"), static=static)
+    rec.log(
+        entity,
+        rr.GraphNodes(
+            ids, labels=labels, colors=colors, radii=radii, positions=points, show_labels=len(overlay) == len(ids)
+        ),
+        rr.GraphEdges(edges, graph_type="undirected"),
+        static=static,
+    )
     if len(overlay) < len(ids):  # the labels worth reading, drawn over the same nodes
-        pick = lambda xs: [xs[i] for i in overlay]
-        rec.log(f"{entity}/labels", rr.GraphNodes(pick(ids), labels=pick(labels), colors=pick(colors), radii=pick(radii),
-                                                  positions=pick(points)), static=static)
+
+        def pick(xs: Sequence) -> list:
+            return [xs[i] for i in overlay]
+
+        rec.log(
+            f"{entity}/labels",
+            rr.GraphNodes(
+                pick(ids), labels=pick(labels), colors=pick(colors), radii=pick(radii), positions=pick(points)
+            ),
+            static=static,
+        )
 
 
 def _constraint_position(c, positions: dict[int, tuple[float, float]]) -> tuple[float, float]:

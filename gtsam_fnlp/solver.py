@@ -253,7 +253,7 @@ def _max_sigma(nlp: FactoredNLP, index: int) -> float | None:
     cache = nlp.__dict__.setdefault("_max_sigma_cache", {})
     if index not in cache:
         try:
-            cache[index] = float(np.max(nlp.graph.at(index).noiseModel().sigmas()))
+            cache[index] = float(np.max(nlp.graph.at(index).noiseModel().sigmas()))  # type: ignore[attr-defined]
         except (AttributeError, RuntimeError, TypeError):
             cache[index] = None
     return cache[index]
@@ -345,7 +345,7 @@ def verification_starts(nlp: FactoredNLP, keys: Sequence[int], config: SolverCon
     """
     keys = sorted(keys)
     count = verification_count(config, len(keys))
-    initial = nlp.values.extract(keys) if count else None
+    initial = nlp.values.extract(keys)
     starts = [
         perturbed(initial, keys, config.perturbation * run, _seed_for(config, keys, run, _VERIFY_STREAM))
         for run in range(1, count + 1)
@@ -458,6 +458,7 @@ def solve_component(
             best = (verdict, graph.error(result), result)
         if verdict.feasible:
             break
+    assert best is not None  # the loop runs at least once
     verdict, error, values = best
     solved = set(keys)
     free = [k for k in chosen if k not in solved]

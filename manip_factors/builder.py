@@ -26,13 +26,13 @@ from gtsam_fnlp import Constraint, FactoredNLP, SolverConfig, Variable
 from gtsam_fnlp.factors import Term
 from manip_factors import factors as F
 from manip_factors.actions import Action, Parent, simulate
-from manip_factors.features import FEATURE_DIM, VarClass, features
 from manip_factors.constraints import COLLISION_MARGIN
+from manip_factors.features import FEATURE_DIM, VarClass, features
 from manip_factors.geometry import bounding_radius, box
-from manip_factors.robot import Robot
-from manip_factors.scene import Scene
 from manip_factors.reach import counted_reach_errors
 from manip_factors.restarts import grasp_turns
+from manip_factors.robot import Robot
+from manip_factors.scene import Scene
 from manip_factors.search import backtracking_search, keyframe_search
 from manip_factors.warmstart import home_config, plan_start
 
@@ -131,9 +131,17 @@ class _NLPWriter:
 # (`search.backtracking_search`): an earlier keyframe's choice, a handover's grasp say, can make a later step
 # impossible; the verification's search of a small conflict does not.
 SOLVER = SolverConfig(
-    restart_hops=1, verify_restarts=12, verify_restarts_large=40, stall_window=5, stall_decrease=0.02,
-    adaptive_lambda=True, strict_attempts=0, confirm_restarts=3, verify_starts=grasp_turns,
-    search=backtracking_search, verify_search=keyframe_search,
+    restart_hops=1,
+    verify_restarts=12,
+    verify_restarts_large=40,
+    stall_window=5,
+    stall_decrease=0.02,
+    adaptive_lambda=True,
+    strict_attempts=0,
+    confirm_restarts=3,
+    verify_starts=grasp_turns,
+    search=backtracking_search,
+    verify_search=keyframe_search,
 )
 
 # Labelling (`fnlp generate`) gives a plan up after one refuted screened reduction, not three
@@ -210,13 +218,30 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
                 w.add(F.identity_factor(keys.x(o.name, t - 1), x), "Equal", t, (o.name,), f"Equal(x[{o.name}])")
                 continue
             factor, kind = _pose_diff(scene, keys, robots, X, keys.x(o.name, t - 1), old, t)
-            w.add(factor, kind.replace("PoseDiff", "Kin"), t, (o.name, old.name, p.name), f"Kin({o.name}: {old.name}→{p.name})")
+            w.add(
+                factor,
+                kind.replace("PoseDiff", "Kin"),
+                t,
+                (o.name, old.name, p.name),
+                f"Kin({o.name}: {old.name}→{p.name})",
+            )
             if p.kind == "gripper":
-                w.add(F.grasp_term(x, scene.object(o.name).size), "Grasp", t, (o.name, p.name), f"Grasp({p.name} on {o.name})")
+                w.add(
+                    F.grasp_term(x, scene.object(o.name).size),
+                    "Grasp",
+                    t,
+                    (o.name, p.name),
+                    f"Grasp({p.name} on {o.name})",
+                )
             else:
                 support = scene.table(p.name).size if p.kind == "table" else scene.object(p.name).size
-                w.add(F.placement_term(x, support, scene.object(o.name).size), "Pos", t, (o.name, p.name),
-                      f"Pos({o.name} on {p.name})")
+                w.add(
+                    F.placement_term(x, support, scene.object(o.name).size),
+                    "Pos",
+                    t,
+                    (o.name, p.name),
+                    f"Pos({o.name} on {p.name})",
+                )
         _collisions(w, scene, keys, robots, shapes, table_shapes, frames, moved, t)
 
     nlp = FactoredNLP(w.graph, values, variables, w.constraints, config=config or SOLVER, terms=w.terms)
@@ -224,7 +249,10 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
         {
             "domain": BUILDER_NAME,
             "feature_dim": FEATURE_DIM,
-            "builder": {"name": BUILDER_NAME, "spec": {"scene": scene.to_dict(), "actions": [a.to_dict() for a in actions]}},
+            "builder": {
+                "name": BUILDER_NAME,
+                "spec": {"scene": scene.to_dict(), "actions": [a.to_dict() for a in actions]},
+            },
             "feature_cost": feature_cost,  # the reach column's small NLPs: what a method that reads z⁰ pays
         }
     )
@@ -276,31 +304,56 @@ def _collisions(w, scene, keys, robots, shapes, table_shapes, frames, moved, t) 
     objects = [o.name for o in scene.objects]
     names = list(robots)
     for i, a in enumerate(names):
-        for b in names[i + 1:]:
-            w.add(F.robot_robot_collision_term(keys.q(a, t), keys.q(b, t), robots[a], robots[b]),
-                  "CollisionRobotRobot", t, (a, b), f"Collision({a}, {b})")
+        for b in names[i + 1 :]:
+            w.add(
+                F.robot_robot_collision_term(keys.q(a, t), keys.q(b, t), robots[a], robots[b]),
+                "CollisionRobotRobot",
+                t,
+                (a, b),
+                f"Collision({a}, {b})",
+            )
         for tab in scene.tables:
             if _beyond_reach(robots[a], tab.pose3, table_shapes[tab.name]):
                 continue  # no configuration brings the arm near it: the hinge could never act
-            w.add(F.robot_fixed_collision_term(keys.q(a, t), robots[a], table_shapes[tab.name], tab.pose3),
-                  "CollisionRobotTable", t, (a, tab.name), f"Collision({a}, {tab.name})")
+            w.add(
+                F.robot_fixed_collision_term(keys.q(a, t), robots[a], table_shapes[tab.name], tab.pose3),
+                "CollisionRobotTable",
+                t,
+                (a, tab.name),
+                f"Collision({a}, {tab.name})",
+            )
         for o in objects:
             if Parent("gripper", a) in contacts[o]:
                 continue
-            w.add(F.robot_box_collision_term(keys.q(a, t), keys.X(o, t), robots[a], shapes[o]),
-                  "CollisionRobotObject", t, (a, o), f"Collision({a}, {o})")
+            w.add(
+                F.robot_box_collision_term(keys.q(a, t), keys.X(o, t), robots[a], shapes[o]),
+                "CollisionRobotObject",
+                t,
+                (a, o),
+                f"Collision({a}, {o})",
+            )
     for i, a in enumerate(objects):
-        for b in objects[i + 1:]:
+        for b in objects[i + 1 :]:
             if a not in moved and b not in moved:
                 continue
             if Parent("object", b) in contacts[a] or Parent("object", a) in contacts[b]:
                 continue
-            w.add(F.box_box_collision_term(keys.X(a, t), keys.X(b, t), shapes[a], shapes[b]),
-                  "CollisionObjectObject", t, (a, b), f"Collision({a}, {b})")
+            w.add(
+                F.box_box_collision_term(keys.X(a, t), keys.X(b, t), shapes[a], shapes[b]),
+                "CollisionObjectObject",
+                t,
+                (a, b),
+                f"Collision({a}, {b})",
+            )
         if a not in moved:
             continue
         for tab in scene.tables:
             if Parent("table", tab.name) in contacts[a]:
                 continue
-            w.add(F.box_fixed_collision_term(keys.X(a, t), shapes[a], table_shapes[tab.name], tab.pose3),
-                  "CollisionObjectTable", t, (a, tab.name), f"Collision({a}, {tab.name})")
+            w.add(
+                F.box_fixed_collision_term(keys.X(a, t), shapes[a], table_shapes[tab.name], tab.pose3),
+                "CollisionObjectTable",
+                t,
+                (a, tab.name),
+                f"Collision({a}, {tab.name})",
+            )

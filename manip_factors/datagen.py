@@ -34,9 +34,21 @@ from manip_factors.generate import SETTINGS
 
 VARIABLE_KINDS = ("robot_q", "object_abs", "object_rel")
 CONSTRAINT_KINDS = (
-    "Ref", "JointLimits", "Equal", "Grasp", "Pos",
-    "PoseDiffTable", "PoseDiffGripper", "PoseDiffObject", "KinTable", "KinGripper", "KinObject",
-    "CollisionRobotRobot", "CollisionRobotTable", "CollisionRobotObject", "CollisionObjectObject",
+    "Ref",
+    "JointLimits",
+    "Equal",
+    "Grasp",
+    "Pos",
+    "PoseDiffTable",
+    "PoseDiffGripper",
+    "PoseDiffObject",
+    "KinTable",
+    "KinGripper",
+    "KinObject",
+    "CollisionRobotRobot",
+    "CollisionRobotTable",
+    "CollisionRobotObject",
+    "CollisionObjectObject",
     "CollisionObjectTable",
 )
 SCHEMA = Schema(VARIABLE_KINDS, CONSTRAINT_KINDS, FEATURE_DIM)
@@ -52,8 +64,12 @@ def paper_size_hours(seconds_per_nlp: Mapping[str, float], counts: Mapping[str, 
 
 
 def label_nlp(
-    nlp: FactoredNLP, max_conflicts: int, reducer: str = "expert", whole_first: bool = True,
-    max_solves: int | None = None, known: Sequence[frozenset[int]] = (),
+    nlp: FactoredNLP,
+    max_conflicts: int,
+    reducer: str = "expert",
+    whole_first: bool = True,
+    max_solves: int | None = None,
+    known: Sequence[frozenset[int]] = (),
 ) -> tuple[list, FeasibilityOracle]:
     """Up to `max_conflicts` minimal conflicts (with their stats) and the oracle that found them.
 
@@ -71,8 +87,14 @@ def label_nlp(
 
 
 def label_problem(
-    setting: str, seed: int, max_conflicts: int, reducer: str = "expert", whole_first: bool = True,
-    max_solves: int | None = None, config: SolverConfig | None = None, known: GraphRecord | None = None,
+    setting: str,
+    seed: int,
+    max_conflicts: int,
+    reducer: str = "expert",
+    whole_first: bool = True,
+    max_solves: int | None = None,
+    config: SolverConfig | None = None,
+    known: GraphRecord | None = None,
 ) -> GraphRecord:
     """The labelled record of NLP `seed` of `setting`; raises on a problem the generator cannot make.
 
@@ -123,8 +145,10 @@ def known_conflicts(nlp: FactoredNLP, known: GraphRecord, seed: int) -> list[fro
     """`known`'s conflicts as keys of `nlp`, refused unless `nlp` has the very variables `known` was labelled on."""
     names = [nlp.variables[k].name for k in nlp.keys]
     if known.meta.get("seed") != seed or known.meta.get("names") != names:
-        raise FnlpError(f"NLP {seed}: the record to extend (seed {known.meta.get('seed')}) holds other variables "
-                        "than the installed builder makes; label it from scratch")
+        raise FnlpError(
+            f"NLP {seed}: the record to extend (seed {known.meta.get('seed')}) holds other variables "
+            "than the installed builder makes; label it from scratch"
+        )
     return [frozenset(nlp.keys[i] for i in c) for c in known.conflicts]
 
 
@@ -134,9 +158,13 @@ def extend_meta(meta: dict[str, Any], old: Mapping[str, Any], reused: int) -> di
     The solves and seconds of this run alone go to "extension", so a set says what each labelling cost.
     """
     extension = {"solves": meta["solves"], "seconds": meta["seconds"], "reused_conflicts": reused}
-    return {**meta, "solves": old["solves"] + meta["solves"], "seconds": old["seconds"] + meta["seconds"],
-            "conflict_solves": [*old["conflict_solves"][:reused], *meta["conflict_solves"][reused:]],
-            "extension": extension}
+    return {
+        **meta,
+        "solves": old["solves"] + meta["solves"],
+        "seconds": old["seconds"] + meta["seconds"],
+        "conflict_solves": [*old["conflict_solves"][:reused], *meta["conflict_solves"][reused:]],
+        "extension": extension,
+    }
 
 
 # index, setting, seed, max_conflicts, reducer, max_solves (0: none), and with --extend the NLP's earlier
@@ -145,7 +173,9 @@ Job = tuple[int, str, int, int, str, int, GraphRecord | dict[str, Any] | None]
 Result = tuple[int, GraphRecord | None, dict[str, Any] | None]  # index, record or None, skip reason
 
 
-def label_or_skip(setting: str, seed: int, max_conflicts: int, **options: Any) -> tuple[GraphRecord | None, dict[str, Any] | None]:
+def label_or_skip(
+    setting: str, seed: int, max_conflicts: int, **options: Any
+) -> tuple[GraphRecord | None, dict[str, Any] | None]:
     """`label_problem`, or why NLP `seed` was skipped (the error's type and message) and the seconds spent on it.
 
     A skip costs its time too. Manifests written before the "error" field have the type as the reason's prefix.
@@ -154,8 +184,12 @@ def label_or_skip(setting: str, seed: int, max_conflicts: int, **options: Any) -
     try:
         return label_problem(setting, seed, max_conflicts, **options), None
     except (RuntimeError, FnlpError) as err:  # generator gave up; builder refused the plan; no conflict settled; budget
-        return None, {"seed": seed, "error": type(err).__name__, "reason": f"{type(err).__name__}: {err}",
-                      "seconds": round(time.perf_counter() - start, 3)}
+        return None, {
+            "seed": seed,
+            "error": type(err).__name__,
+            "reason": f"{type(err).__name__}: {err}",
+            "seconds": round(time.perf_counter() - start, 3),
+        }
 
 
 def work(job: Job) -> Result:
@@ -163,8 +197,9 @@ def work(job: Job) -> Result:
     index, setting, seed, max_conflicts, reducer, max_solves, known = job
     if isinstance(known, dict):  # skipped by the labelling this one extends: skipped again, for the same reason
         return index, None, {**known, "index": index, "skipped_before": True}
-    record, skip = label_or_skip(setting, seed, max_conflicts, reducer=reducer, max_solves=max_solves or None,
-                                 known=known)
+    record, skip = label_or_skip(
+        setting, seed, max_conflicts, reducer=reducer, max_solves=max_solves or None, known=known
+    )
     return index, record, None if skip is None else {"index": index, **skip}
 
 
@@ -180,7 +215,7 @@ def run_local(jobs: list[Job], workers: int) -> Iterator[Result]:
         return
     import multiprocessing as mp
 
-    from manip_factors import datagen  # by reference, also when this file runs as __main__
+    from manip_factors import datagen  # noqa: PLW0406 (by reference, also when this file runs as __main__)
 
     with mp.get_context("spawn").Pool(workers, initializer=datagen._warm) as pool:
         yield from pool.imap_unordered(datagen.work, jobs, chunksize=1)
@@ -197,7 +232,7 @@ def run_ray(jobs: list[Job], workers: int) -> Iterator[Result]:
         address = os.environ.get("RAY_ADDRESS")
         kwargs: dict[str, Any] = {} if address else {"num_cpus": max(workers, 1)}
         ray.init(address=address or None, include_dashboard=False, log_to_driver=False, **kwargs)
-    from manip_factors import datagen  # by reference, also when this file runs as __main__
+    from manip_factors import datagen  # noqa: PLW0406 (by reference, also when this file runs as __main__)
 
     task = ray.remote(num_cpus=1, max_retries=0)(datagen.work)
     todo, flight = list(reversed(jobs)), []
@@ -218,9 +253,20 @@ def run_ray(jobs: list[Job], workers: int) -> Iterator[Result]:
 BACKENDS = {"local": run_local, "ray": run_ray}
 
 
-def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1, backend: str = "local",
-             max_conflicts: int = 10, shard_size: int = 25, reducer: str = "expert", progress: bool = True,
-             max_solves: int = 0, extend: str | Path | None = None) -> dict[str, Any]:
+def generate(
+    setting: str,
+    n: int,
+    seed: int,
+    out: str | Path,
+    workers: int = 1,
+    backend: str = "local",
+    max_conflicts: int = 10,
+    shard_size: int = 25,
+    reducer: str = "expert",
+    progress: bool = True,
+    max_solves: int = 0,
+    extend: str | Path | None = None,
+) -> dict[str, Any]:
     """Generate (or finish) the dataset in `out`; returns its manifest.
 
     `max_solves` > 0 caps the solves of one NLP's labelling: an NLP that needs more is skipped
@@ -240,8 +286,14 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
         raise FnlpError(f"--max-conflicts must be >= 1, got {max_conflicts}")
     if max_solves < 0:
         raise FnlpError(f"--max-solves must be >= 0 (0: no budget), got {max_solves}")
-    params = {"setting": setting, "seed": seed, "max_conflicts": max_conflicts, "reducer": reducer,
-              "generator": "manip_factors.generate.random_problem", "seed_rule": "NLP i uses seed + i"}
+    params = {
+        "setting": setting,
+        "seed": seed,
+        "max_conflicts": max_conflicts,
+        "reducer": reducer,
+        "generator": "manip_factors.generate.random_problem",
+        "seed_rule": "NLP i uses seed + i",
+    }
     if max_solves:  # only when set, so the datasets made before the option resume as they were
         params["max_solves"] = max_solves
     earlier: dict[int, GraphRecord | dict[str, Any]] = {}
@@ -249,10 +301,21 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
         params["extends"], earlier = extended_source(extend, params, n)
     writer = DatasetWriter(out, params, n, shard_size, SCHEMA, code_version())
     buffers = _journaled(writer)  # the NLPs an interrupted run finished are not labelled again
-    jobs = [(i, setting, seed + i, max_conflicts, reducer, max_solves, earlier.get(seed + i))
-            for k, done in buffers.items() for i in writer.range(k) if i not in done]
-    bar = tqdm(total=n, initial=n - len(jobs), unit="NLP", file=sys.stderr, disable=not progress,
-               desc=f"{setting} {Path(out).name}", smoothing=0.05)
+    jobs = [
+        (i, setting, seed + i, max_conflicts, reducer, max_solves, earlier.get(seed + i))
+        for k, done in buffers.items()
+        for i in writer.range(k)
+        if i not in done
+    ]
+    bar = tqdm(
+        total=n,
+        initial=n - len(jobs),
+        unit="NLP",
+        file=sys.stderr,
+        disable=not progress,
+        desc=f"{setting} {Path(out).name}",
+        smoothing=0.05,
+    )
     solves = kept = skipped = written = 0
     start, finished = time.perf_counter(), False
     results = BACKENDS[backend](jobs, workers)
@@ -279,15 +342,24 @@ def generate(setting: str, n: int, seed: int, out: str | Path, workers: int = 1,
         results.close()  # a generator: closing it ends the backend's pool, whose workers are terminated
         bar.close()
         if jobs:  # what this run cost in wall time, for `bench/dataset_stats.py` (a run with nothing to do adds none)
-            writer.log_run({"wall_seconds": round(time.perf_counter() - start, 3), "nlps": written, "workers": workers,
-                            "backend": backend, "code_version": writer.manifest["code_version"],
-                            "finished": finished, "ended": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+            writer.log_run(
+                {
+                    "wall_seconds": round(time.perf_counter() - start, 3),
+                    "nlps": written,
+                    "workers": workers,
+                    "backend": backend,
+                    "code_version": writer.manifest["code_version"],
+                    "finished": finished,
+                    "ended": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                }
+            )
         writer.close()
     return writer.manifest
 
 
-def extended_source(source: str | Path, params: Mapping[str, Any], n: int
-                    ) -> tuple[dict[str, Any], dict[int, GraphRecord | dict[str, Any]]]:
+def extended_source(
+    source: str | Path, params: Mapping[str, Any], n: int
+) -> tuple[dict[str, Any], dict[int, GraphRecord | dict[str, Any]]]:
     """The parameters of the dataset `source` to extend, and its record (or skip) of each NLP by seed.
 
     Refused unless it labelled the same NLPs (setting, seeds, reducer) with fewer conflicts, covers the
@@ -301,10 +373,14 @@ def extended_source(source: str | Path, params: Mapping[str, Any], n: int
         if old.get(key) != params[key]:
             raise FnlpError(f"--extend {source}: it was made with {key} {old.get(key)!r}, this run has {params[key]!r}")
     if old["max_conflicts"] >= params["max_conflicts"]:
-        raise FnlpError(f"--extend {source}: it already holds up to {old['max_conflicts']} conflicts per NLP; "
-                        f"ask for more than that with --max-conflicts")
+        raise FnlpError(
+            f"--extend {source}: it already holds up to {old['max_conflicts']} conflicts per NLP; "
+            f"ask for more than that with --max-conflicts"
+        )
     if schema_of(manifest) != SCHEMA:
-        raise FnlpError(f"--extend {source}: its schema is not the installed builder's; refresh it (bench/refresh_features.py)")
+        raise FnlpError(
+            f"--extend {source}: its schema is not the installed builder's; refresh it (bench/refresh_features.py)"
+        )
     earlier: dict[int, GraphRecord | dict[str, Any]] = {}
     for entry in manifest["shards"].values():
         for skip in entry.get("skipped", ()):
@@ -313,8 +389,10 @@ def extended_source(source: str | Path, params: Mapping[str, Any], n: int
         earlier[int(record.meta["seed"])] = record
     missing = [params["seed"] + i for i in range(n) if params["seed"] + i not in earlier]
     if missing:
-        raise FnlpError(f"--extend {source}: it has no record of {len(missing)} of the {n} NLPs "
-                        f"(seed {missing[0]} first); finish it or ask for fewer with --n")
+        raise FnlpError(
+            f"--extend {source}: it has no record of {len(missing)} of the {n} NLPs "
+            f"(seed {missing[0]} first); finish it or ask for fewer with --n"
+        )
     return old, earlier
 
 
@@ -363,9 +441,20 @@ def _cmd(args: argparse.Namespace) -> int:
 
     start = time.perf_counter()
     _defaults_from_extended(args)
-    manifest = generate(args.setting, args.n, args.seed, args.out, args.workers, args.backend, args.max_conflicts,
-                        args.shard_size, args.reducer, progress=not args.no_progress, max_solves=args.max_solves,
-                        extend=args.extend)
+    manifest = generate(
+        args.setting,
+        args.n,
+        args.seed,
+        args.out,
+        args.workers,
+        args.backend,
+        args.max_conflicts,
+        args.shard_size,
+        args.reducer,
+        progress=not args.no_progress,
+        max_solves=args.max_solves,
+        extend=args.extend,
+    )
     wall = time.perf_counter() - start
     cost = labelling_cost(manifest)
     unsettled = int(manifest.get("unsettled", 0))
@@ -384,10 +473,14 @@ def _cmd(args: argparse.Namespace) -> int:
         "wall_seconds": round(wall, 3),  # this run's, resumed work not counted
         "complete": manifest["complete"],
     }
-    emit(args, doc, f"{args.out}: {doc['records']} NLPs ({doc['feasible']} feasible, {doc['conflicts']} conflicts, "
-                    f"{doc['skipped']} skipped, {unsettled} of them unsettled), {doc['solves']} solves in "
-                    f"{doc['seconds']:.1f} worker-s of labelling "
-                    f"(+{doc['skipped_seconds']:.1f} on skipped NLPs); this run {doc['wall_seconds']:.1f} s")
+    emit(
+        args,
+        doc,
+        f"{args.out}: {doc['records']} NLPs ({doc['feasible']} feasible, {doc['conflicts']} conflicts, "
+        f"{doc['skipped']} skipped, {unsettled} of them unsettled), {doc['solves']} solves in "
+        f"{doc['seconds']:.1f} worker-s of labelling "
+        f"(+{doc['skipped_seconds']:.1f} on skipped NLPs); this run {doc['wall_seconds']:.1f} s",
+    )
     return 0
 
 
@@ -402,8 +495,13 @@ def _defaults_from_extended(args: argparse.Namespace) -> None:
 
         manifest = read_manifest(args.extend)
         params = manifest["params"]
-        defaults = {"setting": params["setting"], "n": manifest["n"], "seed": params["seed"],
-                    "shard_size": manifest["shard_size"], "reducer": params["reducer"]}
+        defaults = {
+            "setting": params["setting"],
+            "n": manifest["n"],
+            "seed": params["seed"],
+            "shard_size": manifest["shard_size"],
+            "reducer": params["reducer"],
+        }
     for name, value in defaults.items():
         if getattr(args, name) is None:
             setattr(args, name, value)
@@ -413,26 +511,47 @@ def add_parser(subparsers: Any) -> None:
     """The `gtsam_fnlp.cli` entry point: registers `fnlp generate`."""
     from gtsam_fnlp.cli import non_negative_int, positive_int
 
-    p = subparsers.add_parser("generate", help="generate and label a dataset of manipulation NLPs",
-                              description=__doc__.splitlines()[0])
-    p.add_argument("--setting", choices=[*PAPER_SETTINGS, "tiny"],
-                   help="paper setting (§VI-A); 'tiny' is a small smoke-test setting")
+    p = subparsers.add_parser(
+        "generate", help="generate and label a dataset of manipulation NLPs", description=__doc__.splitlines()[0]
+    )
+    p.add_argument(
+        "--setting",
+        choices=[*PAPER_SETTINGS, "tiny"],
+        help="paper setting (§VI-A); 'tiny' is a small smoke-test setting",
+    )
     p.add_argument("--n", type=positive_int, help="number of NLPs")
     p.add_argument("--seed", type=non_negative_int, help="NLP i uses seed + i (default 0)")
     p.add_argument("--out", required=True, help="dataset folder (created, or resumed if it exists)")
     p.add_argument("--workers", type=positive_int, default=1, help="NLPs labelled at once, each in its own process")
-    p.add_argument("--backend", choices=sorted(BACKENDS), default="local",
-                   help="local processes, or Ray (cluster at $RAY_ADDRESS, else a local one)")
+    p.add_argument(
+        "--backend",
+        choices=sorted(BACKENDS),
+        default="local",
+        help="local processes, or Ray (cluster at $RAY_ADDRESS, else a local one)",
+    )
     p.add_argument("--max-conflicts", type=positive_int, default=10, help="minimal conflicts to label per NLP, at most")
-    p.add_argument("--shard-size", type=positive_int,
-                   help="NLPs per shard file (default 25); a resumed run keeps every finished NLP whatever the size")
-    p.add_argument("--reducer", choices=("expert", "quickxplain"),
-                   help="single-conflict reducer inside the hitting-set tree (default expert)")
-    p.add_argument("--max-solves", type=non_negative_int, default=0,
-                   help="skip an NLP whose labelling needs more solves than this (0: no budget)")
-    p.add_argument("--extend", metavar="DIR",
-                   help="a dataset of these NLPs with fewer conflicts per NLP: keep its labels and add more, up to "
-                        "--max-conflicts (setting, n, seed, shard size and reducer default to its own)")
+    p.add_argument(
+        "--shard-size",
+        type=positive_int,
+        help="NLPs per shard file (default 25); a resumed run keeps every finished NLP whatever the size",
+    )
+    p.add_argument(
+        "--reducer",
+        choices=("expert", "quickxplain"),
+        help="single-conflict reducer inside the hitting-set tree (default expert)",
+    )
+    p.add_argument(
+        "--max-solves",
+        type=non_negative_int,
+        default=0,
+        help="skip an NLP whose labelling needs more solves than this (0: no budget)",
+    )
+    p.add_argument(
+        "--extend",
+        metavar="DIR",
+        help="a dataset of these NLPs with fewer conflicts per NLP: keep its labels and add more, up to "
+        "--max-conflicts (setting, n, seed, shard size and reducer default to its own)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
     p.set_defaults(func=_cmd)
@@ -448,8 +567,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fnlp generate: error: {err}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print("fnlp generate: interrupted; every finished NLP is kept, rerun the same command to continue",
-              file=sys.stderr)
+        print(
+            "fnlp generate: interrupted; every finished NLP is kept, rerun the same command to continue",
+            file=sys.stderr,
+        )
         return 130
 
 

@@ -86,7 +86,10 @@ def run_demo(rrd: str | Path = DEFAULT_RRD, methods: tuple[str, ...] = METHODS) 
             first = conflicts[0]
         if conflicts and first is not None and conflicts[0].variables != first.variables:
             results[method]["note"] = "found a different minimal conflict"
-    report: dict = {"plan": [str(a) for a in actions], "nlp": {"variables": len(nlp), "constraints": len(nlp.constraints)}}
+    report: dict = {
+        "plan": [str(a) for a in actions],
+        "nlp": {"variables": len(nlp), "constraints": len(nlp.constraints)},
+    }
     if all("unavailable" in r for r in results.values()):
         raise FnlpError("no method could run: " + "; ".join(f"{m}: {r['unavailable']}" for m, r in results.items()))
     report["feasible"] = first is None
@@ -154,10 +157,12 @@ def _text(report: dict) -> str:
         rel = f"  ({_relative(base['seconds'], r['seconds'])} quickxplain)" if base and method != "quickxplain" else ""
         lines.append(f"{method:>12}: {r['solves']:4d} NLPs solved, {r['seconds'] * 1e3:8.1f} ms{rel}")
     if "model_load_seconds" in report:
-        lines.append(f"{'':>12}  (the GNN's model load and warm-up, {report['model_load_seconds'] * 1e3:.0f} ms, is paid once "
-                     "per process and counted in no method; the GNN's rows include the "
-                     f"{report['feature_cost']['solves']} small NLPs of z⁰'s reach column, "
-                     f"{report['feature_cost']['seconds'] * 1e3:.0f} ms)")
+        lines.append(
+            f"{'':>12}  (the GNN's model load and warm-up, {report['model_load_seconds'] * 1e3:.0f} ms, is paid once "
+            "per process and counted in no method; the GNN's rows include the "
+            f"{report['feature_cost']['solves']} small NLPs of z⁰'s reach column, "
+            f"{report['feature_cost']['seconds'] * 1e3:.0f} ms)"
+        )
     lines.append(f"\nrecording: {report['recording']}  (open with: {script_command('rerun')} {report['recording']})")
     return "\n".join(lines)
 
@@ -173,8 +178,11 @@ def add_parser(subparsers) -> None:
     """Register `fnlp demo`."""
     p = subparsers.add_parser("demo", help="find and explain the conflict of a built-in infeasible manipulation plan")
     p.add_argument("--rrd", default=DEFAULT_RRD, help="where to write the Rerun recording")
-    p.add_argument("--methods", default=",".join(METHODS),
-                   help="comma-separated extraction methods to compare, as fnlp bench names them "
-                        "(a GNN method with options: gnn[reduce=quickxplain])")
+    p.add_argument(
+        "--methods",
+        default=",".join(METHODS),
+        help="comma-separated extraction methods to compare, as fnlp bench names them "
+        "(a GNN method with options: gnn[reduce=quickxplain])",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd)

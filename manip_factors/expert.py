@@ -86,6 +86,8 @@ def expert_method(
     if options:
         raise TypeError(f"unexpected option(s): {', '.join(sorted(options))}")
     if not all("step" in v.meta for v in nlp.variables.values()):
-        raise MethodNotApplicableError("method 'expert' does not apply to this NLP: it reads manipulation NLPs, "
-                                       "whose every variable's meta carries its keyframe 'step'")
+        raise MethodNotApplicableError(
+            "method 'expert' does not apply to this NLP: it reads manipulation NLPs, "
+            "whose every variable's meta carries its keyframe 'step'"
+        )
     return enumerate_conflicts(oracle, nlp.keys, expert_reducer(nlp), max_conflicts)

@@ -74,9 +74,7 @@ def pose_diff_object_term(key_X: int, key_parent: int, key_x: int, sigma: float 
     return _term("PoseDiff[object]", [_pose(key_X), _pose(key_parent), _pose(key_x)], C.pose_diff_object, 6, sigma)
 
 
-def pose_diff_gripper_term(
-    key_X: int, key_q: int, key_x: int, robot: Robot, sigma: float = SIGMA
-) -> Term:
+def pose_diff_gripper_term(key_X: int, key_q: int, key_x: int, robot: Robot, sigma: float = SIGMA) -> Term:
     """PoseDiff X = base ∘ FK(q) ∘ x with a robot's gripper as parent."""
     residual = partial(C.pose_diff_gripper, robot=robot)
     return _term("PoseDiff[gripper]", [_pose(key_X), _config(key_q, robot), _pose(key_x)], residual, 6, sigma)

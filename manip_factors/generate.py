@@ -88,7 +88,9 @@ def _try_scene(s: Setting, rng: np.random.Generator, seed: int | None) -> Scene 
             continue
         if any(np.hypot(*(centre - t.pose[:2])) < half + 0.5 * math.hypot(*t.size[:2]) + 0.05 for t in tables):
             continue
-        tables.append(Table(f"t{len(tables) + 1}", (centre[0], centre[1], -TABLE_HEIGHT / 2, rng.uniform(-0.5, 0.5)), size))
+        tables.append(
+            Table(f"t{len(tables) + 1}", (centre[0], centre[1], -TABLE_HEIGHT / 2, rng.uniform(-0.5, 0.5)), size)
+        )
     if len(tables) < s.tables:
         return None
 
@@ -148,7 +150,11 @@ def random_sequence(scene: Scene, length: int, rng: np.random.Generator) -> list
     while len(actions) < length:
         parents = simulate(scene, actions)[-1]
         held = {p.name: o for o, p in parents.items() if p.kind == "gripper"}
-        clear = [b for b in blocks if parents[b].kind != "gripper" and all(p != Parent("object", b) for p in parents.values())]
+        clear = [
+            b
+            for b in blocks
+            if parents[b].kind != "gripper" and all(p != Parent("object", b) for p in parents.values())
+        ]
         options: list[tuple[float, Action]] = []
         for r in robots:
             if r in held:
@@ -162,7 +168,9 @@ def random_sequence(scene: Scene, length: int, rng: np.random.Generator) -> list
                     options.append((0.8 * w / len(towers), Action("place", r, obj, support=b)))
                 takers = [o for o in robots if o not in held and o != r]
                 for o in takers:
-                    w = _near(scene, o, np.array(scene.robot(r).base[:2]) * 0.5 + np.array(scene.robot(o).base[:2]) * 0.5)
+                    w = _near(
+                        scene, o, np.array(scene.robot(r).base[:2]) * 0.5 + np.array(scene.robot(o).base[:2]) * 0.5
+                    )
                     options.append((0.4 * w / len(takers), Action("handover", o, obj, giver=r)))
             else:
                 for b in clear:

@@ -62,8 +62,11 @@ def obstacles(scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses],
     """
     contacts = {frames[t][obj], frames[t - 1][obj]}
     tables = [(box(tab.size), tab.pose3, Parent("table", tab.name)) for tab in scene.tables]
-    resting = [(box(o.size), poses[t][o.name][0], Parent("object", o.name)) for o in scene.objects
-               if o.name != obj and not _moved(frames, o.name, t)]
+    resting = [
+        (box(o.size), poses[t][o.name][0], Parent("object", o.name))
+        for o in scene.objects
+        if o.name != obj and not _moved(frames, o.name, t)
+    ]
     bodies = tables + resting
     return [(s, X) for s, X, _ in bodies], [(s, X) for s, X, p in bodies if p not in contacts]
 
@@ -73,8 +76,11 @@ def _clearance(robot: Robot, size, clear: Clear | None, arms: tuple[tuple[int, R
     fixed bodies of `clear` (None: none)."""
     if clear is None:
         return []
-    terms = [F.robot_fixed_collision_term(key, arm, shape, pose) for shape, pose in clear[0]
-             for key, arm in ((K_Q, robot), *arms)]
+    terms = [
+        F.robot_fixed_collision_term(key, arm, shape, pose)
+        for shape, pose in clear[0]
+        for key, arm in ((K_Q, robot), *arms)
+    ]
     return terms + [F.box_fixed_collision_term(K_X, box(size), shape, pose) for shape, pose in clear[1]]
 
 
@@ -124,8 +130,9 @@ def _least(errors: Iterator[float]) -> float:
     return best
 
 
-def pick_error(robot: Robot, rest: gtsam.Pose3, size, q0: np.ndarray, grasp0: gtsam.Pose3,
-               clear: Clear | None = None) -> float:
+def pick_error(
+    robot: Robot, rest: gtsam.Pose3, size, q0: np.ndarray, grasp0: gtsam.Pose3, clear: Clear | None = None
+) -> float:
     """LM error of grasping a block that rests at `rest` with any grasp the Grasp constraint allows (clear of the
     fixed bodies of `clear`, where given: `obstacles`).
 
@@ -145,7 +152,13 @@ def nearest_placement(robot: Robot, support: gtsam.Pose3, support_size, x0: gtsa
 
 
 def place_error(
-    robot: Robot, support: gtsam.Pose3, support_size, size, q0: np.ndarray, grasp0: gtsam.Pose3, x0: gtsam.Pose3,
+    robot: Robot,
+    support: gtsam.Pose3,
+    support_size,
+    size,
+    q0: np.ndarray,
+    grasp0: gtsam.Pose3,
+    x0: gtsam.Pose3,
     clear: Clear | None = None,
 ) -> float:
     """LM error of putting a held block anywhere Pos allows on a support at `support`, with any grasp.
@@ -158,12 +171,22 @@ def place_error(
     g = _small_nlp(_holding(robot, size) + placed + _clearance(robot, size, clear))
     return _least(
         _solve(g, (K_X, support.compose(x)), (K_Q, q0), (K_G, grasp), (K_PLACED, x))
-        for grasp in _faces(grasp0) for x in (x0, nearest_placement(robot, support, support_size, x0))
+        for grasp in _faces(grasp0)
+        for x in (x0, nearest_placement(robot, support, support_size, x0))
     )
 
 
-def handover_error(taker: Robot, giver: Robot, size, q0: np.ndarray, grasp0: gtsam.Pose3, q0_giver: np.ndarray,
-                   grasp0_giver: gtsam.Pose3, X0: gtsam.Pose3, clear: Clear | None = None) -> float:
+def handover_error(
+    taker: Robot,
+    giver: Robot,
+    size,
+    q0: np.ndarray,
+    grasp0: gtsam.Pose3,
+    q0_giver: np.ndarray,
+    grasp0_giver: gtsam.Pose3,
+    X0: gtsam.Pose3,
+    clear: Clear | None = None,
+) -> float:
     """LM error of both grippers holding the block at once, anywhere, each with any grasp (clear of the fixed bodies
     of `clear`, where given).
 
@@ -171,11 +194,16 @@ def handover_error(taker: Robot, giver: Robot, size, q0: np.ndarray, grasp0: gts
     stalls on it in most handovers that the whole NLP solves (34 of the 48 in the first 40 held-out Train plans), so
     with it the error would say more about the start than about the reach.
     """
-    giving = [F.pose_diff_gripper_term(K_X, K_Q2, K_G2, giver), F.grasp_term(K_G2, size), F.joint_limit_term(K_Q2, giver)]
+    giving = [
+        F.pose_diff_gripper_term(K_X, K_Q2, K_G2, giver),
+        F.grasp_term(K_G2, size),
+        F.joint_limit_term(K_Q2, giver),
+    ]
     g = _small_nlp(_holding(taker, size) + giving + _clearance(taker, size, clear, ((K_Q2, giver),)))
     grasps = [(grasp, grasp0_giver) for grasp in _faces(grasp0)] + [(grasp0, g2) for g2 in _faces(grasp0_giver)[1:]]
-    return _least(_solve(g, (K_X, X0), (K_Q, q0), (K_G, grasp), (K_Q2, q0_giver), (K_G2, grasp2))
-                  for grasp, grasp2 in grasps)
+    return _least(
+        _solve(g, (K_X, X0), (K_Q, q0), (K_G, grasp), (K_Q2, q0_giver), (K_G2, grasp2)) for grasp, grasp2 in grasps
+    )
 
 
 def _moved(frames: list[dict[str, Parent]], obj: str, t: int) -> bool:
@@ -184,8 +212,12 @@ def _moved(frames: list[dict[str, Parent]], obj: str, t: int) -> bool:
 
 
 def reach_errors(
-    scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses], robots: dict[str, Robot],
-    starts: list[dict[str, Start]], clear: bool = False,
+    scene: Scene,
+    frames: list[dict[str, Parent]],
+    poses: list[Poses],
+    robots: dict[str, Robot],
+    starts: list[dict[str, Start]],
+    clear: bool = False,
 ) -> list[dict[str, float]]:
     """Per keyframe and robot: the error of its pick or release there (`pick_error`, `place_error`).
 
@@ -196,6 +228,7 @@ def reach_errors(
     moved before is picked up anywhere on its support, as a release puts it (where it was put is free); and a
     handover is its own small NLP, both arms holding the block anywhere (`handover_error`), the same for both.
     """
+
     def support(parent: Parent, t: int) -> tuple[gtsam.Pose3, tuple[float, float, float]]:
         if parent.kind == "table":
             return scene.table(parent.name).pose3, scene.table(parent.name).size
@@ -213,16 +246,25 @@ def reach_errors(
                 if p.kind == "gripper" and old.kind == "gripper" and clear:
                     taker, giver = p.name, old.name
                     if (t, o) not in handovers:
-                        handovers[t, o] = handover_error(robots[taker], robots[giver], size, starts[t][taker][0],
-                                                         poses[t][o][1], starts[t][giver][0], poses[t - 1][o][1],
-                                                         poses[t][o][0], fixed)
+                        handovers[t, o] = handover_error(
+                            robots[taker],
+                            robots[giver],
+                            size,
+                            starts[t][taker][0],
+                            poses[t][o][1],
+                            starts[t][giver][0],
+                            poses[t - 1][o][1],
+                            poses[t][o][0],
+                            fixed,
+                        )
                     here[r] = handovers[t, o]
                 elif p.kind == "gripper" and old.kind == "gripper":
                     here[r] = starts[t][r][1]
                 elif p.kind == "gripper" and clear and _moved(frames, o, t - 1):
                     # r picks o up where the plan put it, which may be anywhere its support allows
-                    here[r] = place_error(robot, *support(old, t - 1), size, q0, poses[t][o][1], poses[t - 1][o][1],
-                                          fixed)
+                    here[r] = place_error(
+                        robot, *support(old, t - 1), size, q0, poses[t][o][1], poses[t - 1][o][1], fixed
+                    )
                 elif p.kind == "gripper":  # r picks o up where it rests
                     here[r] = pick_error(robot, poses[t - 1][o][0], size, q0, poses[t][o][1], fixed)
                 else:  # onto a table or another block
@@ -232,8 +274,12 @@ def reach_errors(
 
 
 def counted_reach_errors(
-    scene: Scene, frames: list[dict[str, Parent]], poses: list[Poses], robots: dict[str, Robot],
-    starts: list[dict[str, Start]], clear: bool = False,
+    scene: Scene,
+    frames: list[dict[str, Parent]],
+    poses: list[Poses],
+    robots: dict[str, Robot],
+    starts: list[dict[str, Start]],
+    clear: bool = False,
 ) -> tuple[list[dict[str, float]], dict[str, float]]:
     """`reach_errors` and what it cost: its small NLPs' LM solves and its seconds, which a method that reads the
     column pays (`fnlp bench` charges them to the GNN's methods)."""

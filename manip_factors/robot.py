@@ -8,10 +8,11 @@ cylinder-plus-end-spheres triple merged into the exact capsule it describes.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import sys
-from importlib import metadata
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 
 import coal
@@ -33,10 +34,8 @@ TO_GTSAM = np.array([3, 4, 5, 0, 1, 2])  # pinocchio [v, ω] rows -> gtsam [ω, 
 def find_panda_urdf() -> tuple[Path, Path]:
     """Locate (urdf, share dir) of the Panda in the installed example-robot-data wheel (data only, no loader)."""
     roots = [Path(p) / "cmeel.prefix" / "share" for p in sys.path if p]
-    try:
+    with contextlib.suppress(metadata.PackageNotFoundError):
         roots.insert(0, Path(str(metadata.distribution("example-robot-data").locate_file("cmeel.prefix/share"))))
-    except metadata.PackageNotFoundError:
-        pass
     for share in roots:
         if (share / URDF_RELATIVE).is_file():
             return share / URDF_RELATIVE, share

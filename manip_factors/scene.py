@@ -39,7 +39,6 @@ class Table:
         return yaw_pose(*self.pose)
 
 
-
 @dataclass(frozen=True)
 class MovableObject:
     """A box that can move: a graspable block, or a bigger obstacle (too wide for the gripper)."""

@@ -130,7 +130,9 @@ def _eye(scene: Scene) -> rrb.EyeControls3D:
     points = np.array([t.pose3.translation() for t in scene.tables] + [r.pose3.translation() for r in scene.robots])
     middle = points.mean(axis=0) + np.array([0.0, 0.0, 0.2])
     reach = np.linalg.norm(points - middle, axis=1).max() + 0.6
-    return rrb.EyeControls3D(position=middle + reach * np.array([0.75, -0.55, 1.1]), look_target=middle, eye_up=[0, 0, 1])
+    return rrb.EyeControls3D(
+        position=middle + reach * np.array([0.75, -0.55, 1.1]), look_target=middle, eye_up=[0, 0, 1]
+    )
 
 
 def blueprint(scene: Scene) -> rrb.Blueprint:
@@ -139,7 +141,9 @@ def blueprint(scene: Scene) -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(name="scene", origin="world", overrides=hidden, eye_controls=_eye(scene)),
-            rrb.Vertical(rrb.GraphView(name="factor graph", origin="factor_graph"), rrb.TextLogView(name="log", origin="log")),
+            rrb.Vertical(
+                rrb.GraphView(name="factor graph", origin="factor_graph"), rrb.TextLogView(name="log", origin="log")
+            ),
             column_shares=[3, 2],
         ),
         collapse_panels=True,
@@ -180,8 +184,10 @@ def _log_collision(rec: rr.RecordingStream, entity: str, arm: PandaArm, q: np.nd
         radii.append(float(p.shape.radius))
         starts.append(t - half * R[:, 2])
         quats.append(_quat_xyzw(R))
-    rec.log(entity, rr.Capsules3D(lengths=lengths, radii=radii, translations=starts, quaternions=quats,
-                                  colors=[COLLISION_COLOR]))
+    rec.log(
+        entity,
+        rr.Capsules3D(lengths=lengths, radii=radii, translations=starts, quaternions=quats, colors=[COLLISION_COLOR]),
+    )
 
 
 def _log_robot(rec: rr.RecordingStream, entity: str, visual: PandaVisual, q: np.ndarray, color) -> None:
@@ -220,15 +226,28 @@ def _log_conflict_scene(rec: rr.RecordingStream, i: int, conflict: Conflict, nlp
     boxes = [(objects[e], s) for e, s in steps if e in objects]
     if boxes:
         poses = [places.values.atPose3(places.keys.X(o.name, s)) for o, s in boxes]
-        rec.log(f"{root}/objects", rr.Boxes3D(
-            centers=[X.translation() for X in poses], sizes=[np.asarray(o.size) * 1.1 for o, _ in boxes],
-            quaternions=[_quat_xyzw(X.rotation().matrix()) for X in poses], labels=[f"{o.name}@{s}" for o, s in boxes],
-            colors=[color], fill_mode="MajorWireframe", radii=0.003,
-        ), static=True)
+        rec.log(
+            f"{root}/objects",
+            rr.Boxes3D(
+                centers=[X.translation() for X in poses],
+                sizes=[np.asarray(o.size) * 1.1 for o, _ in boxes],
+                quaternions=[_quat_xyzw(X.rotation().matrix()) for X in poses],
+                labels=[f"{o.name}@{s}" for o, s in boxes],
+                colors=[color],
+                fill_mode="MajorWireframe",
+                radii=0.003,
+            ),
+            static=True,
+        )
     arms = [(e, s) for e, s in steps if e in places.robots]
     if arms:
-        rec.log(f"{root}/robots", rr.LineStrips3D([places.chain(e, s) for e, s in arms], colors=[color], radii=0.01,
-                                                   labels=[f"{e}@{s}" for e, s in arms]), static=True)
+        rec.log(
+            f"{root}/robots",
+            rr.LineStrips3D(
+                [places.chain(e, s) for e, s in arms], colors=[color], radii=0.01, labels=[f"{e}@{s}" for e, s in arms]
+            ),
+            static=True,
+        )
     nodes, names, edges = [], [], []
     for a in sorted(conflict.constraints):
         c = nlp.constraints[a]
@@ -289,8 +308,12 @@ def record(
             rec.log(
                 f"world/objects/{o.name}",
                 rr.Boxes3D(
-                    centers=[X.translation()], sizes=[o.size], quaternions=[_quat_xyzw(X.rotation().matrix())],
-                    labels=[o.name], colors=[conflict_color(hit) if hit is not None else base], fill_mode="solid",
+                    centers=[X.translation()],
+                    sizes=[o.size],
+                    quaternions=[_quat_xyzw(X.rotation().matrix())],
+                    labels=[o.name],
+                    colors=[conflict_color(hit) if hit is not None else base],
+                    fill_mode="solid",
                 ),
             )
         for r in scene.robots:

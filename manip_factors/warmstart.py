@@ -102,7 +102,12 @@ def _yaw(pose: gtsam.Pose3) -> float:
 
 
 def _plan_pose(
-    scene: Scene, frames: list[dict[str, Parent]], before: list[Poses], here: Poses, t: int, name: str,
+    scene: Scene,
+    frames: list[dict[str, Parent]],
+    before: list[Poses],
+    here: Poses,
+    t: int,
+    name: str,
     robots: dict[str, Robot],
 ):
     """Start value of one object at keyframe t (its support first, when it rests on another object)."""
@@ -174,7 +179,9 @@ def home_config(robots: dict[str, Robot]) -> np.ndarray:
     return next(iter(robots.values())).arm.neutral if robots else np.zeros(7)
 
 
-def plan_start(scene: Scene, frames: list[dict[str, Parent]], robots: dict[str, Robot]) -> tuple[list[Poses], list[dict[str, Start]]]:
+def plan_start(
+    scene: Scene, frames: list[dict[str, Parent]], robots: dict[str, Robot]
+) -> tuple[list[Poses], list[dict[str, Start]]]:
     """The builder's start values of a plan: every object's poses and every robot's start at every keyframe."""
     poses = plan_poses(scene, frames, robots)
     return poses, robot_starts(scene, frames, poses, robots, home_config(robots))

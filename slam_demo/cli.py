@@ -26,13 +26,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--g2o", metavar="FILE", help="a g2o / TORO pose-graph file")
     src.add_argument("--dataset", metavar="NAME", help=f"a gtsam dataset ({', '.join(DATASETS)})")
-    p.add_argument("--outliers", type=non_negative_int, default=0, metavar="K", help="plant K wrong loop closures first")
+    p.add_argument(
+        "--outliers", type=non_negative_int, default=0, metavar="K", help="plant K wrong loop closures first"
+    )
     p.add_argument("--seed", type=non_negative_int, default=0, metavar="S", help="seed of the planted outliers")
     p.add_argument("--mode", choices=("random", "local"), default="random", help="where outliers go (Vertigo)")
-    p.add_argument("--group-size", type=positive_int, default=1, metavar="G",
-                   help="consecutive, mutually consistent outliers per group")
-    p.add_argument("--confidence", type=probability, default=0.99, metavar="C",
-                   help="chi-square confidence, in (0, 1)")
+    p.add_argument(
+        "--group-size",
+        type=positive_int,
+        default=1,
+        metavar="G",
+        help="consecutive, mutually consistent outliers per group",
+    )
+    p.add_argument("--confidence", type=probability, default=0.99, metavar="C", help="chi-square confidence, in (0, 1)")
     p.add_argument("--rrd", metavar="PATH", help="write a Rerun recording")
     p.add_argument("--png", metavar="PATH", help="write a PNG plot")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
@@ -69,7 +75,9 @@ def _conflict(graph: object, conflict: object) -> dict:
     return {
         "keys": sorted(k for k in conflict.variables if k in poses),  # type: ignore[attr-defined]
         "factors": factors,
-        "loop_closures": [[edges[i].i, edges[i].j] for i in factors if i < len(edges) and edges[i].kind == "loop_closure"],
+        "loop_closures": [
+            [edges[i].i, edges[i].j] for i in factors if i < len(edges) and edges[i].kind == "loop_closure"
+        ],
     }
 
 
@@ -113,7 +121,8 @@ def main(args: argparse.Namespace) -> int:
     if args.png:
         viz.save_png(result, args.png)
     written = ([f"recording: {args.rrd}  (open with: {script_command('rerun')} {args.rrd})"] if args.rrd else []) + (
-        [f"plot: {args.png}"] if args.png else [])
+        [f"plot: {args.png}"] if args.png else []
+    )
     if args.json:  # stdout is the document; the summary goes to stderr, the log
         log(text(doc).splitlines()[0])
     emit(args, doc, "\n".join([text(doc), *written]))

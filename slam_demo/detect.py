@@ -31,6 +31,7 @@ solved once at the end to check it is consistent.
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 
@@ -111,7 +112,7 @@ class _State:
             return None
         variables = set(path)
         variables.add(closure_key(n))
-        for p, q in zip(path, path[1:]):
+        for p, q in itertools.pairwise(path):
             variables.update(self._edge_variables(p, q))
         return path, frozenset(variables)
 
@@ -160,7 +161,11 @@ class _State:
 
 
 def detect(
-    graph: PoseGraph, confidence: float = 0.99, max_hops: int = 100, cycles: int = 3, stiff_hops: int = 3,
+    graph: PoseGraph,
+    confidence: float = 0.99,
+    max_hops: int = 100,
+    cycles: int = 3,
+    stiff_hops: int = 3,
     longest: int = 800,
 ) -> Detection:
     """Flag the loop closures of `graph` that no consistent cycle supports; see the module docstring.
@@ -187,7 +192,14 @@ def detect(
         if s & hitting.chosen
     ]
     return Detection(
-        flagged, conflicts, state.oracle.solves + 1, time.perf_counter() - start, consistent, hitting, sorted(pending), nlp
+        flagged,
+        conflicts,
+        state.oracle.solves + 1,
+        time.perf_counter() - start,
+        consistent,
+        hitting,
+        sorted(pending),
+        nlp,
     )
 
 
@@ -266,4 +278,4 @@ def _consistent_without(graph: PoseGraph, flagged: list[int], confidence: float)
     return plain_nlp(graph.without(flagged), confidence).is_feasible()
 
 
-__all__ = ["Detection", "LOOP_CLOSURE", "detect"]
+__all__ = ["LOOP_CLOSURE", "Detection", "detect"]

@@ -41,7 +41,7 @@ def _run(graph: PoseGraph, confidence: float, max_iterations: int) -> tuple[np.n
     return np.asarray(optimizer.getWeights()), time.perf_counter() - start
 
 
-def _child(conn, graph: PoseGraph, confidence: float, max_iterations: int) -> None:  # noqa: ANN001
+def _child(conn, graph: PoseGraph, confidence: float, max_iterations: int) -> None:
     conn.send(_run(graph, confidence, max_iterations))
     conn.close()
 

@@ -51,8 +51,13 @@ def _exact(sets: list[frozenset[int]], cost: Mapping[int, float]) -> frozenset[i
     cols = [col[x] for s in sets for x in s]
     a = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(sets), len(items)))
     c = np.array([cost.get(x, 1.0) for x in items])
-    res = milp(c, constraints=LinearConstraint(a, lb=1.0), integrality=np.ones(len(items)), bounds=Bounds(0, 1),
-               options={"time_limit": 10.0})
+    res = milp(
+        c,
+        constraints=LinearConstraint(a, lb=1.0),
+        integrality=np.ones(len(items)),
+        bounds=Bounds(0, 1),
+        options={"time_limit": 10.0},
+    )
     if res.x is None or res.status != 0:
         return None
     return frozenset(x for x, v in zip(items, res.x) if v > 0.5)

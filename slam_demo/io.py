@@ -15,7 +15,6 @@ from dataclasses import dataclass, field, replace
 
 import gtsam
 
-
 from gtsam_fnlp import FileFormatError
 
 ODOMETRY = "odometry"
@@ -240,9 +239,9 @@ def _is_float(token: str) -> bool:
 
 __all__ = [
     "DATASETS",
-    "Edge",
     "LOOP_CLOSURE",
     "ODOMETRY",
+    "Edge",
     "PoseGraph",
     "PoseGraphFormatError",
     "load",
@@ -250,4 +249,3 @@ __all__ = [
     "resolve",
     "validate",
 ]
-

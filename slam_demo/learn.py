@@ -124,8 +124,9 @@ def labelled_records(
     records = []
     for r in range(count):
         s = int(rng.integers(2**31))
-        graph = synthetic_pose_graph(int(rng.integers(poses[0], poses[1] + 1)),
-                                     int(rng.integers(closures[0], closures[1] + 1)), s)
+        graph = synthetic_pose_graph(
+            int(rng.integers(poses[0], poses[1] + 1)), int(rng.integers(closures[0], closures[1] + 1)), s
+        )
         k = int(rng.integers(outliers[0], outliers[1] + 1))
         try:
             injection = inject_outliers(graph, k, s, spread=1.0)
@@ -164,8 +165,9 @@ def _one(nlp: FactoredNLP, method: str, **options: Any) -> dict[str, Any]:
     return row
 
 
-def compare(model: nn.Module, dataset_name: str = "w100.graph", outliers: int = 5, seed: int = 0,
-            confidence: float = 0.99) -> dict[str, Any]:
+def compare(
+    model: nn.Module, dataset_name: str = "w100.graph", outliers: int = 5, seed: int = 0, confidence: float = 0.99
+) -> dict[str, Any]:
     """One conflict of the real graph by QuickXplain and by GNN+QuickXplain (Alg. 1): solves, seconds, verified."""
     graph, planted = prepare(dataset_name, outliers, seed)
     nlp = pose_graph_nlp(graph, confidence)
@@ -175,8 +177,14 @@ def compare(model: nn.Module, dataset_name: str = "w100.graph", outliers: int = 
     for row in (qx, gnn):
         if "closures" in row:
             row["planted_closures"] = sorted(set(row["closures"]) & planted_set)
-    return {"dataset": graph.name, "variables": len(nlp.keys), "constraints": len(nlp.constraints),
-            "planted": list(planted or ()), "quickxplain": qx, "gnn+quickxplain": gnn}
+    return {
+        "dataset": graph.name,
+        "variables": len(nlp.keys),
+        "constraints": len(nlp.constraints),
+        "planted": list(planted or ()),
+        "quickxplain": qx,
+        "gnn+quickxplain": gnn,
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -215,8 +223,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(json.dumps(summary, indent=2))
     else:
         for r in runs:
-            print(f"{r['dataset']}: QuickXplain {r['quickxplain']['solves']} solves, "
-                  f"GNN+QuickXplain {r['gnn+quickxplain']['solves']} solves")
+            print(
+                f"{r['dataset']}: QuickXplain {r['quickxplain']['solves']} solves, "
+                f"GNN+QuickXplain {r['gnn+quickxplain']['solves']} solves"
+            )
     return 0
 
 

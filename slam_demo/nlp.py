@@ -70,7 +70,9 @@ def build_nlp(graph: PoseGraph, confidence: float = 0.99) -> FactoredNLP:
             values.insert(a, at(e.j))
             variable_kinds[a] = CLOSURE_VARIABLE
             factors.push_back(between(e.i, a, e.measured, e.noise))
-            links.append((n, a, e.j, gtsam.noiseModel.Gaussian.SqrtInformation(LINK_STIFFNESS * np.asarray(e.noise.R()))))
+            links.append(
+                (n, a, e.j, gtsam.noiseModel.Gaussian.SqrtInformation(LINK_STIFFNESS * np.asarray(e.noise.R())))
+            )
         else:
             factors.push_back(e.factor())
         kinds.append(e.kind)

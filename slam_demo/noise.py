@@ -75,8 +75,11 @@ def noise_scale(graph: PoseGraph, passes: int = 8, tolerance: float = 0.02) -> f
     values = graph.initial
     scale, weights = _reweight(graph, values, closure, target)  # from the initial values: no solve yet
     for _ in range(passes):
-        weighted = replace(graph, initial=values, edges=tuple(
-            replace(e, noise=_scaled(e.noise, scale / math.sqrt(w))) for e, w in zip(graph.edges, weights)))
+        weighted = replace(
+            graph,
+            initial=values,
+            edges=tuple(replace(e, noise=_scaled(e.noise, scale / math.sqrt(w))) for e, w in zip(graph.edges, weights)),
+        )
         values = optimised(weighted, max_iterations=PASS_ITERATIONS, relative_tol=1e-4)
         new, weights = _reweight(graph, values, closure, target)
         done = abs(new - scale) <= tolerance * scale

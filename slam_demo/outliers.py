@@ -96,7 +96,8 @@ def inject_outliers(
     pairs = candidate_pairs(n, mode)
     if count > pairs:
         raise OutlierPlacementError(
-            f"{count} outliers do not fit {graph.name}: its {n} poses offer {pairs} pose pairs for {mode} outliers")
+            f"{count} outliers do not fit {graph.name}: its {n} poses offer {pairs} pose pairs for {mode} outliers"
+        )
     reference = optimised(graph) if reference is None else reference
     noise = _noise(graph)
     planted: set[tuple[int, int]] = set()

@@ -25,8 +25,9 @@ class Run:
         return None if self.outliers is None else precision_recall(self.detection.flagged, self.outliers)
 
 
-def prepare(source: str, outliers: int = 0, seed: int = 0, mode: str = "random", group_size: int = 1,
-            spread: float = 0.3) -> tuple[PoseGraph, tuple[int, ...] | None]:
+def prepare(
+    source: str, outliers: int = 0, seed: int = 0, mode: str = "random", group_size: int = 1, spread: float = 0.3
+) -> tuple[PoseGraph, tuple[int, ...] | None]:
     """Load `source`, plant `outliers` wrong closures (None when 0) and calibrate the noise."""
     graph = load(source)
     planted = None

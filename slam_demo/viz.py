@@ -53,10 +53,16 @@ def stages(result: Run) -> list[Stage]:
     """Before (every closure, optimised as given) and after (flagged closures removed, optimised again)."""
     g, n = result.graph, len(result.detection.flagged)
     return [
-        Stage("before", f"before: all {len(g.loop_closures)} loop closures, optimised as given",
-              positions(g, optimised(g))),
-        Stage("after", f"after: {n} flagged loop closure{'s' * (n != 1)} removed, optimised again",
-              positions(g, result.estimate)),
+        Stage(
+            "before",
+            f"before: all {len(g.loop_closures)} loop closures, optimised as given",
+            positions(g, optimised(g)),
+        ),
+        Stage(
+            "after",
+            f"after: {n} flagged loop closure{'s' * (n != 1)} removed, optimised again",
+            positions(g, result.estimate),
+        ),
     ]
 
 
@@ -81,8 +87,9 @@ def blueprint(graph: PoseGraph):
 
     view = rrb.Spatial3DView if graph.is3d else rrb.Spatial2DView
     return rrb.Blueprint(
-        rrb.Horizontal(view(name=graph.name, origin="world"), rrb.TextLogView(name="log", origin="log"),
-                       column_shares=[3, 2]),
+        rrb.Horizontal(
+            view(name=graph.name, origin="world"), rrb.TextLogView(name="log", origin="log"), column_shares=[3, 2]
+        ),
         collapse_panels=True,
     )
 
@@ -121,19 +128,28 @@ def save_rrd(result: Run, path: str, app: str = "fnlp_slam") -> None:
         rec.log("world/trajectory", strips([np.stack([pos[k] for k in g.keys])], colors=[BLUE]))
         rec.log("world/poses", points(np.stack([pos[k] for k in g.keys]), radii=0.05, colors=[BLUE]))
         rec.log("world/loop_closures/kept", strips(_segments(g, pos, kept), colors=[GREY]))
-        rec.log("world/loop_closures/rejected", strips(
-            _segments(g, pos, flagged), colors=[conflict_color(owner[n]) for n in flagged], radii=0.06))
+        rec.log(
+            "world/loop_closures/rejected",
+            strips(_segments(g, pos, flagged), colors=[conflict_color(owner[n]) for n in flagged], radii=0.06),
+        )
         for i, conflict in enumerate(result.detection.conflicts):
             keys = sorted(k for k in conflict.variables if k in pos)  # poses; closure variables have no place
             color = conflict_color(i)
             rec.log(f"world/conflicts/{i}", points(np.stack([pos[k] for k in keys]), radii=0.12, colors=[color]))
-            rec.log(f"world/conflicts/{i}/closures", strips(_segments(g, pos, per_conflict[i]), colors=[color],
-                                                           radii=0.03))
+            rec.log(
+                f"world/conflicts/{i}/closures", strips(_segments(g, pos, per_conflict[i]), colors=[color], radii=0.03)
+            )
         if step == 0:
             for n in flagged:
                 e = g.edges[n]
-                rec.log("log", rr.TextLog(f"rejected loop closure {e.i}-{e.j} (edge {n}, conflict {owner[n] + 1})",
-                                          level="WARN", color=conflict_color(owner[n])))
+                rec.log(
+                    "log",
+                    rr.TextLog(
+                        f"rejected loop closure {e.i}-{e.j} (edge {n}, conflict {owner[n] + 1})",
+                        level="WARN",
+                        color=conflict_color(owner[n]),
+                    ),
+                )
     rec.flush()
     rec.disconnect()  # writes the file's footer, so readers need not scan it whole
 
@@ -165,13 +181,22 @@ def _legend_handles(result: Run, owner: dict[int, int]) -> list:
 
     from gtsam_fnlp.rerun_log import conflict_color
 
-    handles = [Line2D([], [], color="tab:blue", lw=0.8, label="trajectory (odometry chain)"),
-               Line2D([], [], color="0.8", lw=0.8, label="kept loop closures")]
+    handles = [
+        Line2D([], [], color="tab:blue", lw=0.8, label="trajectory (odometry chain)"),
+        Line2D([], [], color="0.8", lw=0.8, label="kept loop closures"),
+    ]
     shown = sorted(set(owner.values()))
     for i in shown[:LEGEND_CONFLICTS]:
         count = sum(1 for j in owner.values() if j == i)
-        handles.append(Line2D([], [], color=np.array(conflict_color(i)) / 255, lw=1.4,
-                              label=f"conflict {i + 1}: {count} rejected closure{'s' * (count != 1)}"))
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color=np.array(conflict_color(i)) / 255,
+                lw=1.4,
+                label=f"conflict {i + 1}: {count} rejected closure{'s' * (count != 1)}",
+            )
+        )
     if len(shown) > LEGEND_CONFLICTS:
         more = len(shown) - LEGEND_CONFLICTS
         handles.append(Line2D([], [], color="0.4", lw=1.4, label=f"the closures of {more} more conflicts"))
@@ -191,10 +216,13 @@ def save_png(result: Run, path: str) -> None:
     for ax, stage in zip(axes, stages(result)):
         _plot_stage(ax, result, stage, owner)
     g = result.graph
-    fig.suptitle(f"{g.name}: {len(owner)} of {len(g.loop_closures)} loop closures rejected, "
-                 f"{len(result.detection.conflicts)} minimal conflicts")
+    fig.suptitle(
+        f"{g.name}: {len(owner)} of {len(g.loop_closures)} loop closures rejected, "
+        f"{len(result.detection.conflicts)} minimal conflicts"
+    )
     fig.tight_layout()
-    fig.legend(handles=_legend_handles(result, owner), loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=4,
-               frameon=False)
+    fig.legend(
+        handles=_legend_handles(result, owner), loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=4, frameon=False
+    )
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)

@@ -59,12 +59,17 @@ def _text(doc: dict) -> str:
         lines.append("plan:")
         lines += [f"  {i}. {a}" for i, a in enumerate(doc["plan"], 1)]
         s = doc["solution"]
-        lines.append(f"NLP: {s['variables']} variables, {s['constraints']} constraints; worst constraint "
-                     f"{s['worst_constraint']} at {s['worst_score']:.2e} of its tolerance")
+        lines.append(
+            f"NLP: {s['variables']} variables, {s['constraints']} constraints; worst constraint "
+            f"{s['worst_constraint']} at {s['worst_score']:.2e} of its tolerance"
+        )
     lines.append("component        calls   solves  seconds")
     for name, c in doc["components"].items():
         lines.append(f"{name:<15}{c['calls']:6d} {c['solves']:8d} {c['seconds']:8.2f}")
-    lines.append(f"total {doc['seconds']:.2f} s" + (f"   recordings: {', '.join(doc['recordings'])}" if doc["recordings"] else ""))
+    lines.append(
+        f"total {doc['seconds']:.2f} s"
+        + (f"   recordings: {', '.join(doc['recordings'])}" if doc["recordings"] else "")
+    )
     return "\n".join(lines)
 
 
@@ -72,8 +77,17 @@ def _cmd(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
     goal = parse_goal(args.goal, scene)
     log(f"fnlp plan: {goal} with {args.method} ...")
-    result = plan_with_conflicts(scene, goal, method=args.method, max_plans=args.max_plans, time_limit=args.time_limit,
-                                 max_length=args.max_length, keep_nlps=bool(args.rrd), seed=args.seed, progress=log)
+    result = plan_with_conflicts(
+        scene,
+        goal,
+        method=args.method,
+        max_plans=args.max_plans,
+        time_limit=args.time_limit,
+        max_length=args.max_length,
+        keep_nlps=bool(args.rrd),
+        seed=args.seed,
+        progress=log,
+    )
     doc = {"goal": str(goal), "method": args.method, "seed": args.seed, **result.to_dict()}
     doc["recordings"] = record(args.rrd, scene, result) if args.rrd else []
     emit(args, doc, _text(doc))
@@ -82,14 +96,23 @@ def _cmd(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers) -> None:
     """Register `fnlp plan`."""
-    p = subparsers.add_parser("plan", help="plan a goal with the conflict-driven loop (symbolic plans refuted by their minimal conflicts)")
-    p.add_argument("--scene", required=True, help="a scene JSON file (Scene.save), 'demo', or SETTING:SEED (e.g. blocks:3)")
+    p = subparsers.add_parser(
+        "plan", help="plan a goal with the conflict-driven loop (symbolic plans refuted by their minimal conflicts)"
+    )
+    p.add_argument(
+        "--scene", required=True, help="a scene JSON file (Scene.save), 'demo', or SETTING:SEED (e.g. blocks:3)"
+    )
     p.add_argument("--goal", required=True, help='e.g. "on b1 b2, on b2 b3" (blocks on blocks or tables)')
-    p.add_argument("--method", default="gnn-e",
-                   help=f"conflict extraction: {', '.join(METHODS)}, deletion, or a GNN method with options "
-                        "(gnn[reduce=expert,calibrated=true]), as fnlp bench names them")
+    p.add_argument(
+        "--method",
+        default="gnn-e",
+        help=f"conflict extraction: {', '.join(METHODS)}, deletion, or a GNN method with options "
+        "(gnn[reduce=expert,calibrated=true]), as fnlp bench names them",
+    )
     p.add_argument("--max-plans", type=int, default=50, help="stop after this many refuted plans")
-    p.add_argument("--time-limit", type=float, default=None, help="stop after this many seconds (checked between components)")
+    p.add_argument(
+        "--time-limit", type=float, default=None, help="stop after this many seconds (checked between components)"
+    )
     p.add_argument("--max-length", type=int, default=None, help="longest plan the planner considers (default: any)")
     p.add_argument("--seed", type=int, default=0, help="the seed of the solver's restarts (SolverConfig.seed)")
     p.add_argument("--rrd", default=None, help="write Rerun recordings: the final plan here, refuted plans beside it")

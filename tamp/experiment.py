@@ -71,9 +71,20 @@ def summarise(rows: list[dict]) -> dict:
     """Per setting and method: extraction seconds and NLPs, total seconds, goals solved / proved without plan."""
     table: dict = {}
     for r in rows:
-        s = table.setdefault(r["setting"], {}).setdefault(r["method"], {
-            "goals": 0, "solved": 0, "no_plan": 0, "limit": 0, "extraction_seconds": 0.0, "extraction_nlps": 0,
-            "extractions": 0, "total_seconds": 0.0, "plans_tried": 0})
+        s = table.setdefault(r["setting"], {}).setdefault(
+            r["method"],
+            {
+                "goals": 0,
+                "solved": 0,
+                "no_plan": 0,
+                "limit": 0,
+                "extraction_seconds": 0.0,
+                "extraction_nlps": 0,
+                "extractions": 0,
+                "total_seconds": 0.0,
+                "plans_tried": 0,
+            },
+        )
         s["goals"] += 1
         s["solved"] += r["status"] == "feasible"
         s["no_plan"] += r["status"] == "no_plan"
@@ -88,8 +99,10 @@ def summarise(rows: list[dict]) -> dict:
 
 def table_text(table: dict) -> str:
     """The summary as a Markdown table, with the paper's figures where it gives them."""
-    header = ("| setting | method | extraction s | extraction NLPs | s per extraction | total s | plans | solved | no plan "
-              "| limit | paper (s, NLPs) |")
+    header = (
+        "| setting | method | extraction s | extraction NLPs | s per extraction | total s | plans | solved | no plan "
+        "| limit | paper (s, NLPs) |"
+    )
     lines = [header, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for setting, methods in table.items():
         for m, s in methods.items():
@@ -98,16 +111,33 @@ def table_text(table: dict) -> str:
                 f"| {setting} | {m} | {s['extraction_seconds']:.1f} | {s['extraction_nlps']} | "
                 f"{s['extraction_seconds'] / max(s['extractions'], 1):.2f} | {s['total_seconds']:.1f} | "
                 f"{s['plans_tried']} | {s['solved']}/{s['goals']} | {s['no_plan']} | {s['limit']} | "
-                f"{f'{paper[0]}, {paper[1]}' if paper else '—'} |")
+                f"{f'{paper[0]}, {paper[1]}' if paper else '—'} |"
+            )
     return "\n".join(lines)
 
 
-def run(settings: list[str], goals: int, seed: int, methods: list[str], time_limit: float, max_plans: int,
-        out: Path | None, progress=print) -> dict:
+def run(
+    settings: list[str],
+    goals: int,
+    seed: int,
+    methods: list[str],
+    time_limit: float,
+    max_plans: int,
+    out: Path | None,
+    progress=print,
+) -> dict:
     """Every goal of every setting with every method; the rows and the summary (written after each run)."""
     rows: list[dict] = []
-    doc: dict = {"settings": settings, "goals": goals, "seed": seed, "methods": methods, "time_limit": time_limit,
-                 "max_plans": max_plans, "rows": rows, "complete": False}
+    doc: dict = {
+        "settings": settings,
+        "goals": goals,
+        "seed": seed,
+        "methods": methods,
+        "time_limit": time_limit,
+        "max_plans": max_plans,
+        "rows": rows,
+        "complete": False,
+    }
 
     def save() -> None:
         doc["summary"] = summarise(rows)
@@ -119,16 +149,30 @@ def run(settings: list[str], goals: int, seed: int, methods: list[str], time_lim
             for i, (scene_seed, scene, goal) in enumerate(problems(setting, goals, seed)):
                 for method in methods:
                     clock = time.perf_counter()
-                    result = plan_with_conflicts(scene, goal, method=method, max_plans=max_plans, time_limit=time_limit,
-                                                 progress=lambda line: progress(f"  {line}"))
-                    row = {"setting": setting, "goal_index": i, "scene_seed": scene_seed, "goal": str(goal),
-                           "method": method, **result.to_dict()}
+                    result = plan_with_conflicts(
+                        scene,
+                        goal,
+                        method=method,
+                        max_plans=max_plans,
+                        time_limit=time_limit,
+                        progress=lambda line: progress(f"  {line}"),
+                    )
+                    row = {
+                        "setting": setting,
+                        "goal_index": i,
+                        "scene_seed": scene_seed,
+                        "goal": str(goal),
+                        "method": method,
+                        **result.to_dict(),
+                    }
                     row["seconds"] = time.perf_counter() - clock
                     rows.append(row)
                     ext = result.components["extraction"]
-                    progress(f"{setting} goal {i + 1}/{goals} [{goal}] {method}: {result.status} after "
-                             f"{row['plans_tried']} plan(s), extraction {ext.solves} NLPs {ext.seconds:.1f} s, "
-                             f"total {row['seconds']:.1f} s")
+                    progress(
+                        f"{setting} goal {i + 1}/{goals} [{goal}] {method}: {result.status} after "
+                        f"{row['plans_tried']} plan(s), extraction {ext.solves} NLPs {ext.seconds:.1f} s, "
+                        f"total {row['seconds']:.1f} s"
+                    )
                     save()
         doc["complete"] = True
     except KeyboardInterrupt:
@@ -142,8 +186,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--settings", nargs="+", default=["blocks", "robots", "actions"])
     p.add_argument("--goals", type=int, default=10, help="goals per setting")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--methods", default="gnn-e,gnn,expert,quickxplain",
-                   help="comma-separated, named as `fnlp bench` names them (a GNN method with options: gnn[narrow=true])")
+    p.add_argument(
+        "--methods",
+        default="gnn-e,gnn,expert,quickxplain",
+        help="comma-separated, named as `fnlp bench` names them (a GNN method with options: gnn[narrow=true])",
+    )
     p.add_argument("--time-limit", type=float, default=120.0, help="seconds per goal and method")
     p.add_argument("--max-plans", type=int, default=50, help="refuted plans per goal and method before giving up")
     p.add_argument("--json", type=Path, default=None, help="write the rows and the summary here (after every run)")

@@ -208,8 +208,6 @@ def event_holds(e: Event, v: View) -> bool:
     return all(holds(lit, v) for lit in e.literals)
 
 
-
-
 def lift(nlp: FactoredNLP, conflict: Conflict | Iterable[int], text: str = "") -> LiftedConflict:
     """The lifted constraint of a conflict of a manipulation NLP (module docstring: the rule)."""
     keys = frozenset(conflict.variables if isinstance(conflict, Conflict) else conflict)
@@ -237,7 +235,9 @@ def lift(nlp: FactoredNLP, conflict: Conflict | Iterable[int], text: str = "") -
     for t in steps:
         literals: set[Literal] = {("initial",)} if t == 0 else set()
         for c in cons:
-            if c.meta["step"] == t and not (c.kind == "Equal" and key_of.get(("object_rel", c.meta["entities"][0], t)) in links):
+            if c.meta["step"] == t and not (
+                c.kind == "Equal" and key_of.get(("object_rel", c.meta["entities"][0], t)) in links
+            ):
                 literals.update(constraint_literals(c.kind, c.meta["entities"]))
         variables = tuple(sorted((where[k][0], where[k][1]) for k in keys - links if where[k][2] == t))
         events.append(Event(t, frozenset(literals), variables))
@@ -254,7 +254,9 @@ def lift(nlp: FactoredNLP, conflict: Conflict | Iterable[int], text: str = "") -
     return LiftedConflict(tuple(events), tuple(sorted(chains, key=lambda c: (c.first, c.last, c.obj))), source, text)
 
 
-def prefix_nogood(scene: Scene, actions: Sequence[Action], why: str = "no smaller conflict could be lifted") -> LiftedConflict:
+def prefix_nogood(
+    scene: Scene, actions: Sequence[Action], why: str = "no smaller conflict could be lifted"
+) -> LiftedConflict:
     """The constraint that excludes every plan starting with `actions` (an infeasible plan's NLP is its prefix's).
 
     What the loop falls back on when a refuted plan yields no liftable conflict: each step is an event
@@ -305,7 +307,9 @@ def _start(c: LiftedConflict, v: View) -> frozenset[int] | None:
     return frozenset({first}) if event_holds(c.events[first], v) else None
 
 
-def matches(lifted: LiftedConflict, scene: Scene, actions: Sequence[Action], limit: int = 1000) -> list[tuple[int, ...]]:
+def matches(
+    lifted: LiftedConflict, scene: Scene, actions: Sequence[Action], limit: int = 1000
+) -> list[tuple[int, ...]]:
     """Placements (a step per event) of the lifted conflict in a plan; empty when the plan does not contain it."""
     steps = views(scene, actions)
     first = _start(lifted, steps[0])
@@ -315,7 +319,7 @@ def matches(lifted: LiftedConflict, scene: Scene, actions: Sequence[Action], lim
     for v in steps[1:]:
         grown = []
         for placed in branches[:limit]:
-            for events, j in advance(lifted, frozenset(placed), v):
+            for _events, j in advance(lifted, frozenset(placed), v):
                 grown.append(placed if j is None else {**placed, j: v.t})
         if not first:  # no event at keyframe 0: a placement may begin at any later step (advance keeps no empty one)
             grown.append({})
@@ -345,8 +349,12 @@ class Monitor:
         self.conflicts = list(conflicts)
         self.anywhere = [n for n, c in enumerate(self.conflicts) if not any(e.initial for e in c.events)]
         self.watched = frozenset(  # objects whose "has moved" matters to some literal
-            arg for c in self.conflicts for e in c.events for lit in e.literals
-            if lit[0] in ("moved", "moved_any") for arg in lit[1:]
+            arg
+            for c in self.conflicts
+            for e in c.events
+            for lit in e.literals
+            if lit[0] in ("moved", "moved_any")
+            for arg in lit[1:]
         )
 
     def start(self, v: View) -> frozenset[tuple[int, frozenset[int]]] | None:
@@ -360,7 +368,9 @@ class Monitor:
                 out.add((n, placed))
         return frozenset(out)
 
-    def step(self, state: frozenset[tuple[int, frozenset[int]]], v: View) -> frozenset[tuple[int, frozenset[int]]] | None:
+    def step(
+        self, state: frozenset[tuple[int, frozenset[int]]], v: View
+    ) -> frozenset[tuple[int, frozenset[int]]] | None:
         """The open placements after a step; None when the step completes a conflict."""
         out = set()
         for n, placed in [*state, *((n, frozenset()) for n in self.anywhere)]:

@@ -90,9 +90,7 @@ class PlanResult:
             "actions": [a.to_dict() for a in self.actions] if self.actions else None,
             "solution": self.solution,
             "plans_tried": len(self.refuted) + (self.status == "feasible"),
-            "refuted": [
-                {"plan": [str(a) for a in r.actions], "conflicts": r.conflicts} for r in self.refuted
-            ],
+            "refuted": [{"plan": [str(a) for a in r.actions], "conflicts": r.conflicts} for r in self.refuted],
             "components": {k: vars(c) for k, c in self.components.items()},
             "seconds": self.seconds,
             "model_seconds": self.model_seconds,
@@ -128,8 +126,9 @@ def plan_with_conflicts(
     model_seconds = 0.0
 
     def result(status: str, reason: str, actions=None, solution=None, nlp=None, values=None) -> PlanResult:
-        return PlanResult(status, reason, actions, solution, refuted, comps, time.perf_counter() - start, nlp, values,
-                          model_seconds)
+        return PlanResult(
+            status, reason, actions, solution, refuted, comps, time.perf_counter() - start, nlp, values, model_seconds
+        )
 
     while True:
         if len(refuted) >= max_plans:
@@ -158,13 +157,21 @@ def plan_with_conflicts(
                 values = _feasible(nlp, comps["feasibility"], search=True)
         if values is not None:  # the whole plan solved, by the feasibility check or by the extraction's solves
             say(f"plan {n} ({len(actions)} actions): feasible — {'; '.join(map(str, actions))}")
-            return result("feasible", "a plan whose NLP is feasible", actions, solution_summary(nlp, values), nlp, values)
-        texts = [(_named(nlp, c) if c is not None else {"headline": lc.text}) | {"lifted": lc.to_dict()}
-                 for c, lc in zip(found, lift_list)]
-        refuted.append(Refuted(actions, texts, lift_list, nlp if keep_nlps else None, [c for c in found if c is not None]))
+            return result(
+                "feasible", "a plan whose NLP is feasible", actions, solution_summary(nlp, values), nlp, values
+            )
+        texts = [
+            (_named(nlp, c) if c is not None else {"headline": lc.text}) | {"lifted": lc.to_dict()}
+            for c, lc in zip(found, lift_list)
+        ]
+        refuted.append(
+            Refuted(actions, texts, lift_list, nlp if keep_nlps else None, [c for c in found if c is not None])
+        )
         lifted.extend(lift_list)
-        say(f"plan {n} ({len(actions)} actions): infeasible — {texts[0]['headline']} "
-            f"[extraction {comps['extraction'].solves} NLPs, {comps['extraction'].seconds:.1f} s so far]")
+        say(
+            f"plan {n} ({len(actions)} actions): infeasible — {texts[0]['headline']} "
+            f"[extraction {comps['extraction'].solves} NLPs, {comps['extraction'].seconds:.1f} s so far]"
+        )
 
 
 def _feasible(nlp: FactoredNLP, comp: Component, search: bool = False) -> gtsam.Values | None:
@@ -246,9 +253,14 @@ def solution_summary(nlp: FactoredNLP, values: gtsam.Values) -> dict:
         if v.kind == "object_abs" and v.meta["step"] == T:
             final[v.meta["entity"]] = [round(float(x), 4) for x in values.atPose3(k).translation()]
     return {
-        "variables": len(nlp), "constraints": len(nlp.constraints), "keyframes": T + 1,
-        "feasible": bool(verdict.feasible), "worst_constraint": nlp.constraints[verdict.worst_constraint].name
-        if verdict.worst_constraint is not None else None,
-        "worst_score": float(verdict.worst_score), "error": float(nlp.graph.error(values)),
+        "variables": len(nlp),
+        "constraints": len(nlp.constraints),
+        "keyframes": T + 1,
+        "feasible": bool(verdict.feasible),
+        "worst_constraint": nlp.constraints[verdict.worst_constraint].name
+        if verdict.worst_constraint is not None
+        else None,
+        "worst_score": float(verdict.worst_score),
+        "error": float(nlp.graph.error(values)),
         "final_positions": final,
     }

@@ -121,9 +121,11 @@ def problem_pddl(scene: Scene, goal: Goal) -> str:
     )
     init = [f"(handempty {r.name})" for r in scene.robots] + [f"(clear {t.name})" for t in scene.tables]
     for o in scene.objects:
-        init += [f"(on {o.name} {o.table})", f"(clear {o.name})", f"(resting {o.name})"] if o.cls == "block" else [
-            f"(fixed {o.name} {o.table})"
-        ]
+        init += (
+            [f"(on {o.name} {o.table})", f"(clear {o.name})", f"(resting {o.name})"]
+            if o.cls == "block"
+            else [f"(fixed {o.name} {o.table})"]
+        )
     goal_text = " ".join(goal.facts())
     return (
         f"(define (problem scene-goal) (:domain manipulation)\n  (:objects {' '.join(objects)})\n"
@@ -159,4 +161,3 @@ def to_action(op: Operator | str) -> Action:
     if verb == "handover":
         return Action("handover", args[1], args[2], giver=args[0])
     raise FnlpError(f"unknown operator {name!r}")
-

@@ -95,7 +95,9 @@ def _monitor_facts(open_: frozenset[tuple[int, frozenset[int]]], moved) -> froze
     return frozenset(placed + [f"(moved {o})" for o in moved])
 
 
-def _read_monitor(state: frozenset[str]) -> tuple[frozenset[tuple[int, frozenset[int]]], frozenset[str], frozenset[str]]:
+def _read_monitor(
+    state: frozenset[str],
+) -> tuple[frozenset[tuple[int, frozenset[int]]], frozenset[str], frozenset[str]]:
     """The open matches, the watched objects moved so far, and the task's own facts of a state."""
     open_, moved, facts = [], [], []
     for fact in state:
@@ -144,7 +146,9 @@ class Planner:
         self.scene, self.goal = scene, goal
         self.task = ground_task(scene, goal)
 
-    def plan(self, conflicts: Sequence[LiftedConflict], max_length: int = 12, deadline: float | None = None) -> SearchResult:
+    def plan(
+        self, conflicts: Sequence[LiftedConflict], max_length: int = 12, deadline: float | None = None
+    ) -> SearchResult:
         """A shortest plan of at most `max_length` actions that contains none of `conflicts`."""
         start = time.perf_counter()
         task = MonitoredTask(self.task, self.scene, conflicts, deadline)

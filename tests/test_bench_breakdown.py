@@ -20,8 +20,13 @@ SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "error_breakdown.py"
 def test_the_breakdown_adds_up_to_the_models_false_calls(tmp_path: Path) -> None:
     data = tmp_path / "d"
     generate(setting="tiny", n=4, seed=22, out=data, max_conflicts=2, shard_size=2, progress=False)
-    done = subprocess.run([sys.executable, str(SCRIPT), str(data), "--json", "--delta", "0.9"],
-                          capture_output=True, text=True, timeout=300, check=True)
+    done = subprocess.run(
+        [sys.executable, str(SCRIPT), str(data), "--json", "--delta", "0.9"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
     doc = json.loads(done.stdout)
     records = load_dataset(data)
     p = np.concatenate(predict(load_model(DEFAULT_MODEL), records))

@@ -51,8 +51,9 @@ needs_manip = pytest.mark.skipif(not HAS_MANIP, reason="the manip extra (pinocch
 
 
 def fnlp(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gtsam_fnlp.cli", *args], capture_output=True, text=True,
-                          timeout=180, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "gtsam_fnlp.cli", *args], capture_output=True, text=True, timeout=180, cwd=ROOT
+    )
 
 
 def tiny_nlp() -> FactoredNLP:
@@ -94,53 +95,129 @@ CASES: dict[str, tuple[list[str], int, tuple[str, ...], tuple[str, ...]]] = {
     "find folder": (["find", "FILE:folder"], 1, ("FILE:folder", "is a folder"), ()),
     "find binary": (["find", "FILE:binary"], 1, ("FILE:binary", "not a gtsam-fnlp/1 file", "binary data"), ()),
     "info bad field": (["info", "FILE:bad_field"], 1, ("FILE:bad_field", "'graph' must be GTSAM's serialization"), ()),
-    **{f"tolerance {name}": (["find", f"FILE:tolerance_{name}"], 1,
-                             (f"FILE:tolerance_{name}", "'BetweenFactorPose2#1' (factor 1): tolerance must be",
-                              f"got {shown}"), ())
-       for name, shown in (("zero", "0"), ("negative", "-0.001"), ("nan", "nan"), ("text", "'abc'"))},
-    **{f"max-conflicts {v}": (["find", "FILE:good", "--max-conflicts", v], 2,
-                              ("argument --max-conflicts: must be an integer >= 1", repr(v)), ())
-       for v in ("0", "-1", "2.5", "many")},
-    "method guided": (["find", "FILE:good", "--method", "guided"], 2,
-                      ("'guided' needs scores=", "fnlp find runs: deletion"), ()),
-    "method oracle": (["find", "FILE:good", "--method", "oracle"], 2,
-                      ("'oracle' needs label=", "fnlp find runs: deletion"), ()),
+    **{
+        f"tolerance {name}": (
+            ["find", f"FILE:tolerance_{name}"],
+            1,
+            (f"FILE:tolerance_{name}", "'BetweenFactorPose2#1' (factor 1): tolerance must be", f"got {shown}"),
+            (),
+        )
+        for name, shown in (("zero", "0"), ("negative", "-0.001"), ("nan", "nan"), ("text", "'abc'"))
+    },
+    **{
+        f"max-conflicts {v}": (
+            ["find", "FILE:good", "--max-conflicts", v],
+            2,
+            ("argument --max-conflicts: must be an integer >= 1", repr(v)),
+            (),
+        )
+        for v in ("0", "-1", "2.5", "many")
+    },
+    "method guided": (
+        ["find", "FILE:good", "--method", "guided"],
+        2,
+        ("'guided' needs scores=", "fnlp find runs: deletion"),
+        (),
+    ),
+    "method oracle": (
+        ["find", "FILE:good", "--method", "oracle"],
+        2,
+        ("'oracle' needs label=", "fnlp find runs: deletion"),
+        (),
+    ),
     "method unknown": (["find", "FILE:good", "--method", "nope"], 2, ("unknown conflict method 'nope'",), ()),
-    "method expert": (["find", "FILE:good", "--method", "expert"], 1,
-                      ("method 'expert' does not apply to this NLP",), ("manip",)),
-    "method gnn": (["find", "FILE:good", "--method", "gnn"], 1, ("method 'gnn' does not apply to this NLP",),
-                   ("learn",)),
-    "slam missing": (["slam", "--g2o", "FILE:missing"], 1, ("FILE:missing", "is neither a file nor a gtsam dataset"),
-                     ()),
+    "method expert": (
+        ["find", "FILE:good", "--method", "expert"],
+        1,
+        ("method 'expert' does not apply to this NLP",),
+        ("manip",),
+    ),
+    "method gnn": (
+        ["find", "FILE:good", "--method", "gnn"],
+        1,
+        ("method 'gnn' does not apply to this NLP",),
+        ("learn",),
+    ),
+    "slam missing": (
+        ["slam", "--g2o", "FILE:missing"],
+        1,
+        ("FILE:missing", "is neither a file nor a gtsam dataset"),
+        (),
+    ),
     "slam dataset": (["slam", "--dataset", "nonsense"], 1, ("'nonsense' is neither a file nor a gtsam dataset",), ()),
     "slam folder": (["slam", "--g2o", "FILE:folder"], 1, ("FILE:folder", "is a folder, not a pose-graph file"), ()),
     "slam no source": (["slam"], 2, ("one of the arguments --g2o --dataset is required",), ()),
-    **{f"slam {option} {value}": (["slam", "--dataset", "w100.graph", option, value], 2, (option, rule), ())
-       for option, value, rule in (("--outliers", "-3", "an integer >= 0"), ("--confidence", "2", "(0, 1)"),
-                                   ("--confidence", "1", "(0, 1)"), ("--group-size", "0", "an integer >= 1"),
-                                   ("--seed", "-1", "an integer >= 0"))},
-    "slam outliers do not fit": (["slam", "--dataset", "w100.graph", "--outliers", "1", "--group-size", "98"], 1,
-                                 ("w100.graph has too few poses (100) for groups of 98",), ()),
+    **{
+        f"slam {option} {value}": (["slam", "--dataset", "w100.graph", option, value], 2, (option, rule), ())
+        for option, value, rule in (
+            ("--outliers", "-3", "an integer >= 0"),
+            ("--confidence", "2", "(0, 1)"),
+            ("--confidence", "1", "(0, 1)"),
+            ("--group-size", "0", "an integer >= 1"),
+            ("--seed", "-1", "an integer >= 0"),
+        )
+    },
+    "slam outliers do not fit": (
+        ["slam", "--dataset", "w100.graph", "--outliers", "1", "--group-size", "98"],
+        1,
+        ("w100.graph has too few poses (100) for groups of 98",),
+        (),
+    ),
     "slam unwritable": (["slam", "--dataset", "w100.graph", "--png", "FILE:good/plot.png"], 1, ("FILE:good",), ()),
-    "generate n": (["generate", "--setting", "tiny", "--n", "-2", "--out", "TMP"], 2,
-                   ("--n: must be an integer >= 1",), ("manip",)),
-    "generate workers": (["generate", "--setting", "tiny", "--n", "2", "--workers", "0", "--out", "TMP"], 2,
-                         ("--workers: must be an integer >= 1",), ("manip",)),
-    "train epochs": (["train", "--data", "TMP", "--out", "TMP", "--epochs", "0"], 2,
-                     ("--epochs: must be an integer >= 1",), ("learn",)),
-    "train lr": (["train", "--data", "TMP", "--out", "TMP", "--lr", "-1"], 2, ("--lr: must be a finite number > 0",),
-                 ("learn",)),
-    "train val-fraction": (["train", "--data", "TMP", "--out", "TMP", "--val-fraction", "nan"], 2,
-                           ("--val-fraction: must be a number in [0, 1]",), ("learn",)),
-    "evaluate delta": (["evaluate", "--data", "TMP", "--delta", "1.5"], 2, ("--delta: must be a number in [0, 1]",),
-                       ("learn",)),
-    "evaluate rounds": (["evaluate", "--data", "TMP", "--rounds", "0"], 2, ("--rounds: must be an integer >= 1",),
-                        ("learn",)),
-    "bench limit": (["bench", "--data", "TMP", "--limit", "-1"], 2, ("--limit: must be an integer >= 0",),
-                    ("learn", "manip")),
-    "demo unknown method": (["demo", "--methods", "nosuch", "--rrd", "TMP"], 1,
-                            ("no method could run: nosuch: unknown conflict method 'nosuch'",),
-                            ("manip", "learn", "viz")),
+    "generate n": (
+        ["generate", "--setting", "tiny", "--n", "-2", "--out", "TMP"],
+        2,
+        ("--n: must be an integer >= 1",),
+        ("manip",),
+    ),
+    "generate workers": (
+        ["generate", "--setting", "tiny", "--n", "2", "--workers", "0", "--out", "TMP"],
+        2,
+        ("--workers: must be an integer >= 1",),
+        ("manip",),
+    ),
+    "train epochs": (
+        ["train", "--data", "TMP", "--out", "TMP", "--epochs", "0"],
+        2,
+        ("--epochs: must be an integer >= 1",),
+        ("learn",),
+    ),
+    "train lr": (
+        ["train", "--data", "TMP", "--out", "TMP", "--lr", "-1"],
+        2,
+        ("--lr: must be a finite number > 0",),
+        ("learn",),
+    ),
+    "train val-fraction": (
+        ["train", "--data", "TMP", "--out", "TMP", "--val-fraction", "nan"],
+        2,
+        ("--val-fraction: must be a number in [0, 1]",),
+        ("learn",),
+    ),
+    "evaluate delta": (
+        ["evaluate", "--data", "TMP", "--delta", "1.5"],
+        2,
+        ("--delta: must be a number in [0, 1]",),
+        ("learn",),
+    ),
+    "evaluate rounds": (
+        ["evaluate", "--data", "TMP", "--rounds", "0"],
+        2,
+        ("--rounds: must be an integer >= 1",),
+        ("learn",),
+    ),
+    "bench limit": (
+        ["bench", "--data", "TMP", "--limit", "-1"],
+        2,
+        ("--limit: must be an integer >= 0",),
+        ("learn", "manip"),
+    ),
+    "demo unknown method": (
+        ["demo", "--methods", "nosuch", "--rrd", "TMP"],
+        1,
+        ("no method could run: nosuch: unknown conflict method 'nosuch'",),
+        ("manip", "learn", "viz"),
+    ),
     "unknown command": (["nosuch"], 2, ("argument COMMAND: invalid choice: 'nosuch'",), ()),
 }
 INSTALLED = {"learn": HAS_LEARN, "manip": HAS_MANIP, "viz": importlib.util.find_spec("rerun") is not None}
@@ -156,8 +233,11 @@ def _resolve(text: str, files: dict[str, Path], tmp: Path) -> str:
 def ran(files, tmp_path_factory) -> dict[str, subprocess.CompletedProcess]:
     """Every case's run, four at a time: most of each is the interpreter's start."""
     tmp = tmp_path_factory.mktemp("cli_cases")
-    todo = {name: [_resolve(a, files, tmp) for a in argv] for name, (argv, _, _, extras) in CASES.items()
-            if all(INSTALLED[e] for e in extras)}
+    todo = {
+        name: [_resolve(a, files, tmp) for a in argv]
+        for name, (argv, _, _, extras) in CASES.items()
+        if all(INSTALLED[e] for e in extras)
+    }
     with ThreadPoolExecutor(max_workers=4) as pool:
         done = dict(zip(todo, pool.map(lambda argv: fnlp(*argv), todo.values())))
     assert not (tmp / "new").exists()  # no command that refused its arguments wrote anything
@@ -203,11 +283,21 @@ def test_slam_prints_the_flagged_closures_and_their_conflicts_on_stdout() -> Non
 
 
 def test_more_outliers_than_the_graph_holds_are_refused_before_any_draw() -> None:
-    out = subprocess.run([sys.executable, "-m", "gtsam_fnlp.cli", "slam", "--dataset", "w100.graph", "--outliers",
-                          "100000"], capture_output=True, text=True, timeout=60, check=False, cwd=ROOT)  # else minutes
+    out = subprocess.run(
+        [sys.executable, "-m", "gtsam_fnlp.cli", "slam", "--dataset", "w100.graph", "--outliers", "100000"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+        cwd=ROOT,
+    )  # else minutes
     assert out.returncode == 1 and out.stdout == ""
-    assert out.stderr.splitlines() == [("fnlp slam: error: 100000 outliers do not fit w100.graph: its 100 poses offer "
-                                        "4851 pose pairs for random outliers")]
+    assert out.stderr.splitlines() == [
+        (
+            "fnlp slam: error: 100000 outliers do not fit w100.graph: its 100 poses offer "
+            "4851 pose pairs for random outliers"
+        )
+    ]
 
 
 @pytest.mark.parametrize("mode", ["random", "local"])
@@ -253,7 +343,9 @@ def test_the_demo_names_rerun_where_it_is(monkeypatch) -> None:
 def test_api_arguments_are_checked_naming_them() -> None:
     nlp = tiny_nlp()
     for bad in (0, -1, 2.5, True, "1"):
-        with pytest.raises(BadArgumentError, match=f"max_conflicts must be an integer >= 1, got {re.escape(repr(bad))}"):
+        with pytest.raises(
+            BadArgumentError, match=f"max_conflicts must be an integer >= 1, got {re.escape(repr(bad))}"
+        ):
             find_conflicts(nlp, max_conflicts=bad)
     assert issubclass(BadArgumentError, FnlpError) and issubclass(BadArgumentError, ValueError)
     assert len(find_conflicts(nlp, max_conflicts=np.int64(2))) == 1
@@ -279,8 +371,12 @@ def test_a_constraint_tolerance_is_checked(tolerance) -> None:
 
 
 def test_load_names_the_file(files) -> None:
-    for which, said in (("missing", "no such file"), ("folder", "is a folder"), ("binary", "binary data"),
-                        ("tolerance_nan", "tolerance must be")):
+    for which, said in (
+        ("missing", "no such file"),
+        ("folder", "is a folder"),
+        ("binary", "binary data"),
+        ("tolerance_nan", "tolerance must be"),
+    ):
         with pytest.raises(FnlpError, match=re.escape(str(files[which])) + ".*" + said):
             FactoredNLP.load(files[which])
     with pytest.raises(FileFormatError):
@@ -348,10 +444,16 @@ def test_a_malformed_raw_custom_factor_is_refused_without_crashing() -> None:
     run = subprocess.run([sys.executable, "-c", RAW_FACTORS], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert run.returncode == 0, f"exit {run.returncode} (-11: a segmentation fault): {run.stderr[-2000:]}"
     out = json.loads(run.stdout)
-    assert out["wide"] == ["JacobianShapeError", "factor 0 (CustomFactor#0): Jacobian 0 has shape (3, 3), expected (2, 2)"]
+    assert out["wide"] == [
+        "JacobianShapeError",
+        "factor 0 (CustomFactor#0): Jacobian 0 has shape (3, 3), expected (2, 2)",
+    ]
     assert out["transposed"][0] == "JacobianShapeError" and "(2, 1), expected (2, 2)" in out["transposed"][1]
     assert out["unfilled"][0] == "JacobianShapeError" and "(0, 0)" in out["unfilled"][1]
-    assert out["short_error"] == ["JacobianShapeError", "factor 0 (CustomFactor#0): error has 1 rows, its noise model 2"]
+    assert out["short_error"] == [
+        "JacobianShapeError",
+        "factor 0 (CustomFactor#0): error has 1 rows, its noise model 2",
+    ]
     assert out["raises"][0] == "MalformedGraphError" and "KeyError" in out["raises"][1]
     assert out["right"] == ["accepted", True]
 

@@ -48,7 +48,7 @@ def test_not_a_graph() -> None:
 
 def test_unknown_method_lists_known_ones() -> None:
     nlp, _ = point2_chain_with_chords()
-    with pytest.raises(UnknownMethodError, match="'nope'.*deletion.*quickxplain"):
+    with pytest.raises(UnknownMethodError, match=r"'nope'.*deletion.*quickxplain"):
         find_conflicts(nlp, method="nope")
     with pytest.raises(ValueError, match="max_conflicts"):
         find_conflicts(nlp, max_conflicts=0)

@@ -28,10 +28,14 @@ def _upper(bound: float):
 def _terms(n: int) -> list[Term]:
     """A chain of n 2-D points: offsets between neighbours, upper-bound hinges on each (mostly inactive)."""
     noise = gtsam.noiseModel.Isotropic.Sigma(2, 0.1)
-    terms = [Term(f"offset{i}", (i, i + 1), (read_vector,) * 2, (2, 2), _offset(np.array([1.0, 0.5])), noise)
-             for i in range(n - 1)]
-    terms += [Term(f"upper{i}", (i,), (read_vector,), (2,), _upper(5.0), gtsam.noiseModel.Isotropic.Sigma(2, 0.01))
-              for i in range(n)]
+    terms = [
+        Term(f"offset{i}", (i, i + 1), (read_vector,) * 2, (2, 2), _offset(np.array([1.0, 0.5])), noise)
+        for i in range(n - 1)
+    ]
+    terms += [
+        Term(f"upper{i}", (i,), (read_vector,), (2,), _upper(5.0), gtsam.noiseModel.Isotropic.Sigma(2, 0.01))
+        for i in range(n)
+    ]
     return terms
 
 
@@ -101,8 +105,12 @@ def test_nlp_solves_batched_terms_as_it_solves_their_factors() -> None:
     assert plain.subgraph(range(len(terms))).size() == len(terms)
     a, b = batched.solve(), plain.solve()
     assert a.feasible and b.feasible
-    for i, (ra, rb) in enumerate(zip(batched.unwhitened_errors(list(range(len(terms))), a.values),
-                                     plain.unwhitened_errors(list(range(len(terms))), a.values))):
+    for _i, (ra, rb) in enumerate(
+        zip(
+            batched.unwhitened_errors(list(range(len(terms))), a.values),
+            plain.unwhitened_errors(list(range(len(terms))), a.values),
+        )
+    ):
         np.testing.assert_allclose(ra, rb, atol=1e-12)
 
 

@@ -7,9 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gtsam_fnlp import find_conflicts, verify_conflict
+from gtsam_fnlp import FactoredNLP, find_conflicts, verify_conflict
 from tests.planted import point2_chain_with_chords, pose2_ring, two_disjoint_conflicts
-from gtsam_fnlp import FactoredNLP
 
 
 def perfect_scores(nlp, planted):
@@ -68,7 +67,7 @@ def test_feasible_nlp_is_reported_feasible() -> None:
 
 
 def test_labelled_oracle_is_one_solve_plus_a_reduce() -> None:
-    nlp, planted = two_disjoint_conflicts()
+    nlp, _planted = two_disjoint_conflicts()
     label = frozenset(range(100, 106))
     (c,) = find_conflicts(nlp, method="oracle", label=label)
     assert c.variables == label
@@ -96,8 +95,11 @@ def test_the_reducer_gets_each_candidate_in_the_asked_order(order: str) -> None:
     found = guided_conflicts(nlp, FeasibilityOracle(nlp, screen=True), scores, recording, max_conflicts=3, order=order)
     assert found and all(c in planted for c, _ in found) and seen
     for candidates in seen:
-        keys = sorted(candidates, key=nlp.keys.index) if order == "graph" else sorted(
-            candidates, key=lambda k: scores[k], reverse=order == "score_reversed")
+        keys = (
+            sorted(candidates, key=nlp.keys.index)
+            if order == "graph"
+            else sorted(candidates, key=lambda k: scores[k], reverse=order == "score_reversed")
+        )
         assert candidates == keys
     with pytest.raises(ValueError, match="unknown order 'random'"):
         guided_conflicts(nlp, FeasibilityOracle(nlp), scores, recording, order="random")
@@ -110,7 +112,7 @@ def test_narrowing_bisects_to_the_conflict_a_high_score_hid_in_the_whole_graph()
     from gtsam_fnlp import FeasibilityOracle
     from gtsam_fnlp.extract.guided import narrowed
 
-    nlp, planted = point2_chain_with_chords()
+    nlp, _planted = point2_chain_with_chords()
     scores = {k: 0.1 if k in (3, 4, 5) else 0.99 if k == 6 else 0.995 for k in nlp.keys}
     oracle = FeasibilityOracle(nlp, screen=True)
     narrow = narrowed(nlp, oracle, frozenset(nlp.keys), scores)
@@ -133,7 +135,7 @@ def test_narrowing_an_unscreened_candidate_solves_the_whole_only_when_every_pref
     from gtsam_fnlp import FeasibilityOracle
     from gtsam_fnlp.extract.guided import narrowed
 
-    nlp, planted = point2_chain_with_chords()
+    nlp, _planted = point2_chain_with_chords()
     scores = {k: 0.1 if k in (3, 4, 5) else 0.99 if k == 6 else 0.995 for k in nlp.keys}
     chain, cycle = frozenset(nlp.keys), frozenset({3, 4, 5, 6})
     oracle = FeasibilityOracle(nlp, screen=True)
@@ -149,7 +151,7 @@ def test_narrowing_an_unscreened_candidate_solves_the_whole_only_when_every_pref
 
 
 def test_candidates_by_size_solves_the_smallest_candidate_of_a_threshold_first() -> None:
-    nlp, planted = two_disjoint_conflicts()
+    nlp, _planted = two_disjoint_conflicts()
     ring = frozenset(range(100, 106))
     scores = {k: 0.1 if k in ring else 0.3 if k == 1 else 0.9 for k in nlp.keys}  # both conflicts under δ = 0.5
     by_score = find_conflicts(nlp, method="guided", scores=scores)
@@ -165,7 +167,7 @@ def test_a_large_conflict_is_traded_for_a_smaller_one_before_its_costlier_verifi
     """Both planted conflicts score under δ = 0.5 and the ring's candidate comes first. A ring of 6 is a
     large conflict here (more verification restarts than a small one), so `smaller_tries` screens δ's
     candidates without one of its variables and finds the one-variable conflict {1}, which is returned."""
-    nlp, planted = two_disjoint_conflicts()
+    nlp, _planted = two_disjoint_conflicts()
     ring = frozenset(range(100, 106))
     scores = {k: 0.1 if k in ring else 0.3 if k == 1 else 0.9 for k in nlp.keys}
     nlp.config = replace(nlp.config, verify_restarts=1, verify_restarts_large=3, large_conflict=3)

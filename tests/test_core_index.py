@@ -33,7 +33,7 @@ def _samples(nlp: FactoredNLP, count: int, seed: int) -> list[set[int]]:
     for _ in range(count):
         start = rng.randrange(len(keys))
         size = rng.choice([1, 2, 5, 30, 200])
-        window = keys[start:start + size]  # poses close in the chain, so many constraints are induced
+        window = keys[start : start + size]  # poses close in the chain, so many constraints are induced
         out.append(set(window) | set(rng.sample(keys, min(size, len(keys)))))
     return out
 

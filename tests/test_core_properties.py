@@ -29,7 +29,7 @@ def random_point2_graphs(draw: st.DrawFn) -> FactoredNLP:
             continue
         meas = truth[j] - truth[i] + (rng.normal(0, 1, 2) if bad else 0)
         g.add(gtsam.BetweenFactorPoint2(i, j, gtsam.Point2(*meas), iso(2)))
-    for i, bad in zip(priors, corrupt[len(edges):]):
+    for i, bad in zip(priors, corrupt[len(edges) :]):
         g.add(gtsam.PriorFactorPoint2(i, gtsam.Point2(*(truth[i] + (rng.normal(0, 1, 2) if bad else 0))), iso(2)))
     if g.size() == 0:
         g.add(gtsam.PriorFactorPoint2(0, gtsam.Point2(*truth[0]), iso(2)))

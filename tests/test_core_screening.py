@@ -14,7 +14,11 @@ from tests.planted import iso, point2_chain_with_chords
 def _stuck_at_start(key: int) -> gtsam.CustomFactor:
     """x² - 2x - 3 = 0 (roots -1 and 3) from x = 1, where its Jacobian vanishes: run 0 cannot move."""
     return custom_factor(
-        "Stuck", [key], [read_vector], [1], lambda x: (np.array([x[0] ** 2 - 2 * x[0] - 3]), [np.array([[2 * x[0] - 2]])]),
+        "Stuck",
+        [key],
+        [read_vector],
+        [1],
+        lambda x: (np.array([x[0] ** 2 - 2 * x[0] - 3]), [np.array([[2 * x[0] - 2]])]),
         iso(1),
     )
 
@@ -135,8 +139,10 @@ def test_late_restarts_keep_a_useful_scale() -> None:
     assert [restart_scale(linear, r) for r in (1, 2, 30)] == [0.5, 1.0, 15.0]
     assert not solve_component(nlp, [1], cycled, runs=[0]).feasible  # stuck at the start
     late = range(10, 31)
-    wins = {name: sum(solve_component(nlp, [1], c, runs=[r]).feasible for r in late)
-            for name, c in (("cycled", cycled), ("linear", linear))}
+    wins = {
+        name: sum(solve_component(nlp, [1], c, runs=[r]).feasible for r in late)
+        for name, c in (("cycled", cycled), ("linear", linear))
+    }
     assert wins["cycled"] >= len(late) // 3 and wins["cycled"] > 2 * wins["linear"]
 
 
@@ -230,6 +236,7 @@ def test_a_domains_verification_starts_refute_what_no_perturbation_tries() -> No
             for k in keys:
                 v.update(k, np.array([x]))
             return [v]
+
         return starts
 
     for domain, refuted in ((None, False), (at(1.0), False), (at(2.5), True)):
@@ -239,7 +246,7 @@ def test_a_domains_verification_starts_refute_what_no_perturbation_tries() -> No
         assert not oracle.is_feasible([1])  # run 0 alone, stuck at its stationary start
         assert len(verification_starts(nlp, [1], nlp.config)) == (domain is not None)
         assert oracle.verify([1]) is not refuted
-        assert oracle.known([1]) is (True if refuted else False)
+        assert oracle.known([1]) is (bool(refuted))
     assert oracle.witness([1]) is not None  # refuted, with its witness
 
 
@@ -327,8 +334,12 @@ def test_the_hitting_set_tree_keeps_its_conflicts_when_a_branch_is_unsettled() -
 def _equal(a: int, b: int) -> gtsam.CustomFactor:
     """x_b - x_a = 0."""
     return custom_factor(
-        "Equal", [a, b], [read_vector, read_vector], [1, 1],
-        lambda xa, xb: (np.array([xb[0] - xa[0]]), [np.array([[-1.0]]), np.array([[1.0]])]), iso(1),
+        "Equal",
+        [a, b],
+        [read_vector, read_vector],
+        [1, 1],
+        lambda xa, xb: (np.array([xb[0] - xa[0]]), [np.array([[-1.0]]), np.array([[1.0]])]),
+        iso(1),
     )
 
 
@@ -470,8 +481,10 @@ def test_the_first_refuted_conflict_sends_the_whole_problem_to_the_domain_search
     found, calls, oracle = run(True)
     assert found == [] and calls == [(1, 2, 3)]  # one search, on the whole problem, at the first refutation
     witness = oracle.witness([1, 2, 3])
-    assert witness is not None and oracle.nlp.config.criterion.judge(
-        oracle.nlp, list(range(oracle.nlp.graph.size())), witness).feasible
+    assert (
+        witness is not None
+        and oracle.nlp.config.criterion.judge(oracle.nlp, list(range(oracle.nlp.graph.size())), witness).feasible
+    )
     early = oracle.solves
     found, calls, late = run(False)
     assert found == [] and calls == [(1, 2, 3)] and late.solves > early  # without it: after more reductions (7 vs 14)

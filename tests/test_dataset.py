@@ -43,8 +43,15 @@ ROOT = Path(__file__).resolve().parents[1]
 def comparable(rec: GraphRecord) -> tuple:
     """Everything a record holds except the labelling's wall time."""
     meta = {k: v for k, v in rec.meta.items() if k != "seconds"}
-    return (rec.variable_kinds, rec.features.tobytes(), rec.constraint_kinds, rec.constraint_vars, rec.conflicts,
-            rec.feasible, json.dumps(meta, sort_keys=True))
+    return (
+        rec.variable_kinds,
+        rec.features.tobytes(),
+        rec.constraint_kinds,
+        rec.constraint_vars,
+        rec.conflicts,
+        rec.feasible,
+        json.dumps(meta, sort_keys=True),
+    )
 
 
 def same(a: Path, b: Path) -> None:
@@ -60,8 +67,12 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def run_cli(out: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(out), *extra],
-                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return subprocess.Popen(
+        [sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(out), *extra],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
 
 
 def test_reference_set(reference: Path) -> None:
@@ -144,15 +155,21 @@ def test_the_journal_reads_back_what_was_appended_and_stops_at_damage(reference:
     records = load_dataset(reference)
     skip = {"index": 1, "seed": 23, "error": "SolveBudgetError", "reason": "SolveBudgetError: spent", "seconds": 1.0}
     path = tmp_path / journal_name(0)
-    entries = [journal_entry(0, records[0], None, SCHEMA), journal_entry(1, None, skip, SCHEMA),
-               journal_entry(2, records[2], None, SCHEMA)]
+    entries = [
+        journal_entry(0, records[0], None, SCHEMA),
+        journal_entry(1, None, skip, SCHEMA),
+        journal_entry(2, records[2], None, SCHEMA),
+    ]
     path.write_bytes(b"".join(entries))
     items, intact, problem = read_journal(path, SCHEMA)
     assert problem is None and intact == path.stat().st_size and sorted(items) == [0, 1, 2]
     assert comparable(items[0][0]) == comparable(records[0]) and items[1] == (None, skip)
     start = len(entries[0]) + len(entries[1])
-    for damage in (lambda b: b[:-1], lambda b: b[:start] + b"{garbage" + b[start + 8 :],
-                   lambda b: b[:-40] + bytes(x ^ 0xFF for x in b[-40:])):
+    for damage in (
+        lambda b: b[:-1],
+        lambda b: b[:start] + b"{garbage" + b[start + 8 :],
+        lambda b: b[:-40] + bytes(x ^ 0xFF for x in b[-40:]),
+    ):
         path.write_bytes(damage(b"".join(entries)))
         items, intact, problem = read_journal(path, SCHEMA)
         assert sorted(items) == [0, 1] and intact == start and f"entry at byte {start}" in problem
@@ -268,7 +285,7 @@ def test_corrupt_or_foreign_shard_is_refused(reference: Path, tmp_path: Path) ->
     with pytest.raises(FileFormatError, match=r"shard-00002\.npz: written for another schema"):
         load_dataset(d)
     (d / MANIFEST).write_text("{not json")
-    with pytest.raises(FileFormatError, match="manifest.json: not valid JSON"):
+    with pytest.raises(FileFormatError, match=r"manifest\.json: not valid JSON"):
         load_dataset(d)
 
 
@@ -304,16 +321,36 @@ def test_labels_agree_with_fresh_deletion_checks(reference: Path) -> None:
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray is not installed (pip install ray==2.60.0)")
 def test_local_ray_matches_local(reference: Path, tmp_path: Path) -> None:
     env = {**os.environ, "RAY_ADDRESS": "", "RAY_AUTH_MODE": "disabled"}
-    proc = subprocess.run([sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(tmp_path),
-                           "--backend", "ray", "--workers", "2"], cwd=ROOT, env=env, capture_output=True, timeout=180)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "manip_factors.datagen",
+            *CLI,
+            "--out",
+            str(tmp_path),
+            "--backend",
+            "ray",
+            "--workers",
+            "2",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        timeout=180,
+    )
     assert proc.returncode == 0, proc.stderr.decode()[-2000:]
     same(reference, tmp_path)
 
 
 def test_the_summary_tells_this_runs_wall_time_from_the_sets_labelling_seconds(reference: Path, tmp_path: Path) -> None:
     shutil.copytree(reference, tmp_path / "d")
-    proc = subprocess.run([sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(tmp_path / "d"), "--json"],
-                          cwd=ROOT, capture_output=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(tmp_path / "d"), "--json"],
+        cwd=ROOT,
+        capture_output=True,
+        timeout=120,
+    )
     assert proc.returncode == 0, proc.stderr.decode()[-2000:]
     doc = json.loads(proc.stdout)
     # a resume of a finished set labels nothing: its wall time is not the set's labelling seconds
@@ -329,8 +366,12 @@ def test_a_second_writer_of_a_folder_is_refused_while_the_first_lives(reference:
     first.write(0, [record])
     with pytest.raises(FileFormatError, match=rf"another writer \(pid {os.getpid()}\) is generating"):
         DatasetWriter(tmp_path / "d", {"setting": "tiny"}, 2, 1, SCHEMA)
-    busy = subprocess.run([sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(tmp_path / "d")],
-                          cwd=ROOT, capture_output=True, timeout=120)  # another process, the CLI's message
+    busy = subprocess.run(
+        [sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(tmp_path / "d")],
+        cwd=ROOT,
+        capture_output=True,
+        timeout=120,
+    )  # another process, the CLI's message
     assert busy.returncode != 0 and b"another writer" in busy.stderr
     assert read_manifest(tmp_path / "d")["shards"]["0"]["count"] == 1  # the live writer's work is untouched
     first.close()
@@ -379,13 +420,17 @@ def test_a_solve_budget_skips_exactly_the_nlps_that_need_more(reference: Path, t
                 assert spent == (r.meta["solves"] > budget) or r.meta["solves"] == budget
             if r.meta["solves"] <= budget:
                 assert comparable(kept[r.meta["seed"]]) == comparable(r)
-            elif r.meta["seed"] in kept:  # out of solves after its first conflict: a prefix of its conflicts (maybe all)
+            elif (
+                r.meta["seed"] in kept
+            ):  # out of solves after its first conflict: a prefix of its conflicts (maybe all)
                 part = kept[r.meta["seed"]].conflicts
                 assert 1 <= len(part) <= len(r.conflicts) and part == r.conflicts[: len(part)]
         skips = [s for e in manifest["shards"].values() for s in e["skipped"]]
         assert len(skips) == sum(to_settle(r) > budget for r in full)
-        assert all(s["error"] == "SolveBudgetError" and s["reason"].startswith("SolveBudgetError") and s["seconds"] > 0
-                   for s in skips)
+        assert all(
+            s["error"] == "SolveBudgetError" and s["reason"].startswith("SolveBudgetError") and s["seconds"] > 0
+            for s in skips
+        )
         assert manifest["params"]["max_solves"] == budget
         return skips
 
@@ -414,8 +459,13 @@ def test_verify_labels_drops_a_refuted_conflict_or_the_whole_record(reference: P
     writer.close()
     script = ROOT / "bench" / "verify_labels.py"
     for flag, dst in ((["--drop-conflicts"], tmp_path / "dropped"), ([], tmp_path / "whole")):
-        done = subprocess.run([sys.executable, str(script), str(src), str(dst), *flag], cwd=ROOT,
-                              capture_output=True, text=True, timeout=300)
+        done = subprocess.run(
+            [sys.executable, str(script), str(src), str(dst), *flag],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert done.returncode == 0, done.stderr
     dropped = load_dataset(tmp_path / "dropped")
     assert [r.conflicts for r in dropped] == [r.conflicts for r in records]  # the real conflicts all survive
@@ -425,7 +475,9 @@ def test_verify_labels_drops_a_refuted_conflict_or_the_whole_record(reference: P
     assert [s["error"] for s in whole["shards"]["0"]["skipped"]] == ["RefutedLabel"]
 
 
-def test_verify_labels_relabels_a_record_with_a_refuted_conflict_as_its_set_was_labelled(reference: Path, tmp_path: Path) -> None:
+def test_verify_labels_relabels_a_record_with_a_refuted_conflict_as_its_set_was_labelled(
+    reference: Path, tmp_path: Path
+) -> None:
     """--relabel: the record with a planted wrong conflict is labelled again with the set's own parameters, which
     gives back its real labels and says which conflict was refuted; the other records are kept as they were."""
     import dataclasses
@@ -441,8 +493,13 @@ def test_verify_labels_relabels_a_record_with_a_refuted_conflict_as_its_set_was_
     writer = DatasetWriter(src, read_manifest(reference)["params"], len(records), len(records), SCHEMA)
     writer.write(0, [planted, *stale])
     writer.close()
-    done = subprocess.run([sys.executable, str(ROOT / "bench" / "verify_labels.py"), str(src), str(dst), "--relabel",
-                           "--refresh"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "verify_labels.py"), str(src), str(dst), "--relabel", "--refresh"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout.strip().splitlines()[-1])
     assert (summary["refuted_records"], summary["refuted_conflicts"], summary["refuted_and_skipped"]) == (1, 1, 0)
@@ -464,7 +521,10 @@ def test_a_set_resumed_by_other_code_names_every_writers_code_and_each_shards(re
     second.write(1, records[1:2])
     second.close()
     manifest = read_manifest(tmp_path / "d")
-    assert manifest["code_versions"] == ["0.1.0+gaaaaaaa", "0.1.0+gbbbbbbb"] and manifest["code_version"] == "0.1.0+gbbbbbbb"
+    assert (
+        manifest["code_versions"] == ["0.1.0+gaaaaaaa", "0.1.0+gbbbbbbb"]
+        and manifest["code_version"] == "0.1.0+gbbbbbbb"
+    )
     assert [manifest["shards"][k]["code_version"] for k in ("0", "1")] == ["0.1.0+gaaaaaaa", "0.1.0+gbbbbbbb"]
 
 
@@ -478,13 +538,16 @@ def test_refresh_features_re_encodes_z0_and_keeps_every_label(reference: Path, t
     stale = tmp_path / "stale"
     writer = DatasetWriter(stale, manifest["params"], manifest["n"], manifest["shard_size"], schema_of(manifest), "old")
     for k, entry in manifest["shards"].items():
-        records = [dataclasses.replace(r, features=np.zeros_like(r.features))
-                   for r in read_shard(reference / entry["file"], SCHEMA)]
+        records = [
+            dataclasses.replace(r, features=np.zeros_like(r.features))
+            for r in read_shard(reference / entry["file"], SCHEMA)
+        ]
         writer.write(int(k), records, entry["skipped"])
     writer.close()
     script = ROOT / "bench" / "refresh_features.py"
-    out = subprocess.run([sys.executable, str(script), str(stale), str(tmp_path / "fresh")], cwd=ROOT,
-                         capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, str(script), str(stale), str(tmp_path / "fresh")], cwd=ROOT, capture_output=True, text=True
+    )
     assert out.returncode == 0, out.stderr
     same(reference, tmp_path / "fresh")
     assert read_manifest(tmp_path / "fresh")["complete"]
@@ -499,15 +562,31 @@ def test_extending_a_one_conflict_set_labels_as_from_scratch_without_redoing_its
 
     one = tmp_path / "one"
     generate(out=one, workers=1, progress=False, **{**ARGS, "max_conflicts": 1})
-    done = subprocess.run([sys.executable, "-m", "manip_factors.datagen", "--extend", str(one), "--max-conflicts", "2",
-                           "--out", str(tmp_path / "two"), "--no-progress"], cwd=ROOT, capture_output=True, text=True)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "manip_factors.datagen",
+            "--extend",
+            str(one),
+            "--max-conflicts",
+            "2",
+            "--out",
+            str(tmp_path / "two"),
+            "--no-progress",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 0, done.stderr
     manifest = read_manifest(tmp_path / "two")
     assert manifest["params"]["extends"] == read_manifest(one)["params"] and manifest["shard_size"] == 1
     scratch = load_dataset(reference)
     extended = load_dataset(tmp_path / "two")
     assert [(r.conflicts, r.feasible, r.features.tobytes()) for r in extended] == [
-        (r.conflicts, r.feasible, r.features.tobytes()) for r in scratch]
+        (r.conflicts, r.feasible, r.features.tobytes()) for r in scratch
+    ]
     for old, new, ref in zip(load_dataset(one), extended, scratch):
         assert new.meta["conflict_solves"] == ref.meta["conflict_solves"]
         assert new.meta["solves"] == old.meta["solves"] + new.meta["extension"]["solves"]

@@ -34,8 +34,11 @@ SMALL_MLP = {"width": 32, "layers": 2, "seq_hidden": 16}
 INFEASIBLE_PLANS = {
     "far_place": [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")],
     "far_place_r2": [Action("pick", "r2", "b2"), Action("place", "r2", "b2", support="t3")],
-    "handover_far": [Action("pick", "r1", "b1"), Action("handover", "r2", "b1", giver="r1"),
-                     Action("place", "r2", "b1", support="t3")],
+    "handover_far": [
+        Action("pick", "r1", "b1"),
+        Action("handover", "r2", "b1", giver="r1"),
+        Action("place", "r2", "b1", support="t3"),
+    ],
 }
 
 
@@ -140,8 +143,9 @@ def test_gnn_is_invariant_to_the_order_of_variables_and_constraints(records) -> 
         np.testing.assert_allclose(scores(model, other)[perm], scores(model, rec), atol=1e-5)
     # the order *within* a constraint is the constraint's own: reversing it changes the messages
     rec = records[-1]
-    flipped = GraphRecord(rec.variable_kinds, rec.features, rec.constraint_kinds,
-                          [tuple(reversed(vs)) for vs in rec.constraint_vars])
+    flipped = GraphRecord(
+        rec.variable_kinds, rec.features, rec.constraint_kinds, [tuple(reversed(vs)) for vs in rec.constraint_vars]
+    )
     assert np.abs(_logits(model, flipped) - _logits(model, rec)).max() > 1e-4
     # and within a batch, whatever the records' order
     both = predict(model, [records[0], records[-1]])
@@ -179,8 +183,9 @@ def test_oracle_confirms_a_labelled_conflict_is_minimal(records) -> None:
 
 
 def test_gnn_loss_falls_and_more_rounds_run_at_inference(records, tmp_path: Path) -> None:
-    result = train(records, "gnn", epochs=40, seed=0, config=SMALL_GNN, val_fraction=0.0, patience=40,
-                   out=tmp_path / "gnn.pt")
+    result = train(
+        records, "gnn", epochs=40, seed=0, config=SMALL_GNN, val_fraction=0.0, patience=40, out=tmp_path / "gnn.pt"
+    )
     losses = [h["train_loss"] for h in result.history]
     assert losses[-1] < 0.5 * losses[0]
     assert (tmp_path / "gnn.png").stat().st_size > 0
@@ -209,8 +214,7 @@ def test_training_is_deterministic_from_the_seed(records) -> None:
 
 
 def test_selection_by_accuracy_keeps_the_epoch_of_the_best_mean_accuracy(records) -> None:
-    result = train(records, "gnn", epochs=6, seed=3, config=SMALL_GNN, val_fraction=0.3, select="accuracy",
-                   patience=6)
+    result = train(records, "gnn", epochs=6, seed=3, config=SMALL_GNN, val_fraction=0.3, select="accuracy", patience=6)
     means = [(h["val_acc_feasible"] + h["val_acc_infeasible"]) / 2 for h in result.history]
     assert result.metrics["select"] == "accuracy"
     assert result.metrics["best_epoch"] == 1 + means.index(max(means))  # the first of the best, ties kept
@@ -223,7 +227,7 @@ def test_class_balance_tempers_the_loss_weights() -> None:
 
     y = torch.tensor([0.0] + [1.0] * 9)  # one infeasible variable in ten
     assert class_weights(y) == pytest.approx((5.0, 10 / 18))
-    assert class_weights(y, 0.5) == pytest.approx((5.0 ** 0.5, (10 / 18) ** 0.5))
+    assert class_weights(y, 0.5) == pytest.approx((5.0**0.5, (10 / 18) ** 0.5))
     assert class_weights(y, 0.0) == (1.0, 1.0)
     with pytest.raises(ValueError, match="class balance must lie in"):
         class_weights(y, 1.5)
@@ -244,8 +248,9 @@ def test_checkpoint_round_trip(records, tmp_path: Path, arch: str) -> None:
 
 def test_dropout_and_weight_decay_train_and_round_trip(records, tmp_path: Path) -> None:
     config = {**SMALL_GNN, "dropout": 0.3}
-    result = train(records, "gnn", epochs=3, seed=0, config=config, val_fraction=0.3, weight_decay=0.05,
-                   out=tmp_path / "m.pt")
+    result = train(
+        records, "gnn", epochs=3, seed=0, config=config, val_fraction=0.3, weight_decay=0.05, out=tmp_path / "m.pt"
+    )
     assert result.metrics["weight_decay"] == 0.05
     assert any(isinstance(m, torch.nn.Dropout) for m in result.model.modules())
     model, doc = load_checkpoint(tmp_path / "m.pt")
@@ -264,13 +269,21 @@ def test_mismatched_data_and_bad_files_are_clear_errors(records, tmp_path: Path)
     save_checkpoint(tmp_path / "m.pt", model)
     model, _ = load_checkpoint(tmp_path / "m.pt")
     rec = records[0]
-    alien = GraphRecord(rec.variable_kinds, rec.features, rec.constraint_kinds + ["Teleport"],
-                        rec.constraint_vars + [(0, 1)], meta={"name": "alien"})
+    alien = GraphRecord(
+        rec.variable_kinds,
+        rec.features,
+        rec.constraint_kinds + ["Teleport"],
+        rec.constraint_vars + [(0, 1)],
+        meta={"name": "alien"},
+    )
     with pytest.raises(ModelMismatchError, match=r"alien.*'Teleport' of arity 2"):
         scores(model, alien)
-    wide = GraphRecord(rec.variable_kinds, np.pad(rec.features, ((0, 0), (0, 2))), rec.constraint_kinds,
-                       rec.constraint_vars)
-    with pytest.raises(ModelMismatchError, match=rf"feature width {FEATURE_DIM + 2}; the model reads width {FEATURE_DIM}"):
+    wide = GraphRecord(
+        rec.variable_kinds, np.pad(rec.features, ((0, 0), (0, 2))), rec.constraint_kinds, rec.constraint_vars
+    )
+    with pytest.raises(
+        ModelMismatchError, match=rf"feature width {FEATURE_DIM + 2}; the model reads width {FEATURE_DIM}"
+    ):
         scores(model, wide)
     assert issubclass(ModelMismatchError, FileFormatError) and issubclass(ModelMismatchError, FnlpError)
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
@@ -373,7 +386,9 @@ def test_train_config_sets_the_model_size_and_refuses_unknown_keys(records, tmp_
     d = str(tmp_path / "d")
     DatasetWriter(d, {"test": "gnn config"}, len(records), len(records), SCHEMA).write(0, list(records))
     out = tmp_path / "k3.pt"
-    args = _cli(["train", "--data", d, "--out", str(out), "--epochs", "1", "--config", "rounds=3", "--config", "hidden=16"])
+    args = _cli(
+        ["train", "--data", d, "--out", str(out), "--epochs", "1", "--config", "rounds=3", "--config", "hidden=16"]
+    )
     assert args.func(args) == 0
     model = load_model(out)
     assert model.config.rounds == 3 and model.config.hidden == 16

@@ -28,10 +28,14 @@ def test_gnn_methods_give_minimal_conflicts_with_a_random_model() -> None:
     for options in ({}, {"smaller_tries": 0, "check_narrowed": True}, {"narrow": False}):
         for reduce in ("deletion", "quickxplain", "expert"):
             for by_score in (False, True):
-                found = find_conflicts(infeasible, method="gnn", model=model, reduce=reduce, by_score=by_score,
-                                       **options)
-                assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok, (reduce, by_score,
-                                                                                                options)
+                found = find_conflicts(
+                    infeasible, method="gnn", model=model, reduce=reduce, by_score=by_score, **options
+                )
+                assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok, (
+                    reduce,
+                    by_score,
+                    options,
+                )
         assert find_conflicts(feasible, method="gnn", model=model, **options).feasible
         assert find_conflicts(feasible, method="gnn", model=model, by_score=True, **options).feasible
 

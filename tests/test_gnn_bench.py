@@ -33,12 +33,38 @@ def test_bench_on_a_tiny_dataset(tmp_path, capsys) -> None:
 
     path = tmp_path / "m.pt"
     save_checkpoint(path, model)
-    assert main(["bench", "--data", str(tmp_path / "d"), "--model", str(path), "--methods", "quickxplain,gnn-g1",
-                 "--json", "--png", str(tmp_path / "b.png"), "--rows", str(tmp_path / "rows.json")]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "--data",
+                str(tmp_path / "d"),
+                "--model",
+                str(path),
+                "--methods",
+                "quickxplain,gnn-g1",
+                "--json",
+                "--png",
+                str(tmp_path / "b.png"),
+                "--rows",
+                str(tmp_path / "rows.json"),
+            ]
+        )
+        == 0
+    )
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
     assert "loading and warming up the model took" in captured.err  # paid before any method's clock starts
-    assert set(doc) == {"quickxplain", "gnn-g1"} and set(doc["gnn-g1"]) == {"solves", "seconds", "solves_rel", "seconds_rel", "missed", "certified_feasible", "excluded", "verify_seconds"}
+    assert set(doc) == {"quickxplain", "gnn-g1"} and set(doc["gnn-g1"]) == {
+        "solves",
+        "seconds",
+        "solves_rel",
+        "seconds_rel",
+        "missed",
+        "certified_feasible",
+        "excluded",
+        "verify_seconds",
+    }
     assert (tmp_path / "b.png").stat().st_size > 0
     rows = json.loads((tmp_path / "rows.json").read_text())  # one per infeasible NLP, each method's own numbers
     assert len(rows) == result["nlps"] and {r["seed"] for r in rows} == {r.meta["seed"] for r in records if r.conflicts}
@@ -76,8 +102,18 @@ def test_bench_ab_of_two_models_runs_each_gnn_method_per_model_and_the_rest_once
         torch.manual_seed(seed)
         paths.append(tmp_path / f"{name}.pt")
         save_checkpoint(paths[-1], build_model("gnn", Vocabulary.from_records(records)).eval())
-    argv = ["bench", "--data", str(tmp_path / "d"), "--model", str(paths[0]), "--model", str(paths[1]),
-            "--methods", "quickxplain,gnn-g1,gnn-e", "--json"]
+    argv = [
+        "bench",
+        "--data",
+        str(tmp_path / "d"),
+        "--model",
+        str(paths[0]),
+        "--model",
+        str(paths[1]),
+        "--methods",
+        "quickxplain,gnn-g1,gnn-e",
+        "--json",
+    ]
     assert main(argv) == 0
     doc = json.loads(capsys.readouterr().out)
     assert set(doc) == {"quickxplain", "gnn-g1@a", "gnn-g1@b", "gnn-e@a", "gnn-e@b"}
@@ -108,19 +144,29 @@ def test_a_method_that_proves_a_labelled_infeasible_nlp_feasible_is_not_counted_
 def test_tables_lays_out_the_issues_goal_ratios(tmp_path) -> None:
     """bench/tables.py divides what `fnlp bench` measured: speed-ups over QuickXplain and the Expert, and
     each method's seconds over the Oracle's, per set; a set without the Expert reads "—"."""
+
     def method(solves: int, seconds: float) -> dict:
         return {"solves": solves, "seconds": seconds, "solves_rel": 1.0, "seconds_rel": 1.0, "verify_seconds": 1.0}
 
-    (tmp_path / "bench_train.json").write_text(json.dumps({
-        "quickxplain": method(100, 60.0), "expert": method(90, 50.0), "gnn-g1": method(40, 10.0),
-        "oracle": method(30, 8.0)}))
+    (tmp_path / "bench_train.json").write_text(
+        json.dumps(
+            {
+                "quickxplain": method(100, 60.0),
+                "expert": method(90, 50.0),
+                "gnn-g1": method(40, 10.0),
+                "oracle": method(30, 8.0),
+            }
+        )
+    )
     (tmp_path / "bench_blocks.json").write_text(json.dumps({"gnn-g1": method(40, 12.0), "oracle": method(30, 6.0)}))
     script = Path(__file__).resolve().parents[1] / "bench" / "tables.py"
-    out = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, check=True
+    ).stdout
 
     def row(title: str, name: str) -> list[str]:
         section = out.split(title, 1)[1]
-        line = next(l for l in section.splitlines() if l.startswith(f"| {name} |"))
+        line = next(s for s in section.splitlines() if s.startswith(f"| {name} |"))
         return [c.strip() for c in line.strip("|").split("|")][1:]
 
     assert row("Speed-up over QuickXplain", "gnn-g1") == ["6.00x", "—"]
@@ -130,14 +176,25 @@ def test_tables_lays_out_the_issues_goal_ratios(tmp_path) -> None:
 
 def test_tables_lays_out_tables_one_and_two_on_both_labellings(tmp_path) -> None:
     """eval_{set}.json (one conflict per plan) and evalmc_{set}.json (every conflict) each get their Tables I-II."""
+
     def gnn(acc_feasible: float, acc_infeasible: float, conflicts: int) -> dict:
-        return {"gnn": {"acc_feasible": acc_feasible, "acc_infeasible": acc_infeasible, "found_ratio": 0.9,
-                        "minimal_ratio": 0.8, "auc": 0.99, "counts": {"records": 10, "conflicts": conflicts}}}
+        return {
+            "gnn": {
+                "acc_feasible": acc_feasible,
+                "acc_infeasible": acc_infeasible,
+                "found_ratio": 0.9,
+                "minimal_ratio": 0.8,
+                "auc": 0.99,
+                "counts": {"records": 10, "conflicts": conflicts},
+            }
+        }
 
     (tmp_path / "eval_train.json").write_text(json.dumps(gnn(0.95, 0.93, 6)))
     (tmp_path / "evalmc_train.json").write_text(json.dumps(gnn(0.96, 0.78, 8)))
     script = Path(__file__).resolve().parents[1] / "bench" / "tables.py"
-    out = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, check=True
+    ).stdout
     one, every = out.split("labelled with every conflict", 1)
     assert "| gnn | (95.0, 93.0) |" in one and "| records / conflicts | 10 / 6 |" in one
     assert "| gnn | (96.0, 78.0) |" in every and "| records / conflicts | 10 / 8 |" in every

@@ -29,7 +29,9 @@ def nlps():
     return [build_nlp(two_arm_scene(), INFEASIBLE), build_nlp(two_arm_scene(), FEASIBLE_PLANS["stack"])]
 
 
-def members(nlps, tmp_path: Path, arches=("gnn", "gnn", "gnn"), weights=((7.5, 0.5), (7.0, 0.5), (8.0, 0.5))) -> list[Path]:
+def members(
+    nlps, tmp_path: Path, arches=("gnn", "gnn", "gnn"), weights=((7.5, 0.5), (7.0, 0.5), (8.0, 0.5))
+) -> list[Path]:
     """Untrained models of distinct seeds, saved as `fnlp train` saves them (with class weights: seeds split alike
     data differently, so they differ a little)."""
     vocab = Vocabulary.from_records([GraphRecord.from_nlp(n) for n in nlps])
@@ -62,7 +64,7 @@ def test_the_ensemble_is_the_mean_of_its_members_logits(nlps, tmp_path: Path) ->
 
 def test_mismatched_members_are_refused_and_nothing_is_written(nlps, tmp_path: Path) -> None:
     paths = members(nlps, tmp_path, arches=("gnn", "mlp"))
-    with pytest.raises(ModelMismatchError, match="share architecture and vocabulary: gnn .* against mlp"):
+    with pytest.raises(ModelMismatchError, match=r"share architecture and vocabulary: gnn .* against mlp"):
         save_ensemble(tmp_path / "e.pt", paths)
     other = GraphRecord.from_nlp(nlps[0])
     other.constraint_kinds = ["Equal"] * len(other.constraint_kinds)  # a vocabulary of one kind
@@ -81,22 +83,30 @@ def test_mismatched_members_are_refused_and_nothing_is_written(nlps, tmp_path: P
     assert not (tmp_path / "e.pt").exists()
 
 
-def test_alg1_with_an_ensemble_gives_a_minimal_conflict_and_the_command_writes_one_with_its_curves(nlps, tmp_path: Path, capsys) -> None:
+def test_alg1_with_an_ensemble_gives_a_minimal_conflict_and_the_command_writes_one_with_its_curves(
+    nlps, tmp_path: Path, capsys
+) -> None:
     paths = members(nlps, tmp_path)
     out = tmp_path / "e.pt"
     args = _cli(["ensemble", *(a for p in paths for a in ("--model", str(p))), "--out", str(out), "--json"])
     assert args.func(args) == 0
     curve = out.with_suffix(".png")
-    assert json.loads(capsys.readouterr().out) == {"model": str(out), "members": [str(p) for p in paths],
-                                                   "member_arch": "gnn", "curve": str(curve)}
+    assert json.loads(capsys.readouterr().out) == {
+        "model": str(out),
+        "members": [str(p) for p in paths],
+        "member_arch": "gnn",
+        "curve": str(curve),
+    }
     assert curve.read_bytes().startswith(b"\x89PNG\r\n\x1a\n")  # every member's training curve
     infeasible, feasible = nlps
     found = find_conflicts(infeasible, method="gnn", model=str(out), reduce="deletion")
     assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok
     assert find_conflicts(feasible, method="gnn", model=str(out)).feasible
 
-    records = [GraphRecord.from_nlp(infeasible, [found[0].variables], meta={"name": "far place"}),
-               GraphRecord.from_nlp(feasible, [], feasible=True, meta={"name": "stack"})]
+    records = [
+        GraphRecord.from_nlp(infeasible, [found[0].variables], meta={"name": "far place"}),
+        GraphRecord.from_nlp(feasible, [], feasible=True, meta={"name": "stack"}),
+    ]
     DatasetWriter(str(tmp_path / "d"), {"test": "ensemble"}, 2, 2, SCHEMA).write(0, records)
     args = _cli(["evaluate", "--data", str(tmp_path / "d"), "--model", str(out), "--json"])
     assert args.func(args) == 0

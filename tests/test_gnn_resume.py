@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import signal
 import subprocess
@@ -33,9 +34,33 @@ def dataset(records: list[GraphRecord], folder: Path) -> str:
 
 def command(data: str, out: Path, *extra: str) -> list[str]:
     small = [a for k, v in SMALL_GNN.items() for a in ("--config", f"{k}={v}")]
-    return [sys.executable, "-m", "gtsam_fnlp.cli", "train", "--data", data, "--out", str(out), "--epochs", str(EPOCHS),
-            "--patience", str(EPOCHS), "--seed", "2", "--batch-size", "2", "--threads", "1", "--schedule", "cosine",
-            "--val-fraction", "0.3", *small, "--json", *extra]
+    return [
+        sys.executable,
+        "-m",
+        "gtsam_fnlp.cli",
+        "train",
+        "--data",
+        data,
+        "--out",
+        str(out),
+        "--epochs",
+        str(EPOCHS),
+        "--patience",
+        str(EPOCHS),
+        "--seed",
+        "2",
+        "--batch-size",
+        "2",
+        "--threads",
+        "1",
+        "--schedule",
+        "cosine",
+        "--val-fraction",
+        "0.3",
+        *small,
+        "--json",
+        *extra,
+    ]
 
 
 def run(cmd: list[str]) -> subprocess.CompletedProcess:
@@ -49,8 +74,14 @@ def test_an_interrupted_training_resumes_to_the_weights_of_an_uninterrupted_one(
     out = tmp_path / "resumed.pt"
     state = state_path(out)
     # a shell's background job (CI's may be one) ignores SIGINT, and children inherit that: give it back its default
-    proc = subprocess.Popen(command(data, out), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        command(data, out),
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509
+    )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None and not state.exists():
         time.sleep(0.005)
@@ -70,7 +101,9 @@ def test_an_interrupted_training_resumes_to_the_weights_of_an_uninterrupted_one(
     model_a, doc_a = load_checkpoint(straight)
     model_b, doc_b = load_checkpoint(out)
     assert doc_b["metrics"]["history"] == doc_a["metrics"]["history"]
-    assert len(doc_b["metrics"]["history"]) == EPOCHS and doc_a["metrics"]["best_epoch"] == doc_b["metrics"]["best_epoch"]
+    assert (
+        len(doc_b["metrics"]["history"]) == EPOCHS and doc_a["metrics"]["best_epoch"] == doc_b["metrics"]["best_epoch"]
+    )
     for (k, x), (_, y) in zip(model_a.state_dict().items(), model_b.state_dict().items()):
         assert torch.equal(x, y), k
     assert json.loads(resumed.stdout)["epochs_run"] == EPOCHS
@@ -88,10 +121,19 @@ def test_an_unreadable_state_is_a_clear_error_and_is_kept(records, tmp_path: Pat
 
 
 def test_the_cosine_schedule_decays_the_learning_rate_to_zero(records) -> None:
-    result = train(records, "gnn", epochs=4, seed=1, config=SMALL_GNN, schedule="cosine", patience=4, select="auc",
-                   val_fraction=0.3)
+    result = train(
+        records,
+        "gnn",
+        epochs=4,
+        seed=1,
+        config=SMALL_GNN,
+        schedule="cosine",
+        patience=4,
+        select="auc",
+        val_fraction=0.3,
+    )
     lrs = [h["lr"] for h in result.history]
-    assert lrs[0] == pytest.approx(1e-3) and all(a > b for a, b in zip(lrs, lrs[1:])) and lrs[-1] > 0
+    assert lrs[0] == pytest.approx(1e-3) and all(a > b for a, b in itertools.pairwise(lrs)) and lrs[-1] > 0
     assert result.metrics["lr"] == 1e-3 and result.metrics["schedule"] == "cosine"
     aucs = [h["val_auc"] for h in result.history]
     assert result.metrics["best_epoch"] == 1 + aucs.index(max(aucs))

@@ -20,8 +20,9 @@ from tests.test_gnn import SMALL_GNN, _cli, chain_record
 
 def chain(n: int, conflict: tuple[int, ...] = ()) -> GraphRecord:
     """A path of `n` variables (diameter n - 1), with a unary constraint on the first."""
-    return chain_record([("U", (0,))] + [("P", (i, i + 1)) for i in range(n - 1)], n,
-                        conflicts=[conflict] if conflict else ())
+    return chain_record(
+        [("U", (0,))] + [("P", (i, i + 1)) for i in range(n - 1)], n, conflicts=[conflict] if conflict else ()
+    )
 
 
 def test_diameter_counts_hops_through_constraints_of_any_arity() -> None:
@@ -84,15 +85,27 @@ def test_ensemble_members_each_scale_their_own_k_and_can_be_given_one_reference(
     alone = torch.stack([logit(predict(load_checkpoint(p)[0], recs)) for p in paths]).mean(0)
     torch.testing.assert_close(logit(predict(mixed, recs)), alone, atol=1e-4, rtol=0)
     save_ensemble(tmp_path / "e.pt", paths, reference_diameter=3.0)
-    ensemble, doc = load_checkpoint(tmp_path / "e.pt")
+    ensemble, _doc = load_checkpoint(tmp_path / "e.pt")
     assert [m.config.reference_diameter for m in ensemble.members] == [3.0, 3.0, 3.0]
     assert [m.graph_rounds(ensemble.collate(recs)) for m in ensemble.members] == [[3, 11], [2, 7], [3, 11]]
     # the command: the median diameter of the folders named becomes the reference
     writer = DatasetWriter(tmp_path / "d", {"test": "rounds"}, 2, 2, Schema(("v",), ("P", "U"), 4))
     writer.write(0, [chain(5), chain(9)])
     writer.close()
-    args = _cli(["ensemble", "--model", str(paths[0]), "--model", str(paths[1]), "--out", str(tmp_path / "f.pt"),
-                 "--reference-data", str(tmp_path / "d"), "--json"])
+    args = _cli(
+        [
+            "ensemble",
+            "--model",
+            str(paths[0]),
+            "--model",
+            str(paths[1]),
+            "--out",
+            str(tmp_path / "f.pt"),
+            "--reference-data",
+            str(tmp_path / "d"),
+            "--json",
+        ]
+    )
     assert args.func(args) == 0
     assert '"reference_diameter": 6.0' in capsys.readouterr().out  # diameters 4 and 8
     assert load_checkpoint(tmp_path / "f.pt")[0].members[0].config.reference_diameter == 6.0

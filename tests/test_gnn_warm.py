@@ -13,8 +13,8 @@ from gnn.batch import Vocabulary
 from gnn.checkpoint import save_checkpoint, save_ensemble
 from gnn.errors import ModelMismatchError
 from gnn.predict import predict
-from gnn.train import train
 from gnn.resume import weights_digest
+from gnn.train import train
 from gnn.warm import load_init, warm_start
 from gtsam_fnlp.records import GraphRecord
 from tests.test_gnn import SMALL_GNN, chain_record
@@ -25,21 +25,32 @@ KINDS = [("A", (0, 1)), ("B", (1, 2, 3)), ("A", (3, 4)), ("A", (4, 5))]
 def chain_set(n: int = 12) -> list[GraphRecord]:
     """Records of 6 variables with 4 random features; every other one holds a conflict {1, 2, 3}."""
     rng = np.random.default_rng(7)
-    return [dataclasses.replace(chain_record(KINDS, 6, conflicts=[(1, 2, 3)] if i % 2 else ()),
-                                features=rng.normal(size=(6, 4)).astype(np.float32)) for i in range(n)]
+    return [
+        dataclasses.replace(
+            chain_record(KINDS, 6, conflicts=[(1, 2, 3)] if i % 2 else ()),
+            features=rng.normal(size=(6, 4)).astype(np.float32),
+        )
+        for i in range(n)
+    ]
 
 
 def widened(records: list[GraphRecord], columns: int, seed: int = 0) -> list[GraphRecord]:
     """The same records with `columns` random feature columns appended (a new z⁰ entry)."""
     rng = np.random.default_rng(seed)
-    return [dataclasses.replace(r, features=np.hstack([r.features, rng.normal(size=(r.num_variables, columns))
-                                                       .astype(np.float32)])) for r in records]
+    return [
+        dataclasses.replace(
+            r, features=np.hstack([r.features, rng.normal(size=(r.num_variables, columns)).astype(np.float32)])
+        )
+        for r in records
+    ]
 
 
 def with_label_column(records: list[GraphRecord]) -> list[GraphRecord]:
     """A new column that tells the conflict apart: variables 1-3 of conflicted records carry a 1."""
-    return [dataclasses.replace(r, features=np.hstack([r.features, (1.0 - r.labels)[:, None].astype(np.float32)]))
-            for r in records]
+    return [
+        dataclasses.replace(r, features=np.hstack([r.features, (1.0 - r.labels)[:, None].astype(np.float32)]))
+        for r in records
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +84,11 @@ def test_training_from_it_keeps_epoch_zero_unless_an_epoch_beats_it_and_learns_t
 def test_wrong_starts_are_clear_errors(trained, tmp_path: Path) -> None:
     records, old = trained
     with pytest.raises(ModelMismatchError, match="only be appended"):
-        warm_start(old, dataclasses.replace(old.vocab, feature_dim=3), [dataclasses.replace(
-            r, features=r.features[:, :3]) for r in records])
+        warm_start(
+            old,
+            dataclasses.replace(old.vocab, feature_dim=3),
+            [dataclasses.replace(r, features=r.features[:, :3]) for r in records],
+        )
     other = [chain_record([("C", (0, 1))], 6) for _ in range(2)]
     with pytest.raises(ModelMismatchError, match="no message network for \\(C/2\\)"):
         train(other, "gnn", epochs=1, init=old)

@@ -78,7 +78,9 @@ def test_augmenter_is_found_by_builder_and_refused_for_an_unknown_one() -> None:
     record = GraphRecord.from_nlp(nlp, meta={"builder": nlp.meta["builder"]})  # as fnlp generate writes it
     assert augmenter([record]) is augment_record
     foreign = dataclasses.replace(record, meta={"builder": {"name": "no-such-builder"}})
-    with pytest.raises(ModelMismatchError, match="no training augmentation is registered for builder 'no-such-builder'"):
+    with pytest.raises(
+        ModelMismatchError, match="no training augmentation is registered for builder 'no-such-builder'"
+    ):
         augmenter([foreign])
 
 

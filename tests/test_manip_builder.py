@@ -70,8 +70,12 @@ def test_unreachable_target_is_found_and_named() -> None:
 
 
 def test_expert_conflicts_are_minimal_and_cheaper() -> None:
-    plan = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t1"),
-            Action("pick", "r2", "b2"), Action("place", "r2", "b2", support="t3")]
+    plan = [
+        Action("pick", "r1", "b1"),
+        Action("place", "r1", "b1", support="t1"),
+        Action("pick", "r2", "b2"),
+        Action("place", "r2", "b2", support="t3"),
+    ]
     nlp = build_nlp(two_arm_scene(far_table_x=1.8), plan)
     expert = find_conflicts(nlp, method="expert")
     qx = find_conflicts(nlp, method="quickxplain")
@@ -107,7 +111,7 @@ def test_features_have_no_time_index_nor_identity() -> None:
     assert not np.array_equal(by["x[b1]@1"][data], by["x[b1]@2"][data])  # grasped vs placed
     for key, v in nlp.variables.items():  # the rest is the start LM is given, whatever the step
         x0 = pose7(nlp.values.atPose3(key)) if v.kind != "robot_q" else nlp.values.atVector(key)
-        np.testing.assert_allclose(v.features[6 + DATA_DIM:][: len(x0)], x0)
+        np.testing.assert_allclose(v.features[6 + DATA_DIM :][: len(x0)], x0)
     assert not np.array_equal(by["X[b1]@0"], by["X[b1]@2"])  # b1 was moved in between
 
 
@@ -127,7 +131,7 @@ def test_the_start_error_says_where_the_warm_start_misses_its_grasp() -> None:
 
 
 def test_invalid_plans_are_refused_with_the_step() -> None:
-    with pytest.raises(InvalidSequenceError, match="step 2.*r1 does not hold b2"):
+    with pytest.raises(InvalidSequenceError, match=r"step 2.*r1 does not hold b2"):
         build_nlp(two_arm_scene(), [Action("pick", "r1", "b1"), Action("place", "r1", "b2", support="t1")])
     with pytest.raises(InvalidSequenceError, match="no robot named 'r9'"):
         build_nlp(two_arm_scene(), [Action("pick", "r9", "b1")])

@@ -58,8 +58,12 @@ def test_a_table_out_of_reach_everywhere_keeps_a_large_error() -> None:
 
 def walled_block_scene(walls: bool) -> Scene:
     """r1 before a table whose block stands, with `walls`, in a well of four 0.2 m walls 0.025 m from its faces."""
-    well = (("w1", (0.08, 0.26, 0.2), (0.09, 0.0, 0.0)), ("w2", (0.08, 0.26, 0.2), (-0.09, 0.0, 0.0)),
-            ("w3", (0.10, 0.08, 0.2), (0.0, 0.09, 0.0)), ("w4", (0.10, 0.08, 0.2), (0.0, -0.09, 0.0)))
+    well = (
+        ("w1", (0.08, 0.26, 0.2), (0.09, 0.0, 0.0)),
+        ("w2", (0.08, 0.26, 0.2), (-0.09, 0.0, 0.0)),
+        ("w3", (0.10, 0.08, 0.2), (0.0, 0.09, 0.0)),
+        ("w4", (0.10, 0.08, 0.2), (0.0, -0.09, 0.0)),
+    )
     return Scene(
         tables=(Table("t1", (0.45, 0.0, -0.025, 0.0), (0.35, 0.35, 0.05)),),
         objects=(MovableObject("b1", "block", (0.05, 0.05, 0.05), "t1", (0.0, 0.0, 0.0)),)
@@ -89,8 +93,10 @@ def test_the_clear_reach_error_of_a_handover_is_whether_both_arms_meet() -> None
         scene = Scene(
             tables=(Table("t1", (0.3, -0.25, -0.025, 0.0), (0.35, 0.35, 0.05)),),
             objects=(MovableObject("b1", "block", (0.05, 0.05, 0.05), "t1", (0.0, 0.0, 0.2)),),
-            robots=(RobotPlacement("r1", (0.0, -0.55, 0.0, math.pi / 2)),
-                    RobotPlacement("r2", (0.0, gap - 0.55, 0.0, -math.pi / 2))),
+            robots=(
+                RobotPlacement("r1", (0.0, -0.55, 0.0, math.pi / 2)),
+                RobotPlacement("r2", (0.0, gap - 0.55, 0.0, -math.pi / 2)),
+            ),
         )
         frames = simulate(scene, plan)
         robots = {r.name: Robot(r.pose3) for r in scene.robots}
@@ -129,8 +135,14 @@ def test_a_pick_that_only_another_grasp_face_clears_reads_as_reached(monkeypatch
     robots = {r.name: Robot(r.pose3) for r in scene.robots}
     poses, starts = plan_start(scene, frames, robots)
     assert reach.switched(frames, 1, "r3") == ["b3"]
-    args = (robots["r3"], poses[0]["b3"][0], scene.object("b3").size, starts[1]["r3"][0], poses[1]["b3"][1],
-            reach.obstacles(scene, frames, poses, 1, "b3"))
+    args = (
+        robots["r3"],
+        poses[0]["b3"][0],
+        scene.object("b3").size,
+        starts[1]["r3"][0],
+        poses[1]["b3"][1],
+        reach.obstacles(scene, frames, poses, 1, "b3"),
+    )
     assert reach.pick_error(*args) <= reach.REACHED
     assert reach_errors(scene, frames, poses, robots, starts, clear=True)[1]["r3"] <= reach.REACHED
     monkeypatch.setattr(reach, "QUARTER_TURNS", ())  # the warm start's face alone

@@ -46,8 +46,12 @@ def test_grasp_turns_turn_each_held_block_to_its_other_faces_and_nothing_else() 
 
     nlp = build_nlp(two_arm_scene(), next(iter(FEASIBLE_PLANS.values())))
     keys = nlp.keys
-    held = {k for k in keys if nlp.variables[k].kind == "object_rel"
-            and any(nlp.constraints[i].kind == "Grasp" for i in nlp.constraints_of(k))}
+    held = {
+        k
+        for k in keys
+        if nlp.variables[k].kind == "object_rel"
+        and any(nlp.constraints[i].kind == "Grasp" for i in nlp.constraints_of(k))
+    }
     entities = {nlp.variables[k].meta["entity"] for k in held}
     starts = grasp_turns(nlp, keys)
     assert len(starts) == 3 * (1 + (len(entities) if len(entities) > 1 else 0))

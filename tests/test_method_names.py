@@ -43,10 +43,20 @@ PLUS_LABELS = {
     "gnn+ecns": {**_ALG1, "reduce": "expert", "calibrated": True, "narrow": True, "candidates_by": "size"},
     "gnn+g1nm": {**_ALG1, "reduce": "deletion", "narrow": True, "smaller_tries": 3},
     "gnn+ecnm": {**_ALG1, "reduce": "expert", "calibrated": True, "narrow": True, "smaller_tries": 3},
-    "gnn+g1nmc": {"reduce": "deletion", "narrow": True, "smaller_tries": 3, "check_narrowed": False,
-                  "large_candidate": None},
-    "gnn+g2nmc": {"reduce": "quickxplain", "narrow": True, "smaller_tries": 3, "check_narrowed": False,
-                  "large_candidate": None},
+    "gnn+g1nmc": {
+        "reduce": "deletion",
+        "narrow": True,
+        "smaller_tries": 3,
+        "check_narrowed": False,
+        "large_candidate": None,
+    },
+    "gnn+g2nmc": {
+        "reduce": "quickxplain",
+        "narrow": True,
+        "smaller_tries": 3,
+        "check_narrowed": False,
+        "large_candidate": None,
+    },
 }
 
 
@@ -91,14 +101,24 @@ def test_every_plus_label_is_refused_naming_the_same_method_in_the_one_spelling(
 
 def test_the_option_syntax_parses_values_and_refuses_what_it_cannot_read(capsys) -> None:
     assert parse_method(" gnn-e[calibrated=true, delta_rate=1.5,smaller_tries=2,rounds=none,candidates_by=size] ") == (
-        "gnn-e", {"calibrated": True, "delta_rate": 1.5, "smaller_tries": 2, "rounds": None, "candidates_by": "size"})
+        "gnn-e",
+        {"calibrated": True, "delta_rate": 1.5, "smaller_tries": 2, "rounds": None, "candidates_by": "size"},
+    )
     assert parse_method("quickxplain") == parse_method("quickxplain[]") == ("quickxplain", {})
     assert split_methods("deletion, gnn[reduce=expert,narrow=false],oracle") == [
-        "deletion", "gnn[reduce=expert,narrow=false]", "oracle"]
-    for bad, says in (("gnn[colour=red]", "has no option colour"), ("gnn[reduce", "malformed method"),
-                      ("gnn[reduce=expert,,narrow=false]", "malformed option"), ("gnn[=x]", "malformed option"),
-                      ("gnn[narrow=true,narrow=false]", "malformed option"), ("gnn[a=b]]", "malformed option"),
-                      ("nosuch", "unknown conflict method")):
+        "deletion",
+        "gnn[reduce=expert,narrow=false]",
+        "oracle",
+    ]
+    for bad, says in (
+        ("gnn[colour=red]", "has no option colour"),
+        ("gnn[reduce", "malformed method"),
+        ("gnn[reduce=expert,,narrow=false]", "malformed option"),
+        ("gnn[=x]", "malformed option"),
+        ("gnn[narrow=true,narrow=false]", "malformed option"),
+        ("gnn[a=b]]", "malformed option"),
+        ("nosuch", "unknown conflict method"),
+    ):
         with pytest.raises(FnlpError, match=says) as err:
             parse_method(bad)
         assert "\n" not in str(err.value), bad

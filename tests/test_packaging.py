@@ -75,8 +75,9 @@ def core_site(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def core_python(site: Path, code: str, cwd: Path) -> subprocess.CompletedProcess:
     """Run `code` in a Python that sees only the core install in `site`."""
     env = {"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"}
-    return subprocess.run([sys.executable, "-S", "-c", code], check=False, cwd=cwd, env=env, capture_output=True, text=True,
-                          timeout=120)
+    return subprocess.run(
+        [sys.executable, "-S", "-c", code], check=False, cwd=cwd, env=env, capture_output=True, text=True, timeout=120
+    )
 
 
 def core_fnlp(site: Path, cwd: Path, *args: str) -> subprocess.CompletedProcess:
@@ -99,7 +100,9 @@ def test_the_core_alone_imports_and_finds_a_conflict(core_site: Path, tmp_path: 
 
     methods = core_fnlp(core_site, tmp_path, "methods")
     assert methods.returncode == 0, methods.stderr
-    assert {"deletion", "quickxplain"} <= set(methods.stdout.split()) and not {"gnn", "expert"} & set(methods.stdout.split())
+    assert {"deletion", "quickxplain"} <= set(methods.stdout.split()) and not {"gnn", "expert"} & set(
+        methods.stdout.split()
+    )
     found = core_fnlp(core_site, tmp_path, "find", "tiny.json", "--json")
     assert found.returncode == 0, found.stderr
     assert [(c["variables"], c["constraints"]) for c in json.loads(found.stdout)["conflicts"]] == [([1], [0, 1])]
@@ -107,22 +110,31 @@ def test_the_core_alone_imports_and_finds_a_conflict(core_site: Path, tmp_path: 
     assert info.returncode == 0 and json.loads(info.stdout)["variables"] == 2, info.stderr
     usage = core_fnlp(core_site, tmp_path, "--help")
     listed = {line.split()[0] for line in usage.stdout.splitlines() if line.startswith("    ")}
-    assert {"find", "info", "methods", "slam"} <= listed and not {"demo", "generate", "train", "evaluate", "bench", "plan"} & listed
+    assert {"find", "info", "methods", "slam"} <= listed and not {
+        "demo",
+        "generate",
+        "train",
+        "evaluate",
+        "bench",
+        "plan",
+    } & listed
 
 
 def test_a_missing_extra_is_named_in_one_line(core_site: Path, tmp_path: Path) -> None:
     assert core_python(core_site, TINY + "nlp.save('tiny.json')", tmp_path).returncode == 0
     rebuilt = {"format": "gtsam-fnlp/1", "graph": None, "values": "", "builder": {"name": "manip", "spec": {}}}
     (tmp_path / "manip.json").write_text(json.dumps(rebuilt))  # an NLP that the manip builder rebuilds
-    for args, extra in ((("find", "tiny.json", "--method", "gnn"), "learn"),
-                        (("find", "tiny.json", "--method", "expert"), "manip"),
-                        (("info", "manip.json"), "manip"),
-                        (("slam", "--dataset", "w100.graph", "--png", "out/slam.png"), "viz"),
-                        (("slam", "--dataset", "w100.graph", "--rrd", "out/slam.rrd"), "viz"),
-                        (("generate", "--setting", "tiny", "--n", "1", "--out", "d"), "manip"),
-                        (("demo",), "manip,learn,viz"),
-                        (("evaluate", "--help"), "learn"),
-                        (("plan",), "tamp,manip")):
+    for args, extra in (
+        (("find", "tiny.json", "--method", "gnn"), "learn"),
+        (("find", "tiny.json", "--method", "expert"), "manip"),
+        (("info", "manip.json"), "manip"),
+        (("slam", "--dataset", "w100.graph", "--png", "out/slam.png"), "viz"),
+        (("slam", "--dataset", "w100.graph", "--rrd", "out/slam.rrd"), "viz"),
+        (("generate", "--setting", "tiny", "--n", "1", "--out", "d"), "manip"),
+        (("demo",), "manip,learn,viz"),
+        (("evaluate", "--help"), "learn"),
+        (("plan",), "tamp,manip"),
+    ):
         out = core_fnlp(core_site, tmp_path, *args)
         assert out.returncode in (1, 2) and out.stdout == "", (args, out.stderr)  # the CLI's input and usage errors
         assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
@@ -142,8 +154,10 @@ def test_a_missing_extra_is_named_in_one_line(core_site: Path, tmp_path: Path) -
     assert out.returncode == 0, out.stderr
     assert out.stdout.splitlines() == [
         "method 'gnn' needs the learn extra: pip install 'gtsam-fnlp[learn]'",
-        ("Rerun recordings (gtsam_fnlp.rerun_log) needs the viz extra: pip install 'gtsam-fnlp[viz]' (No module "
-         "named 'rerun')"),
+        (
+            "Rerun recordings (gtsam_fnlp.rerun_log) needs the viz extra: pip install 'gtsam-fnlp[viz]' (No module "
+            "named 'rerun')"
+        ),
     ]
 
 
@@ -164,10 +178,13 @@ def test_an_extra_whose_metadata_is_installed_but_import_fails_is_named_too(tmp_
     """)
     out = subprocess.run([sys.executable, "-c", TINY + "nlp.save('nlp.json')"], check=False, cwd=tmp_path)
     assert out.returncode == 0
-    out = subprocess.run([sys.executable, "-c", code], check=False, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", code], check=False, cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode in (1, 2) and out.stderr.count("\n") == 1 and out.stderr.startswith("fnlp find: error: ")
-    assert out.stderr.strip().endswith("method 'gnn' needs the learn extra: pip install 'gtsam-fnlp[learn]' "
-                                       "(No module named 'torch')"), out.stderr
+    assert out.stderr.strip().endswith(
+        "method 'gnn' needs the learn extra: pip install 'gtsam-fnlp[learn]' (No module named 'torch')"
+    ), out.stderr
 
 
 def test_the_full_install_offers_every_plugin() -> None:
@@ -178,8 +195,11 @@ def test_ranges_not_pins_and_constraints_hold_the_installed_set() -> None:
     requires = [Requirement(r) for r in distribution("gtsam-fnlp").requires]
     assert sorted(r.name for r in requires if r.marker is None) == ["gtsam", "numpy", "scipy"]
     assert not [str(r) for r in requires if any(s.operator == "==" for s in r.specifier)]
-    pinned = dict(line.split("==") for line in (ROOT / "constraints.txt").read_text().splitlines()
-                  if line and not line.startswith("#"))
+    pinned = dict(
+        line.split("==")
+        for line in (ROOT / "constraints.txt").read_text().splitlines()
+        if line and not line.startswith("#")
+    )
     assert pinned == _constraints_tool().closure(), "constraints.txt is stale: run `make constraints`"
     for r in requires:
         if r.name in pinned:

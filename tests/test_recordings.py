@@ -28,15 +28,16 @@ def manip(tmp_path_factory):
     scene = two_arm_scene()
     nlp = build_nlp(scene, UNREACHABLE)
     conflicts = find_conflicts(nlp, method="expert")
-    path = record(tmp_path_factory.mktemp("rec") / "m.rrd", scene, UNREACHABLE, nlp, conflicts,
-                  values=nlp.solve().values)
+    path = record(
+        tmp_path_factory.mktemp("rec") / "m.rrd", scene, UNREACHABLE, nlp, conflicts, values=nlp.solve().values
+    )
     return scene, nlp, conflicts, path, recording_entities(path)
 
 
 def test_fixed_parts_are_static_and_z_is_up(manip) -> None:
     scene, _, _, path, entities = manip
     assert entities["/world"].static == {"ViewCoordinates:xyz"}
-    (_, (xyz,)), = recording_rows(path, "/world", "ViewCoordinates:xyz", TIMELINE)
+    ((_, (xyz,)),) = recording_rows(path, "/world", "ViewCoordinates:xyz", TIMELINE)
     assert xyz == [d.value for d in rr.ViewCoordinates.RIGHT_HAND_Z_UP.coordinates]  # right, forward, up
     assert {"Boxes3D:centers", "Boxes3D:half_sizes"} <= entities["/world/tables"].static
     assert not entities["/world/tables"].temporal
@@ -54,7 +55,10 @@ def test_panda_meshes_once_static_links_move_per_keyframe(manip) -> None:
     assert len(names) >= 10 and {"panda_link0_0", "panda_hand_0", "panda_leftfinger_0"} <= set(names)
     for r in scene.robots:
         for name in names:
-            link, mesh = entities[f"/world/robots/{r.name}/links/{name}"], entities[f"/world/robots/{r.name}/links/{name}/mesh"]
+            link, mesh = (
+                entities[f"/world/robots/{r.name}/links/{name}"],
+                entities[f"/world/robots/{r.name}/links/{name}/mesh"],
+            )
             assert set(MESH) <= mesh.static and not set(MESH) & set(mesh.temporal)  # the mesh once, never again
             assert mesh.times(TIMELINE, "Mesh3D:albedo_factor") == keyframes  # only its tint per keyframe
             assert link.times(TIMELINE, "Transform3D:translation") == keyframes and not link.static
@@ -67,16 +71,23 @@ def test_conflict_is_highlighted_at_every_keyframe(manip) -> None:
     _, nlp, conflicts, path, entities = manip
     (conflict,) = conflicts
     red = rgba32(conflict_color(0))
-    highlight = ["/factor_graph", "/factor_graph/labels", "/world/conflicts/0/objects", "/world/conflicts/0/robots",
-                 "/world/conflicts/0/constraints", "/world/conflicts/0/constraints/edges", "/log/conflicts"]
+    highlight = [
+        "/factor_graph",
+        "/factor_graph/labels",
+        "/world/conflicts/0/objects",
+        "/world/conflicts/0/robots",
+        "/world/conflicts/0/constraints",
+        "/world/conflicts/0/constraints/edges",
+        "/log/conflicts",
+    ]
     for t in range(len(UNREACHABLE) + 1):
         for entity in highlight:
             assert entities[entity].shown_at(TIMELINE, t), (entity, t)
-    (_, colors), = recording_rows(path, "/factor_graph", "GraphNodes:colors", TIMELINE)
+    ((_, colors),) = recording_rows(path, "/factor_graph", "GraphNodes:colors", TIMELINE)
     ids = [f"v{k}" for k in nlp.keys] + [f"c{c.index}" for c in nlp.constraints]
     in_conflict = {f"v{k}" for k in conflict.variables} | {f"c{i}" for i in conflict.constraints}
     assert {i for i, c in zip(ids, colors) if c == red} == in_conflict
-    (_, labels), = recording_rows(path, "/world/conflicts/0/constraints", "Points3D:labels", TIMELINE)
+    ((_, labels),) = recording_rows(path, "/world/conflicts/0/constraints", "Points3D:labels", TIMELINE)
     assert sorted(labels) == sorted(nlp.constraints[i].name for i in conflict.constraints)
     (text,) = recording_texts(path, "/log/conflicts")
     assert "place b1 on t3 with r1" in text

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 
 import pytest
-
-from dataclasses import replace
 
 from gtsam_fnlp import FeasibilityOracle, verify_conflict
 from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraphFormatError, load
@@ -87,9 +87,7 @@ def test_conflicts_are_minimal(fixture: str, request: pytest.FixtureRequest) -> 
 
 def test_malformed_g2o_names_the_line(tmp_path) -> None:
     path = tmp_path / "bad.g2o"
-    path.write_text(
-        "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1.0 0.0 zero 1 0 0 1 0 1\n", encoding="utf-8"
-    )
+    path.write_text("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1.0 0.0 zero 1 0 0 1 0 1\n", encoding="utf-8")
     with pytest.raises(PoseGraphFormatError, match=r"bad\.g2o:3: EDGE_SE2 field 'zero' is not a number"):
         load(str(path))
     path.write_text("VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n", encoding="utf-8")
@@ -123,7 +121,10 @@ def test_recording_read_back(w100: Run, tmp_path) -> None:
     conflicts = w100.detection.conflicts
     for i in range(len(conflicts)):
         (_, (color,)), _ = recording_rows(rrd, f"/world/conflicts/{i}", "Points2D:colors", TIMELINE)
-        assert color == rgba32(conflict_color(i)) and entities[f"/world/conflicts/{i}/closures"].times(TIMELINE) == {0, 1}
+        assert color == rgba32(conflict_color(i)) and entities[f"/world/conflicts/{i}/closures"].times(TIMELINE) == {
+            0,
+            1,
+        }
     assert len({conflict_color(i) for i in range(len(conflicts))}) == len(conflicts)  # each its own colour
     (_, colors), _ = recording_rows(rrd, "/world/loop_closures/rejected", "LineStrips2D:colors", TIMELINE)
     owner = first_conflict(w100)
@@ -133,8 +134,19 @@ def test_recording_read_back(w100: Run, tmp_path) -> None:
 
 
 def test_cli_json() -> None:
-    cmd = [sys.executable, "-m", "slam_demo.cli", "slam", "--dataset", "w100.graph", "--outliers", "5",
-           "--seed", "0", "--json"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "slam_demo.cli",
+        "slam",
+        "--dataset",
+        "w100.graph",
+        "--outliers",
+        "5",
+        "--seed",
+        "0",
+        "--json",
+    ]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True, timeout=120)
     doc = json.loads(out.stdout)
     assert {"flagged_edges", "conflicts", "solves", "seconds", "precision", "recall"} <= set(doc)
@@ -168,7 +180,7 @@ def test_trusted_graph_paths_are_shortest_trusted_and_avoid_banned_poses() -> No
             if path is None:
                 continue
             assert len(path) == len(bfs) and path[0] == e.i and path[-1] == e.j
-            assert all(q in graph.adjacency[p] for p, q in zip(path, path[1:]))
+            assert all(q in graph.adjacency[p] for p, q in itertools.pairwise(path))
             assert not set(path[1:-1]) & banned
             longer += len(path) - 1 > EXACT_HOPS
             banned = frozenset(path[1:-1])

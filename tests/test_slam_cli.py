@@ -17,8 +17,21 @@ FNLP = shutil.which("fnlp", path=os.path.dirname(sys.executable)) or shutil.whic
 @pytest.mark.skipif(FNLP is None, reason="the fnlp entry point is not installed (pip install -e .)")
 def test_fnlp_slam_json_and_recording(tmp_path) -> None:
     rrd, png = tmp_path / "w100.rrd", tmp_path / "w100.png"
-    cmd = [FNLP, "slam", "--dataset", "w100.graph", "--outliers", "10", "--seed", "0", "--json",
-           "--rrd", str(rrd), "--png", str(png)]
+    cmd = [
+        FNLP,
+        "slam",
+        "--dataset",
+        "w100.graph",
+        "--outliers",
+        "10",
+        "--seed",
+        "0",
+        "--json",
+        "--rrd",
+        str(rrd),
+        "--png",
+        str(png),
+    ]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True, timeout=120)
     doc = json.loads(out.stdout)  # the whole of stdout is one JSON document
     assert doc["precision"] >= 0.95 and doc["recall"] >= 0.95
@@ -37,8 +50,24 @@ def test_fnlp_slam_bad_file(tmp_path) -> None:
 
 def test_slam_bench_writes_runs_means_and_plot(tmp_path) -> None:
     """The one benchmark command on w100: one row per run, their means, ours against GNC, the plot."""
-    cmd = [sys.executable, "-m", "slam_demo.bench", "--graphs", "w100.graph", "--rates", "0.05", "--modes", "random",
-           "grouped", "--seeds", "1", "--gnc-limit", "60", "--out", str(tmp_path)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "slam_demo.bench",
+        "--graphs",
+        "w100.graph",
+        "--rates",
+        "0.05",
+        "--modes",
+        "random",
+        "grouped",
+        "--seeds",
+        "1",
+        "--gnc-limit",
+        "60",
+        "--out",
+        str(tmp_path),
+    ]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True, timeout=300)
     doc = json.loads((tmp_path / "slam_bench.json").read_text())
     assert [(r["mode"], r["group_size"], r["outliers"]) for r in doc["rows"]] == [("random", 1, 10), ("grouped", 5, 10)]
@@ -50,6 +79,12 @@ def test_slam_bench_writes_runs_means_and_plot(tmp_path) -> None:
 
 
 def test_slam_bench_help_shows_defaults() -> None:
-    out = subprocess.run([sys.executable, "-m", "slam_demo.bench", "--help"], cwd=ROOT, capture_output=True, text=True,
-                         check=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "slam_demo.bench", "--help"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=60,
+    )
     assert "--quick" in out.stdout and "default: 3" in out.stdout and "w10000.graph" in out.stdout

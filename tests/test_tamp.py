@@ -35,8 +35,12 @@ from tamp.search import Planner
 
 SCENE = demo_scene()[0]
 UNREACHABLE = [Action("pick", "r2", "b3"), Action("place", "r2", "b3", support="t3")]  # t3 is beyond r2's reach
-WAITING = [Action("pick", "r2", "b3"), Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="b2"),
-           Action("place", "r2", "b3", support="t3")]  # the same, two steps of r1 in between
+WAITING = [
+    Action("pick", "r2", "b3"),
+    Action("pick", "r1", "b1"),
+    Action("place", "r1", "b1", support="b2"),
+    Action("place", "r2", "b3", support="t3"),
+]  # the same, two steps of r1 in between
 
 
 def far_table_scene():
@@ -68,7 +72,9 @@ def test_pddl_plans_a_two_block_tower() -> None:
     assert result.status == "plan" and len(result.actions) == 4
     frames = simulate(SCENE, result.actions)  # a valid action sequence, ending in the tower
     assert frames[-1]["b1"].name == "b2" and frames[-1]["b2"].name == "b3"
-    assert len(build_nlp(SCENE, result.actions)) == 5 * (2 + 2 * 4)  # built unchanged: 5 keyframes of 2 robots, 4 objects
+    assert len(build_nlp(SCENE, result.actions)) == 5 * (
+        2 + 2 * 4
+    )  # built unchanged: 5 keyframes of 2 robots, 4 objects
 
 
 def test_goal_errors_name_the_problem() -> None:
@@ -115,7 +121,11 @@ def test_lifting_excludes_only_plans_with_the_conflict(unreachable_conflict) -> 
     lifted = unreachable_conflict[2]
     keep = [
         [Action("pick", "r2", "b3"), Action("place", "r2", "b3", support="t1")],  # another table
-        [Action("pick", "r2", "b3"), Action("handover", "r1", "b3", giver="r2"), Action("place", "r1", "b3", support="t3")],
+        [
+            Action("pick", "r2", "b3"),
+            Action("handover", "r1", "b3", giver="r2"),
+            Action("place", "r1", "b3", support="t3"),
+        ],
         [Action("pick", "r2", "b3"), Action("place", "r2", "b3", support="t2"), Action("pick", "r1", "b3")],
     ]
     for plan in keep:
@@ -123,7 +133,10 @@ def test_lifting_excludes_only_plans_with_the_conflict(unreachable_conflict) -> 
     rng = np.random.default_rng(1)  # the planner's automaton and the whole-plan matcher agree
     for plan in (random_sequence(SCENE, int(rng.integers(2, 7)), rng) for _ in range(300)):
         assert Monitor([lifted]).contains(SCENE, plan) == bool(matches(lifted, SCENE, plan))
-    pick = lambda r, b: Event(1, frozenset({("moves", b), ("after", b, r)}), ())
+
+    def pick(r: str, b: str) -> Event:
+        return Event(1, frozenset({("moves", b), ("after", b, r)}), ())
+
     apart = LiftedConflict((pick("r1", "b1"), pick("r2", "b3")), ())  # no chain: either order
     both = [Action("pick", "r2", "b3"), Action("pick", "r1", "b1")]
     assert matches(apart, SCENE, both) == [(2, 1)]
@@ -144,8 +157,26 @@ def test_fnlp_plan_refutes_an_unreachable_place_then_plans_around_it(tmp_path) -
     scene_file, rrd = tmp_path / "scene.json", tmp_path / "plan.rrd"
     far_table_scene().save(scene_file)
     out = subprocess.run(
-        [sys.executable, "-m", "gtsam_fnlp.cli", "plan", "--scene", str(scene_file), "--goal", "on b1 t3",
-         "--method", "expert", "--rrd", str(rrd), "--json"], check=False, capture_output=True, text=True, timeout=300)
+        [
+            sys.executable,
+            "-m",
+            "gtsam_fnlp.cli",
+            "plan",
+            "--scene",
+            str(scene_file),
+            "--goal",
+            "on b1 t3",
+            "--method",
+            "expert",
+            "--rrd",
+            str(rrd),
+            "--json",
+        ],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr
     doc = json.loads(out.stdout)
     assert doc["status"] == "feasible" and doc["solution"]["feasible"] and doc["plans_tried"] == 2

@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 from gtsam_fnlp.errors import UnsettledConflictError
 from gtsam_fnlp.oracle import FeasibilityOracle
 
-Reducer = Callable[[FeasibilityOracle, Sequence[int]], frozenset[int]]
+Reducer = Callable[[FeasibilityOracle, Sequence[int]], frozenset[int] | None]  # None: the candidates are feasible
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,10 @@ class SelfChecking:
 
 
 def reduce_confirmed(
-    oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int], last_resort_strict: int = 0,
+    oracle: FeasibilityOracle,
+    reduce: Reducer,
+    candidates: Sequence[int],
+    last_resort_strict: int = 0,
     check_candidates: bool = True,
 ) -> frozenset[int] | None:
     """A minimal conflict within G[candidates], confirmed and verified; None if G[candidates] is feasible.

@@ -36,7 +36,9 @@ def enumerate_conflicts(
     for c in known:
         if not c or not c <= inside:
             raise ValueError(f"a known conflict must be a non-empty subset of the candidates, got {sorted(c)}")
-    found: list[tuple[frozenset[int], ConflictStats]] = [(frozenset(c), ConflictStats(0, 0.0)) for c in dict.fromkeys(known)]
+    found: list[tuple[frozenset[int], ConflictStats]] = [
+        (frozenset(c), ConflictStats(0, 0.0)) for c in dict.fromkeys(known)
+    ]
     queue: deque[frozenset[int]] = deque([frozenset()])
     visited: set[frozenset[int]] = set()
     last = oracle.stats()

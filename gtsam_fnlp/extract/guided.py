@@ -96,8 +96,13 @@ def guided_conflicts(
             for h in dict.fromkeys(tries):  # the narrowed set first, then (if it differs) the whole candidate
                 last_resort = last_resort_strict if everything and h == g else 0  # the whole graph: nothing else left
                 try:
-                    conflict = reduce_confirmed(oracle, reducer, _ordered(nlp, h, scores, order), last_resort,
-                                                check_candidates=check_narrowed or h == g)
+                    conflict = reduce_confirmed(
+                        oracle,
+                        reducer,
+                        _ordered(nlp, h, scores, order),
+                        last_resort,
+                        check_candidates=check_narrowed or h == g,
+                    )
                 except UnsettledConflictError:
                     if h != g:
                         continue  # the narrowed set is unsettled: reduce the whole candidate
@@ -126,7 +131,10 @@ def _ordered(nlp: FactoredNLP, g: frozenset[int], scores: Mapping[int, float], o
 
 
 def narrowed(
-    nlp: FactoredNLP, oracle: FeasibilityOracle, candidate: frozenset[int], scores: Mapping[int, float],
+    nlp: FactoredNLP,
+    oracle: FeasibilityOracle,
+    candidate: frozenset[int],
+    scores: Mapping[int, float],
     screened: bool = True,
 ) -> frozenset[int] | None:
     """The connected part of `candidate` under the smallest score threshold that keeps it infeasible.
@@ -164,7 +172,12 @@ def narrowed(
 
 
 def preferring_smaller(
-    nlp: FactoredNLP, reduce: Reducer, pool: frozenset[int], scores: Mapping[int, float], order: str, tries: int,
+    nlp: FactoredNLP,
+    reduce: Reducer,
+    pool: frozenset[int],
+    scores: Mapping[int, float],
+    order: str,
+    tries: int,
     avoid: Sequence[frozenset[int]] = (),
 ) -> Reducer:
     """`reduce`, but a conflict that its verification would check with more restarts is first traded for a smaller one.
