@@ -127,6 +127,8 @@ class FeasibilityOracle:
         self._stuck: dict[frozenset[int], SolveResult] = {}  # best failed result per set (local restarts only)
         self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
         self._searched_whole = False  # `search_whole` has run
+        # A failed search per set: the smallest set it tried and never solved (None: it tried none).
+        self._stalls: dict[tuple[frozenset[int], Search], frozenset[int] | None] = {}
 
     def known(self, variables: Iterable[int]) -> bool | None:
         """The answer if it follows from earlier solves, else None.
@@ -366,11 +368,28 @@ class FeasibilityOracle:
         s = frozenset(variables)
         if self.known(s) is True:
             return True
+        if (s, search) in self._stalls:  # it failed on S before: it would retry the starts that failed
+            return False
+        solved: dict[frozenset[int], bool] = {}
 
         def solve(subset: Sequence[int], start: gtsam.Values, fresh: bool = False) -> gtsam.Values | None:
-            return self.witness(subset) if self.solve_start(subset, start, first=first, fresh=fresh) else None
+            ok = self.solve_start(subset, start, first=first, fresh=fresh)
+            key = frozenset(subset)
+            solved[key] = solved.get(key, False) or ok
+            return self.witness(subset) if ok else None
 
-        return bool(search(self.nlp, sorted(s), solve)) and self.known(s) is True
+        if search(self.nlp, sorted(s), solve) and self.known(s) is True:
+            return True
+        never = [t for t, ok in solved.items() if not ok]
+        self._stalls[s, search] = min(never, key=len) if never else None
+        return False
+
+    def stalled(self, variables: Iterable[int]) -> frozenset[int] | None:
+        """Where a failed search got stuck inside S: the smallest subset of S (S itself included) that a search of S or
+        of a superset tried from every start it had and never solved. Where a conflict of S most likely lies."""
+        s = frozenset(variables)
+        inside = [t for t in self._stalls.values() if t is not None and t <= s]
+        return min(inside, key=len) if inside else None
 
     def search_whole(self) -> bool:
         """True iff the domain search, run at most once per oracle, solves the whole problem (`search`).

@@ -7,9 +7,11 @@ import dataclasses
 import gtsam
 import pytest
 
-from gtsam_fnlp import find_conflicts
+from gtsam_fnlp import find_conflicts, verify_conflict
 from gtsam_fnlp.errors import UnsettledConflictError
+from gtsam_fnlp.extract import confirmed
 from manip_factors.builder import LABEL_SOLVER, build_nlp
+from manip_factors.datagen import label_nlp
 from manip_factors.generate import random_problem
 from manip_factors.search import backtracking_search, keyframe_search
 
@@ -133,3 +135,22 @@ def test_backtracking_settles_a_plan_that_the_greedy_search_leaves_unsettled() -
     assert oracle.search(nlp.keys, backtracking_search)  # the same oracle, whose record holds the greedy choices
     verdict = nlp.config.criterion.judge(nlp, list(range(len(nlp.constraints))), oracle.witness(nlp.keys))
     assert verdict.feasible  # a certificate for the whole plan
+
+
+# 4 steps, 80 variables: LM fails the whole plan and the labeller's one reduction goes for steps 0-1, which turn out
+# feasible; the whole plan's search then stalls at step 2, where r1 cannot reach b2 on its far table.
+STALLED = ("blocks", 8100028)
+
+
+def test_a_plan_whose_search_stalls_gets_a_verified_conflict_from_where_it_stalled(monkeypatch) -> None:
+    nlp = build_nlp(*random_problem(*STALLED), LABEL_SOLVER)
+    (found,), oracle = label_nlp(nlp, 1, max_solves=100)
+    conflict = found[0]
+    assert verify_conflict(nlp, conflict).ok  # infeasible, and each one-smaller subset feasible
+    names = {nlp.variables[k].name for k in conflict}
+    assert "q[r1]@2" in names and "X[b2]@2" in names  # the robot and the block of the pick at step 2
+    assert oracle.stalled(nlp.keys) is not None and conflict <= oracle.stalled(nlp.keys)
+
+    monkeypatch.setattr(confirmed, "_reduce_stalled", lambda *args: None)
+    with pytest.raises(UnsettledConflictError):
+        label_nlp(build_nlp(*random_problem(*STALLED), LABEL_SOLVER), 1, max_solves=100)

@@ -47,7 +47,8 @@ def reduce_confirmed(
     on the whole set from that conflict's solution: None if it solves it; then, once per oracle, the domain's
     search on the whole problem (`FeasibilityOracle.search_whole`): None if it solves it.
     If no attempt survives, G[candidates] is confirmed itself: None when it is feasible after
-    all; else, with more `last_resort_strict` than the config's strict attempts, that many strict
+    all, or when the domain's search solves it; else one more reduction, of the set where the search stalled
+    (`_reduce_stalled`); else, with more `last_resort_strict` than the config's strict attempts, that many strict
     reductions follow (`reduce_strictly`), and then `UnsettledConflictError`. (The whole set is not
     verified: 12 global restarts of a whole Train plan solved none of three such plans.) A
     `SelfChecking` reducer replaces the first full check: None from it means G[candidates] is feasible.
@@ -80,9 +81,30 @@ def reduce_confirmed(
         return None
     if oracle.search(candidates):  # the domain's search found a solution: feasible, with a certificate
         return None
+    conflict = _reduce_stalled(oracle, reduce, candidates)
+    if conflict is not None:
+        return conflict
     if last_resort_strict > strict:
         return reduce_strictly(oracle, reduce, candidates, last_resort_strict)
     raise UnsettledConflictError(unsettled_message(oracle, len(candidates), attempts))
+
+
+def _reduce_stalled(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int]) -> frozenset[int] | None:
+    """A confirmed and verified conflict inside the set where a failed search stalled (`FeasibilityOracle.stalled`),
+    else None.
+
+    A search that solves a plan step by step and fails at one step has found where the plan breaks: the reductions of
+    the whole set may have gone for an earlier part that LM only found hard, while the stalled set ends with the step
+    that no start solves. Where it stalled at the last step the stalled set is the whole one, and this is one more
+    reduction of it, steered away from the refuted conflicts by their certified solutions.
+    """
+    stalled = oracle.stalled(candidates)
+    if stalled is None or oracle.is_feasible(stalled):
+        return None
+    conflict = reduce(oracle, sorted(stalled))
+    if conflict is not None and oracle.confirm(conflict) and oracle.verify(conflict):
+        return conflict
+    return None
 
 
 def unsettled_message(oracle: FeasibilityOracle, size: int, attempts: int) -> str:
