@@ -40,7 +40,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from gtsam_fnlp import FactoredNLP, ResidualCriterion, SolverConfig, find_conflicts
+from gtsam_fnlp import FactoredNLP, ResidualCriterion, RestartConfig, SolverConfig, find_conflicts
 from gtsam_fnlp.factors import custom_factor, numerical_jacobians, read_pose3
 
 SIGMA = 1e-3  # penalty noise of every constraint (the oracle's tolerance is 1e-3 too)
@@ -307,8 +307,8 @@ def bench_false_infeasible(rng: np.random.Generator, n_graphs: int) -> dict[str,
     """
     solvers: dict[str, Callable[[FactoredNLP], tuple[bool, int]]] = {
         "default": oracle_solve(SolverConfig()),
-        "restarts0": oracle_solve(SolverConfig(restarts=0)),
-        "restarts10": oracle_solve(SolverConfig(restarts=10)),
+        "restarts0": oracle_solve(SolverConfig(restarts=RestartConfig(count=0))),
+        "restarts10": oracle_solve(SolverConfig(restarts=RestartConfig(count=10))),
         "gtsam_default": gtsam_default_solve,
     }
     specs = [

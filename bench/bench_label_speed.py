@@ -16,7 +16,6 @@ proves fewer refutations makes more fake labels, and that count is the price of 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from typing import Any
 
@@ -24,42 +23,57 @@ from manip_factors.builder import LABEL_SOLVER
 from manip_factors.datagen import PAPER_SETTINGS, label_or_skip
 from manip_factors.search import backtracking_search
 
-# name -> (whole_first, overrides of manip_factors.builder.LABEL_SOLVER, the labeller's solver)
+# name -> (whole_first, changes of manip_factors.builder.LABEL_SOLVER by concern: `SolverConfig.replace`)
 VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "default": (True, {}),  # manip_factors.builder.LABEL_SOLVER as it is
     "prefix_first": (False, {}),
-    "stall_10_0.1pct": (True, {"stall_window": 10, "stall_decrease": 1e-3}),  # the core's stall rule
-    "stall_5_2pct": (True, {"stall_window": 5, "stall_decrease": 0.02}),
-    "stall_3_2pct": (True, {"stall_window": 3, "stall_decrease": 0.02}),
+    "stall_10_0.1pct": (True, {"lm": {"stall_window": 10, "stall_decrease": 1e-3}}),  # the core's stall rule
+    "stall_5_2pct": (True, {"lm": {"stall_window": 5, "stall_decrease": 0.02}}),
+    "stall_3_2pct": (True, {"lm": {"stall_window": 3, "stall_decrease": 0.02}}),
     # "screened_1", "lm_adaptive" and "screened_only" are LABEL_SOLVER's own settings, the same as "default": named so
     # that a command can set each against its alternatives
-    "screened_1": (True, {"screened_attempts": 1}),  # one reduction on provisional answers (LABEL_SOLVER's)
-    "screened_2": (True, {"screened_attempts": 2}),  # two
-    "screened_3": (True, {"screened_attempts": 3}),  # three (extraction's SOLVER)
-    "restart_cap_20": (True, {"restart_iterations": 20}),  # restarts stop at 20 iterations, not 30
+    "screened_1": (True, {"policy": {"screened_attempts": 1}}),  # one reduction on provisional answers (LABEL_SOLVER's)
+    "screened_2": (True, {"policy": {"screened_attempts": 2}}),  # two
+    "screened_3": (True, {"policy": {"screened_attempts": 3}}),  # three (extraction's SOLVER)
+    "restart_cap_20": (True, {"lm": {"restart_iterations": 20}}),  # restarts stop at 20 iterations, not 30
     "restart_cap_100": (
         True,
-        {"restart_iterations": 100},
+        {"lm": {"restart_iterations": 100}},
     ),  # restarts as long as the first run: the stall rule stops them
-    "short_verification": (True, {"verify_iterations": 30}),  # verification starts under a restart's cap, not 100
-    "backtracking": (True, {"search": backtracking_search}),  # the whole-plan search returns to earlier keyframes
-    "attempts_1_1": (True, {"screened_attempts": 1, "strict_attempts": 1}),  # one of each, not three and two
-    "no_retry": (True, {"retry_from_refuted": False}),  # no whole-set retry from a refuted conflict's solution
-    "verify_12_all": (True, {"verify_restarts_large": 0}),  # 12 verification restarts for large conflicts too, not 40
-    "lm_fixed": (True, {"adaptive_lambda": False, "diagonal_damping": False}),  # GTSAM's LM damping
-    "lm_adaptive": (True, {"adaptive_lambda": True, "diagonal_damping": False}),  # Nielsen's lambda rule
-    "lm_diagonal": (True, {"adaptive_lambda": False, "diagonal_damping": True}),  # Marquardt's diagonal damping
-    "lm_adaptive_diagonal": (True, {"adaptive_lambda": True, "diagonal_damping": True}),  # both
-    "screened_only": (True, {"strict_attempts": 0}),  # no reduction on full answers (SOLVER's)
-    "strict_2": (True, {"strict_attempts": 2}),  # ... two (the core's)
+    "short_verification": (
+        True,
+        {"lm": {"verify_iterations": 30}},
+    ),  # verification starts under a restart's cap, not 100
+    "backtracking": (
+        True,
+        {"policy": {"search": backtracking_search}},
+    ),  # the whole-plan search returns to earlier keyframes
+    "attempts_1_1": (
+        True,
+        {"policy": {"screened_attempts": 1, "strict_attempts": 1}},
+    ),  # one of each, not three and two
+    "no_retry": (
+        True,
+        {"policy": {"retry_from_refuted": False}},
+    ),  # no whole-set retry from a refuted conflict's solution
+    "verify_12_all": (
+        True,
+        {"verify": {"restarts_large": 0}},
+    ),  # 12 verification restarts for large conflicts too, not 40
+    "lm_fixed": (True, {"lm": {"adaptive_lambda": False, "diagonal_damping": False}}),  # GTSAM's LM damping
+    "lm_adaptive": (True, {"lm": {"adaptive_lambda": True, "diagonal_damping": False}}),  # Nielsen's lambda rule
+    "lm_diagonal": (True, {"lm": {"adaptive_lambda": False, "diagonal_damping": True}}),  # Marquardt's diagonal damping
+    "lm_adaptive_diagonal": (True, {"lm": {"adaptive_lambda": True, "diagonal_damping": True}}),  # both
+    "screened_only": (True, {"policy": {"strict_attempts": 0}}),  # no reduction on full answers (SOLVER's)
+    "strict_2": (True, {"policy": {"strict_attempts": 2}}),  # ... two (the core's)
     "confirm_10": (
         True,
-        {"confirm_restarts": 10},
+        {"verify": {"confirm_restarts": 10}},
     ),  # a conflict's confirmation: its witness starts and 10 restarts, not 30
-    "confirm_3": (True, {"confirm_restarts": 3}),  # ... and 3
-    "no_search": (True, {"search": None}),  # no keyframe search before a plan is called unsettled
+    "confirm_3": (True, {"verify": {"confirm_restarts": 3}}),  # ... and 3
+    "no_search": (True, {"policy": {"search": None}}),  # no keyframe search before a plan is called unsettled
     # the keyframe search only before a plan is called unsettled: not at the first refutation, not in verification
-    "search_unsettled_only": (True, {"search_on_refutation": False, "verify_search": None}),
+    "search_unsettled_only": (True, {"policy": {"search_on_refutation": False}, "verify": {"search": None}}),
 }
 
 
@@ -72,7 +86,7 @@ def _label(setting: str, seed: int, max_conflicts: int, variant: str, max_solves
         max_conflicts,
         whole_first=whole_first,
         max_solves=max_solves,
-        config=dataclasses.replace(LABEL_SOLVER, **overrides),
+        config=LABEL_SOLVER.replace(**overrides),
     )
     if record is None:
         return skip["error"], skip["seconds"], 0

@@ -3,7 +3,7 @@
 A labelled conflict is *fake* when an independent, stronger search finds G[C] feasible after
 all: LM with 40 restarts from another seed, or LM on C started from a fresh full solve of each
 one-smaller subset C \\ {v} (a start that already satisfies everything but v's constraints),
-or (with --local) 20 local restarts from another seed (`SolverConfig.restart_hops`).
+or (with --local) 20 local restarts from another seed (`SolverConfig.restarts.hops`).
 Feasible answers are certified by the criterion, so a fake conflict is a proven labelling
 error; a conflict that survives is infeasible as far as LM can tell. Also reports the share of
 whole plans the default solve calls infeasible that the 40-restart solve finds feasible.
@@ -18,18 +18,17 @@ import argparse
 import json
 import sys
 import time
-from dataclasses import replace
 
 import gtsam
 
 from gtsam_fnlp import FactoredNLP
-from gtsam_fnlp.solver import SolverConfig, solve, solve_component
+from gtsam_fnlp.solver import RestartConfig, SolverConfig, solve, solve_component
 from manip_factors.builder import build_nlp
 from manip_factors.datagen import label_nlp
 from manip_factors.generate import random_problem
 
-CHECK = SolverConfig(restarts=40, seed=777)
-LOCAL_CHECK = SolverConfig(restarts=20, seed=777, restart_hops=1, perturbation_cycle=3)
+CHECK = SolverConfig(seed=777, restarts=RestartConfig(count=40))
+LOCAL_CHECK = SolverConfig(seed=777, restarts=RestartConfig(count=20, hops=1, cycle=3))
 
 
 def fake(nlp: FactoredNLP, conflict: frozenset[int], local: bool = False) -> bool:
@@ -41,13 +40,13 @@ def fake(nlp: FactoredNLP, conflict: frozenset[int], local: bool = False) -> boo
     keys = sorted(conflict)
     if solve(nlp, keys, CHECK).feasible or (local and solve(nlp, keys, LOCAL_CHECK).feasible):
         return True
-    subsets = replace(nlp.config, adaptive_lambda=False, diagonal_damping=False)
+    subsets = nlp.config.replace(lm={"adaptive_lambda": False, "diagonal_damping": False})
     for v in keys:
         rest = solve(nlp, [k for k in keys if k != v], subsets)
         if rest.feasible:
             start = gtsam.Values(nlp.values)
             start.update(rest.values)
-            if solve_component(nlp, keys, replace(subsets, restarts=0), start).feasible:
+            if solve_component(nlp, keys, subsets.replace(restarts={"count": 0}), start).feasible:
                 return True
     return False
 

@@ -20,11 +20,13 @@ import statistics
 import sys
 import time
 
-from gtsam_fnlp import SolverConfig, find_conflicts
+from gtsam_fnlp import LMConfig, RestartConfig, SolverConfig, find_conflicts
 from manip_factors.builder import build_nlp
 from manip_factors.generate import SETTINGS, random_problem
 
-STRONG = SolverConfig(restarts=10, max_iterations=500, restart_iterations=150, stall_decrease=1e-4)
+STRONG = SolverConfig(
+    restarts=RestartConfig(count=10), lm=LMConfig(max_iterations=500, restart_iterations=150, stall_decrease=1e-4)
+)
 
 
 def median(xs: list[float]) -> float | None:

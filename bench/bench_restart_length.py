@@ -1,7 +1,7 @@
 """How long may a restart run? Verification starts on returned conflicts, LM under each iteration cap.
 
 On fresh plans that LM from the warm start calls infeasible, `find_conflicts(method="gnn")` returns one
-conflict each, verified under the shortest cap asked for (`SolverConfig.verify_iterations`). Every conflict then gets 40 global verification starts from each of three seed streams and its
+conflict each, verified under the shortest cap asked for (`SolverConfig.lm.verify_iterations`). Every conflict then gets 40 global verification starts from each of three seed streams and its
 grasp turns (`gtsam_fnlp.solver.verification_starts`), and LM runs from each start under every cap asked for.
 A start that solves the conflict refutes it. Reports per cap the starts that solve their conflict, the conflicts
 refuted, and the mean iterations of the starts that fail (the cost a cap saves). The stall rule of the solver
@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +36,7 @@ def conflicts(settings: list[str], n: int, seed: int, cap: int) -> list[tuple[st
     for setting in settings:
         for i in range(n):
             scene, actions = random_problem(setting, seed + i)
-            nlp = build_nlp(scene, actions, replace(SOLVER, verify_iterations=cap))
+            nlp = build_nlp(scene, actions, SOLVER.replace(lm={"verify_iterations": cap}))
             if nlp.solve().feasible:
                 continue
             try:
@@ -54,7 +53,7 @@ def runs(nlp: FactoredNLP, keys: list[int], caps: list[int]) -> dict[int, list[t
     """Per cap, (solved, iterations) of every verification start of the conflict: the same starts under each cap."""
     out: dict[int, list[tuple[bool, int]]] = {cap: [] for cap in caps}
     for stream in SEEDS:
-        config = replace(nlp.config, seed=stream, verify_restarts=STARTS, verify_restarts_large=STARTS)
+        config = nlp.config.replace(seed=stream, verify={"restarts": STARTS, "restarts_large": STARTS})
         for start in verification_starts(nlp, keys, config):
             for cap in caps:
                 result = solve_component(nlp, keys, config, runs=[start], start_cap=cap)

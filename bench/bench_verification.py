@@ -1,7 +1,7 @@
 """How much verification does a returned conflict need? Extraction under verification variants, each conflict attacked.
 
-Every conflict an extractor returns must first fail the config's verification (`SolverConfig.verify_restarts`,
-`verify_restarts_large`, `verify_starts`, and the domain's search `verify_search`): most of a method's
+Every conflict an extractor returns must first fail the config's verification (`SolverConfig.verify.restarts`,
+`verify.restarts_large`, `verify.starts`, and the domain's search `verify.search`): most of a method's
 seconds.
 On fresh plans of each setting this runs `find_conflicts(method="gnn")` and the Oracle (one Solve and one
 Reduce on the conflict the first variant found) under each variant of the manipulation solver's
@@ -27,7 +27,6 @@ import copy
 import json
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -46,28 +45,38 @@ from manip_factors.generate import random_problem
 from manip_factors.restarts import grasp_turns
 from manip_factors.search import grown_search, keyframe_search
 
-NO_SEARCHES: dict[str, Any] = {"search_on_refutation": False, "verify_search": None}
-# name -> overrides of manip_factors.builder.SOLVER
+
+def merged(*changes: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Changes of `SolverConfig.replace` by concern, one after the other: a later one wins field by field."""
+    out: dict[str, dict[str, Any]] = {}
+    for change in changes:
+        for concern, fields in change.items():
+            out[concern] = {**out.get(concern, {}), **fields}
+    return out
+
+
+NO_SEARCHES: dict[str, Any] = {"policy": {"search_on_refutation": False}, "verify": {"search": None}}
+# name -> changes of manip_factors.builder.SOLVER, by concern (`SolverConfig.replace`)
 VARIANTS: dict[str, dict[str, Any]] = {
     "default": {},
     # no search but on unsettled sets, and fewer global restarts, or the grasp turns alone
-    "global_4_12": {"verify_restarts": 4, "verify_restarts_large": 12, **NO_SEARCHES},
-    "global_0_12": {"verify_restarts": 0, "verify_restarts_large": 12, **NO_SEARCHES},
-    "turns_only": {"verify_restarts": 0, "verify_restarts_large": 0, **NO_SEARCHES},
-    "no_early_search": {"search_on_refutation": False},  # the domain's search only on a set left unsettled
-    "no_verify_search": {"verify_search": None},  # 12 / 40 restarts and the grasp turns, no search
-    "grown_verify_search": {"verify_search": grown_search},  # the keyframe search without its redraws
+    "global_4_12": merged(NO_SEARCHES, {"verify": {"restarts": 4, "restarts_large": 12}}),
+    "global_0_12": merged(NO_SEARCHES, {"verify": {"restarts": 0, "restarts_large": 12}}),
+    "turns_only": merged(NO_SEARCHES, {"verify": {"restarts": 0, "restarts_large": 0}}),
+    "no_early_search": {"policy": {"search_on_refutation": False}},  # the domain's search only on a set left unsettled
+    "no_verify_search": {"verify": {"search": None}},  # 12 / 40 restarts and the grasp turns, no search
+    "grown_verify_search": {"verify": {"search": grown_search}},  # the keyframe search without its redraws
     "no_searches": NO_SEARCHES,  # the search only on unsettled sets
-    "search_4_12": {"verify_restarts": 4, "verify_restarts_large": 12},  # with the search, fewer restarts
-    "search_no_turns": {"verify_starts": None},  # the search, the restarts, no grasp turns from the warm start
-    "search_only": {"verify_restarts": 0, "verify_restarts_large": 0},  # the search and grasp turns alone
+    "search_4_12": {"verify": {"restarts": 4, "restarts_large": 12}},  # with the search, fewer restarts
+    "search_no_turns": {"verify": {"starts": None}},  # the search, the restarts, no grasp turns from the warm start
+    "search_only": {"verify": {"restarts": 0, "restarts_large": 0}},  # the search and grasp turns alone
     # the whole-plan and unsettled searches never return to an earlier keyframe (`keyframe_search` without backtracks)
-    "greedy_search": {"search": keyframe_search},
+    "greedy_search": {"policy": {"search": keyframe_search}},
     # verification starts under a restart's cap of 30 iterations, not the first run's 100
-    "short_verification": {"verify_iterations": 30},
+    "short_verification": {"lm": {"verify_iterations": 30}},
     # every restart may run as long as the first run, not only the verification starts
-    "cap_100": {"restart_iterations": 100},
-    "cap_100_search_4_12": {"restart_iterations": 100, "verify_restarts": 4, "verify_restarts_large": 12},
+    "cap_100": {"lm": {"restart_iterations": 100}},
+    "cap_100_search_4_12": {"lm": {"restart_iterations": 100}, "verify": {"restarts": 4, "restarts_large": 12}},
 }
 SETTINGS = ("train", "blocks", "robots", "actions")
 ATTACK_SEED = 777  # bench_labels.py's CHECK seed
@@ -78,7 +87,7 @@ def attack(nlp: FactoredNLP, conflict: frozenset[int]) -> bool:
     keys = sorted(conflict)
     if fake(nlp, conflict, local=True):
         return True
-    one_run = replace(nlp.config, restarts=0)
+    one_run = nlp.config.replace(restarts={"count": 0})
     for start in grasp_turns(nlp, keys):
         full = gtsam.Values(nlp.values)
         full.update(start)
@@ -90,14 +99,14 @@ def attack(nlp: FactoredNLP, conflict: frozenset[int]) -> bool:
         return result.values if result.feasible else None
 
     attacker = copy.copy(nlp)  # the search's redraws from another seed than any verification's
-    attacker.config = replace(nlp.config, seed=ATTACK_SEED)
+    attacker.config = nlp.config.replace(seed=ATTACK_SEED)
     return keyframe_search(attacker, keys, solve)
 
 
 def configured(nlp: FactoredNLP, variant: str) -> FactoredNLP:
     """The same plan (its features shared) solved under a variant of `SOLVER`, with batches of its own to build."""
     other = copy.copy(nlp)
-    other.config = replace(SOLVER, **VARIANTS[variant])
+    other.config = SOLVER.replace(**VARIANTS[variant])
     other._batches = BatchCache()
     return other
 

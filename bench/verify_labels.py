@@ -3,11 +3,11 @@
 With `--drop-conflicts` a record keeps the conflicts that survive and loses only the refuted ones
 (it is skipped when none survives): for a set labelled with several conflicts per NLP, where the
 later and larger conflicts are the ones verification refutes. Verification is the current labeller's
-(`SolverConfig.verify_restarts`, and `verify_restarts_large` for a conflict over `large_conflict`
+(`SolverConfig.verify.restarts`, and `verify.restarts_large` for a conflict over `large_conflict`
 variables), so it can also clean a set labelled before a stronger verification. `--partial` reads
 the finished shards of a set still being labelled (DST is then partial too).
 
-`fnlp generate` now verifies each conflict before it keeps it (`SolverConfig.verify_restarts`:
+`fnlp generate` now verifies each conflict before it keeps it (`SolverConfig.verify.restarts`:
 global restarts on top of the confirmation). A set labelled before that may hold conflicts that
 verification proves feasible; this writes DST with those records moved to the manifest's
 `skipped` list (reason given), shard by shard, so DST has SRC's ranges and loads like any dataset.

@@ -28,7 +28,16 @@ from gtsam_fnlp.factors import custom_factor
 from gtsam_fnlp.nlp import Constraint, FactoredNLP, Variable
 from gtsam_fnlp.oracle import FeasibilityOracle
 from gtsam_fnlp.registry import available_methods, find_conflicts, register_method
-from gtsam_fnlp.solver import ChiSquareCriterion, ResidualCriterion, SolverConfig, SolveResult
+from gtsam_fnlp.solver import (
+    ChiSquareCriterion,
+    ExtractionPolicy,
+    LMConfig,
+    ResidualCriterion,
+    RestartConfig,
+    SolverConfig,
+    SolveResult,
+    VerifyConfig,
+)
 from gtsam_fnlp.verify import Verification, verify_conflict
 
 
@@ -51,21 +60,25 @@ __all__ = [
     "ConflictList",
     "ConflictStats",
     "Constraint",
+    "ExtractionPolicy",
     "FactoredNLP",
     "FeasibilityOracle",
     "FileFormatError",
     "FnlpError",
     "JacobianShapeError",
+    "LMConfig",
     "MalformedGraphError",
     "MethodNotApplicableError",
     "MissingExtraError",
     "PluginError",
     "ResidualCriterion",
+    "RestartConfig",
     "SolveResult",
     "SolverConfig",
     "UnknownMethodError",
     "Variable",
     "Verification",
+    "VerifyConfig",
     "__version__",
     "available_methods",
     "custom_factor",

@@ -88,8 +88,9 @@ class FeasibilityOracle:
     An infeasible one is LM failing from the initial values and from `restarts` perturbed
     ones. With `screen=True` the oracle answers from the first run alone and keeps that
     infeasible answer *provisional*; `confirm` runs `confirm_restarts` restarts on a conflict
-    before it is returned, unless a full answer on it or a subset already exists and the config's
-    `confirm_accepts_full` (the default) lets that stand in. Extractors then narrow down on cheap
+    before it is returned, unless a full answer on it or a subset already exists, which stands in
+    (making every conflict take the multi-start solve took about 4x longer to label Train NLPs, and
+    bench/bench_labels.py's attack proved as many conflicts feasible). Extractors then narrow down on cheap
     answers (most of a search's solves are infeasible, and restarts made up two thirds of their
     cost); each conflict they return is infeasible by at least a full answer and minimal by
     certified feasible answers.
@@ -108,7 +109,7 @@ class FeasibilityOracle:
         self.max_solves = max_solves  # a budget: the solve after the last one allowed raises SolveBudgetError
         self.config = config or nlp.config
         self.infer = infer
-        self.screen = screen and self.config.confirm_restarts > 0  # without restarts run 0 is the full solve
+        self.screen = screen and self.config.verify.confirm_restarts > 0  # without restarts run 0 is the full solve
         # Warm start (off by default): every solve begins from the latest feasible solution known for
         # each variable. On small manipulation NLPs it cuts neither solves nor time, and it makes a
         # verdict depend on the order of earlier queries.
@@ -123,7 +124,6 @@ class FeasibilityOracle:
         self._feasible: list[frozenset[int]] = []
         self._infeasible = _SubsetIndex()  # confirmed by the full solve
         self._provisional = _SubsetIndex()  # infeasible by the first run alone
-        self._confirmed = _SubsetIndex()  # infeasible by a confirmation's multi-start solve
         self._stuck: dict[frozenset[int], SolveResult] = {}  # best failed result per set (local restarts only)
         self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
         self._searched_whole = False  # `search_whole` has run
@@ -160,7 +160,6 @@ class FeasibilityOracle:
         self._provisional.discard(s)
         if feasible:  # a certified answer overturns every infeasible one on S or a subset of it
             self._infeasible.drop_subsets_of(s)
-            self._confirmed.drop_subsets_of(s)
             self._provisional.drop_subsets_of(s)
 
     def is_feasible(self, variables: Iterable[int]) -> bool:
@@ -199,8 +198,7 @@ class FeasibilityOracle:
         if self.known(s) is True:
             return False
         components = sorted(self.nlp.connected_components(s), key=len)
-        settled = self._infeasible if self.config.confirm_accepts_full else self._confirmed
-        if any(settled.any_subset_of(c) for c in (s, *components)):  # a full answer / a confirmation says so
+        if any(self._infeasible.any_subset_of(c) for c in (s, *components)):  # a full answer / a confirmation says so
             return True
         for c in components:
             if self.known(c) is not True and not self._solve(c, full=True):
@@ -210,7 +208,7 @@ class FeasibilityOracle:
 
     def verify(self, variables: Iterable[int]) -> bool:
         """True iff G[S], answered infeasible, also fails the config's verification starts (`verification_starts`)
-        and the config's `verify_search`.
+        and the config's `verify.search`.
 
         Called on a conflict before an extractor returns it. False means G[S] is feasible after
         all: the answer and its witness are kept, so the next reduction looks elsewhere. With no
@@ -219,9 +217,9 @@ class FeasibilityOracle:
         s = frozenset(variables)
         if self.known(s) is True:
             return False
-        searches = self.config.verify_search is not None
+        searches = self.config.verify.search is not None
         nothing_to_try = (
-            self.config.verify_starts is None and verification_count(self.config, len(s)) <= 0 and not searches
+            self.config.verify.starts is None and verification_count(self.config, len(s)) <= 0 and not searches
         )
         if nothing_to_try or s in self._verified:
             return True
@@ -231,11 +229,11 @@ class FeasibilityOracle:
                 if self.known(c) is True:
                     continue
                 # Verification solves run long: the search's as first runs, the starts under `verify_iterations`.
-                if searches and self.search(c, self.config.verify_search, first=True):
+                if searches and self.search(c, self.config.verify.search, first=True):
                     continue
                 starts = verification_starts(self.nlp, sorted(c), self.config)
-                cap = self.config.verify_iterations
-                cap = self.config.max_iterations if cap is None else cap
+                cap = self.config.lm.verify_iterations
+                cap = self.config.lm.max_iterations if cap is None else cap
                 if not starts or not self._run(c, starts, start_cap=cap):  # none solved it: the answer stands
                     self._verified.add(s)
                     return True
@@ -261,21 +259,20 @@ class FeasibilityOracle:
         witness of each one-smaller subset (a start that satisfies all but one variable's
         constraints) and from fresh solutions of `confirm_subsets` of them, then runs
         0..confirm_restarts, skipping the runs that already failed on this very set. `confirm`
-        accepts a set without solving when such a confirmation (or, with the config's
-        `confirm_accepts_full`, any full answer) already holds one of its subsets infeasible.
+        accepts a set without solving when a full answer already holds one of its subsets infeasible.
         """
         if not self.screen:
             if component in self._provisional:  # run 0 already failed here: only the restarts are left
-                if not self.config.restarts:
+                if not self.config.restarts.count:
                     self.record(component, False)
                     return False
-                return self._run(component, range(1, 1 + self.config.restarts))
+                return self._run(component, range(1, 1 + self.config.restarts.count))
             return self._run(component, None)
         if not full:
             return self._run(component, (0,))
         members = sorted(component)
         witnesses = [self.witness(component - {v}) for v in members]
-        for v in _spread(members, self.config.confirm_subsets):
+        for v in _spread(members, self.config.verify.confirm_subsets):
             witnesses.append(self._fresh_witness(component - {v}))
         starts: list[int | gtsam.Values] = []
         for witness in witnesses:
@@ -284,12 +281,13 @@ class FeasibilityOracle:
                 start.update(witness)
                 starts.append(start)
         # Skip the runs that already failed on this very set: run 0 (screened) or 0..restarts (a full answer).
-        first = 1 + self.config.restarts if self._known.get(component) is False else int(component in self._provisional)
-        runs = [*starts, *range(first, 1 + self.config.confirm_restarts)]
-        feasible = bool(runs) and self._run(component, runs)  # no run left: the full answer is all there is
-        if not feasible:
-            self._confirmed.add(component)
-        return feasible
+        first = (
+            1 + self.config.restarts.count
+            if self._known.get(component) is False
+            else int(component in self._provisional)
+        )
+        runs = [*starts, *range(first, 1 + self.config.verify.confirm_restarts)]
+        return bool(runs) and self._run(component, runs)  # no run left: the full answer is all there is
 
     def _spend(self) -> None:
         """Raise `SolveBudgetError` if one more solve would exceed `max_solves`."""
@@ -356,13 +354,13 @@ class FeasibilityOracle:
         return True
 
     def search(self, variables: Iterable[int], search: Search | None = None, first: bool = True) -> bool:
-        """True iff the domain's search (`search`, default `SolverConfig.search`) solves G[S]: S is then feasible,
+        """True iff the domain's search (`search`, default `SolverConfig.policy.search`) solves G[S]: S is then feasible,
         with a witness.
 
         Its solves are counted like any other, each with the first run's iteration cap (`first`) or a restart's;
         False when no search is configured.
         """
-        search = search or self.config.search
+        search = search or self.config.policy.search
         if search is None:
             return False
         s = frozenset(variables)
@@ -394,10 +392,10 @@ class FeasibilityOracle:
     def search_whole(self) -> bool:
         """True iff the domain search, run at most once per oracle, solves the whole problem (`search`).
 
-        Called when a conflict is refuted (`SolverConfig.search_on_refutation`): a solution of the whole problem
+        Called when a conflict is refuted (`SolverConfig.policy.search_on_refutation`): a solution of the whole problem
         answers every later question about its subsets at once. Later calls return what is known.
         """
-        if self._searched_whole or not self.config.search_on_refutation:
+        if self._searched_whole or not self.config.policy.search_on_refutation:
             return self.known(self.nlp.keys) is True
         self._searched_whole = True
         return self.search(self.nlp.keys)
@@ -435,7 +433,7 @@ class FeasibilityOracle:
         result = solve_component(
             self.nlp, sorted(component), self.config, self._start, runs, self._stuck.get(component), start_cap
         )
-        if not result.feasible and self.config.restart_hops is not None:
+        if not result.feasible and self.config.restarts.hops is not None:
             self._stuck[component] = result
         if result.feasible or runs != (0,):
             self.record(component, result.feasible)

@@ -18,13 +18,14 @@ damping, or at the iteration cap. Restarts get a smaller cap; verification start
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import zlib
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import lru_cache
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import gtsam
 import numpy as np
@@ -167,55 +168,72 @@ class Search(Protocol):
 
 
 @dataclass(frozen=True)
-class SolverConfig:
-    """How the oracle solves and judges a subgraph. Frozen: share it freely."""
+class LMConfig:
+    """One Levenberg–Marquardt run: its iteration caps, its stall rule and its damping."""
 
-    criterion: Criterion = field(default_factory=ResidualCriterion)
-    max_iterations: int = 100  # cap of the first LM run
+    max_iterations: int = 100  # cap of the first run
     restart_iterations: int = 30  # cap of each restart
     # Cap of each verification start (None: the first run's). A verification start is a claim's last test, and LM from
     # a far start is slow but steady: 5 of 14 starts that refuted manipulation conflicts ran past 30 iterations,
     # while a failing start stalls after about 20 either way (bench/bench_restart_length.py, docs/verification.md).
     verify_iterations: int | None = None
-    stall_window: int = 10  # stop a run whose error fell by less than stall_decrease
+    stall_window: int = 10  # a run stops when its error fell by less than stall_decrease
     stall_decrease: float = 1e-3  # (relative) over the last stall_window iterations
-    restarts: int = 2  # extra LM runs from perturbed initial values when the first fails
-    confirm_restarts: int = 30  # restarts before a conflict's infeasibility is confirmed (once per conflict)
-    # A full answer (LM plus `restarts`) on a subset stands in for the confirmation. Off, every
-    # returned conflict gets the multi-start solve: on Train NLPs labelling took about 4x longer
-    # and bench/bench_labels.py's attack still proved as many conflicts feasible.
-    confirm_accepts_full: bool = True
-    confirm_subsets: int = 0  # one-smaller subsets solved afresh as confirmation starts (stronger, slower)
+    lambda_initial: float = 1e-3
+    lambda_upper_bound: float = 1e7
+    # GTSAM's default damping is a fixed factor 10 on lambda and lambda * I. With `adaptive_lambda` lambda follows
+    # the gain ratio of each step (Nielsen's rule); with `diagonal_damping` it scales diag(JᵀJ) (Marquardt's), so
+    # joint angles and poses of different scales are damped alike.
+    adaptive_lambda: bool = False
+    diagonal_damping: bool = False
+
+
+@dataclass(frozen=True)
+class RestartConfig:
+    """The runs after a failed first one: how many, and from where."""
+
+    count: int = 2  # LM runs from perturbed initial values when the first fails
     perturbation: float = 0.5  # tangent-space std of restart r's perturbation: a multiple of this
-    perturbation_cycle: int = 0  # 0: restart r's std is r × perturbation; k > 0: 1..k × perturbation, repeated
+    cycle: int = 0  # 0: restart r's std is r × perturbation; k > 0: 1..k × perturbation, repeated
     # None: a restart perturbs every variable of the set; h >= 0: only those within h hops of the best
     # run's worst constraint (0: that constraint's own variables), the rest kept at that run's values.
-    restart_hops: int | None = None
+    hops: int | None = None
     sampler: Sampler | None = None  # a domain's restarts: every even restart draws its start from it
-    # Global restarts a conflict must also fail before an extractor returns it (`FeasibilityOracle.verify`):
-    # every variable perturbed by r × perturbation, r = 1..n, from a seed stream of their own. Local
-    # restarts keep most of a failed run and miss solutions far from it: 12 of these proved 8 of the 11
-    # labelled Train conflicts feasible that bench/bench_labels.py's attack proves feasible (0: off).
-    verify_restarts: int = 0
-    # More global verification restarts for a conflict of more than `large_conflict` variables (0: no more).
-    # LM's false "infeasible" answers grow with the set: on the held-out Train set's ten-conflict labels the
-    # 40-restart attack of bench/bench_labels.py proved 14 of 19 conflicts over 8 variables feasible, and
-    # none of the 35 smaller ones.
-    verify_restarts_large: int = 0
+
+
+@dataclass(frozen=True)
+class VerifyConfig:
+    """What a conflict must fail before an extractor returns it: its confirmation, then its verification."""
+
+    confirm_restarts: int = 30  # restarts before a conflict's infeasibility is confirmed (once per conflict)
+    confirm_subsets: int = 0  # one-smaller subsets solved afresh as confirmation starts (stronger, slower)
+    # Global restarts a conflict must also fail (`FeasibilityOracle.verify`): every variable perturbed by
+    # r × perturbation, r = 1..n, from a seed stream of their own. Local restarts keep most of a failed run and miss
+    # solutions far from it: 12 of these proved 8 of the 11 labelled Train conflicts feasible that
+    # bench/bench_labels.py's attack proves feasible (0: off).
+    restarts: int = 0
+    # More global restarts for a conflict of more than `large_conflict` variables (0: no more). LM's false
+    # "infeasible" answers grow with the set: on the held-out Train set's ten-conflict labels the 40-restart attack
+    # of bench/bench_labels.py proved 14 of 19 conflicts over 8 variables feasible, and none of the 35 smaller ones.
+    restarts_large: int = 0
     large_conflict: int = 8
-    # Starts a domain knows to try (`StartSet`), which a conflict must also fail before it is returned, after the
-    # global restarts: for manipulation, every held block's grasp turned to another face
-    # (`manip_factors.restarts.grasp_turns`), which Gaussian perturbation almost never reaches (None: none).
-    verify_starts: StartSet | None = None
+    # Starts a domain knows to try (`StartSet`), after the global restarts: for manipulation, every held block's
+    # grasp turned to another face (`manip_factors.restarts.grasp_turns`), which Gaussian perturbation almost never
+    # reaches (None: none).
+    starts: StartSet | None = None
+    search: Search | None = None  # a domain's search the conflict must also survive, tried first (None: none)
+
+
+@dataclass(frozen=True)
+class ExtractionPolicy:
+    """How hard an extractor works on a set before it calls it unsettled."""
+
     # A domain's search for a solution (`Search`), tried on a set before it is called unsettled: LM calls it
     # infeasible, yet no minimal conflict inside survives its checks. A solution found is a certificate.
     search: Search | None = None
     # The search also runs once on the whole problem when a reduced conflict is first refuted: a refutation says
     # LM's infeasible answers on this problem are unreliable, and a solution of the whole settles every set in it.
     search_on_refutation: bool = True
-    # A search a conflict must also survive before it is returned (`FeasibilityOracle.verify`), tried before the
-    # restarts: a lighter one than `search` fits, as a conflict is small (None: none).
-    verify_search: Search | None = None
     # Reductions an extractor tries before it calls a set unsettled (`reduce_confirmed`): first on
     # provisional answers (while screening), then on full answers only; each result is confirmed and verified.
     screened_attempts: int = 3
@@ -225,14 +243,35 @@ class SolverConfig:
     # the labeller skipped as unsettled it solved 4, which are then labelled feasible; on 12 labelled ones it
     # changed no conflict and cost 3 solves (bench/bench_label_speed.py's variant "no_retry" turns it off).
     retry_from_refuted: bool = True
-    lambda_initial: float = 1e-3
-    lambda_upper_bound: float = 1e7
-    # LM's damping: GTSAM's default is a fixed factor 10 on lambda and lambda * I. With `adaptive_lambda`
-    # lambda follows the gain ratio of each step (Nielsen's rule); with `diagonal_damping` it scales
-    # diag(JᵀJ) (Marquardt's), so joint angles and poses of different scales are damped alike.
-    adaptive_lambda: bool = False
-    diagonal_damping: bool = False
+
+
+_CONCERNS = {"lm": LMConfig, "restarts": RestartConfig, "verify": VerifyConfig, "policy": ExtractionPolicy}
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """How the oracle solves and judges a subgraph, by concern. Frozen: share it freely."""
+
+    criterion: Criterion = field(default_factory=ResidualCriterion)
+    lm: LMConfig = field(default_factory=LMConfig)
+    restarts: RestartConfig = field(default_factory=RestartConfig)
+    verify: VerifyConfig = field(default_factory=VerifyConfig)
+    policy: ExtractionPolicy = field(default_factory=ExtractionPolicy)
     seed: int = 0
+
+    def replace(self, **changes: Any) -> SolverConfig:
+        """A copy with some fields changed; a concern takes its new value or a dict of the fields that change in it:
+        `config.replace(lm={"max_iterations": 50}, restarts={"count": 0}, seed=1)`."""
+        out: dict[str, Any] = {}
+        for name, value in changes.items():
+            if name in _CONCERNS and isinstance(value, dict):
+                unknown = sorted(set(value) - {f.name for f in fields(_CONCERNS[name])})
+                if unknown:
+                    raise TypeError(f"{_CONCERNS[name].__name__} has no field {', '.join(unknown)}")
+                out[name] = dataclasses.replace(getattr(self, name), **value)
+            else:
+                out[name] = value
+        return dataclasses.replace(self, **out)
 
 
 @dataclass
@@ -261,14 +300,14 @@ def _max_sigma(nlp: FactoredNLP, index: int) -> float | None:
 
 def _lm_params(config: SolverConfig, error_tol: float) -> gtsam.LevenbergMarquardtParams:
     params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(config.max_iterations)
+    params.setMaxIterations(config.lm.max_iterations)
     params.setRelativeErrorTol(0.0)
     params.setAbsoluteErrorTol(0.0)
     params.setErrorTol(error_tol)
-    params.setlambdaInitial(config.lambda_initial)
-    params.setlambdaUpperBound(config.lambda_upper_bound)
-    params.setUseFixedLambdaFactor(not config.adaptive_lambda)
-    params.setDiagonalDamping(config.diagonal_damping)
+    params.setlambdaInitial(config.lm.lambda_initial)
+    params.setlambdaUpperBound(config.lm.lambda_upper_bound)
+    params.setUseFixedLambdaFactor(not config.lm.adaptive_lambda)
+    params.setDiagonalDamping(config.lm.diagonal_damping)
     return params
 
 
@@ -291,12 +330,12 @@ def _run_lm(
     while len(history) <= cap and history[-1] > threshold:
         optimizer.iterate()
         error = optimizer.error()
-        if error >= history[-1] and optimizer.lambda_() >= config.lambda_upper_bound:
+        if error >= history[-1] and optimizer.lambda_() >= config.lm.lambda_upper_bound:
             break
         history.append(error)
-        if len(history) > config.stall_window:
-            before = history[-1 - config.stall_window]
-            if before - error < config.stall_decrease * before:
+        if len(history) > config.lm.stall_window:
+            before = history[-1 - config.lm.stall_window]
+            if before - error < config.lm.stall_decrease * before:
                 break
     return optimizer.values(), optimizer.iterations()
 
@@ -309,8 +348,8 @@ def restart_scale(config: SolverConfig, run: int) -> float:
     useful scales. On 36 labelled Train conflicts, 30 cycled restarts proved feasible 18 of the
     20 that bench/bench_labels.py's attack proves feasible, and none of the other 16.
     """
-    k = config.perturbation_cycle
-    return config.perturbation * (run if k <= 0 else 1 + (run - 1) % k)
+    k = config.restarts.cycle
+    return config.restarts.perturbation * (run if k <= 0 else 1 + (run - 1) % k)
 
 
 def _seed_for(config: SolverConfig, keys: Sequence[int], run: int, stream: int = 0) -> np.random.Generator:
@@ -330,15 +369,15 @@ _VERIFY_STREAM = 1
 
 
 def verification_count(config: SolverConfig, size: int) -> int:
-    """Global verification restarts for a set of `size` variables: `verify_restarts`, more for a large one."""
-    if size > config.large_conflict:
-        return max(config.verify_restarts, config.verify_restarts_large)
-    return config.verify_restarts
+    """Global verification restarts for a set of `size` variables: `verify.restarts`, more for a large one."""
+    if size > config.verify.large_conflict:
+        return max(config.verify.restarts, config.verify.restarts_large)
+    return config.verify.restarts
 
 
 def verification_starts(nlp: FactoredNLP, keys: Sequence[int], config: SolverConfig) -> list[gtsam.Values]:
     """The verification starts of G[keys]: `verification_count` global ones (the initial values, every key
-    perturbed), then the domain's (`config.verify_starts`).
+    perturbed), then the domain's (`config.verify.starts`).
 
     Seeded by the keys on a stream apart from the restarts', so a conflict's verification is the
     same whenever it is asked for and does not repeat a start its solves already tried.
@@ -347,11 +386,11 @@ def verification_starts(nlp: FactoredNLP, keys: Sequence[int], config: SolverCon
     count = verification_count(config, len(keys))
     initial = nlp.values.extract(keys)
     starts = [
-        perturbed(initial, keys, config.perturbation * run, _seed_for(config, keys, run, _VERIFY_STREAM))
+        perturbed(initial, keys, config.restarts.perturbation * run, _seed_for(config, keys, run, _VERIFY_STREAM))
         for run in range(1, count + 1)
     ]
-    if config.verify_starts is not None:
-        starts += [start.extract(keys) for start in config.verify_starts(nlp, keys)]
+    if config.verify.starts is not None:
+        starts += [start.extract(keys) for start in config.verify.starts(nlp, keys)]
     return starts
 
 
@@ -410,7 +449,7 @@ def solve_component(
     The oracle screens with run 0 alone and confirms a conflict with witness starts and restarts.
     A start of its own runs under `start_cap` iterations (default: a restart's cap); verification gives it more.
 
-    Local restarts (`config.restart_hops` not None): a restart re-draws only the variables within that
+    Local restarts (`config.restarts.hops` not None): a restart re-draws only the variables within that
     many hops of the best run's worst constraint (from the initial values, perturbed) and keeps the
     rest where the best run left them; `stuck`, a failed result on this very set from an earlier
     call, is the best run to begin with. On a large set a global restart breaks far more than it
@@ -432,16 +471,16 @@ def solve_component(
         # a copy: the values returned below get the free keys inserted, and `stuck` stays the caller's
         best = (Verdict(False, stuck.worst_constraint, stuck.worst_score), stuck.error, stuck.values.extract(keys))
     iterations = used_runs = 0
-    for run in range(1 + config.restarts) if runs is None else runs:
-        cap = config.restart_iterations
+    for run in range(1 + config.restarts.count) if runs is None else runs:
+        cap = config.lm.restart_iterations
         if isinstance(run, gtsam.Values):
             start_values = run.extract(keys)
             cap = cap if start_cap is None else start_cap
-        elif run > 0 and config.sampler is not None and run % 2 == 0:
-            start_values = config.sampler(nlp, keys, _seed_for(config, keys, run)).extract(keys)
-        elif run > 0 and config.restart_hops is not None and best is not None and best[0].worst_constraint is not None:
+        elif run > 0 and config.restarts.sampler is not None and run % 2 == 0:
+            start_values = config.restarts.sampler(nlp, keys, _seed_for(config, keys, run)).extract(keys)
+        elif run > 0 and config.restarts.hops is not None and best is not None and best[0].worst_constraint is not None:
             worst = nlp.constraints[best[0].worst_constraint]
-            around = nlp.neighborhood(worst.keys, config.restart_hops, keys)
+            around = nlp.neighborhood(worst.keys, config.restarts.hops, keys)
             redrawn = perturbed(initial, around, restart_scale(config, run), _seed_for(config, keys, run))
             start_values = best[2].extract(keys)
             start_values.update(redrawn.extract(around))
@@ -449,7 +488,7 @@ def solve_component(
             rng = _seed_for(config, keys, run)
             start_values = perturbed(initial, keys, restart_scale(config, run), rng)
         else:
-            start_values, cap = first, config.max_iterations
+            start_values, cap = first, config.lm.max_iterations
         result, used = _run_lm(graph, start_values, params, config, cap)
         iterations += used
         used_runs += 1

@@ -17,18 +17,28 @@ a robot's gripper, or another object). Constraints:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
 
-from gtsam_fnlp import Constraint, FactoredNLP, SolverConfig, Variable
+from gtsam_fnlp import (
+    Constraint,
+    ExtractionPolicy,
+    FactoredNLP,
+    LMConfig,
+    RestartConfig,
+    SolverConfig,
+    Variable,
+    VerifyConfig,
+)
 from gtsam_fnlp.factors import Term
 from manip_factors import factors as F
 from manip_factors.actions import Action, Parent, simulate
 from manip_factors.constraints import COLLISION_MARGIN
 from manip_factors.features import FEATURE_DIM, VarClass, features
 from manip_factors.geometry import bounding_radius, box
+from manip_factors.kinds import KIN_OF
 from manip_factors.reach import counted_reach_errors
 from manip_factors.restarts import grasp_turns
 from manip_factors.robot import Robot
@@ -87,8 +97,8 @@ class _NLPWriter:
 # Local restarts (one hop around the worst constraint). With three conflicts per NLP they cut the
 # provably fake labels of the held-out Train set from 21 of 36 to 17 of 31 and labelling time by 15 %
 # (bench/bench_labels.py --local). A conflict must then also fail 12 global
-# restarts (`verify_restarts`): local restarts miss the solutions far from a failed run. A conflict of
-# more than 8 variables must fail 40 (`verify_restarts_large`): those were most of the fake labels left.
+# restarts (`verify.restarts`): local restarts miss the solutions far from a failed run. A conflict of
+# more than 8 variables must fail 40 (`verify.restarts_large`): those were most of the fake labels left.
 #
 # Stall rule: a run stops when its error fell by less than 2 % over the last 5 iterations (the core's
 # default is 0.1 % over 10). On 1292 LM runs of Train and +Blocks labellings, every run that reached
@@ -125,23 +135,16 @@ class _NLPWriter:
 # A set that no reduction settles is solved keyframe by keyframe before it is called unsettled
 # (`search.keyframe_search`): each prefix from the previous one's solution, the robots where they were, or the
 # blocks held at the new keyframe turned to another grasp face. The same search runs once on the whole plan when
-# a reduced conflict is first refuted (`SolverConfig.search_on_refutation`), and every conflict must also fail it
-# before its restarts (`SolverConfig.verify_search`): grown keyframe by keyframe, a conflict that restarts and
+# a reduced conflict is first refuted (`SolverConfig.policy.search_on_refutation`), and every conflict must also fail it
+# before its restarts (`SolverConfig.verify.search`): grown keyframe by keyframe, a conflict that restarts and
 # grasp turns let through is solved (docs/verification.md). The search of a whole plan or an unsettled set backtracks
 # (`search.backtracking_search`): an earlier keyframe's choice, a handover's grasp say, can make a later step
 # impossible; the verification's search of a small conflict does not.
 SOLVER = SolverConfig(
-    restart_hops=1,
-    verify_restarts=12,
-    verify_restarts_large=40,
-    stall_window=5,
-    stall_decrease=0.02,
-    adaptive_lambda=True,
-    strict_attempts=0,
-    confirm_restarts=3,
-    verify_starts=grasp_turns,
-    search=backtracking_search,
-    verify_search=keyframe_search,
+    lm=LMConfig(stall_window=5, stall_decrease=0.02, adaptive_lambda=True),
+    restarts=RestartConfig(hops=1),
+    verify=VerifyConfig(confirm_restarts=3, restarts=12, restarts_large=40, starts=grasp_turns, search=keyframe_search),
+    policy=ExtractionPolicy(strict_attempts=0, search=backtracking_search),
 )
 
 # Labelling (`fnlp generate`) gives a plan up after one refuted screened reduction, not three
@@ -155,7 +158,9 @@ SOLVER = SolverConfig(
 # re-solves every later prefix afresh and spends the labeller's solve budget (+Robots 9700005 runs into it, and
 # +Robots takes 1.74x the seconds per NLP: `bench/bench_label_speed.py --variants default backtracking --settings
 # robots --n 6 --seed 9700000 --max-solves 100`), while a user's one plan is worth the answer it may get.
-LABEL_SOLVER = replace(SOLVER, screened_attempts=1, confirm_restarts=30, search=keyframe_search)
+LABEL_SOLVER = SOLVER.replace(
+    policy={"screened_attempts": 1, "search": keyframe_search}, verify={"confirm_restarts": 30}
+)
 
 
 def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None = None) -> FactoredNLP:
@@ -163,7 +168,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
 
     Solved by default with `SOLVER`: restarts re-draw only the neighbourhood of the worst constraint.
 
-    `SolverConfig(sampler=manip_factors.restarts.restart_sampler)` takes every other restart
+    `SolverConfig(restarts=RestartConfig(sampler=manip_factors.restarts.restart_sampler))` takes every other restart
     from other IK branches and grasp faces (an option; see that module).
     """
     frames = simulate(scene, actions)
@@ -220,7 +225,7 @@ def build_nlp(scene: Scene, actions: list[Action], config: SolverConfig | None =
             factor, kind = _pose_diff(scene, keys, robots, X, keys.x(o.name, t - 1), old, t)
             w.add(
                 factor,
-                kind.replace("PoseDiff", "Kin"),
+                KIN_OF[kind],
                 t,
                 (o.name, old.name, p.name),
                 f"Kin({o.name}: {old.name}→{p.name})",

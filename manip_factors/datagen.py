@@ -31,26 +31,8 @@ from gtsam_fnlp.extras import missing_extra
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.features import FEATURE_DIM
 from manip_factors.generate import SETTINGS
+from manip_factors.kinds import CONSTRAINT_KINDS, VARIABLE_KINDS
 
-VARIABLE_KINDS = ("robot_q", "object_abs", "object_rel")
-CONSTRAINT_KINDS = (
-    "Ref",
-    "JointLimits",
-    "Equal",
-    "Grasp",
-    "Pos",
-    "PoseDiffTable",
-    "PoseDiffGripper",
-    "PoseDiffObject",
-    "KinTable",
-    "KinGripper",
-    "KinObject",
-    "CollisionRobotRobot",
-    "CollisionRobotTable",
-    "CollisionRobotObject",
-    "CollisionObjectObject",
-    "CollisionObjectTable",
-)
 SCHEMA = Schema(VARIABLE_KINDS, CONSTRAINT_KINDS, FEATURE_DIM)
 PAPER_SETTINGS = ("train", "blocks", "robots", "actions")
 PAPER_SIZE = {"train": 4800, "blocks": 500, "robots": 500, "actions": 500}  # NLPs per setting in the paper

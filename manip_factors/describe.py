@@ -6,6 +6,7 @@ from collections import defaultdict
 
 from gtsam_fnlp import Conflict, FactoredNLP
 from manip_factors.actions import Action
+from manip_factors.kinds import BOOKKEEPING
 
 
 def actions_of(nlp: FactoredNLP) -> list[Action]:
@@ -36,7 +37,7 @@ def conflict_by_step(nlp: FactoredNLP, conflict: Conflict) -> dict[int, dict]:
                 ent.append(v.meta["entity"])
     for i in sorted(conflict.constraints):
         c = nlp.constraints[i]
-        if not c.kind.startswith(("Equal", "JointLimits", "Ref")) or len(conflict.constraints) < 4:
+        if c.kind not in BOOKKEEPING or len(conflict.constraints) < 4:
             steps[c.meta["step"]]["constraints"].append(c.name.rsplit("@", 1)[0])
     return dict(sorted(steps.items()))
 

@@ -20,6 +20,7 @@ from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.errors import MethodNotApplicableError
 from gtsam_fnlp.extract import enumerate_conflicts, quickxplain
 from gtsam_fnlp.extract.confirmed import Reducer, SelfChecking
+from manip_factors.kinds import SWITCH
 
 
 def _step(nlp: FactoredNLP, key: int) -> int:
@@ -65,7 +66,7 @@ def expert_reducer(nlp: FactoredNLP, whole_first: bool = True) -> Reducer:
 
 def is_switch(kind: str) -> bool:
     """A kinematic switch's constraint: Kin (KinTable, KinGripper, KinObject), Grasp or Pos; not PoseDiff*."""
-    return kind.startswith("Kin") or kind in ("Grasp", "Pos")
+    return kind in SWITCH
 
 
 def _actors_at(nlp: FactoredNLP, keys: Sequence[int], t: int) -> set[str]:

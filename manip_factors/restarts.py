@@ -2,7 +2,7 @@
 
 Measured on 15 labelled conflicts of Train NLPs, 20 starts each: Gaussian perturbation of every
 variable solved 7 of them at least once, this sampler 9, and each found some the other missed,
-so `SolverConfig(sampler=restart_sampler)` takes every other restart from here. It is an
+so `SolverConfig(restarts=RestartConfig(sampler=restart_sampler))` takes every other restart from here. It is an
 option, not the default: with it, labelling's fake-conflict share by `bench/bench_labels.py`
 (whose attack is Gaussian) was not lower on the NLPs measured.
 """
@@ -41,7 +41,7 @@ QUARTER_TURNS = (1, 2, 3)  # the other grasp faces about a block's vertical axis
 
 
 def grasp_turns(nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]:
-    """Verification starts (`SolverConfig.verify_starts`): the initial values with the grasps of the blocks held in
+    """Verification starts (`SolverConfig.verify.starts`): the initial values with the grasps of the blocks held in
     G[keys] turned by a quarter, a half and three quarters about the block's z, all blocks alike, then (with more
     than one block) each block alone; the arms stay at their warm start, for LM to follow the grasp.
 

@@ -1,4 +1,4 @@
-"""A plan solved keyframe by keyframe: manipulation's search before a set is called unsettled (`SolverConfig.search`).
+"""A plan solved keyframe by keyframe: manipulation's search before a set is called unsettled (`SolverConfig.policy.search`).
 
 LM on a whole plan from the warm start can stall where the plan, grown one keyframe at a time, solves. Prefix
 0..t starts from the solution of 0..t-1 with keyframe t's new variables at the plan's warm start; where one run
@@ -109,11 +109,11 @@ def _starts(
         return
     rng = np.random.default_rng([nlp.config.seed, keys_digest(prefix)])
     for r in range(REDRAWS):
-        yield perturbed(start, new, nlp.config.perturbation * (1 + r % 3), rng)
+        yield perturbed(start, new, nlp.config.restarts.perturbation * (1 + r % 3), rng)
 
 
 def grown_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:
-    """The keyframe search without its Gaussian redraws: a lighter `SolverConfig.verify_search`.
+    """The keyframe search without its Gaussian redraws: a lighter `SolverConfig.verify.search`.
 
     A conflict's earlier keyframes are feasible without its last, so growing it from their solution costs a few
     short solves. It lets through fakes that the thorough search solves by a redraw (docs/verification.md).

@@ -23,7 +23,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from gtsam_fnlp import ChiSquareCriterion, FactoredNLP, SolverConfig
+from gtsam_fnlp import ChiSquareCriterion, FactoredNLP, LMConfig, RestartConfig, SolverConfig
 from slam_demo.io import LOOP_CLOSURE, PoseGraph
 
 PRIOR_SIGMA = 1e-6  # the first pose is fixed: it removes the gauge freedom of the subgraphs that hold it
@@ -49,7 +49,9 @@ def solver_config(confidence: float, gauge_dim: int, seed: int = 0) -> SolverCon
     here but time (an inconsistent cycle took 33 iterations with the core's defaults, 3–5 ms).
     """
     criterion = ChiSquareCriterion(confidence, gauge_dim)
-    return SolverConfig(criterion=criterion, max_iterations=50, restarts=0, stall_window=4, seed=seed)
+    return SolverConfig(
+        criterion=criterion, seed=seed, lm=LMConfig(max_iterations=50, stall_window=4), restarts=RestartConfig(count=0)
+    )
 
 
 def build_nlp(graph: PoseGraph, confidence: float = 0.99) -> FactoredNLP:

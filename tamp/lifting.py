@@ -59,6 +59,7 @@ from gtsam_fnlp import Conflict, FactoredNLP
 from gtsam_fnlp.errors import FnlpError
 from manip_factors.actions import Action, simulate
 from manip_factors.describe import actions_of
+from manip_factors.kinds import KIN, POSE_DIFF
 from manip_factors.scene import Scene
 
 Literal = tuple[str, ...]
@@ -157,11 +158,11 @@ def constraint_literals(kind: str, entities: Sequence[str]) -> list[Literal]:
         return [("initial",)]
     if kind in ("JointLimits", "CollisionRobotRobot", "CollisionRobotTable"):
         return []
-    if kind.startswith("PoseDiff"):
+    if kind in POSE_DIFF:
         return [("after", entities[0], entities[1])]
     if kind == "Equal":
         return [("still", entities[0])]
-    if kind.startswith("Kin"):
+    if kind in KIN:
         return [("before", entities[0], entities[1]), ("after", entities[0], entities[2])]
     if kind in ("Grasp", "Pos"):
         return [("moves", entities[0]), ("after", entities[0], entities[1])]
@@ -225,7 +226,7 @@ def lift(nlp: FactoredNLP, conflict: Conflict | Iterable[int], text: str = "") -
             return False
         uses = [(c.kind, c.meta["step"]) for c in readers[k]]
         return ("Equal", t) in uses and all(
-            (use == "Equal" and s in (t, t + 1)) or (use.startswith("Kin") and s == t + 1) for use, s in uses
+            (use == "Equal" and s in (t, t + 1)) or (use in KIN and s == t + 1) for use, s in uses
         )
 
     links = {k for k in keys if is_link(k)}
@@ -244,7 +245,7 @@ def lift(nlp: FactoredNLP, conflict: Conflict | Iterable[int], text: str = "") -
     chains = set()
     for c in cons:
         obj, t = c.meta["entities"][0], c.meta["step"]
-        if not (c.kind == "Equal" or c.kind.startswith("Kin")) or key_of.get(("object_rel", obj, t)) in links:
+        if not (c.kind == "Equal" or c.kind in KIN) or key_of.get(("object_rel", obj, t)) in links:
             continue  # not a reader of x[o]@t-1, or a link's own Equal
         k = key_of[("object_rel", obj, t - 1)]
         while k in links:

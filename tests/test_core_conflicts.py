@@ -69,7 +69,7 @@ def test_solve_counts_of_deletion_and_quickxplain() -> None:
     # (fresh solves of up to confirm_subsets one-smaller subsets, then one multi-start solve);
     # dropping an end of the chain leaves one component, dropping an inner variable splits it
     # and known parts are not re-solved
-    assert dl.stats.solves <= len(nlp) + 1 + min(len(dl[0].variables), nlp.config.confirm_subsets) + 1
+    assert dl.stats.solves <= len(nlp) + 1 + min(len(dl[0].variables), nlp.config.verify.confirm_subsets) + 1
     assert qx.stats.solves <= dl.stats.solves
 
 

@@ -6,7 +6,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from gtsam_fnlp import FactoredNLP, SolverConfig
+from gtsam_fnlp import FactoredNLP, LMConfig, RestartConfig, SolverConfig
 from gtsam_fnlp.solver import solve_component
 
 
@@ -21,8 +21,14 @@ def _badly_scaled() -> FactoredNLP:
 @pytest.mark.parametrize("adaptive", [False, True])
 def test_diagonal_damping_solves_a_badly_scaled_prior_in_fewer_iterations(adaptive: bool) -> None:
     nlp = _badly_scaled()
-    plain = solve_component(nlp, [0], SolverConfig(adaptive_lambda=adaptive, restarts=0))
-    scaled = solve_component(nlp, [0], SolverConfig(adaptive_lambda=adaptive, diagonal_damping=True, restarts=0))
+    plain = solve_component(
+        nlp, [0], SolverConfig(lm=LMConfig(adaptive_lambda=adaptive), restarts=RestartConfig(count=0))
+    )
+    scaled = solve_component(
+        nlp,
+        [0],
+        SolverConfig(lm=LMConfig(adaptive_lambda=adaptive, diagonal_damping=True), restarts=RestartConfig(count=0)),
+    )
     assert plain.feasible and scaled.feasible
     assert np.allclose(scaled.values.atVector(0), np.ones(2), atol=1e-3)
     # lambda * I swamps the light row's curvature (1e-4) until lambda has shrunk; lambda * diag(JᵀJ) does not
@@ -31,7 +37,9 @@ def test_diagonal_damping_solves_a_badly_scaled_prior_in_fewer_iterations(adapti
 
 def test_adaptive_lambda_changes_the_damping_schedule() -> None:
     nlp = _badly_scaled()
-    fixed = solve_component(nlp, [0], SolverConfig(restarts=0))
-    adaptive = solve_component(nlp, [0], SolverConfig(adaptive_lambda=True, restarts=0))
+    fixed = solve_component(nlp, [0], SolverConfig(restarts=RestartConfig(count=0)))
+    adaptive = solve_component(
+        nlp, [0], SolverConfig(lm=LMConfig(adaptive_lambda=True), restarts=RestartConfig(count=0))
+    )
     assert fixed.feasible and adaptive.feasible
     assert adaptive.iterations != fixed.iterations

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
@@ -22,11 +20,8 @@ def test_good_scores_cost_few_solves(reduce: str) -> None:
     guided = find_conflicts(nlp, method="guided", scores=perfect_scores(nlp, planted), reduce=reduce)
     assert guided[0].variables == frozenset({1}) and verify_conflict(nlp, guided[0].variables).ok
     # the smallest candidate is the conflict: its screening solve and its full solve, which stands
-    # in for the confirmation; nothing to reduce. Without that stand-in the confirmation is a third.
+    # in for the confirmation; nothing to reduce
     assert guided.stats.solves == 2
-    nlp.config = replace(nlp.config, confirm_accepts_full=False)
-    again = find_conflicts(nlp, method="guided", scores=perfect_scores(nlp, planted), reduce=reduce)
-    assert again[0].variables == frozenset({1}) and again.stats.solves == 3
     nlp, planted = point2_chain_with_chords()
     first = {frozenset({3, 4, 5, 6})}
     guided = find_conflicts(nlp, method="guided", scores=perfect_scores(nlp, first), reduce=reduce)
@@ -48,7 +43,7 @@ OPTIONS = {
 def test_random_and_adversarial_scores_still_give_minimal_conflicts(seed: int, options: dict) -> None:
     nlp, planted = point2_chain_with_chords()
     if "smaller_tries" in options:
-        nlp.config = replace(nlp.config, verify_restarts=1, verify_restarts_large=2, large_conflict=3)
+        nlp.config = nlp.config.replace(verify={"restarts": 1, "restarts_large": 2, "large_conflict": 3})
     rng = np.random.default_rng(seed)
     for scores in (
         {k: float(rng.uniform()) for k in nlp.keys},  # a random model
@@ -170,7 +165,7 @@ def test_a_large_conflict_is_traded_for_a_smaller_one_before_its_costlier_verifi
     nlp, _planted = two_disjoint_conflicts()
     ring = frozenset(range(100, 106))
     scores = {k: 0.1 if k in ring else 0.3 if k == 1 else 0.9 for k in nlp.keys}
-    nlp.config = replace(nlp.config, verify_restarts=1, verify_restarts_large=3, large_conflict=3)
+    nlp.config = nlp.config.replace(verify={"restarts": 1, "restarts_large": 3, "large_conflict": 3})
     plain = find_conflicts(nlp, method="guided", scores=scores)
     smaller = find_conflicts(nlp, method="guided", scores=scores, smaller_tries=1)
     assert plain[0].variables == ring
@@ -179,6 +174,6 @@ def test_a_large_conflict_is_traded_for_a_smaller_one_before_its_costlier_verifi
     both = find_conflicts(nlp, method="guided", scores=scores, smaller_tries=1, max_conflicts=2)
     assert [c.variables for c in both] == [frozenset({1}), ring]
     # with one restart count for every size nothing is traded: the search is for the verification's sake
-    nlp.config = replace(nlp.config, verify_restarts_large=0)
+    nlp.config = nlp.config.replace(verify={"restarts_large": 0})
     same = find_conflicts(nlp, method="guided", scores=scores, smaller_tries=1)
     assert same[0].variables == ring and same.stats.solves == plain.stats.solves

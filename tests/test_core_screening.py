@@ -5,7 +5,15 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from gtsam_fnlp import FactoredNLP, FeasibilityOracle, SolverConfig, find_conflicts, verify_conflict
+from gtsam_fnlp import (
+    FactoredNLP,
+    FeasibilityOracle,
+    RestartConfig,
+    SolverConfig,
+    VerifyConfig,
+    find_conflicts,
+    verify_conflict,
+)
 from gtsam_fnlp.factors import custom_factor, read_vector
 from gtsam_fnlp.solver import solve_component
 from tests.planted import iso, point2_chain_with_chords
@@ -95,7 +103,7 @@ def test_screening_finds_the_planted_conflicts() -> None:
 def test_fresh_subset_starts_keep_the_result_and_cost_solves() -> None:
     nlp, planted = point2_chain_with_chords()
     plain = find_conflicts(nlp, method="quickxplain", max_conflicts=5)
-    stronger = FeasibilityOracle(nlp, config=SolverConfig(confirm_subsets=2), screen=True)
+    stronger = FeasibilityOracle(nlp, config=SolverConfig(verify=VerifyConfig(confirm_subsets=2)), screen=True)
     found = find_conflicts(nlp, method="quickxplain", max_conflicts=5, oracle=stronger)
     assert {c.variables for c in found} == planted
     assert found.stats.solves > plain.stats.solves  # each confirmation solved two one-smaller subsets afresh
@@ -111,7 +119,7 @@ def test_a_domain_sampler_starts_every_even_restart() -> None:
         v.insert(1, np.array([3.0]))
         return v
 
-    config = SolverConfig(sampler=at_a_root)
+    config = SolverConfig(restarts=RestartConfig(sampler=at_a_root))
     assert not solve_component(nlp, [1], config, runs=(0,)).feasible and not drawn
     result = solve_component(nlp, [1], config, runs=(2,))
     assert result.feasible and result.iterations == 0 and drawn == [1]
@@ -128,13 +136,12 @@ def _bump(key: int) -> gtsam.CustomFactor:
 
 
 def test_late_restarts_keep_a_useful_scale() -> None:
-    from dataclasses import replace
 
     from gtsam_fnlp.solver import restart_scale
 
     nlp = _nlp(_bump(1))
     linear = SolverConfig()
-    cycled = replace(linear, perturbation_cycle=3)
+    cycled = linear.replace(restarts={"cycle": 3})
     assert [restart_scale(cycled, r) for r in range(1, 8)] == [0.5, 1.0, 1.5, 0.5, 1.0, 1.5, 0.5]
     assert [restart_scale(linear, r) for r in (1, 2, 30)] == [0.5, 1.0, 15.0]
     assert not solve_component(nlp, [1], cycled, runs=[0]).feasible  # stuck at the start
@@ -179,18 +186,17 @@ def _one_stuck_five_narrow() -> FactoredNLP:
 
 
 def test_local_restarts_mend_one_part_and_leave_the_rest() -> None:
-    from dataclasses import replace
 
     nlp = _one_stuck_five_narrow()
     keys = list(range(1, 7))
     assert nlp.neighborhood([1], 0, keys) == [1] and nlp.neighborhood([1], 2, keys) == [1, 2, 3]
     assert nlp.neighborhood([1], 2, [1, 3]) == [1]  # no walk through a constraint outside G[within]
-    config = SolverConfig(perturbation_cycle=3)
+    config = SolverConfig(restarts=RestartConfig(cycle=3))
     stuck = solve_component(nlp, keys, config, runs=[0])
     assert not stuck.feasible and stuck.worst_constraint == 0
     runs = list(range(1, 11))
     assert not solve_component(nlp, keys, config, runs=runs).feasible  # ten global restarts: none lands
-    local = solve_component(nlp, keys, replace(config, restart_hops=0), runs=runs, stuck=stuck)
+    local = solve_component(nlp, keys, config.replace(restarts={"hops": 0}), runs=runs, stuck=stuck)
     assert local.feasible
     for k in range(2, 7):  # the narrow roots were never touched
         assert abs(local.values.atVector(k)[0] - stuck.values.atVector(k)[0]) < 1e-6
@@ -198,7 +204,7 @@ def test_local_restarts_mend_one_part_and_leave_the_rest() -> None:
 
 def test_the_oracle_hands_a_screened_failure_to_the_local_restarts() -> None:
     nlp = _one_stuck_five_narrow()
-    nlp.config = SolverConfig(restarts=10, perturbation_cycle=3, restart_hops=0)
+    nlp.config = SolverConfig(restarts=RestartConfig(count=10, cycle=3, hops=0))
     oracle = FeasibilityOracle(nlp, screen=True)
     keys = list(range(1, 7))
     assert not oracle.is_feasible(keys)  # screened: run 0 alone
@@ -215,7 +221,7 @@ def test_verification_refutes_a_wrong_infeasible_answer_and_the_search_moves_on(
     # failed everywhere would leave it. Global restarts move x1 off its stationary start.
     for restarts, expected in ((0, {1}), (4, {2})):
         nlp = _nlp(_stuck_at_start(1), _never(2))
-        nlp.config = SolverConfig(restarts=0, verify_restarts=restarts)
+        nlp.config = SolverConfig(restarts=RestartConfig(count=0), verify=VerifyConfig(restarts=restarts))
         oracle = FeasibilityOracle(nlp, screen=True)
         oracle.record([1], False)
         assert reduce_confirmed(oracle, quickxplain, [1, 2]) == frozenset(expected)
@@ -226,7 +232,7 @@ def test_verification_refutes_a_wrong_infeasible_answer_and_the_search_moves_on(
 
 
 def test_a_domains_verification_starts_refute_what_no_perturbation_tries() -> None:
-    """A start the domain names (`SolverConfig.verify_starts`) refutes an infeasible answer after the global
+    """A start the domain names (`SolverConfig.verify.starts`) refutes an infeasible answer after the global
     restarts; with none, or with starts that stay stuck, the answer stands."""
     from gtsam_fnlp.solver import verification_starts
 
@@ -241,7 +247,7 @@ def test_a_domains_verification_starts_refute_what_no_perturbation_tries() -> No
 
     for domain, refuted in ((None, False), (at(1.0), False), (at(2.5), True)):
         nlp = _nlp(_stuck_at_start(1))
-        nlp.config = SolverConfig(restarts=0, verify_restarts=0, verify_starts=domain)
+        nlp.config = SolverConfig(restarts=RestartConfig(count=0), verify=VerifyConfig(restarts=0, starts=domain))
         oracle = FeasibilityOracle(nlp)
         assert not oracle.is_feasible([1])  # run 0 alone, stuck at its stationary start
         assert len(verification_starts(nlp, [1], nlp.config)) == (domain is not None)
@@ -254,11 +260,11 @@ def test_verification_starts_are_seeded_by_the_keys_apart_from_the_restarts() ->
     from gtsam_fnlp.solver import verification_starts
 
     nlp = _nlp(_never(1), _never(2))
-    config = SolverConfig(verify_restarts=3)
+    config = SolverConfig(verify=VerifyConfig(restarts=3))
     a, b = verification_starts(nlp, [1, 2], config), verification_starts(nlp, [2, 1], config)
     assert len(a) == 3 and all(x.equals(y, 1e-12) for x, y in zip(a, b))
     assert not a[0].equals(nlp.values.extract([1, 2]), 1e-6)
-    other = verification_starts(nlp, [1, 2], SolverConfig(verify_restarts=3, seed=1))
+    other = verification_starts(nlp, [1, 2], SolverConfig(seed=1, verify=VerifyConfig(restarts=3)))
     assert not any(x.equals(y, 1e-6) for x, y in zip(a, other))  # the user's seed drives them
 
 
@@ -269,7 +275,7 @@ def _unsettled_setup(*extra: gtsam.CustomFactor) -> tuple[FactoredNLP, Feasibili
     on the whole set stands, so the set is infeasible to the oracle yet has no conflict that survives.
     """
     nlp = _nlp(*(_stuck_at_start(k) for k in (1, 2, 3)), _loose_link(1, 2), _loose_link(2, 3), *extra)
-    nlp.config = SolverConfig(restarts=0, verify_restarts=4)
+    nlp.config = SolverConfig(restarts=RestartConfig(count=0), verify=VerifyConfig(restarts=4))
     oracle = FeasibilityOracle(nlp)
     oracle.record([1, 2, 3], False)
     return nlp, oracle
@@ -292,9 +298,8 @@ def test_an_unsettled_candidate_is_passed_over_and_the_whole_graph_raises() -> N
 
 def test_alg1_tries_strict_reductions_on_an_unsettled_whole_graph_before_it_gives_up() -> None:
     """A config of no reductions at all leaves every candidate unsettled at once; the whole graph still
-    gets `last_resort_strict` strict reductions (the oracle answers in full inside them), the config
-    restored after."""
-    import dataclasses
+    gets `last_resort_strict` strict reductions (the oracle answers in full inside them), its config
+    untouched."""
 
     import pytest
 
@@ -304,13 +309,13 @@ def test_alg1_tries_strict_reductions_on_an_unsettled_whole_graph_before_it_give
 
     def run(last_resort: int) -> list[tuple[int, bool]]:
         nlp, _ = _unsettled_setup()
-        config = dataclasses.replace(nlp.config, strict_attempts=0)
+        config = nlp.config.replace(policy={"strict_attempts": 0})
         oracle = FeasibilityOracle(nlp, config=config)
         oracle.record([1, 2, 3], False)
         calls: list[tuple[int, bool]] = []
 
         def spy(o: FeasibilityOracle, candidates: list[int]) -> frozenset[int]:
-            calls.append((len(candidates), o.config.strict_attempts))
+            calls.append((len(candidates), o.screen))
             return quickxplain(o, candidates)
 
         with pytest.raises(UnsettledConflictError):  # {1, 2, 3} has no conflict that survives, strict or not
@@ -319,7 +324,7 @@ def test_alg1_tries_strict_reductions_on_an_unsettled_whole_graph_before_it_give
         return calls
 
     assert run(0) == []  # no reduction, as the config says
-    assert run(2) == [(3, 2), (3, 2)]  # two on the whole graph, none on the candidate {1, 2}
+    assert run(2) == [(3, False), (3, False)]  # two strict ones on the whole graph, none on the candidate {1, 2}
 
 
 def test_the_hitting_set_tree_keeps_its_conflicts_when_a_branch_is_unsettled() -> None:
@@ -347,27 +352,26 @@ def test_a_refuted_conflicts_solution_leads_lm_to_one_of_the_whole_set() -> None
     """x1 = x2, each stuck at its start: LM fails on the pair and on each one; verification refutes {x1};
     from its root LM pulls x2 along, so the pair is feasible. Without the retry (and without screening's
     multi-start confirmation, which would start from that root too) the pair stays unsettled."""
-    import dataclasses
 
     import pytest
 
     from gtsam_fnlp.errors import UnsettledConflictError
 
     nlp = _nlp(_stuck_at_start(1), _stuck_at_start(2), _equal(1, 2))
-    nlp.config = SolverConfig(restarts=0, verify_restarts=4)
+    nlp.config = SolverConfig(restarts=RestartConfig(count=0), verify=VerifyConfig(restarts=4))
     found = find_conflicts(nlp, method="quickxplain", oracle=FeasibilityOracle(nlp))
     assert found.feasible and found.oracle.known([1, 2]) is True
     solution = found.oracle.witness([1, 2])
     assert nlp.config.criterion.judge(nlp, list(range(nlp.graph.size())), solution).feasible  # a certificate
     assert found.oracle.solve_from([1, 2], [1]) and found.oracle.solve_from([1, 2], [3]) is True  # known: no solve
-    nlp.config = dataclasses.replace(nlp.config, retry_from_refuted=False)
+    nlp.config = nlp.config.replace(policy={"retry_from_refuted": False})
     with pytest.raises(UnsettledConflictError):
         find_conflicts(nlp, method="quickxplain", oracle=FeasibilityOracle(nlp))
 
 
 def test_solve_from_needs_a_known_solution_and_records_only_a_success() -> None:
     nlp = _nlp(_stuck_at_start(1), _never(2), _equal(1, 2))
-    nlp.config = SolverConfig(restarts=2)
+    nlp.config = SolverConfig(restarts=RestartConfig(count=2))
     oracle = FeasibilityOracle(nlp)
     assert oracle.solve_from([1, 2], [1]) is False and oracle.solves == 0  # no solution of G[{x1}] known yet
     assert oracle.is_feasible([1]) and oracle.solves == 1  # a restart reaches a root: a witness
@@ -379,17 +383,18 @@ def test_a_large_conflict_gets_more_verification_restarts_and_the_small_ones_fir
     from gtsam_fnlp.solver import verification_count, verification_starts
 
     nlp = _nlp(*(_never(k) for k in range(1, 5)))
-    config = SolverConfig(verify_restarts=3, verify_restarts_large=7, large_conflict=3)
+    config = SolverConfig(verify=VerifyConfig(restarts=3, restarts_large=7, large_conflict=3))
     assert [verification_count(config, n) for n in (1, 3, 4)] == [3, 3, 7]
-    assert verification_count(SolverConfig(verify_restarts=3), 100) == 3  # no large count set: as for any set
+    assert (
+        verification_count(SolverConfig(verify=VerifyConfig(restarts=3)), 100) == 3
+    )  # no large count set: as for any set
     large = verification_starts(nlp, [1, 2, 3, 4], config)
-    plain = verification_starts(nlp, [1, 2, 3, 4], SolverConfig(verify_restarts=3))
+    plain = verification_starts(nlp, [1, 2, 3, 4], SolverConfig(verify=VerifyConfig(restarts=3)))
     assert len(large) == 7 and all(a.equals(b, 1e-12) for a, b in zip(large, plain))  # the same first three
     assert len(verification_starts(nlp, [1, 2, 3], config)) == 3
 
 
 def test_an_unsettled_set_without_strict_reductions_says_how_to_try_them() -> None:
-    import dataclasses
 
     import pytest
 
@@ -398,7 +403,7 @@ def test_an_unsettled_set_without_strict_reductions_says_how_to_try_them() -> No
     from gtsam_fnlp.extract.confirmed import reduce_confirmed
 
     nlp, _ = _unsettled_setup()
-    oracle = FeasibilityOracle(nlp, config=dataclasses.replace(nlp.config, strict_attempts=0), screen=True)
+    oracle = FeasibilityOracle(nlp, config=nlp.config.replace(policy={"strict_attempts": 0}), screen=True)
     oracle.record([1, 2, 3], False)
     with pytest.raises(UnsettledConflictError, match=r"strict_attempts=2"):
         reduce_confirmed(oracle, quickxplain, [1, 2, 3])
@@ -417,7 +422,6 @@ def _root_search(nlp: FactoredNLP, keys: list[int], solve) -> bool:
 
 
 def test_a_set_the_domain_search_solves_is_feasible_not_unsettled() -> None:
-    import dataclasses
 
     import pytest
 
@@ -426,7 +430,7 @@ def test_a_set_the_domain_search_solves_is_feasible_not_unsettled() -> None:
     from gtsam_fnlp.extract.confirmed import reduce_confirmed
 
     nlp, _ = _unsettled_setup()
-    config = dataclasses.replace(nlp.config, search=_root_search)
+    config = nlp.config.replace(policy={"search": _root_search})
     oracle = FeasibilityOracle(nlp, config=config)
     oracle.record([1, 2, 3], False)  # LM's answer on the whole set, as in the unsettled case
     assert reduce_confirmed(oracle, quickxplain, [1, 2, 3]) is None  # the search's solution: feasible after all
@@ -437,7 +441,7 @@ def test_a_set_the_domain_search_solves_is_feasible_not_unsettled() -> None:
     def useless(nlp: FactoredNLP, keys: list[int], solve) -> bool:
         return False
 
-    failing = FeasibilityOracle(nlp, config=dataclasses.replace(nlp.config, search=useless))
+    failing = FeasibilityOracle(nlp, config=nlp.config.replace(policy={"search": useless}))
     failing.record([1, 2, 3], False)
     with pytest.raises(UnsettledConflictError, match="the domain's search"):
         reduce_confirmed(failing, quickxplain, [1, 2, 3])
@@ -459,7 +463,6 @@ def test_solve_start_solves_each_component_and_keeps_one_witness() -> None:
 
 
 def test_the_first_refuted_conflict_sends_the_whole_problem_to_the_domain_search_once() -> None:
-    import dataclasses
 
     from gtsam_fnlp.extract import quickxplain
     from gtsam_fnlp.extract.guided import guided_conflicts
@@ -472,7 +475,7 @@ def test_the_first_refuted_conflict_sends_the_whole_problem_to_the_domain_search
             calls.append(tuple(keys))
             return _root_search(nlp, keys, solve)
 
-        config = dataclasses.replace(nlp.config, search=counting, search_on_refutation=on_refutation)
+        config = nlp.config.replace(policy={"search": counting, "search_on_refutation": on_refutation})
         oracle = FeasibilityOracle(nlp, config=config)
         oracle.record([1, 2, 3], False)
         found = guided_conflicts(nlp, oracle, {1: 0.1, 2: 0.1, 3: 0.9}, quickxplain)  # {1, 2} is the first candidate
@@ -491,12 +494,13 @@ def test_the_first_refuted_conflict_sends_the_whole_problem_to_the_domain_search
 
 
 def test_a_conflict_the_domain_search_solves_fails_its_verification() -> None:
-    import dataclasses
 
     nlp = _nlp(*(_stuck_at_start(k) for k in (1, 2)), _loose_link(1, 2))
-    config = SolverConfig(restarts=0, verify_restarts=0)  # no restart: only the search can refute
+    config = SolverConfig(
+        restarts=RestartConfig(count=0), verify=VerifyConfig(restarts=0)
+    )  # no restart: only the search can refute
     for search, verified in ((_root_search, False), (None, True)):
-        oracle = FeasibilityOracle(nlp, config=dataclasses.replace(config, verify_search=search))
+        oracle = FeasibilityOracle(nlp, config=config.replace(verify={"search": search}))
         oracle.record([1, 2], False)  # LM's answer
         assert oracle.verify([1, 2]) is verified
         assert oracle.known([1, 2]) is (not verified)  # refuted: feasible, with the search's witness

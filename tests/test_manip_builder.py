@@ -186,3 +186,18 @@ def test_the_experts_relaxation_keeps_only_the_entities_that_act() -> None:
     assert _actors_at(nlp, nlp.keys, 2) == {"b3", "r1", "r2"}  # the handover to r2
     assert all(not is_switch(k) for k in ("PoseDiffTable", "PoseDiffGripper", "PoseDiffObject", "Equal", "Ref"))
     assert all(is_switch(k) for k in ("KinTable", "KinGripper", "KinObject", "Grasp", "Pos"))
+
+
+def test_every_kind_a_plan_uses_is_in_the_domain_registry() -> None:
+    from manip_factors.generate import SETTINGS, random_problem
+    from manip_factors.kinds import CONSTRAINT_KINDS, KIN, KIN_OF, POSE_DIFF, SWITCH, VARIABLE_KINDS
+
+    used_v, used_c = set(), set()
+    for setting in SETTINGS:
+        nlp = build_nlp(*random_problem(setting, 5))
+        used_v |= {v.kind for v in nlp.variables.values()}
+        used_c |= {c.kind for c in nlp.constraints}
+    assert used_v <= set(VARIABLE_KINDS) and used_c <= set(CONSTRAINT_KINDS)
+    assert {"Grasp", "Pos", *POSE_DIFF} <= used_c and used_c & set(KIN)
+    assert sorted(KIN_OF) == sorted(POSE_DIFF) and set(KIN_OF.values()) == set(KIN) <= SWITCH
+    assert not SWITCH & set(POSE_DIFF)  # a PoseDiff is no switch, whatever its name shares with Kin

@@ -73,7 +73,6 @@ def test_a_pick_that_another_grasp_face_solves_is_no_conflict() -> None:
     """+Robots NLP 2000069: its third arm's pick of b3 beside obstacle o2 failed LM from the warm start's grasp
     and from every Gaussian verification restart, so the labeller kept it as a conflict; a quarter turn of the
     grasp solves it, and the default verification now refutes it with a witness."""
-    from dataclasses import replace
 
     from gtsam_fnlp import FeasibilityOracle
     from manip_factors.builder import LABEL_SOLVER
@@ -82,7 +81,7 @@ def test_a_pick_that_another_grasp_face_solves_is_no_conflict() -> None:
     nlp = build_nlp(*random_problem("robots", 2000069))
     names = {nlp.variables[k].name: k for k in nlp.keys}
     pick = [names[n] for n in ("X[b3]@1", "X[o2]@1", "q[r3]@1", "x[b3]@0", "x[b3]@1", "x[o2]@0", "x[o2]@1")]
-    gaussian = FeasibilityOracle(nlp, config=replace(LABEL_SOLVER, verify_starts=None, verify_search=None))
+    gaussian = FeasibilityOracle(nlp, config=LABEL_SOLVER.replace(verify={"starts": None, "search": None}))
     assert not gaussian.is_feasible(pick) and gaussian.verify(pick)  # the old verification let it through
     oracle = FeasibilityOracle(nlp, config=LABEL_SOLVER)
     assert not oracle.is_feasible(pick)

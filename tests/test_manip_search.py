@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import gtsam
 import pytest
 
@@ -23,7 +21,7 @@ UNSETTLED = (
 
 def test_a_plan_lm_fails_is_solved_keyframe_by_keyframe_with_a_certified_witness() -> None:
     scene, actions = random_problem(*UNSETTLED)
-    without = build_nlp(scene, actions, dataclasses.replace(LABEL_SOLVER, search=None))
+    without = build_nlp(scene, actions, LABEL_SOLVER.replace(policy={"search": None}))
     assert not without.solve().feasible  # LM from the warm start, with its restarts
     with pytest.raises(UnsettledConflictError, match="may well be feasible"):
         find_conflicts(without, method="expert")
@@ -102,8 +100,8 @@ def test_verification_grows_a_conflict_keyframe_by_keyframe_and_refutes_what_res
     from gtsam_fnlp import FeasibilityOracle
 
     nlp, keys, solver = _fake()
-    turns_only = dataclasses.replace(solver, verify_restarts=0, verify_restarts_large=0)
-    plain = FeasibilityOracle(nlp, config=dataclasses.replace(turns_only, verify_search=None))
+    turns_only = solver.replace(verify={"restarts": 0, "restarts_large": 0})
+    plain = FeasibilityOracle(nlp, config=turns_only.replace(verify={"search": None}))
     assert not plain.is_feasible(keys) and plain.verify(keys)  # LM, its restarts and the grasp turns all fail
     oracle = FeasibilityOracle(nlp, config=turns_only)
     assert not oracle.is_feasible(keys)
@@ -119,9 +117,9 @@ def test_verification_starts_run_as_long_as_a_first_run() -> None:
     nlp, keys, solver = _fake()
     starts = verification_starts(nlp, sorted(keys), solver)
     assert not solve_component(nlp, sorted(keys), solver, runs=starts).feasible  # each stopped at 30 iterations
-    long = solve_component(nlp, sorted(keys), solver, runs=starts, start_cap=solver.max_iterations)
+    long = solve_component(nlp, sorted(keys), solver, runs=starts, start_cap=solver.lm.max_iterations)
     assert long.feasible and nlp.config.criterion.judge(nlp, nlp.induced_constraints(keys), long.values).feasible
-    oracle = FeasibilityOracle(nlp, config=dataclasses.replace(solver, verify_search=None))
+    oracle = FeasibilityOracle(nlp, config=solver.replace(verify={"search": None}))
     assert not oracle.is_feasible(keys) and not oracle.verify(keys)  # the oracle's verification runs them long
 
 

@@ -7,7 +7,6 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import replace
 
 import pytest
 
@@ -73,7 +72,7 @@ def test_conflicts_are_minimal(fixture: str, request: pytest.FixtureRequest) -> 
     """
     result: Run = request.getfixturevalue(fixture)
     nlp = result.detection.nlp
-    strict = replace(nlp.config, restarts=2, stall_window=10, max_iterations=100)
+    strict = nlp.config.replace(restarts={"count": 2}, lm={"stall_window": 10, "max_iterations": 100})
     oracle = FeasibilityOracle(nlp, config=strict, infer=False)
     flagged = set(result.detection.flagged)
     assert result.detection.conflicts

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from contextlib import nullcontext
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from gtsam_fnlp.errors import UnsettledConflictError
 from gtsam_fnlp.oracle import FeasibilityOracle
@@ -35,6 +35,7 @@ def reduce_confirmed(
     candidates: Sequence[int],
     last_resort_strict: int = 0,
     check_candidates: bool = True,
+    attempts: tuple[int, int] | None = None,
 ) -> frozenset[int] | None:
     """A minimal conflict within G[candidates], confirmed and verified; None if G[candidates] is feasible.
 
@@ -42,8 +43,8 @@ def reduce_confirmed(
     that only looked infeasible to one run is not reduced for nothing. Each reduction's result
     is confirmed (`FeasibilityOracle.confirm`) and verified (`FeasibilityOracle.verify`); a failed
     check leaves a certified feasible set behind, which steers the next reduction elsewhere.
-    After the config's `screened_attempts` (none without screening), `strict_attempts` reductions run on
-    full answers only. After each refuted conflict, with the config's `retry_from_refuted`, LM starts
+    After the policy's `screened_attempts` (none without screening), `strict_attempts` reductions run on
+    full answers only (`attempts`: (screened, strict) in their place). After each refuted conflict, with the config's `retry_from_refuted`, LM starts
     on the whole set from that conflict's solution: None if it solves it; then, once per oracle, the domain's
     search on the whole problem (`FeasibilityOracle.search_whole`): None if it solves it.
     If no attempt survives, G[candidates] is confirmed itself: None when it is feasible after
@@ -53,7 +54,7 @@ def reduce_confirmed(
     verified: 12 global restarts of a whole Train plan solved none of three such plans.) A
     `SelfChecking` reducer replaces the first full check: None from it means G[candidates] is feasible.
     `check_candidates=False` moves that full check from G[candidates] to each reduction's conflict, where it
-    then stands in for the confirmation (the config's `confirm_accepts_full`), as for a set that is its own
+    then stands in for the confirmation, as for a set that is its own
     conflict: for a set already narrowed down from a screened candidate, whose full check on all of it would
     only precede a multi-start confirmation of the smaller conflict inside.
     """
@@ -61,10 +62,11 @@ def reduce_confirmed(
         with oracle.strict():
             if oracle.is_feasible(candidates):
                 return None
-    strict = oracle.config.strict_attempts
-    attempts = (oracle.config.screened_attempts if oracle.screen else 0) + strict
-    for attempt in range(attempts):
-        with oracle.strict() if attempt >= attempts - strict else nullcontext():
+    policy = oracle.config.policy
+    screened, strict = attempts or (policy.screened_attempts, policy.strict_attempts)
+    total = (screened if oracle.screen else 0) + strict
+    for attempt in range(total):
+        with oracle.strict() if attempt >= total - strict else nullcontext():
             conflict = reduce(oracle, candidates)
         if conflict is None:  # a certified feasible answer on the whole set
             return None
@@ -73,7 +75,7 @@ def reduce_confirmed(
                 oracle.is_feasible(conflict)  # a full answer, kept: confirm reads it, or a certificate refutes it
         if oracle.confirm(conflict) and oracle.verify(conflict):
             return conflict
-        if oracle.config.retry_from_refuted and oracle.solve_from(candidates, conflict):
+        if oracle.config.policy.retry_from_refuted and oracle.solve_from(candidates, conflict):
             return None  # the refuted conflict's solution led LM to one of the whole set
         if oracle.search_whole():
             return None  # the domain's search solved the whole problem, these candidates with it
@@ -86,7 +88,7 @@ def reduce_confirmed(
         return conflict
     if last_resort_strict > strict:
         return reduce_strictly(oracle, reduce, candidates, last_resort_strict)
-    raise UnsettledConflictError(unsettled_message(oracle, len(candidates), attempts))
+    raise UnsettledConflictError(unsettled_message(oracle, len(candidates), total))
 
 
 def _reduce_stalled(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequence[int]) -> frozenset[int] | None:
@@ -110,15 +112,17 @@ def _reduce_stalled(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequ
 def unsettled_message(oracle: FeasibilityOracle, size: int, attempts: int) -> str:
     """Why a set is unsettled, what was tried, and what a user can try next."""
     config = oracle.config
-    runs = 1 + (config.confirm_restarts if oracle.screen else config.restarts)  # what `confirm` ran on the set
+    runs = 1 + (
+        config.verify.confirm_restarts if oracle.screen else config.restarts.count
+    )  # what `confirm` ran on the set
     tried = [f"{runs} LM starts on the whole set"]
-    if config.search is not None:
+    if config.policy.search is not None:
         tried.append("the domain's search")
-    hints = ["more restarts (SolverConfig(confirm_restarts=...))"]
-    if not config.strict_attempts:
-        hints.append("reductions on full answers (SolverConfig(strict_attempts=2): slower)")
-    if config.search is None:
-        hints.append("a search that knows the problem's structure (SolverConfig(search=...))")
+    hints = ["more restarts (SolverConfig(verify=VerifyConfig(confirm_restarts=...)))"]
+    if not config.policy.strict_attempts:
+        hints.append("reductions on full answers (SolverConfig(policy=ExtractionPolicy(strict_attempts=2)): slower)")
+    if config.policy.search is None:
+        hints.append("a search that knows the problem's structure (SolverConfig(policy=ExtractionPolicy(search=...)))")
     return (
         f"undecided: LM finds no solution of these {size} variables ({', '.join(tried)}), yet each of the "
         f"{attempts} minimal conflicts reduced from them was solved feasible from another start, so no conflict "
@@ -139,9 +143,4 @@ def reduce_strictly(
     """
     if attempts < 1:
         raise ValueError(f"attempts must be >= 1, got {attempts}")
-    config = oracle.config
-    oracle.config = replace(config, screened_attempts=0, strict_attempts=attempts)
-    try:
-        return reduce_confirmed(oracle, reduce, candidates)
-    finally:
-        oracle.config = config
+    return reduce_confirmed(oracle, reduce, candidates, attempts=(0, attempts))

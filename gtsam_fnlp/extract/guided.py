@@ -182,7 +182,7 @@ def preferring_smaller(
 ) -> Reducer:
     """`reduce`, but a conflict that its verification would check with more restarts is first traded for a smaller one.
 
-    A conflict of more than the config's `large_conflict` variables costs `verify_restarts_large` global restarts
+    A conflict of more than the config's `large_conflict` variables costs `verify.restarts_large` global restarts
     (40 for manipulation against 12), each on a larger set, and is a wider explanation. When the reduction gives
     one, G[pool - {v}] is narrowed for up to `tries` of its variables v, the model's least sure first (`narrowed`
     with `screened=False`: its prefixes searched, the whole solved only if none is infeasible). An infeasible one's
@@ -196,7 +196,7 @@ def preferring_smaller(
     def search(oracle: FeasibilityOracle, candidates: Sequence[int]) -> frozenset[int] | None:
         conflict = reduce(oracle, candidates)
         config = oracle.config
-        if conflict is None or verification_count(config, len(conflict)) <= config.verify_restarts:
+        if conflict is None or verification_count(config, len(conflict)) <= config.verify.restarts:
             return conflict
         best = conflict
         for v in sorted(conflict, key=lambda k: (-scores[k], k))[:tries]:
