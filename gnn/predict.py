@@ -54,7 +54,7 @@ def scores(
     One NLP's matrices are small, and on a shared machine torch's threads wait on each other: on one thread
     (the default; None keeps torch's setting) the shipped ensemble's median was 17 ms per +Actions NLP, on
     torch's two 15 ms on an idle machine, 33 ms beside one spinning process and 287 ms beside a `fnlp bench`
-    (`python bench/bench_scoring_threads.py [--busy 1]`; the last beside a Table III run).
+    (`python bench/studies/bench_scoring_threads.py [--busy 1]`; the last beside a Table III run).
     """
     rec = nlp_or_record if isinstance(nlp_or_record, GraphRecord) else GraphRecord.from_nlp(nlp_or_record)
     with torch_threads(threads):

@@ -175,7 +175,7 @@ class LMConfig:
     restart_iterations: int = 30  # cap of each restart
     # Cap of each verification start (None: the first run's). A verification start is a claim's last test, and LM from
     # a far start is slow but steady: 5 of 14 starts that refuted manipulation conflicts ran past 30 iterations,
-    # while a failing start stalls after about 20 either way (bench/bench_restart_length.py, docs/verification.md).
+    # while a failing start stalls after about 20 either way (bench/studies/bench_restart_length.py, docs/verification.md).
     verify_iterations: int | None = None
     stall_window: int = 10  # a run stops when its error fell by less than stall_decrease
     stall_decrease: float = 1e-3  # (relative) over the last stall_window iterations

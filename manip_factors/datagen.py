@@ -323,7 +323,8 @@ def generate(
     finally:
         results.close()  # a generator: closing it ends the backend's pool, whose workers are terminated
         bar.close()
-        if jobs:  # what this run cost in wall time, for `bench/dataset_stats.py` (a run with nothing to do adds none)
+        # what this run cost in wall time, for `bench/tools/dataset_stats.py` (a run with nothing to do adds none)
+        if jobs:
             writer.log_run(
                 {
                     "wall_seconds": round(time.perf_counter() - start, 3),
@@ -361,7 +362,7 @@ def extended_source(
         )
     if schema_of(manifest) != SCHEMA:
         raise FnlpError(
-            f"--extend {source}: its schema is not the installed builder's; refresh it (bench/refresh_features.py)"
+            f"--extend {source}: its schema is not the installed builder's; refresh it (bench/tools/refresh_features.py)"
         )
     earlier: dict[int, GraphRecord | dict[str, Any]] = {}
     for entry in manifest["shards"].values():

@@ -48,7 +48,7 @@ def grasp_turns(nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]:
     Why: the warm start aims each gripper at one grasp face, and a Gaussian restart almost never turns a grasp by
     90°. An obstacle beside that face made LM call picks infeasible that another face solves: of the labelled
     conflicts of the held-out every-conflict sets labelled without them, these starts solved 6 of 91 (Train), 16 of 76
-    (+Blocks), 8 of 62 (+Robots) and 10 of 101 (+Actions) (`bench/verify_labels.py --relabel`, docs/results.md).
+    (+Blocks), 8 of 62 (+Robots) and 10 of 101 (+Actions) (`bench/tools/verify_labels.py --relabel`, docs/results.md).
     """
     blocks: dict[str, list[int]] = {}  # each held block's relative poses in G[keys]
     for k in sorted(keys):

@@ -1,4 +1,4 @@
-"""bench/error_breakdown.py: its counts add up and agree with the model's own predictions."""
+"""bench/studies/error_breakdown.py: its counts add up and agree with the model's own predictions."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from gnn.predict import load_model, predict
 from gtsam_fnlp.dataset import load_dataset
 from manip_factors.datagen import generate
 
-SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "error_breakdown.py"
+SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "studies" / "error_breakdown.py"
 
 
 def test_the_breakdown_adds_up_to_the_models_false_calls(tmp_path: Path) -> None:

@@ -47,12 +47,13 @@ def test_bench_core_quick_json(tmp_path: Path) -> None:
 
 
 def test_phase_timing_counts_every_solve_under_the_phase_that_asked_for_it() -> None:
-    """bench/bench_phases.py's solve log: its solves add up to the oracle's, each under a phase of the search."""
-    sys.path.insert(0, str(SCRIPT.parent))
+    """bench/studies/bench_phases.py's solve log: its solves add up to the oracle's, each under a phase of the search."""
+    studies = str(SCRIPT.parent / "studies")
+    sys.path.insert(0, studies)
     try:
         from bench_phases import timed_solves
     finally:
-        sys.path.remove(str(SCRIPT.parent))
+        sys.path.remove(studies)
     from gtsam_fnlp import FeasibilityOracle, find_conflicts
     from tests.planted import point2_chain_with_chords
 

@@ -231,7 +231,7 @@ def test_the_manifest_prices_a_set_in_wall_seconds_per_nlp(reference: Path, tmp_
     generate(out=tmp_path / "d", workers=1, progress=False, **ARGS)  # nothing left to label: no run is logged
     (run,) = json.loads((tmp_path / "d" / MANIFEST).read_text())["runs"]
     assert run["nlps"] == 4 and run["finished"] and run["workers"] == 1
-    stats = [sys.executable, str(ROOT / "bench" / "dataset_stats.py"), str(tmp_path / "d"), "--json"]
+    stats = [sys.executable, str(ROOT / "bench" / "tools" / "dataset_stats.py"), str(tmp_path / "d"), "--json"]
     on_one = json.loads(subprocess.run([*stats, "--workers", "1"], cwd=ROOT, capture_output=True, check=True).stdout)
     assert on_one["wall_s_per_nlp_tried"] == {"tiny": pytest.approx(run["wall_seconds"] / 4)}
     assert on_one["paper_commands_wall_hours"] is None  # "tiny" is none of the paper's settings
@@ -457,7 +457,7 @@ def test_verify_labels_drops_a_refuted_conflict_or_the_whole_record(reference: P
     writer = DatasetWriter(src, {"test": "verify_labels"}, len(records), len(records), SCHEMA)
     writer.write(0, [planted, *records[1:]])
     writer.close()
-    script = ROOT / "bench" / "verify_labels.py"
+    script = ROOT / "bench" / "tools" / "verify_labels.py"
     for flag, dst in ((["--drop-conflicts"], tmp_path / "dropped"), ([], tmp_path / "whole")):
         done = subprocess.run(
             [sys.executable, str(script), str(src), str(dst), *flag],
@@ -494,7 +494,14 @@ def test_verify_labels_relabels_a_record_with_a_refuted_conflict_as_its_set_was_
     writer.write(0, [planted, *stale])
     writer.close()
     done = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "verify_labels.py"), str(src), str(dst), "--relabel", "--refresh"],
+        [
+            sys.executable,
+            str(ROOT / "bench" / "tools" / "verify_labels.py"),
+            str(src),
+            str(dst),
+            "--relabel",
+            "--refresh",
+        ],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -544,7 +551,7 @@ def test_refresh_features_re_encodes_z0_and_keeps_every_label(reference: Path, t
         ]
         writer.write(int(k), records, entry["skipped"])
     writer.close()
-    script = ROOT / "bench" / "refresh_features.py"
+    script = ROOT / "bench" / "tools" / "refresh_features.py"
     out = subprocess.run(
         [sys.executable, str(script), str(stale), str(tmp_path / "fresh")], cwd=ROOT, capture_output=True, text=True
     )

@@ -1,6 +1,6 @@
 """What labelling a dataset cost, from its manifest: per folder NLPs, conflicts, solves and seconds per NLP.
 
-    python bench/dataset_stats.py DATA_DIR/*  [--json]
+    python bench/tools/dataset_stats.py DATA_DIR/*  [--json]
 
 Reads only `manifest.json` (each shard's summed labelling solves and seconds, as `fnlp generate`
 wrote them), so it works on a set still being generated. Seconds per NLP include the time spent

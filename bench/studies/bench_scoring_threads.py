@@ -5,7 +5,7 @@ its threads wait on each other when another process holds a core. The two settin
 NLPs and repetitions; the ratio is default / one thread of the median seconds per call. `--busy K` keeps
 K other processes spinning meanwhile (a second bench, a training run), as on a shared machine.
 
-    python bench/bench_scoring_threads.py [--data data/sets/actions_test] [--n 8] [--reps 10] [--busy 1] [--model M] [--json]
+    python bench/studies/bench_scoring_threads.py [--data data/sets/actions_test] [--n 8] [--reps 10] [--busy 1] [--model M] [--json]
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 The two versions alternate over 40 repetitions; each repetition linearizes the graph at two
 points in turn, so the factors' last-evaluation memos always miss and the collision factors run.
 
-    python bench/bench_robot_bodies.py [--seed 7]
+    python bench/studies/bench_robot_bodies.py [--seed 7]
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ exceeds a threshold, and the seconds of the reach errors against those of buildi
 into the builder would add to a build), in one process. The clear reach error is the reach error of the same
 small NLP with the arm and the block kept clear of the tables and resting objects (`reach_errors(clear=True)`).
 
-    python bench/bench_reach.py DATA_DIR/train_test_mc10 [--limit N] [--json]
+    python bench/studies/bench_reach.py DATA_DIR/train_test_mc10 [--limit N] [--json]
 """
 
 from __future__ import annotations

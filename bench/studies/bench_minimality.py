@@ -6,7 +6,7 @@ one-smaller subgraph feasible by a fresh solve or by a stored solution of a solv
 LM is a local solver, so a "needless" variable means the extractor trusted a verdict a fresh
 solve does not reproduce; this measures how often that happens.
 
-    python bench/bench_minimality.py --setting train --seeds 1001 1005 --method expert [--json]
+    python bench/studies/bench_minimality.py --setting train --seeds 1001 1005 --method expert [--json]
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ A start that solves the conflict refutes it. Reports per cap the starts that sol
 refuted, and the mean iterations of the starts that fail (the cost a cap saves). The stall rule of the solver
 stops most runs before any cap.
 
-    python bench/bench_restart_length.py --caps 30 60 100 --n 8 --seed 9600000 [--json PATH]
+    python bench/studies/bench_restart_length.py --caps 30 60 100 --n 8 --seed 9600000 [--json PATH]
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ features, and writes a new dataset folder with the old conflicts, meta, skips an
 under the current schema. It refuses a record whose rebuilt NLP has other variables or constraints
 (the builder changed more than features: relabel instead). Resumable: finished shards are kept.
 
-    python bench/refresh_features.py DATA_DIR/train NEW_DIR/train
+    python bench/tools/refresh_features.py DATA_DIR/train NEW_DIR/train
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ Per semantic class of z⁰ (`manip_factors.features.CLASSES`): the feasible vari
 column (`manip_factors.reach`): of the false "infeasible" robots at a pick or release, how many have a start error
 over the threshold but a reach error under it, the one pattern that column tells apart. One process, no training.
 
-    python bench/error_breakdown.py DATA_DIR/train_tail_mc10 [--model M] [--delta 0.5] [--limit N] [--json]
+    python bench/studies/error_breakdown.py DATA_DIR/train_tail_mc10 [--model M] [--delta 0.5] [--limit N] [--json]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Two labellings of the same NLPs side by side: what more conflicts per NLP (or any other change) adds.
 
-    python bench/compare_labels.py DATA_DIR/train_test DATA_DIR/train_test_mc10 [--partial] [--json]
+    python bench/tools/compare_labels.py DATA_DIR/train_test DATA_DIR/train_test_mc10 [--partial] [--json]
 
 Matches records by seed. Per labelling: records, conflicts, infeasible variables and labelling
 seconds on the shared seeds; then the NLPs whose per-variable labels differ, and whether each of

@@ -7,7 +7,7 @@ candidate `screen`, and the Oracle's `label` solve; each split by answer (F feas
 how Table III's gap to the Oracle was read (docs/results.md, Table III). Each NLP runs every method
 in turn, in one process, as `fnlp bench` does.
 
-    python bench/bench_phases.py --data DATA_DIR/actions_test [--methods gnn,oracle] [--limit N]
+    python bench/studies/bench_phases.py --data DATA_DIR/actions_test [--methods gnn,oracle] [--limit N]
         [--model M] [--rows FILE] [--json]
 """
 

@@ -14,14 +14,14 @@ verification proves feasible; this writes DST with those records moved to the ma
 A kept record is the one a rerun would label (the same path, verified); a rerun would relabel
 a skipped one, which this does not do.
 
-    python bench/verify_labels.py DATA_DIR/train_test VERIFIED_DIR/train_test --workers 2
+    python bench/tools/verify_labels.py DATA_DIR/train_test VERIFIED_DIR/train_test --workers 2
 
 `--relabel` labels a record with a refuted conflict again instead of skipping it: the current labeller, along
 SRC's own path (its `max_conflicts`, `reducer` and `max_solves`, after the labelling SRC extends, if any), so the
 record is the one a rerun of SRC's commands would write; a record it cannot label is skipped with the reason.
 A record whose every conflict survives is kept as it is: a rerun would take the same path to the same labels.
 `--refresh` also gives each kept record the current builder's features, from the NLP verification builds anyway
-(`bench/refresh_features.py` in the same pass). Without it a relabelled record has the current features and the others
+(`bench/tools/refresh_features.py` in the same pass). Without it a relabelled record has the current features and the others
 SRC's: pass it when z⁰ changed since SRC was written.
 """
 
