@@ -18,7 +18,16 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from gtsam_fnlp import Constraint, FactoredNLP, Variable, custom_factor, find_conflicts, register_method
+from gtsam_fnlp import (
+    Constraint,
+    FactoredNLP,
+    Variable,
+    custom_factor,
+    find_conflicts,
+    load_nlp,
+    register_method,
+    save_nlp,
+)
 from gtsam_fnlp.extract import deletion_filter
 from gtsam_fnlp.factors import Residual, numerical_jacobians, read_vector
 from gtsam_fnlp.io import register_builder
@@ -102,8 +111,8 @@ def main() -> None:
     pairs = [[0, 1, 1.1], [1, 2, 1.1], [0, 2, 1.1], [2, 3, 0.3]]
     nlp = build_points({"radius": 0.6, "points": ["p", "q", "r", "s"], "apart": pairs})
     with tempfile.TemporaryDirectory() as tmp:
-        nlp.save(Path(tmp) / "points.json")
-        loaded = FactoredNLP.load(Path(tmp) / "points.json")
+        save_nlp(nlp, Path(tmp) / "points.json")
+        loaded = load_nlp(Path(tmp) / "points.json")
     print("feasible:", loaded.is_feasible())
     for method in ("busiest-first", "quickxplain"):
         for conflict in find_conflicts(loaded, method=method, max_conflicts=2):

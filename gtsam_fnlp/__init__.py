@@ -25,6 +25,7 @@ from gtsam_fnlp.errors import (
 )
 from gtsam_fnlp.extras import MissingExtraError, PluginError
 from gtsam_fnlp.factors import custom_factor
+from gtsam_fnlp.io import load_nlp, save_nlp
 from gtsam_fnlp.nlp import Constraint, FactoredNLP, Variable
 from gtsam_fnlp.oracle import FeasibilityOracle
 from gtsam_fnlp.registry import available_methods, find_conflicts, register_method
@@ -83,6 +84,8 @@ __all__ = [
     "available_methods",
     "custom_factor",
     "find_conflicts",
+    "load_nlp",
     "register_method",
+    "save_nlp",
     "verify_conflict",
 ]

@@ -108,10 +108,10 @@ def progress(message: str) -> None:
 
 
 def _cmd_find(args: argparse.Namespace) -> int:
-    from gtsam_fnlp.nlp import FactoredNLP
+    from gtsam_fnlp.io import load_nlp
     from gtsam_fnlp.registry import find_conflicts, parse_method
 
-    nlp = FactoredNLP.load(args.nlp)
+    nlp = load_nlp(args.nlp)
     progress(f"fnlp find: {nlp}: up to {args.max_conflicts} conflict(s) with {args.method} ...")
     method, options = parse_method(args.method)
     conflicts = find_conflicts(nlp, method=method, max_conflicts=args.max_conflicts, **options)
@@ -134,9 +134,9 @@ def _cmd_find(args: argparse.Namespace) -> int:
 def _cmd_info(args: argparse.Namespace) -> int:
     from collections import Counter
 
-    from gtsam_fnlp.nlp import FactoredNLP
+    from gtsam_fnlp.io import load_nlp
 
-    nlp = FactoredNLP.load(args.nlp)
+    nlp = load_nlp(args.nlp)
     vk = Counter(v.kind for v in nlp.variables.values())
     ck = Counter(c.kind for c in nlp.constraints)
     doc = {
@@ -202,7 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("find", help="find minimal conflicts of a saved Factored-NLP")
-    p.add_argument("nlp", help="a file written by FactoredNLP.save")
+    p.add_argument("nlp", help="a file written by gtsam_fnlp.save_nlp")
     p.add_argument(
         "--method",
         type=find_method,
@@ -215,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_find)
 
     p = sub.add_parser("info", help="summarise a saved Factored-NLP")
-    p.add_argument("nlp", help="a file written by FactoredNLP.save")
+    p.add_argument("nlp", help="a file written by gtsam_fnlp.save_nlp")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.set_defaults(func=_cmd_info)
 

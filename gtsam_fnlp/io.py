@@ -13,7 +13,7 @@ Format ``gtsam-fnlp/1``::
 GTSAM cannot serialize Python `CustomFactor`s. A domain whose graphs hold them stores the
 data it builds them from instead: it sets ``nlp.meta["builder"] = {"name", "spec"}`` and
 registers a function ``spec -> FactoredNLP`` under that name (`register_builder`, or the
-entry-point group ``gtsam_fnlp.builders``), which `load` calls to rebuild the graph.
+entry-point group ``gtsam_fnlp.builders``), which `load_nlp` calls to rebuild the graph.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ _BUILDERS: dict[str, Builder] = {}
 
 
 def register_builder(name: str, builder: Builder) -> None:
-    """Let `load` rebuild NLPs whose ``meta["builder"]["name"]`` is `name`."""
+    """Let `load_nlp` rebuild NLPs whose ``meta["builder"]["name"]`` is `name`."""
     _BUILDERS[name] = builder
 
 
@@ -134,8 +134,8 @@ def from_document(doc: dict[str, Any]) -> FactoredNLP:
     return nlp
 
 
-def save(nlp: FactoredNLP, path: str | Path) -> None:
-    """Write atomically (a crash mid-write never leaves a truncated file at `path`), with the umask's mode."""
+def save_nlp(nlp: FactoredNLP, path: str | Path) -> None:
+    """Write `nlp` to `path` as one JSON document; atomically (a crash mid-write never leaves a truncated file at `path`), with the umask's mode."""
     atomic_write(Path(path), json.dumps(to_document(nlp)).encode())
 
 
@@ -153,8 +153,8 @@ def read_text(path: str | Path, what: str = f"a {FORMAT} file") -> str:
         raise FileFormatError(f"{path}: not {what} (binary data at byte {err.start}, not UTF-8 text)") from None
 
 
-def load(path: str | Path) -> FactoredNLP:
-    """Read a file written by `save`; every error names the file."""
+def load_nlp(path: str | Path) -> FactoredNLP:
+    """Read a file written by `save_nlp`; every error names the file."""
     text = read_text(path)
     try:
         doc = json.loads(text)

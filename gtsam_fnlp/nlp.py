@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import gtsam
@@ -259,19 +258,6 @@ class FactoredNLP:
             )
         edges = (self.constraints[ci].keys for ci in self.induced_constraints(chosen))
         return [frozenset(g) for g in components(chosen, edges)]
-
-    def save(self, path: str | Path) -> None:
-        """Write this NLP to `path` (format in `gtsam_fnlp.io`)."""
-        from gtsam_fnlp.io import save
-
-        save(self, path)
-
-    @classmethod
-    def load(cls, path: str | Path) -> FactoredNLP:
-        """Read an NLP written by `save`."""
-        from gtsam_fnlp.io import load
-
-        return load(path)
 
     def describe(self, variables: Iterable[int]) -> str:
         """A short human-readable listing of variables and their induced constraints."""

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+from gtsam_fnlp import save_nlp
 from gtsam_fnlp.cli import main
 from gtsam_fnlp.rerun_log import recording_summary
 from tests.planted import two_disjoint_conflicts
@@ -25,7 +26,7 @@ def test_help_lists_subcommands() -> None:
 def test_find_json_on_a_saved_nlp(tmp_path, capsys) -> None:
     nlp, planted = two_disjoint_conflicts()
     path = tmp_path / "nlp.json"
-    nlp.save(path)
+    save_nlp(nlp, path)
     assert main(["find", str(path), "--method", "deletion", "--max-conflicts", "5", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["feasible"] is False and doc["solves"] > 0

@@ -37,6 +37,8 @@ from gtsam_fnlp import (
     ResidualCriterion,
     custom_factor,
     find_conflicts,
+    load_nlp,
+    save_nlp,
 )
 from gtsam_fnlp.cli import build_parser, script_command
 from gtsam_fnlp.factors import read_vector
@@ -72,7 +74,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
     """The tiny NLP saved, and broken copies of it: each tolerance the format must refuse, binary data, a folder."""
     root = tmp_path_factory.mktemp("cli_errors")
     good = root / "tiny.json"
-    tiny_nlp().save(good)
+    save_nlp(tiny_nlp(), good)
     out = {"good": good, "missing": root / "missing.json", "folder": root}
     doc = json.loads(good.read_text())
     for name, tolerance in (("zero", 0), ("negative", -1e-3), ("nan", math.nan), ("text", "abc")):
@@ -378,9 +380,9 @@ def test_load_names_the_file(files) -> None:
         ("tolerance_nan", "tolerance must be"),
     ):
         with pytest.raises(FnlpError, match=re.escape(str(files[which])) + ".*" + said):
-            FactoredNLP.load(files[which])
+            load_nlp(files[which])
     with pytest.raises(FileFormatError):
-        FactoredNLP.load(files["bad_field"])
+        load_nlp(files["bad_field"])
 
 
 @needs_manip
@@ -393,9 +395,9 @@ def test_save_respects_the_umask(tmp_path) -> None:
     nlp = tiny_nlp()
     before = os.umask(0o022)
     try:
-        nlp.save(tmp_path / "shared.json")
+        save_nlp(nlp, tmp_path / "shared.json")
         os.umask(0o077)
-        nlp.save(tmp_path / "private.json")
+        save_nlp(nlp, tmp_path / "private.json")
     finally:
         os.umask(before)
     assert (tmp_path / "shared.json").stat().st_mode & 0o777 == 0o644

@@ -15,6 +15,8 @@ from gtsam_fnlp import (
     MalformedGraphError,
     UnknownMethodError,
     find_conflicts,
+    load_nlp,
+    save_nlp,
 )
 from gtsam_fnlp.factors import custom_factor, read_vector
 from tests.planted import iso, point2_chain_with_chords, two_disjoint_conflicts
@@ -66,8 +68,8 @@ def test_wrong_jacobian_shape_names_the_factor() -> None:
 def test_save_load_round_trip(tmp_path) -> None:
     nlp, planted = two_disjoint_conflicts()
     path = tmp_path / "nlp.json"
-    nlp.save(path)
-    back = FactoredNLP.load(path)
+    save_nlp(nlp, path)
+    back = load_nlp(path)
     assert [c.keys for c in back.constraints] == [c.keys for c in nlp.constraints]
     assert [v.kind for v in back.variables.values()] == [v.kind for v in nlp.variables.values()]
     assert {c.variables for c in find_conflicts(back, max_conflicts=5)} == planted
@@ -76,23 +78,23 @@ def test_save_load_round_trip(tmp_path) -> None:
 def test_corrupt_file_is_refused_and_custom_factors_need_a_builder(tmp_path) -> None:
     nlp, _ = point2_chain_with_chords()
     path = tmp_path / "nlp.json"
-    nlp.save(path)
+    save_nlp(nlp, path)
     doc = json.loads(path.read_text())
     path.write_text(path.read_text()[:-40])
     with pytest.raises(FileFormatError, match="not valid JSON"):
-        FactoredNLP.load(path)
+        load_nlp(path)
     doc["graph"] = "22 serialization::archive garbage"
     path.write_text(json.dumps(doc))
     with pytest.raises(FileFormatError, match="corrupt GTSAM serialization"):
-        FactoredNLP.load(path)
+        load_nlp(path)
     path.write_text(json.dumps({"format": "other/9"}))
     with pytest.raises(FileFormatError, match="other/9"):
-        FactoredNLP.load(path)
+        load_nlp(path)
 
     g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
     g.push_back(custom_factor("Id", [1], [read_vector], [2], lambda x: (x, [np.eye(2)]), iso(2)))
     v.insert(1, np.zeros(2))
     target = tmp_path / "custom.json"
     with pytest.raises(FileFormatError, match="CustomFactors"):
-        FactoredNLP.from_gtsam(g, v).save(target)
+        save_nlp(FactoredNLP.from_gtsam(g, v), target)
     assert not target.exists()

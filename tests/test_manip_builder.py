@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gtsam_fnlp import FactoredNLP, find_conflicts, verify_conflict
+from gtsam_fnlp import find_conflicts, load_nlp, save_nlp, verify_conflict
 from gtsam_fnlp.rerun_log import recording_summary, recording_texts
 from manip_factors.actions import Action, InvalidSequenceError
 from manip_factors.builder import build_nlp
@@ -142,8 +142,8 @@ def test_scene_and_nlp_round_trip(tmp_path) -> None:
     scene.save(tmp_path / "scene.json")
     assert Scene.load(tmp_path / "scene.json") == scene
     nlp = build_nlp(scene, FEASIBLE_PLANS["stack"])
-    nlp.save(tmp_path / "nlp.json")  # Python factors: stored as the builder's spec, rebuilt on load
-    back = FactoredNLP.load(tmp_path / "nlp.json")
+    save_nlp(nlp, tmp_path / "nlp.json")  # Python factors: stored as the builder's spec, rebuilt on load
+    back = load_nlp(tmp_path / "nlp.json")
     assert [c.name for c in back.constraints] == [c.name for c in nlp.constraints]
     assert back.is_feasible()
 

@@ -27,7 +27,7 @@ PACKAGES = ("gtsam_fnlp", "gnn", "manip_factors", "slam_demo")
 EXTRA_MODULES = ("torch", "pinocchio", "coal", "rerun", "matplotlib", "ray", "example_robot_data", "tqdm")
 TINY = """
 import gtsam, numpy as np
-from gtsam_fnlp import FactoredNLP, find_conflicts
+from gtsam_fnlp import FactoredNLP, find_conflicts, save_nlp
 sigma = gtsam.noiseModel.Isotropic.Sigma(2, 1e-3)
 graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
 for k in (1, 2):
@@ -90,7 +90,7 @@ def test_the_core_alone_imports_and_finds_a_conflict(core_site: Path, tmp_path: 
         absent = [m for m in {EXTRA_MODULES!r} if importlib.util.find_spec(m) is not None]
         assert not absent, f"the core site should not hold {{absent}}"
         found = find_conflicts(nlp, method="quickxplain", max_conflicts=3)
-        nlp.save("tiny.json")
+        save_nlp(nlp, "tiny.json")
         print(json.dumps({{"feasible": nlp.is_feasible(), "conflicts": [sorted(c.variables) for c in found],
                            "loaded": sorted(m for m in {EXTRA_MODULES!r} if m in sys.modules)}}))
     """)
@@ -121,7 +121,7 @@ def test_the_core_alone_imports_and_finds_a_conflict(core_site: Path, tmp_path: 
 
 
 def test_a_missing_extra_is_named_in_one_line(core_site: Path, tmp_path: Path) -> None:
-    assert core_python(core_site, TINY + "nlp.save('tiny.json')", tmp_path).returncode == 0
+    assert core_python(core_site, TINY + "save_nlp(nlp, 'tiny.json')", tmp_path).returncode == 0
     rebuilt = {"format": "gtsam-fnlp/1", "graph": None, "values": "", "builder": {"name": "manip", "spec": {}}}
     (tmp_path / "manip.json").write_text(json.dumps(rebuilt))  # an NLP that the manip builder rebuilds
     for args, extra in (
@@ -176,7 +176,7 @@ def test_an_extra_whose_metadata_is_installed_but_import_fails_is_named_too(tmp_
         from gtsam_fnlp.cli import main
         sys.exit(main(["find", "nlp.json", "--method", "gnn"]))
     """)
-    out = subprocess.run([sys.executable, "-c", TINY + "nlp.save('nlp.json')"], check=False, cwd=tmp_path)
+    out = subprocess.run([sys.executable, "-c", TINY + "save_nlp(nlp, 'nlp.json')"], check=False, cwd=tmp_path)
     assert out.returncode == 0
     out = subprocess.run(
         [sys.executable, "-c", code], check=False, cwd=tmp_path, capture_output=True, text=True, timeout=120
