@@ -190,15 +190,14 @@ def augmenter(records: Sequence[GraphRecord]) -> Augmenter:
     A domain knows which of its features move together under a change that keeps feasibility
     (manipulation: a planar motion of the whole scene, `manip_factors.augment`); gnn/ does not.
     """
-    from importlib.metadata import entry_points
 
-    from gtsam_fnlp.extras import load_plugin
+    from gtsam_fnlp.extras import load_plugin, plugins
 
     names = {(r.meta.get("builder") or {}).get("name") for r in records}
     if len(names) != 1 or None in names:
         raise ModelMismatchError(f"augmentation needs records of one builder; these name {sorted(map(str, names))}")
     name = names.pop()
-    found = {ep.name: ep for ep in entry_points(group=AUGMENTER_GROUP)}
+    found = plugins(AUGMENTER_GROUP)
     if name not in found:
         raise ModelMismatchError(
             f"no training augmentation is registered for builder {name!r} (known: {', '.join(sorted(found)) or 'none'})"

@@ -22,13 +22,13 @@ import os
 import shutil
 import sys
 from collections.abc import Callable
-from importlib.metadata import EntryPoint, entry_points
+from importlib.metadata import EntryPoint
 from pathlib import Path
 from typing import Any, NoReturn
 
 from gtsam_fnlp.checks import NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE, POSITIVE_INT, PROBABILITY, UNIT_INTERVAL, Rule
 from gtsam_fnlp.errors import FnlpError
-from gtsam_fnlp.extras import MissingExtraError, PluginError, load_plugin
+from gtsam_fnlp.extras import MissingExtraError, PluginError, load_plugin, plugins
 
 CLI_GROUP = "gtsam_fnlp.cli"
 
@@ -232,7 +232,7 @@ def _add_plugins(sub: Any) -> None:
     run, names the extra; a broken one (its import or its add_parser raises) too, with one warning line."""
     added: set[str] = set()  # one add_parser may add several subcommands, each listed under its own name
     broken: dict[str, PluginError] = {}
-    for ep in sorted(entry_points(group=CLI_GROUP), key=lambda e: e.name):
+    for ep in plugins(CLI_GROUP).values():
         if ep.value in added:
             continue
         err = broken.get(ep.value) or _add_plugin(sub, ep)

@@ -18,6 +18,7 @@ from importlib.metadata import (
     EntryPoint,
     PackageNotFoundError,
     distribution,
+    entry_points,
 )
 from typing import Any
 
@@ -93,6 +94,21 @@ def require(what: str, extras: Sequence[str], *modules: str) -> None:
             importlib.import_module(module)
         except ModuleNotFoundError as err:
             raise missing_extra(what, extras, err) from err
+
+
+def plugins(group: str, available: bool = False) -> dict[str, EntryPoint]:
+    """The entry points of `group` by name, sorted; with `available`, only those whose extras are installed.
+
+    The one place that reads entry points: methods, reducers, builders, augmenters and subcommands all come here.
+    """
+    found = sorted(entry_points(group=group), key=lambda ep: ep.name)
+    return {ep.name: ep for ep in found if not (available and unmet_extras(ep))}
+
+
+def plugin(group: str, name: str, what: str) -> Any | None:
+    """Entry point `name` of `group`, loaded (`load_plugin`, its errors named by `what`); None when none is `name`."""
+    ep = plugins(group).get(name)
+    return None if ep is None else load_plugin(ep, what)
 
 
 def load_plugin(ep: EntryPoint, what: str) -> Any:

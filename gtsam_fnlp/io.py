@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +28,7 @@ import numpy as np
 
 from gtsam_fnlp.dataset import atomic_write
 from gtsam_fnlp.errors import FileFormatError, FnlpError
-from gtsam_fnlp.extras import load_plugin
+from gtsam_fnlp.extras import plugin
 from gtsam_fnlp.nlp import Constraint, FactoredNLP, Variable
 from gtsam_fnlp.records import GraphRecord
 
@@ -47,9 +46,9 @@ def register_builder(name: str, builder: Builder) -> None:
 
 def _builder(name: str) -> Builder:
     if name not in _BUILDERS:
-        for ep in entry_points(group=BUILDER_GROUP):
-            if ep.name == name:
-                register_builder(name, load_plugin(ep, f"builder {name!r}"))
+        found = plugin(BUILDER_GROUP, name, f"builder {name!r}")
+        if found is not None:
+            register_builder(name, found)
     if name not in _BUILDERS:
         raise FileFormatError(f"no builder registered as {name!r} to rebuild this NLP's factors")
     return _BUILDERS[name]

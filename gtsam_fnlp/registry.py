@@ -13,7 +13,6 @@ from __future__ import annotations
 import inspect
 import re
 import time
-from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Any, Protocol
 
 from gtsam_fnlp.checks import POSITIVE_INT, check
@@ -22,7 +21,7 @@ from gtsam_fnlp.errors import BadArgumentError, UnknownMethodError
 from gtsam_fnlp.extract import deletion_filter, enumerate_conflicts, quickxplain
 from gtsam_fnlp.extract.confirmed import Reducer
 from gtsam_fnlp.extract.guided import guided_conflicts, labelled_conflict
-from gtsam_fnlp.extras import load_plugin, unmet_extras
+from gtsam_fnlp.extras import plugin, plugins
 from gtsam_fnlp.oracle import FeasibilityOracle
 
 if TYPE_CHECKING:
@@ -87,12 +86,12 @@ def reducer(name: str | Reducer, nlp: FactoredNLP | None = None) -> Reducer:
         return name
     if name in REDUCERS:
         return REDUCERS[name]
-    for ep in entry_points(group=REDUCER_GROUP):
-        if ep.name == name:
-            if nlp is None:
-                raise ValueError(f"reducer {name!r} is built for one NLP: pass it")
-            return load_plugin(ep, f"reducer {name!r}")(nlp)
-    known = sorted(set(REDUCERS) | {ep.name for ep in entry_points(group=REDUCER_GROUP) if not unmet_extras(ep)})
+    build = plugin(REDUCER_GROUP, name, f"reducer {name!r}")
+    if build is not None:
+        if nlp is None:
+            raise ValueError(f"reducer {name!r} is built for one NLP: pass it")
+        return build(nlp)
+    known = sorted(set(REDUCERS) | set(plugins(REDUCER_GROUP, available=True)))
     raise UnknownMethodError(f"unknown reducer {name!r}; known: {', '.join(known)}")
 
 
@@ -131,19 +130,15 @@ register_method("guided", _guided, needs="scores={key: probability the variable 
 register_method("oracle", _labelled, needs="label=<the keys of a known minimal conflict>")
 
 
-def _entry_points() -> dict[str, Any]:
-    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
-
-
 def get_method(name: str) -> Extractor:
     """The extractor registered as `name`, loading its entry point on first use.
 
     `MissingExtraError` (its message: the pip command) when the method's extra is not installed.
     """
     if name not in _METHODS:
-        ep = _entry_points().get(name)
-        if ep is not None:
-            register_method(name, load_plugin(ep, f"method {name!r}"))
+        found = plugin(ENTRY_POINT_GROUP, name, f"method {name!r}")
+        if found is not None:
+            register_method(name, found)
     if name not in _METHODS:
         raise UnknownMethodError(f"unknown conflict method {name!r}; known: {', '.join(available_methods())}")
     return _METHODS[name]
@@ -151,7 +146,7 @@ def get_method(name: str) -> Extractor:
 
 def available_methods() -> list[str]:
     """Names `find_conflicts` accepts: registered ones and the entry points whose extras are installed."""
-    return sorted(set(_METHODS) | {name for name, ep in _entry_points().items() if not unmet_extras(ep)})
+    return sorted(set(_METHODS) | set(plugins(ENTRY_POINT_GROUP, available=True)))
 
 
 _SPEC = re.compile(r"([A-Za-z0-9_.-]+)(?:\[(.*)\])?")
