@@ -18,7 +18,7 @@ import sys
 import tempfile
 import time
 
-from gtsam_fnlp.dataset import labelling_cost
+from gnn.dataset import labelling_cost
 from manip_factors.datagen import PAPER_SETTINGS, PAPER_SIZE, generate, paper_size_hours
 
 

@@ -99,7 +99,7 @@ def attack_dataset(folder: str, limit: int = 0, local: bool = False, plans: bool
     With `plans`, each whole plan labelled infeasible is also solved with 20 local restarts: one
     found feasible is an NLP whose every label is wrong.
     """
-    from gtsam_fnlp.dataset import load_dataset
+    from gnn.dataset import load_dataset
     from gtsam_fnlp.io import rebuild_record as rebuild
 
     records = load_dataset(folder, allow_partial=True)

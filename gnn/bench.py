@@ -239,8 +239,9 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
 
 
 def _cmd(args: argparse.Namespace) -> int:
+    from gnn.dataset import load_dataset
     from gtsam_fnlp.cli import emit
-    from gtsam_fnlp.dataset import atomic_write, load_dataset
+    from gtsam_fnlp.files import atomic_write
 
     if args.threads:
         import torch

@@ -15,7 +15,7 @@ from gnn.batch import Vocabulary
 from gnn.ensemble import Ensemble
 from gnn.errors import ModelMismatchError
 from gnn.model import GNN, GNNConfig
-from gtsam_fnlp.dataset import atomic_write
+from gtsam_fnlp.files import atomic_write
 
 FORMAT = "gtsam-fnlp-model/1"
 ARCHS: dict[str, tuple[type[nn.Module], type]] = {
@@ -38,7 +38,7 @@ def build_model(arch: str, vocab: Vocabulary, config: dict[str, Any] | None = No
 
 
 def atomic_save(obj: Any, path: str | Path) -> None:
-    """torch.save through the core's `atomic_write` (temporary file, fsync, rename): no reader sees half a file."""
+    """torch.save through `gtsam_fnlp.files.atomic_write` (temporary file, fsync, rename): no reader sees half a file."""
     buffer = io.BytesIO()
     torch.save(obj, buffer)
     path = Path(path)

@@ -1,6 +1,6 @@
 """`fnlp train`, `fnlp ensemble` and `fnlp evaluate`: plugged into the core CLI through the `gtsam_fnlp.cli` entry points.
 
-Datasets are read with `gtsam_fnlp.dataset.load_dataset(dir)` (imported when a command runs).
+Datasets are read with `gnn.dataset.load_dataset(dir)` (imported when a command runs).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ DEFAULT_MODEL = Path(__file__).parent / "models" / "gnn_train.pt"
 
 def load_records(dirs: list[str], partial: bool = False) -> list[GraphRecord]:
     """All records of the datasets in `dirs`, in order; with `partial`, the finished shards of unfinished ones."""
-    from gtsam_fnlp.dataset import load_dataset
+    from gnn.dataset import load_dataset
 
     records: list[GraphRecord] = []
     for d in dirs:

@@ -26,9 +26,9 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from gtsam_fnlp.dataset import atomic_write
 from gtsam_fnlp.errors import FileFormatError, FnlpError
 from gtsam_fnlp.extras import plugin
+from gtsam_fnlp.files import atomic_write
 from gtsam_fnlp.nlp import Constraint, FactoredNLP, Variable
 from gtsam_fnlp.records import GraphRecord
 

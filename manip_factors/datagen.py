@@ -5,7 +5,7 @@ the same whatever the workers or backend. Each NLP gets up to --max-conflicts mi
 conflicts from a hitting-set tree over the Expert reducer (temporal-prefix search, then
 QuickXplain), all through one `FeasibilityOracle` that answers supersets of a known-infeasible
 set and subsets of a known-feasible one without solving. Results go to a resumable dataset
-folder (`gtsam_fnlp.dataset`), each labelled NLP synced to disk as it is done: a rerun of the same
+folder (`gnn.dataset`), each labelled NLP synced to disk as it is done: a rerun of the same
 command continues where it stopped, and an interrupt or a kill loses only the NLPs in progress.
 
     python -m manip_factors.datagen --setting train --n 4800 --seed 0 --out data/train --workers 2
@@ -24,8 +24,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from gnn.dataset import DatasetWriter, Schema, labelling_cost, load_dataset
 from gtsam_fnlp import FactoredNLP, FeasibilityOracle, SolverConfig
-from gtsam_fnlp.dataset import DatasetWriter, Schema, labelling_cost, load_dataset
 from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.extras import missing_extra
 from gtsam_fnlp.records import GraphRecord
@@ -260,7 +260,7 @@ def generate(
     """
     from tqdm import tqdm
 
-    from gtsam_fnlp.dataset import code_version
+    from gnn.dataset import code_version
 
     if setting not in SETTINGS:
         raise FnlpError(f"unknown setting {setting!r}; known: {', '.join(SETTINGS)}")
@@ -348,7 +348,7 @@ def extended_source(
     Refused unless it labelled the same NLPs (setting, seeds, reducer) with fewer conflicts, covers the
     first `n`, and has the current schema.
     """
-    from gtsam_fnlp.dataset import read_manifest, schema_of
+    from gnn.dataset import read_manifest, schema_of
 
     manifest = read_manifest(source)
     old = manifest["params"]
@@ -474,7 +474,7 @@ def _defaults_from_extended(args: argparse.Namespace) -> None:
             raise FnlpError("--setting and --n are required (unless --extend names the dataset to extend)")
         defaults = {"seed": 0, "shard_size": 25, "reducer": "expert"}
     else:
-        from gtsam_fnlp.dataset import read_manifest
+        from gnn.dataset import read_manifest
 
         manifest = read_manifest(args.extend)
         params = manifest["params"]

@@ -23,8 +23,8 @@ import numpy as np
 
 from gnn.presets import is_gnn, method_spec
 from gtsam_fnlp.cli import log
-from gtsam_fnlp.dataset import atomic_write
 from gtsam_fnlp.errors import FnlpError
+from gtsam_fnlp.files import atomic_write
 from gtsam_fnlp.registry import split_methods
 from manip_factors.generate import random_problem
 from manip_factors.scene import Scene

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from gnn.cli import DEFAULT_MODEL
+from gnn.dataset import load_dataset
 from gnn.predict import load_model, predict
-from gtsam_fnlp.dataset import load_dataset
 from manip_factors.datagen import generate
 
 SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "studies" / "error_breakdown.py"

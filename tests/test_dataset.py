@@ -16,8 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gtsam_fnlp import verify_conflict
-from gtsam_fnlp.dataset import (
+from gnn.dataset import (
     MANIFEST,
     Schema,
     encode_shard,
@@ -29,6 +28,7 @@ from gtsam_fnlp.dataset import (
     read_shard,
     sha256,
 )
+from gtsam_fnlp import verify_conflict
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.io import FORMAT, from_document
 from gtsam_fnlp.records import GraphRecord
@@ -359,7 +359,7 @@ def test_the_summary_tells_this_runs_wall_time_from_the_sets_labelling_seconds(r
 
 
 def test_a_second_writer_of_a_folder_is_refused_while_the_first_lives(reference: Path, tmp_path: Path) -> None:
-    from gtsam_fnlp.dataset import DatasetWriter
+    from gnn.dataset import DatasetWriter
 
     record = load_dataset(reference)[0]
     first = DatasetWriter(tmp_path / "d", {"setting": "tiny"}, 2, 1, SCHEMA)
@@ -381,7 +381,7 @@ def test_a_second_writer_of_a_folder_is_refused_while_the_first_lives(reference:
 
 
 def test_skipped_nlps_are_listed_and_their_time_is_counted(reference: Path, tmp_path: Path) -> None:
-    from gtsam_fnlp.dataset import DatasetWriter, labelling_cost
+    from gnn.dataset import DatasetWriter, labelling_cost
     from manip_factors.datagen import _flush
 
     record = load_dataset(reference)[0]
@@ -447,7 +447,7 @@ def test_verify_labels_drops_a_refuted_conflict_or_the_whole_record(reference: P
     --drop-conflicts keeps the record with its real conflict; the default skips the record."""
     import dataclasses
 
-    from gtsam_fnlp.dataset import DatasetWriter
+    from gnn.dataset import DatasetWriter
 
     records = load_dataset(reference)
     first = records[0]
@@ -482,7 +482,7 @@ def test_verify_labels_relabels_a_record_with_a_refuted_conflict_as_its_set_was_
     gives back its real labels and says which conflict was refuted; the other records are kept as they were."""
     import dataclasses
 
-    from gtsam_fnlp.dataset import DatasetWriter
+    from gnn.dataset import DatasetWriter
 
     records = load_dataset(reference)
     first = records[0]
@@ -518,7 +518,7 @@ def test_verify_labels_relabels_a_record_with_a_refuted_conflict_as_its_set_was_
 
 
 def test_a_set_resumed_by_other_code_names_every_writers_code_and_each_shards(reference: Path, tmp_path: Path) -> None:
-    from gtsam_fnlp.dataset import DatasetWriter
+    from gnn.dataset import DatasetWriter
 
     records = load_dataset(reference)
     first = DatasetWriter(tmp_path / "d", {"test": "versions"}, 2, 1, SCHEMA, "0.1.0+gaaaaaaa")
@@ -539,7 +539,7 @@ def test_refresh_features_re_encodes_z0_and_keeps_every_label(reference: Path, t
     """A set whose features are stale (here: zeroed) comes back with today's builder's, all else unchanged."""
     import dataclasses
 
-    from gtsam_fnlp.dataset import DatasetWriter, schema_of
+    from gnn.dataset import DatasetWriter, schema_of
 
     manifest = read_manifest(reference)
     stale = tmp_path / "stale"

@@ -348,7 +348,7 @@ def _cli(argv: list[str]) -> argparse.Namespace:
 
 
 def test_train_and_evaluate_commands_print_one_json_document(records, tmp_path: Path, capsys) -> None:
-    from gtsam_fnlp.dataset import DatasetWriter
+    from gnn.dataset import DatasetWriter
     from manip_factors.datagen import SCHEMA
 
     d = str(tmp_path / "d")  # a real dataset folder holding the fixture's records
@@ -376,8 +376,8 @@ def test_train_and_evaluate_commands_print_one_json_document(records, tmp_path: 
 
 def test_train_config_sets_the_model_size_and_refuses_unknown_keys(records, tmp_path: Path, capsys) -> None:
     from gnn.cli import parse_config
+    from gnn.dataset import DatasetWriter
     from gnn.predict import load_model
-    from gtsam_fnlp.dataset import DatasetWriter
     from manip_factors.datagen import SCHEMA
 
     assert parse_config(["rounds=6", "residual=false", "name=x"]) == {"rounds": 6, "residual": False, "name": "x"}

@@ -12,8 +12,8 @@ import torch
 from gnn.batch import Vocabulary
 from gnn.bench import METHODS, run_bench
 from gnn.checkpoint import build_model, save_checkpoint
+from gnn.dataset import load_dataset
 from gtsam_fnlp.cli import main
-from gtsam_fnlp.dataset import load_dataset
 from manip_factors.datagen import generate
 
 

@@ -10,10 +10,10 @@ import torch
 
 from gnn.batch import Vocabulary
 from gnn.checkpoint import build_model, load_checkpoint, save_checkpoint, save_ensemble
+from gnn.dataset import DatasetWriter
 from gnn.errors import ModelMismatchError
 from gnn.predict import predict
 from gtsam_fnlp import find_conflicts, verify_conflict
-from gtsam_fnlp.dataset import DatasetWriter
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp

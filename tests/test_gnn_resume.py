@@ -25,7 +25,7 @@ EPOCHS = 100
 
 
 def dataset(records: list[GraphRecord], folder: Path) -> str:
-    from gtsam_fnlp.dataset import DatasetWriter
+    from gnn.dataset import DatasetWriter
     from manip_factors.datagen import SCHEMA
 
     DatasetWriter(str(folder), {"test": "resume"}, len(records), len(records), SCHEMA).write(0, list(records))

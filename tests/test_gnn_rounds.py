@@ -9,11 +9,11 @@ import torch
 
 from gnn.batch import Vocabulary
 from gnn.checkpoint import load_checkpoint, save_checkpoint, save_ensemble
+from gnn.dataset import DatasetWriter, Schema
 from gnn.model import GNN, GNNConfig, median_diameter, scaled_rounds
 from gnn.predict import predict
 from gnn.train import train
 from gtsam_fnlp.components import diameter
-from gtsam_fnlp.dataset import DatasetWriter, Schema
 from gtsam_fnlp.records import GraphRecord
 from tests.test_gnn import SMALL_GNN, _cli, chain_record
 

@@ -23,9 +23,9 @@ from contextlib import contextmanager
 from typing import Any
 
 from gnn.bench import METHODS, checked_methods, method_call
+from gnn.dataset import load_dataset
 from gnn.method import prepare_model
 from gnn.presets import is_gnn
-from gtsam_fnlp.dataset import load_dataset
 from gtsam_fnlp.errors import FnlpError
 from gtsam_fnlp.io import rebuild_record
 from gtsam_fnlp.oracle import FeasibilityOracle

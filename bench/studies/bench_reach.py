@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
+from gnn.dataset import load_dataset
 from gnn.evaluate import ranking_auc
-from gtsam_fnlp.dataset import load_dataset
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.actions import Action, simulate
 from manip_factors.builder import build_nlp

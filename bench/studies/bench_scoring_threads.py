@@ -19,9 +19,9 @@ import time
 
 import torch
 
+from gnn.dataset import load_dataset
 from gnn.method import resolve_model
 from gnn.predict import scores
-from gtsam_fnlp.dataset import load_dataset
 
 
 def main() -> None:

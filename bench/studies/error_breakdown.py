@@ -17,8 +17,8 @@ import numpy as np
 from bench_reach import THRESHOLD, robot_errors
 
 from gnn.cli import DEFAULT_MODEL
+from gnn.dataset import load_dataset
 from gnn.predict import load_model, predict
-from gtsam_fnlp.dataset import load_dataset
 from manip_factors.features import CLASSES
 
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from gtsam_fnlp.dataset import load_dataset
+from gnn.dataset import load_dataset
 from gtsam_fnlp.records import GraphRecord
 
 

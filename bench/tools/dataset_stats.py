@@ -18,7 +18,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from gtsam_fnlp.dataset import labelling_cost, read_manifest
+from gnn.dataset import labelling_cost, read_manifest
 from manip_factors.datagen import PAPER_COMMANDS, paper_size_hours
 
 

@@ -16,8 +16,8 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from gnn.dataset import DatasetWriter, Schema, code_version, read_manifest, read_shard, schema_of, shard_summary
 from gtsam_fnlp import FactoredNLP
-from gtsam_fnlp.dataset import DatasetWriter, Schema, code_version, read_manifest, read_shard, schema_of, shard_summary
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.io import rebuild_record
 from gtsam_fnlp.records import GraphRecord

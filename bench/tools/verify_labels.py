@@ -38,8 +38,8 @@ from typing import Any
 
 from refresh_features import refreshable, refreshed
 
+from gnn.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of
 from gtsam_fnlp import FeasibilityOracle
-from gtsam_fnlp.dataset import DatasetWriter, code_version, read_manifest, read_shard, schema_of
 from gtsam_fnlp.errors import FileFormatError
 from gtsam_fnlp.records import GraphRecord
 
@@ -160,7 +160,7 @@ def verify_dataset(
 def refuted(dst: str | Path) -> dict[str, int]:
     """How many records of DST had a conflict refuted, and how many such conflicts (a skip by the default mode
     counts its first refuted conflict only)."""
-    from gtsam_fnlp.dataset import load_dataset
+    from gnn.dataset import load_dataset
 
     marks = [r.meta.get("relabelled", r.meta.get("refuted_conflicts")) for r in load_dataset(dst)]
     marks = [m for m in marks if m]

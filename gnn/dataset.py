@@ -34,6 +34,7 @@ from typing import IO, Any
 import numpy as np
 
 from gtsam_fnlp.errors import FileFormatError, UnsettledConflictError
+from gtsam_fnlp.files import atomic_write
 from gtsam_fnlp.records import GraphRecord
 
 FORMAT = "gtsam-fnlp-dataset/1"
@@ -114,16 +115,6 @@ def journal_name(k: int) -> str:
 
 def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file in the same folder and `os.replace`."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _json_bytes(doc: Any) -> np.ndarray:
