@@ -64,7 +64,7 @@ def keyframe_search(
 
 
 # `backtracking_search`'s returns in all: through an oracle that already ran the greedy search on +Actions 9600003,
-# 2 do not settle it and 4 do (tests/test_manip_search.py); each one costs solves (docs/verification.md).
+# 2 do not settle it and 4 do (tests/manip/test_manip_search.py); each one costs solves (docs/verification.md).
 BACKTRACKS = 4
 
 

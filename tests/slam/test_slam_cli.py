@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 FNLP = shutil.which("fnlp", path=os.path.dirname(sys.executable)) or shutil.which("fnlp")
 
 

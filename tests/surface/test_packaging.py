@@ -22,7 +22,7 @@ from packaging.version import Version
 
 from gtsam_fnlp import available_methods
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("gtsam_fnlp", "gnn", "manip_factors", "slam_demo")
 EXTRA_MODULES = ("torch", "pinocchio", "coal", "rerun", "matplotlib", "ray", "example_robot_data", "tqdm")
 TINY = """

@@ -15,7 +15,7 @@ from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraphFormatError, load
 from slam_demo.nlp import LINK, closure_key
 from slam_demo.pipeline import Run, run
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 @pytest.fixture(scope="module")

@@ -159,7 +159,7 @@ def test_tables_lays_out_the_issues_goal_ratios(tmp_path) -> None:
         )
     )
     (tmp_path / "bench_blocks.json").write_text(json.dumps({"gnn-g1": method(40, 12.0), "oracle": method(30, 6.0)}))
-    script = Path(__file__).resolve().parents[1] / "bench" / "tables.py"
+    script = Path(__file__).resolve().parents[2] / "bench" / "tables.py"
     out = subprocess.run(
         [sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, check=True
     ).stdout
@@ -191,7 +191,7 @@ def test_tables_lays_out_tables_one_and_two_on_both_labellings(tmp_path) -> None
 
     (tmp_path / "eval_train.json").write_text(json.dumps(gnn(0.95, 0.93, 6)))
     (tmp_path / "evalmc_train.json").write_text(json.dumps(gnn(0.96, 0.78, 8)))
-    script = Path(__file__).resolve().parents[1] / "bench" / "tables.py"
+    script = Path(__file__).resolve().parents[2] / "bench" / "tables.py"
     out = subprocess.run(
         [sys.executable, str(script), str(tmp_path)], capture_output=True, text=True, check=True
     ).stdout

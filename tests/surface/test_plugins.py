@@ -17,7 +17,7 @@ import pytest
 from gtsam_fnlp import MissingExtraError, PluginError
 from gtsam_fnlp.extras import load_plugin
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 MODULES = {
     "raises_at_import": "raise RuntimeError('boom at import')\n",
     "bad_syntax": "def add_parser(subparsers:\n",

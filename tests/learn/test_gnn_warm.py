@@ -17,7 +17,7 @@ from gnn.resume import weights_digest
 from gnn.train import train
 from gnn.warm import load_init, warm_start
 from gtsam_fnlp.records import GraphRecord
-from tests.test_gnn import SMALL_GNN, chain_record
+from tests.learn.test_gnn import SMALL_GNN, chain_record
 
 KINDS = [("A", (0, 1)), ("B", (1, 2, 3)), ("A", (3, 4)), ("A", (4, 5))]
 

@@ -16,7 +16,7 @@ from gtsam_fnlp.rerun_log import (
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
 from manip_factors.viz import TIMELINE, panda_visual, record
-from tests.test_manip_builder import two_arm_scene
+from tests.manip.test_manip_builder import two_arm_scene
 
 UNREACHABLE = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")]  # t3 beyond r1's reach
 MESH = ("Mesh3D:vertex_positions", "Mesh3D:triangle_indices", "Mesh3D:vertex_normals")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-CORE = Path(__file__).resolve().parents[1] / "gtsam_fnlp"
+CORE = Path(__file__).resolve().parents[2] / "gtsam_fnlp"
 DOMAINS = (
     "manip_factors",
     "gnn",

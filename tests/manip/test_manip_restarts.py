@@ -7,7 +7,7 @@ import numpy as np
 from manip_factors.builder import build_nlp
 from manip_factors.restarts import restart_sampler
 from manip_factors.robot import panda_arm
-from tests.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
+from tests.manip.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
 
 
 def test_sampler_redraws_configurations_and_turns_held_blocks() -> None:

@@ -18,9 +18,9 @@ from gnn.errors import ModelMismatchError
 from gnn.resume import state_path
 from gnn.train import train
 from gtsam_fnlp.records import GraphRecord
-from tests.test_gnn import SMALL_GNN, records  # noqa: F401  (the module's fixture: seven labelled two-arm plans)
+from tests.learn.test_gnn import SMALL_GNN, records  # noqa: F401  (the module's fixture: seven labelled two-arm plans)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EPOCHS = 100
 
 

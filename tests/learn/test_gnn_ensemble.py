@@ -18,8 +18,8 @@ from gtsam_fnlp.records import GraphRecord
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
 from manip_factors.datagen import SCHEMA
-from tests.test_gnn import SMALL_GNN, SMALL_MLP, _cli
-from tests.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
+from tests.learn.test_gnn import SMALL_GNN, SMALL_MLP, _cli
+from tests.manip.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
 
 INFEASIBLE = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t3")]
 

@@ -46,7 +46,7 @@ from gtsam_fnlp.registry import method_needs
 from slam_demo.outliers import LOCAL_WINDOW, candidate_pairs
 from tests.planted import iso
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 HAS_LEARN = importlib.util.find_spec("torch") is not None
 HAS_MANIP = importlib.util.find_spec("pinocchio") is not None
 needs_manip = pytest.mark.skipif(not HAS_MANIP, reason="the manip extra (pinocchio) is not installed")

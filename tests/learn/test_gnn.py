@@ -25,7 +25,7 @@ from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
 from manip_factors.features import FEATURE_DIM, pose7
 from manip_factors.scene import Scene
-from tests.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
+from tests.manip.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
 
 torch.set_num_threads(1)
 

@@ -15,7 +15,7 @@ from gnn.predict import predict
 from gnn.train import train
 from gtsam_fnlp.components import diameter
 from gtsam_fnlp.records import GraphRecord
-from tests.test_gnn import SMALL_GNN, _cli, chain_record
+from tests.learn.test_gnn import SMALL_GNN, _cli, chain_record
 
 
 def chain(n: int, conflict: tuple[int, ...] = ()) -> GraphRecord:

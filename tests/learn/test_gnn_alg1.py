@@ -10,7 +10,7 @@ from gtsam_fnlp import find_conflicts, verify_conflict
 from gtsam_fnlp.records import GraphRecord
 from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
-from tests.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
+from tests.manip.test_manip_builder import FEASIBLE_PLANS, two_arm_scene
 
 
 def random_gnn(nlps) -> torch.nn.Module:

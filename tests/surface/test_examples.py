@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 # each example -> lines its output must hold (the conflict it finds, the verdicts it reports)
 EXPECTED = {
     "01_feasibility.py": ["feasible: False", "without x1: True", "conflict: variables ['x1', 'x2']"],

@@ -20,8 +20,8 @@ from manip_factors.actions import Action
 from manip_factors.builder import build_nlp
 from manip_factors.demo import _method as demo_method
 from tamp.loop import method_call as plan_method
-from tests.test_gnn_alg1 import random_gnn
-from tests.test_manip_builder import two_arm_scene
+from tests.learn.test_gnn_alg1 import random_gnn
+from tests.manip.test_manip_builder import two_arm_scene
 
 # each "+" label's options as `fnlp bench` ran it, over gnn_method's defaults (every candidate to its reducer)
 _ALG1 = {"smaller_tries": 0, "check_narrowed": True, "large_candidate": None}

@@ -37,7 +37,7 @@ from manip_factors.datagen import SCHEMA, generate, label_nlp
 # Tiny-setting NLPs 22..25: three infeasible (one conflict each), one feasible; ~5 s to label.
 ARGS = {"setting": "tiny", "n": 4, "seed": 22, "max_conflicts": 2, "shard_size": 1}
 CLI = ["--setting", "tiny", "--n", "4", "--seed", "22", "--max-conflicts", "2", "--shard-size", "1", "--no-progress"]
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def comparable(rec: GraphRecord) -> tuple:

@@ -14,7 +14,7 @@ from gnn.dataset import load_dataset
 from gnn.predict import load_model, predict
 from manip_factors.datagen import generate
 
-SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "studies" / "error_breakdown.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "bench" / "studies" / "error_breakdown.py"
 
 
 def test_the_breakdown_adds_up_to_the_models_false_calls(tmp_path: Path) -> None:

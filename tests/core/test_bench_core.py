@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "bench_core.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "bench" / "bench_core.py"
 
 
 def test_bench_core_quick_json(tmp_path: Path) -> None:

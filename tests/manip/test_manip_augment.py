@@ -16,7 +16,7 @@ from manip_factors.augment import augment_record, planar_motion
 from manip_factors.builder import build_nlp
 from manip_factors.features import DATA_DIM
 from manip_factors.scene import Scene
-from tests.test_manip_builder import two_arm_scene
+from tests.manip.test_manip_builder import two_arm_scene
 
 YAW, SHIFT = 0.7, np.array([0.4, -0.3])
 PLAN = [Action("pick", "r1", "b1"), Action("place", "r1", "b1", support="t2")]
