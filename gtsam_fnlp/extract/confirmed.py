@@ -123,10 +123,11 @@ def unsettled_message(oracle: FeasibilityOracle, size: int, attempts: int) -> st
         hints.append("reductions on full answers (SolverConfig(policy=ExtractionPolicy(strict_attempts=2)): slower)")
     if config.policy.search is None:
         hints.append("a search that knows the problem's structure (SolverConfig(policy=ExtractionPolicy(search=...)))")
+    reduced = "the one minimal conflict" if attempts == 1 else f"each of the {attempts} minimal conflicts"
     return (
-        f"undecided: LM finds no solution of these {size} variables ({', '.join(tried)}), yet each of the "
-        f"{attempts} minimal conflicts reduced from them was solved feasible from another start, so no conflict "
-        f"can be shown; the set may well be feasible. To try further: {'; '.join(hints)}"
+        f"undecided: LM finds no solution of these {size} variables ({', '.join(tried)}), yet {reduced} reduced "
+        f"from them was solved feasible from another start, so no conflict can be shown; the set may well be "
+        f"feasible. To try further: {'; '.join(hints)}"
     )
 
 
