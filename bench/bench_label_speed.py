@@ -36,40 +36,26 @@ VARIANTS: dict[str, tuple[bool, dict[str, Any]]] = {
     "screened_2": (True, {"policy": {"screened_attempts": 2}}),  # two
     "screened_3": (True, {"policy": {"screened_attempts": 3}}),  # three (extraction's SOLVER)
     "restart_cap_20": (True, {"lm": {"restart_iterations": 20}}),  # restarts stop at 20 iterations, not 30
-    "restart_cap_100": (
-        True,
-        {"lm": {"restart_iterations": 100}},
-    ),  # restarts as long as the first run: the stall rule stops them
-    "short_verification": (
-        True,
-        {"lm": {"verify_iterations": 30}},
-    ),  # verification starts under a restart's cap, not 100
-    "backtracking": (
-        True,
-        {"policy": {"search": backtracking_search}},
-    ),  # the whole-plan search returns to earlier keyframes
-    "attempts_1_1": (
-        True,
-        {"policy": {"screened_attempts": 1, "strict_attempts": 1}},
-    ),  # one of each, not three and two
-    "no_retry": (
-        True,
-        {"policy": {"retry_from_refuted": False}},
-    ),  # no whole-set retry from a refuted conflict's solution
-    "verify_12_all": (
-        True,
-        {"verify": {"restarts_large": 0}},
-    ),  # 12 verification restarts for large conflicts too, not 40
+    # restarts as long as the first run: the stall rule stops them
+    "restart_cap_100": (True, {"lm": {"restart_iterations": 100}}),
+    # verification starts under a restart's cap, not 100
+    "short_verification": (True, {"lm": {"verify_iterations": 30}}),
+    # the whole-plan search returns to earlier keyframes
+    "backtracking": (True, {"policy": {"search": backtracking_search}}),
+    # one of each, not three and two
+    "attempts_1_1": (True, {"policy": {"screened_attempts": 1, "strict_attempts": 1}}),
+    # no whole-set retry from a refuted conflict's solution
+    "no_retry": (True, {"policy": {"retry_from_refuted": False}}),
+    # 12 verification restarts for large conflicts too, not 40
+    "verify_12_all": (True, {"verify": {"restarts_large": 0}}),
     "lm_fixed": (True, {"lm": {"adaptive_lambda": False, "diagonal_damping": False}}),  # GTSAM's LM damping
     "lm_adaptive": (True, {"lm": {"adaptive_lambda": True, "diagonal_damping": False}}),  # Nielsen's lambda rule
     "lm_diagonal": (True, {"lm": {"adaptive_lambda": False, "diagonal_damping": True}}),  # Marquardt's diagonal damping
     "lm_adaptive_diagonal": (True, {"lm": {"adaptive_lambda": True, "diagonal_damping": True}}),  # both
     "screened_only": (True, {"policy": {"strict_attempts": 0}}),  # no reduction on full answers (SOLVER's)
     "strict_2": (True, {"policy": {"strict_attempts": 2}}),  # ... two (the core's)
-    "confirm_10": (
-        True,
-        {"verify": {"confirm_restarts": 10}},
-    ),  # a conflict's confirmation: its witness starts and 10 restarts, not 30
+    # a conflict's confirmation: its witness starts and 10 restarts, not 30
+    "confirm_10": (True, {"verify": {"confirm_restarts": 10}}),
     "confirm_3": (True, {"verify": {"confirm_restarts": 3}}),  # ... and 3
     "no_search": (True, {"policy": {"search": None}}),  # no keyframe search before a plan is called unsettled
     # the keyframe search only before a plan is called unsettled: not at the first refutation, not in verification

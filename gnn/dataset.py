@@ -335,9 +335,8 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
     per = max(records, 1)
     by_error: dict[str, dict[str, float]] = {}  # why NLPs were skipped: how many, and the seconds they took
     for skip in (k for s in shards for k in s.get("skipped", ())):
-        error = (
-            skip.get("error") or str(skip.get("reason", "")).split(":")[0] or "unknown"
-        )  # older skips: the reason's prefix
+        # older skips: the reason's prefix
+        error = skip.get("error") or str(skip.get("reason", "")).split(":")[0] or "unknown"
         row = by_error.setdefault(error, {"nlps": 0, "seconds": 0.0})
         row["nlps"] += 1
         row["seconds"] += float(skip.get("seconds", 0.0))
@@ -362,14 +361,8 @@ def labelling_cost(manifest: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-WRITER_FIELDS = (
-    "file",
-    "first",
-    "count",
-    "skipped",
-    "sha256",
-    "code_version",
-)  # what `DatasetWriter.write` lists itself
+# what `DatasetWriter.write` lists itself
+WRITER_FIELDS = ("file", "first", "count", "skipped", "sha256", "code_version")
 
 
 def shard_summary(entry: dict[str, Any]) -> dict[str, Any]:

@@ -25,9 +25,8 @@ from typing import Any
 from gtsam_fnlp.errors import FnlpError
 
 DIST = "gtsam-fnlp"
-OWN_PACKAGES = frozenset(
-    {"gtsam_fnlp", "manip_factors", "gnn", "slam_demo", "tamp"}
-)  # a missing one is a bug, not an extra
+# a missing one is a bug, not an extra
+OWN_PACKAGES = frozenset({"gtsam_fnlp", "manip_factors", "gnn", "slam_demo", "tamp"})
 _EXTRA_MARKER = re.compile(r"""extra\s*==\s*['"]([^'"]+)['"]""")
 _NAME = re.compile(r"\s*([A-Za-z0-9][A-Za-z0-9._-]*)")
 

@@ -117,16 +117,14 @@ class FeasibilityOracle:
         self._witnesses: dict[frozenset[int], gtsam.Values] = {}  # feasible solved set -> its solution
         self.solves = 0
         self.seconds = 0.0
-        self.verify_seconds = (
-            0.0  # of `seconds`, spent in `verify`: what each returned conflict costs once, however found
-        )
+        # of `seconds`, spent in `verify`: what each returned conflict costs once, however found
+        self.verify_seconds = 0.0
         self._known: dict[frozenset[int], bool] = {}  # full (non-provisional) answers
         self._feasible: list[frozenset[int]] = []
         self._infeasible = _SubsetIndex()  # confirmed by the full solve
         self._provisional = _SubsetIndex()  # infeasible by the first run alone
         self._stuck: dict[frozenset[int], SolveResult] = {}  # best failed result per set (local restarts only)
         self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
-        self._searched_whole = False  # `search_whole` has run
         # A failed search per set: the smallest set it tried and never solved (None: it tried none).
         self._stalls: dict[tuple[frozenset[int], Search], frozenset[int] | None] = {}
 
@@ -342,9 +340,8 @@ class FeasibilityOracle:
             runs, warm = ((0,), start) if first else ([start], None)  # run 0 from `start`, or `start` as a restart
             if self._solve_if_feasible(c, runs, warm=warm) is None:
                 return False
-        if (
-            len(components) > 1 or self.witness(s) is None
-        ):  # one witness for S: each component's, or x⁰ where it has no constraint
+        # one witness for S: each component's, or x⁰ where it has no constraint
+        if len(components) > 1 or self.witness(s) is None:
             witness = gtsam.Values()
             for c in components:
                 known = self.witness(c)
@@ -390,14 +387,13 @@ class FeasibilityOracle:
         return min(inside, key=len) if inside else None
 
     def search_whole(self) -> bool:
-        """True iff the domain search, run at most once per oracle, solves the whole problem (`search`).
+        """True iff the domain search solves the whole problem (`search`, which runs a failed search only once).
 
         Called when a conflict is refuted (`SolverConfig.policy.search_on_refutation`): a solution of the whole problem
         answers every later question about its subsets at once. Later calls return what is known.
         """
-        if self._searched_whole or not self.config.policy.search_on_refutation:
+        if not self.config.policy.search_on_refutation:
             return self.known(self.nlp.keys) is True
-        self._searched_whole = True
         return self.search(self.nlp.keys)
 
     def _solve_if_feasible(

@@ -7,14 +7,11 @@ from a prefix of its name.
 
 from __future__ import annotations
 
-VARIABLE_KINDS = (
-    "robot_q",
-    "object_abs",
-    "object_rel",
-)  # a robot's joints; an object's world pose; its pose in its parent
+# a robot's joints; an object's world pose; its pose in its parent
+VARIABLE_KINDS = ("robot_q", "object_abs", "object_rel")
 
 POSE_DIFF = ("PoseDiffTable", "PoseDiffGripper", "PoseDiffObject")  # X = parent ∘ x, by the parent's kind
-KIN = ("KinTable", "KinGripper", "KinObject")  # a switch to a new parent keeps the world pose, by the new parent's kind
+KIN = ("KinTable", "KinGripper", "KinObject")  # a switch to a new parent keeps the world pose, by the old parent's kind
 COLLISION = (
     "CollisionRobotRobot",
     "CollisionRobotTable",
@@ -24,8 +21,7 @@ COLLISION = (
 )
 CONSTRAINT_KINDS = ("Ref", "JointLimits", "Equal", "Grasp", "Pos", *POSE_DIFF, *KIN, *COLLISION)
 
-KIN_OF = dict(zip(POSE_DIFF, KIN))  # the Kin of a switch to a parent whose PoseDiff is the key
+KIN_OF = dict(zip(POSE_DIFF, KIN))  # the Kin of a switch away from a parent, keyed by that parent's PoseDiff
 SWITCH = frozenset({*KIN, "Grasp", "Pos"})  # the constraints a kinematic switch adds at its keyframe
-BOOKKEEPING = frozenset(
-    {"Equal", "JointLimits", "Ref"}
-)  # kept by every plan; a description names them only in short conflicts
+# kept by every plan; a description names them only in short conflicts
+BOOKKEEPING = frozenset({"Equal", "JointLimits", "Ref"})

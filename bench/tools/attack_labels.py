@@ -22,14 +22,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/, for benc
 
 from bench_verification import attack
 
-from gnn.dataset import MANIFEST, load_dataset
+from gnn.dataset import load_dataset, read_manifest
 from manip_factors.builder import LABEL_SOLVER, build_nlp
 from manip_factors.generate import random_problem
 
 
 def unsettled_seeds(folder: str | Path) -> set[int]:
     """The seeds a dataset skipped as unsettled (its manifest's skip list)."""
-    manifest = json.loads((Path(folder) / MANIFEST).read_text())
+    manifest = read_manifest(folder)
     return {
         int(skip["seed"])
         for shard in manifest["shards"].values()

@@ -112,9 +112,8 @@ def _reduce_stalled(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequ
 def unsettled_message(oracle: FeasibilityOracle, size: int, attempts: int) -> str:
     """Why a set is unsettled, what was tried, and what a user can try next."""
     config = oracle.config
-    runs = 1 + (
-        config.verify.confirm_restarts if oracle.screen else config.restarts.count
-    )  # what `confirm` ran on the set
+    # what `confirm` ran on the set
+    runs = 1 + (config.verify.confirm_restarts if oracle.screen else config.restarts.count)
     tried = [f"{runs} LM starts on the whole set"]
     if config.policy.search is not None:
         tried.append("the domain's search")

@@ -6,15 +6,8 @@ import ast
 from pathlib import Path
 
 CORE = Path(__file__).resolve().parents[2] / "gtsam_fnlp"
-DOMAINS = (
-    "manip_factors",
-    "gnn",
-    "slam_demo",
-    "tamp",
-    "torch",
-    "pinocchio",
-    "coal",
-)  # its [viz] extra, rerun, it may use
+# what the core may not import: the domains, robots and networks (rerun, its [viz] extra, it may)
+DOMAINS = ("manip_factors", "gnn", "slam_demo", "tamp", "torch", "pinocchio", "coal")
 
 
 def _module(path: Path) -> str:

@@ -385,9 +385,8 @@ def test_a_large_conflict_gets_more_verification_restarts_and_the_small_ones_fir
     nlp = _nlp(*(_never(k) for k in range(1, 5)))
     config = SolverConfig(verify=VerifyConfig(restarts=3, restarts_large=7, large_conflict=3))
     assert [verification_count(config, n) for n in (1, 3, 4)] == [3, 3, 7]
-    assert (
-        verification_count(SolverConfig(verify=VerifyConfig(restarts=3)), 100) == 3
-    )  # no large count set: as for any set
+    # no large count set: as for any set
+    assert verification_count(SolverConfig(verify=VerifyConfig(restarts=3)), 100) == 3
     large = verification_starts(nlp, [1, 2, 3, 4], config)
     plain = verification_starts(nlp, [1, 2, 3, 4], SolverConfig(verify=VerifyConfig(restarts=3)))
     assert len(large) == 7 and all(a.equals(b, 1e-12) for a, b in zip(large, plain))  # the same first three
@@ -496,9 +495,8 @@ def test_the_first_refuted_conflict_sends_the_whole_problem_to_the_domain_search
 def test_a_conflict_the_domain_search_solves_fails_its_verification() -> None:
 
     nlp = _nlp(*(_stuck_at_start(k) for k in (1, 2)), _loose_link(1, 2))
-    config = SolverConfig(
-        restarts=RestartConfig(count=0), verify=VerifyConfig(restarts=0)
-    )  # no restart: only the search can refute
+    # no restart: only the search can refute
+    config = SolverConfig(restarts=RestartConfig(count=0), verify=VerifyConfig(restarts=0))
     for search, verified in ((_root_search, False), (None, True)):
         oracle = FeasibilityOracle(nlp, config=config.replace(verify={"search": search}))
         oracle.record([1, 2], False)  # LM's answer

@@ -366,12 +366,13 @@ def test_a_second_writer_of_a_folder_is_refused_while_the_first_lives(reference:
     first.write(0, [record])
     with pytest.raises(FileFormatError, match=rf"another writer \(pid {os.getpid()}\) is generating"):
         DatasetWriter(tmp_path / "d", {"setting": "tiny"}, 2, 1, SCHEMA)
+    # another process, the CLI's message
     busy = subprocess.run(
         [sys.executable, "-m", "manip_factors.datagen", *CLI, "--out", str(tmp_path / "d")],
         cwd=ROOT,
         capture_output=True,
         timeout=120,
-    )  # another process, the CLI's message
+    )
     assert busy.returncode != 0 and b"another writer" in busy.stderr
     assert read_manifest(tmp_path / "d")["shards"]["0"]["count"] == 1  # the live writer's work is untouched
     first.close()
@@ -420,9 +421,8 @@ def test_a_solve_budget_skips_exactly_the_nlps_that_need_more(reference: Path, t
                 assert spent == (r.meta["solves"] > budget) or r.meta["solves"] == budget
             if r.meta["solves"] <= budget:
                 assert comparable(kept[r.meta["seed"]]) == comparable(r)
-            elif (
-                r.meta["seed"] in kept
-            ):  # out of solves after its first conflict: a prefix of its conflicts (maybe all)
+            # out of solves after its first conflict: a prefix of its conflicts (maybe all)
+            elif r.meta["seed"] in kept:
                 part = kept[r.meta["seed"]].conflicts
                 assert 1 <= len(part) <= len(r.conflicts) and part == r.conflicts[: len(part)]
         skips = [s for e in manifest["shards"].values() for s in e["skipped"]]

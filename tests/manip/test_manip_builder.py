@@ -194,10 +194,16 @@ def test_every_kind_a_plan_uses_is_in_the_domain_registry() -> None:
 
     used_v, used_c = set(), set()
     for setting in SETTINGS:
-        nlp = build_nlp(*random_problem(setting, 5))
+        scene, actions = random_problem(setting, 5)
+        nlp = build_nlp(scene, actions)
         used_v |= {v.kind for v in nlp.variables.values()}
         used_c |= {c.kind for c in nlp.constraints}
+        parent = {t.name: "Table" for t in scene.tables} | {r.name: "Gripper" for r in scene.robots}
+        for c in nlp.constraints:
+            if c.kind in KIN:  # a switch of o from `old` to `new`: named after the parent it leaves
+                _o, old, _new = c.meta["entities"]
+                assert c.kind == "Kin" + parent.get(old, "Object"), c.name
     assert used_v <= set(VARIABLE_KINDS) and used_c <= set(CONSTRAINT_KINDS)
     assert {"Grasp", "Pos", *POSE_DIFF} <= used_c and used_c & set(KIN)
-    assert sorted(KIN_OF) == sorted(POSE_DIFF) and set(KIN_OF.values()) == set(KIN) <= SWITCH
+    assert all(KIN_OF[f"PoseDiff{p}"] == f"Kin{p}" for p in ("Table", "Gripper", "Object")) and set(KIN) <= SWITCH
     assert not SWITCH & set(POSE_DIFF)  # a PoseDiff is no switch, whatever its name shares with Kin

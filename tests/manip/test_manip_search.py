@@ -13,10 +13,8 @@ from manip_factors.datagen import label_nlp
 from manip_factors.generate import random_problem
 from manip_factors.search import backtracking_search, keyframe_search
 
-UNSETTLED = (
-    "train",
-    4000007,
-)  # 4 steps, 60 variables: LM fails the whole plan; the labeller's one reduction is refuted
+# 4 steps, 60 variables: LM fails the whole plan; the labeller's one reduction is refuted
+UNSETTLED = ("train", 4000007)
 
 
 def test_a_plan_lm_fails_is_solved_keyframe_by_keyframe_with_a_certified_witness() -> None:

@@ -285,6 +285,7 @@ def test_slam_prints_the_flagged_closures_and_their_conflicts_on_stdout() -> Non
 
 
 def test_more_outliers_than_the_graph_holds_are_refused_before_any_draw() -> None:
+    # else minutes
     out = subprocess.run(
         [sys.executable, "-m", "gtsam_fnlp.cli", "slam", "--dataset", "w100.graph", "--outliers", "100000"],
         capture_output=True,
@@ -292,7 +293,7 @@ def test_more_outliers_than_the_graph_holds_are_refused_before_any_draw() -> Non
         timeout=60,
         check=False,
         cwd=ROOT,
-    )  # else minutes
+    )
     assert out.returncode == 1 and out.stdout == ""
     assert out.stderr.splitlines() == [
         (

@@ -72,9 +72,8 @@ def test_pddl_plans_a_two_block_tower() -> None:
     assert result.status == "plan" and len(result.actions) == 4
     frames = simulate(SCENE, result.actions)  # a valid action sequence, ending in the tower
     assert frames[-1]["b1"].name == "b2" and frames[-1]["b2"].name == "b3"
-    assert len(build_nlp(SCENE, result.actions)) == 5 * (
-        2 + 2 * 4
-    )  # built unchanged: 5 keyframes of 2 robots, 4 objects
+    # built unchanged: 5 keyframes of 2 robots, 4 objects
+    assert len(build_nlp(SCENE, result.actions)) == 5 * (2 + 2 * 4)
 
 
 def test_goal_errors_name_the_problem() -> None:
