@@ -237,19 +237,36 @@ def _closest_per_row(a: Bodies, b: Bodies, pairs: Sequence[tuple[int, int]]) -> 
     return best
 
 
+def broad_phase_gaps(a: Bodies, b: Bodies) -> np.ndarray:
+    """Lower bounds (a's primitives, b's) on each pair's distance: their balls' gap and, where side b is one box,
+    each ball's gap to that box."""
+    gap = ball_gaps(a.translations, a.radius, b.translations, b.radius)
+    if b.half is not None:
+        gap = np.maximum(gap, box_gaps(a.translations, a.radius, b.rotations, b.translations, b.half[None]))
+    return gap
+
+
+def near_pairs(gap: np.ndarray, margin: float) -> list[list[int]]:
+    """The pairs (i, j), row-major, whose lower bound gap[i, j] is below margin + slack: those coal measures."""
+    return np.argwhere(gap < margin + BROAD_PHASE_SLACK).tolist()
+
+
 def collision(a: Bodies, b: Bodies, margin: float = COLLISION_MARGIN) -> Result:
     """Hinges max(margin - d_g, 0), one row per group g of side a, d_g = min signed distance to side b.
 
-    Pairs already `margin` apart by a lower bound on their distance (bounding spheres; a ball to a box when
-    side b is one box) never reach coal: their rows are inactive.
+    Pairs already `margin` apart by a lower bound on their distance (`broad_phase_gaps`) never reach coal:
+    their rows are inactive.
     """
-    gap = ball_gaps(a.translations, a.radius, b.translations, b.radius)  # lower bound on each pair's distance
-    if b.half is not None:
-        gap = np.maximum(gap, box_gaps(a.translations, a.radius, b.rotations, b.translations, b.half[None]))
-    near = gap < margin + BROAD_PHASE_SLACK
-    if not near.any():  # the common case: every row inactive, no exact distance needed
+    return collision_rows(a, b, near_pairs(broad_phase_gaps(a, b), margin), margin)
+
+
+def collision_rows(a: Bodies, b: Bodies, candidates: Sequence[Sequence[int]], margin: float) -> Result:
+    """`collision`'s hinges from its candidate pairs (i, j) alone, every other pair being `margin` apart.
+
+    A kernel that has the pairs' lower bounds already passes their `near_pairs` here: the same rows, one broad phase.
+    """
+    if not candidates:  # the common case: every row inactive, no exact distance needed
         return _inactive(a.rows, [side.dim for side in (a, b) if side.dim])
-    candidates = np.argwhere(near).tolist()
     g, J_a, J_b = np.zeros(a.rows), np.zeros((a.rows, a.dim)), np.zeros((a.rows, b.dim))
     for r, (i, j, c) in _closest_per_row(a, b, candidates).items():
         g[r] = margin - c.distance
@@ -295,13 +312,22 @@ def box_fixed_collision(
     return _box_pair(X, box, fixed_pose, fixed, margin, 1)
 
 
+def reach_apart(robot: Robot, centre: np.ndarray, shape: coal.Box, margin: float) -> bool:
+    """The robot's reach ball is `margin` from the ball of a box centred at `centre`: no link's hinge acts."""
+    return _apart(robot.base.translation(), robot.arm.reach, centre, bounding_radius(shape), margin)
+
+
+def robots_apart(robot1: Robot, robot2: Robot, margin: float) -> bool:
+    """Two robots' reach balls are `margin` apart: no link's hinge acts, whatever their configurations."""
+    return _apart(robot1.base.translation(), robot1.arm.reach, robot2.base.translation(), robot2.arm.reach, margin)
+
+
 def robot_box_collision(
     q: np.ndarray, X: gtsam.Pose3, robot: Robot, box: coal.Box, margin: float = COLLISION_MARGIN
 ) -> Result:
     """Each robot link keeps `margin` from a movable box: one row per link over (q, X)."""
-    arm = robot.arm
-    if _apart(robot.base.translation(), arm.reach, X.translation(), bounding_radius(box), margin):
-        return _inactive(len(arm.link_names), (arm.nq, 6))
+    if reach_apart(robot, X.translation(), box, margin):
+        return _inactive(len(robot.arm.link_names), (robot.arm.nq, 6))
     return collision(robot_bodies(robot, q), box_bodies(box, X), margin)
 
 
@@ -309,9 +335,8 @@ def robot_fixed_collision(
     q: np.ndarray, robot: Robot, fixed: coal.Box, fixed_pose: gtsam.Pose3, margin: float = COLLISION_MARGIN
 ) -> Result:
     """Each robot link keeps `margin` from a fixed box: one row per link over q."""
-    arm = robot.arm
-    if _apart(robot.base.translation(), arm.reach, fixed_pose.translation(), bounding_radius(fixed), margin):
-        return _inactive(len(arm.link_names), (arm.nq,))
+    if reach_apart(robot, fixed_pose.translation(), fixed, margin):
+        return _inactive(len(robot.arm.link_names), (robot.arm.nq,))
     return collision(robot_bodies(robot, q), box_bodies(fixed, fixed_pose, variable=False), margin)
 
 
@@ -319,6 +344,6 @@ def robot_robot_collision(
     q1: np.ndarray, q2: np.ndarray, robot1: Robot, robot2: Robot, margin: float = COLLISION_MARGIN
 ) -> Result:
     """Each link of robot 1 keeps `margin` from all of robot 2: one row per link of robot 1 over (q1, q2)."""
-    if _apart(robot1.base.translation(), robot1.arm.reach, robot2.base.translation(), robot2.arm.reach, margin):
+    if robots_apart(robot1, robot2, margin):
         return _inactive(len(robot1.arm.link_names), (robot1.arm.nq, robot2.arm.nq))
     return collision(robot_bodies(robot1, q1), robot_bodies(robot2, q2), margin)

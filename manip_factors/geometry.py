@@ -57,29 +57,52 @@ def _bounding_radius(shape: coal.ShapeBase) -> float:
     raise TypeError(f"no bounding radius for {type(shape).__name__}")
 
 
+def _norms(v: np.ndarray) -> np.ndarray:
+    """The Euclidean norms of 3-vectors along the last axis, from elementwise operations only.
+
+    No reduction or contraction: an entry's rounding cannot depend on the array's shape, so a broad phase
+    over many pairs at once gives each pair the bits that pair alone gets (`kernels.CollisionKernel`).
+    """
+    s = v * v
+    return np.sqrt(s[..., 0] + s[..., 1] + s[..., 2])
+
+
 def ball_gaps(centres: np.ndarray, radii: np.ndarray, others: np.ndarray, other_radii: np.ndarray) -> np.ndarray:
-    """Lower bounds (n, m) on the distance between n balls and m balls: centre distance less both radii."""
-    diff = centres[:, None] - others[None]
-    return np.sqrt((diff * diff).sum(-1)) - radii[:, None] - other_radii[None]
+    """Lower bounds (n, m) on the distance between n balls and m balls: centre distance less both radii.
+
+    Elementwise (`_norms`): entry (i, j) is the same whatever the other balls.
+    """
+    return _norms(centres[:, None] - others[None]) - radii[:, None] - other_radii[None]
+
+
+def _in_frames(offsets: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """Offsets (..., 3) in the frames of rotations (..., 3, 3) (broadcast): Rᵀ d, elementwise like `_norms`."""
+    products = offsets[..., None] * rotations  # d_i R_ij
+    return products[..., 0, :] + products[..., 1, :] + products[..., 2, :]
+
+
+def _outside(local: np.ndarray, halves: np.ndarray) -> np.ndarray:
+    """The distance from box-frame points to boxes of half extents `halves` (broadcast; 0 inside)."""
+    return _norms(np.maximum(np.abs(local) - halves, 0.0))
 
 
 def paired_box_gaps(
     centres: np.ndarray, radii: np.ndarray, rotations: np.ndarray, translations: np.ndarray, halves: np.ndarray
 ) -> np.ndarray:
     """Ball k against box k, for k = 1..m (m,): the diagonal of `box_gaps` without its off-diagonal work."""
-    local = np.einsum("mi,mij->mj", centres - translations, rotations)
-    excess = np.maximum(np.abs(local) - halves, 0.0)
-    return np.sqrt((excess * excess).sum(-1)) - radii
+    return _outside(_in_frames(centres - translations, rotations), halves) - radii
 
 
 def box_gaps(
     centres: np.ndarray, radii: np.ndarray, rotations: np.ndarray, translations: np.ndarray, halves: np.ndarray
 ) -> np.ndarray:
     """Lower bounds (n, m) on the distance between n balls and m boxes: each centre's distance to each box,
-    less its radius (centres (n, 3), radii (n,); boxes' rotations (m, 3, 3), centres (m, 3), half extents (m, 3))."""
-    local = np.einsum("nmi,mij->nmj", centres[:, None] - translations[None], rotations)
-    excess = np.maximum(np.abs(local) - halves[None], 0.0)
-    return np.sqrt((excess * excess).sum(-1)) - radii[:, None]
+    less its radius (centres (n, 3), radii (n,); boxes' rotations (m, 3, 3), centres (m, 3), half extents (m, 3)).
+
+    Elementwise like `ball_gaps`: entry (i, j) is the same whatever the other balls and boxes.
+    """
+    local = _in_frames(centres[:, None] - translations[None], rotations[None])
+    return _outside(local, halves[None]) - radii[:, None]
 
 
 def transform(rotation: np.ndarray, translation: np.ndarray) -> coal.Transform3s:

@@ -3,10 +3,13 @@
 Most collision hinges of a plan are inactive: their bodies are far apart. Each term alone finds
 that out with a small numpy broad phase of its own; `COLLISIONS` runs one broad phase over all the
 collision terms of a keyframe (per robot configuration, each primitive's bounding ball against every
-box and against the other robots' balls; for two boxes, each one's ball against the other box) and
-calls a term's own pure function only where a lower bound on a pair's distance is within the margin.
-A term it skips is one whose pure function would return all-zero rows, so the batch's rows are the
-terms' own. How it reads a batch's list of terms is worked out once per list (`_Layout`).
+box and against the other robots' balls; for two boxes, each one's ball against the other box).
+A robot's near term gets its rows from that broad phase's gaps, through the code its own function
+runs after its broad phase (`constraints.near_pairs`, `constraints.collision_rows`): the gaps are
+the ones it computes (same radii, frames and elementwise arithmetic), so the candidate pairs and the
+rows are its own. A near box-box term is left to its own function. A term it skips is one whose pure
+function would return all-zero rows, so the batch's rows are the terms' own. How it reads a batch's
+list of terms is worked out once per list (`_Layout`).
 """
 
 from __future__ import annotations
@@ -23,11 +26,11 @@ import numpy as np
 
 from gtsam_fnlp.factors import Result, Term
 from manip_factors import constraints as C
-from manip_factors.geometry import ball_gaps, box_gaps, paired_box_gaps
+from manip_factors.geometry import ball_gaps, bounding_radius, box_gaps, paired_box_gaps
 from manip_factors.robot import Robot
 
-# A pair the broad phase finds within margin + SLACK is left to the term's exact function: the slack
-# covers coal's own tolerance, so a term the kernel skips has no active hinge.
+# A pair the broad phase finds within margin + SLACK gets its exact distance: the slack covers coal's own
+# tolerance, so a term the kernel skips has no active hinge.
 SLACK = C.BROAD_PHASE_SLACK
 
 
@@ -40,10 +43,11 @@ class _Pair:
 
     robot: Robot | None  # side a's robot (None: side a is a box)
     other: Robot | None  # side b's robot (robot-robot terms)
-    half_a: np.ndarray | None  # side a's half extents when it is a box
-    half_b: np.ndarray | None  # side b's half extents when it is a box
+    box_a: coal.Box | None  # side a's box
+    box_b: coal.Box | None  # side b's box
     fixed: gtsam.Pose3 | None  # side b's pose when it is fixed
     margin: float
+    apart: bool = False  # the term's own reach test says every row is zero, whatever its variables
 
 
 def _half(shape: coal.Box) -> np.ndarray:
@@ -54,15 +58,17 @@ def _pair(term: Term) -> _Pair:
     f, kw = term.residual.func, term.residual.keywords
     margin = float(kw.get("margin", C.COLLISION_MARGIN))
     if f is C.robot_fixed_collision:
-        return _Pair(kw["robot"], None, None, _half(kw["fixed"]), kw["fixed_pose"], margin)
+        apart = C.reach_apart(kw["robot"], kw["fixed_pose"].translation(), kw["fixed"], margin)
+        return _Pair(kw["robot"], None, None, kw["fixed"], kw["fixed_pose"], margin, apart)
     if f is C.robot_box_collision:
-        return _Pair(kw["robot"], None, None, _half(kw["box"]), None, margin)
+        return _Pair(kw["robot"], None, None, kw["box"], None, margin)
     if f is C.robot_robot_collision:
-        return _Pair(kw["robot1"], kw["robot2"], None, None, None, margin)
+        apart = C.robots_apart(kw["robot1"], kw["robot2"], margin)
+        return _Pair(kw["robot1"], kw["robot2"], None, None, None, margin, apart)
     if f is C.box_box_collision:
-        return _Pair(None, None, _half(kw["box1"]), _half(kw["box2"]), None, margin)
+        return _Pair(None, None, kw["box1"], kw["box2"], None, margin)
     if f is C.box_fixed_collision:
-        return _Pair(None, None, _half(kw["box"]), _half(kw["fixed"]), kw["fixed_pose"], margin)
+        return _Pair(None, None, kw["box"], kw["fixed"], kw["fixed_pose"], margin)
     raise TypeError(f"{term.name}: not a collision term")
 
 
@@ -71,11 +77,15 @@ def _frame(pose: gtsam.Pose3) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Boxes:
-    """Side-b boxes of a group of terms: their half extents, radii and margins, and the fixed ones' frames."""
+    """Side-b boxes of a group of terms: their half extents, radii and margins, and the fixed ones' frames.
+
+    Radii, half extents and frames are those `constraints.box_bodies` gives the terms' own functions.
+    """
 
     def __init__(self, pairs: Sequence[_Pair]) -> None:
-        self.half = np.array([p.half_b for p in pairs])
-        self.radius = np.sqrt((self.half * self.half).sum(-1))
+        self.shapes = [p.box_b for p in pairs]
+        self.half = np.array([_half(shape) for shape in self.shapes])
+        self.radius = np.array([bounding_radius(shape) for shape in self.shapes])
         self.margin = np.array([p.margin for p in pairs])
         self.rotations = np.zeros((len(pairs), 3, 3))
         self.translations = np.zeros((len(pairs), 3))
@@ -93,13 +103,61 @@ class _Boxes:
 
 
 class _RobotGroup:
-    """The terms of one robot configuration: robot-robot terms pair by pair, robot-box terms in one pass."""
+    """The terms of one robot configuration: robot-robot terms pair by pair, robot-box terms in one pass.
+
+    Terms whose reach test is constant and says apart are left out: their rows are always zero.
+    """
 
     def __init__(self, robot: Robot, members: list[int], pairs: Sequence[_Pair]) -> None:
         self.robot, self.first = robot, members[0]
-        self.robots = [i for i in members if pairs[i].other is not None]
-        self.boxed = np.array([i for i in members if pairs[i].other is None], dtype=int)
-        self.boxes = _Boxes([pairs[i] for i in self.boxed]) if len(self.boxed) else None
+        live = [i for i in members if not pairs[i].apart]
+        self.robots = [i for i in live if pairs[i].other is not None]
+        self.boxed = [i for i in live if pairs[i].other is None]
+        self.boxes = _Boxes([pairs[i] for i in self.boxed]) if self.boxed else None
+        self.fixed_sides = [  # the fixed boxes' side b, posed once
+            None if pairs[i].fixed is None else C.box_bodies(pairs[i].box_b, pairs[i].fixed, variable=False)
+            for i in self.boxed
+        ]
+
+    def evaluate(self, pairs: Sequence[_Pair], args: Sequence[Sequence[Any]], out: list[Result | None]) -> None:
+        """Each near term's rows into `out`, from this group's one broad phase (the rest stay None)."""
+        if not (self.robots or self.boxed):
+            return
+        bodies = C.robot_bodies(self.robot, args[self.first][0])
+        for i in self.robots:  # every primitive pair's balls, as the term's own function finds them
+            other = C.robot_bodies(pairs[i].other, args[i][1])
+            out[i] = _rows(bodies, other, C.broad_phase_gaps(bodies, other), pairs[i].margin)
+        if self.boxes is not None:
+            self._boxed(self.boxes, bodies, pairs, args, out)
+
+    def _boxed(
+        self,
+        boxes: _Boxes,
+        bodies: C.Bodies,
+        pairs: Sequence[_Pair],
+        args: Sequence[Sequence[Any]],
+        out: list[Result | None],
+    ) -> None:
+        """Each primitive's ball against each box and against the box's ball; exact rows for the near terms."""
+        R, t = boxes.frames([args[self.boxed[k]][1] for k in boxes.moving])
+        gap = np.maximum(
+            ball_gaps(bodies.translations, bodies.radius, t, boxes.radius),
+            box_gaps(bodies.translations, bodies.radius, R, t, boxes.half),
+        )  # column k: `constraints.broad_phase_gaps` of term k's own sides
+        for k in np.flatnonzero((gap < boxes.margin[None] + SLACK).any(axis=0)).tolist():
+            i, side = self.boxed[k], self.fixed_sides[k]
+            if side is None:  # a movable box: its term's own reach test first
+                X = args[i][1]
+                if C.reach_apart(self.robot, X.translation(), boxes.shapes[k], pairs[i].margin):
+                    continue
+                side = C.box_bodies(boxes.shapes[k], X)
+            out[i] = _rows(bodies, side, gap[:, k : k + 1], pairs[i].margin)
+
+
+def _rows(a: C.Bodies, b: C.Bodies, gap: np.ndarray, margin: float) -> Result | None:
+    """`constraints.collision`'s rows of sides a and b from their pairs' lower bounds; None when no pair is near."""
+    candidates = C.near_pairs(gap, margin)
+    return C.collision_rows(a, b, candidates, margin) if candidates else None
 
 
 class _Layout:
@@ -116,9 +174,21 @@ class _Layout:
         self.box_side = np.array([i for i, p in enumerate(pairs) if p.robot is None], dtype=int)
         if len(self.box_side):
             own = [pairs[i] for i in self.box_side]
-            self.half_a = np.array([p.half_a for p in own])
+            self.half_a = np.array([_half(p.box_a) for p in own])
             self.radius_a = np.sqrt((self.half_a * self.half_a).sum(-1))
             self.others = _Boxes(own)
+
+    def near_boxes(self, args: Sequence[Sequence[Any]]) -> np.ndarray:
+        """The box-side terms (indices) some lower bound puts within margin of their other box."""
+        frames = [_frame(args[i][0]) for i in self.box_side]
+        Ra, ta = np.array([f[0] for f in frames]), np.array([f[1] for f in frames])
+        others = self.others
+        Rb, tb = others.frames([args[self.box_side[k]][1] for k in others.moving])
+        offset = ta - tb  # ball k against ball k
+        gap = np.sqrt((offset * offset).sum(-1)) - self.radius_a - others.radius
+        gap = np.maximum(gap, paired_box_gaps(ta, self.radius_a, Rb, tb, others.half))
+        gap = np.maximum(gap, paired_box_gaps(tb, others.radius, Ra, ta, self.half_a))
+        return self.box_side[gap < others.margin + SLACK]
 
 
 class CollisionKernel:
@@ -152,32 +222,13 @@ class CollisionKernel:
 
     def __call__(self, terms: Sequence[Term], args: Sequence[Sequence[Any]]) -> list[Result | None]:
         layout = self.layout(terms)
-        near = np.zeros(len(terms), dtype=bool)
+        out: list[Result | None] = [None] * len(terms)
         for group in layout.groups:
-            bodies = C.robot_bodies(group.robot, args[group.first][0])
-            for i in group.robots:  # every primitive pair's balls
-                other = C.robot_bodies(layout.pairs[i].other, args[i][1])
-                gap = ball_gaps(bodies.translations, bodies.radius, other.translations, other.radius)
-                near[i] = bool((gap < layout.pairs[i].margin + SLACK).any())
-            boxes = group.boxes
-            if boxes is not None:  # each primitive's ball against each box, and against the box's ball
-                R, t = boxes.frames([args[group.boxed[k]][1] for k in boxes.moving])
-                gap = np.maximum(
-                    ball_gaps(bodies.translations, bodies.radius, t, boxes.radius),
-                    box_gaps(bodies.translations, bodies.radius, R, t, boxes.half),
-                )
-                near[group.boxed] = (gap < boxes.margin[None] + SLACK).any(axis=0)
+            group.evaluate(layout.pairs, args, out)
         if len(layout.box_side):
-            frames = [_frame(args[i][0]) for i in layout.box_side]
-            Ra, ta = np.array([f[0] for f in frames]), np.array([f[1] for f in frames])
-            others = layout.others
-            Rb, tb = others.frames([args[layout.box_side[k]][1] for k in others.moving])
-            offset = ta - tb  # ball k against ball k
-            gap = np.sqrt((offset * offset).sum(-1)) - layout.radius_a - others.radius
-            gap = np.maximum(gap, paired_box_gaps(ta, layout.radius_a, Rb, tb, others.half))
-            gap = np.maximum(gap, paired_box_gaps(tb, others.radius, Ra, ta, layout.half_a))
-            near[layout.box_side] = gap < others.margin + SLACK
-        return [term.residual(*a) if close else None for term, a, close in zip(terms, args, near)]
+            for i in layout.near_boxes(args).tolist():
+                out[i] = terms[i].residual(*args[i])
+        return out
 
 
 COLLISIONS = CollisionKernel()
