@@ -74,8 +74,10 @@ class _State:
         self.conflicts: list[frozenset[int]] = []
         self.by_key: dict[int, list[int]] = {}
         self.costs: list[ConflictStats] = []
+        self.odometry: set[tuple[int, int]] = set()  # pose pairs joined by odometry (always trusted)
         for n, e in enumerate(graph.edges):
             if e.kind == ODOMETRY:
+                self.odometry.add(self._pair(e.i, e.j))
                 self.trust(n)
 
     @staticmethod
@@ -99,10 +101,8 @@ class _State:
 
     def _edge_variables(self, p: int, q: int) -> list[int]:
         """Variables beyond p, q that G[·] needs to hold a trusted edge p–q: none for odometry."""
-        edges = self.via[self._pair(p, q)]
-        if any(self.graph.edges[m].kind == ODOMETRY for m in edges):
-            return []
-        return [closure_key(edges[0])]
+        pair = self._pair(p, q)
+        return [] if pair in self.odometry else [closure_key(self.via[pair][0])]
 
     def cycle(self, n: int, max_hops: int, banned: set[int]) -> tuple[list[int], frozenset[int]] | None:
         """(poses, variables) of the shortest trusted path i→j closed by closure n, or None."""

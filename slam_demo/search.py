@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence, Set
 
+import numpy as np
+
 
 def shortest_path(
     adjacency: dict[int, set[int]], source: int, target: int, max_hops: int, banned: Set[int] = frozenset()
@@ -66,7 +68,6 @@ class TrustedGraph:
     """
 
     def __init__(self, keys: Sequence[int], pairs: Iterable[tuple[int, int]]) -> None:
-        import numpy as np
         from scipy.sparse import csr_matrix
 
         self.keys = list(keys)
@@ -104,12 +105,11 @@ class TrustedGraph:
         return self._dijkstra(source, target, max_hops, banned)
 
     def _dijkstra(self, source: int, target: int, max_hops: int, banned: Set[int]) -> list[int] | None:
-        import numpy as np
         from scipy.sparse.csgraph import dijkstra
 
         m, index = self._matrix, self._index
-        blocked = [index[b] for b in banned if b != source and b != target and b in index]
-        slots = np.concatenate([np.arange(m.indptr[b], m.indptr[b + 1]) for b in blocked]) if blocked else None
+        blocked = np.array([index[b] for b in banned if b != source and b != target and b in index], dtype=np.int64)
+        slots = _row_slots(m.indptr, blocked) if len(blocked) else None
         saved = m.data[slots] if slots is not None else None
         if slots is not None:
             m.data[slots] = OFF
@@ -125,3 +125,11 @@ class TrustedGraph:
         while out[-1] != s:
             out.append(int(pred[out[-1]]))
         return [self.keys[n] for n in reversed(out)]
+
+
+def _row_slots(indptr: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The positions in a CSR matrix's data of every entry of `rows` (the outgoing edges of those nodes)."""
+    starts, ends = indptr[rows], indptr[rows + 1]
+    lengths = ends - starts
+    offsets = np.repeat(starts - np.cumsum(lengths) + lengths, lengths)
+    return offsets + np.arange(int(lengths.sum()))

@@ -187,3 +187,41 @@ def test_trusted_graph_paths_are_shortest_trusted_and_avoid_banned_poses() -> No
     a, b = g.edges[0].i, g.edges[0].j
     graph.switch(a, b, False)  # switched off: the edge is in no path, and the matrix is as it was after
     assert graph.path(a, b, 200) != [a, b] and b not in graph.adjacency[a]
+
+
+def test_dijkstra_switches_off_every_edge_of_a_banned_pose_and_back_on() -> None:
+    """A long path avoiding banned poses is the one of a search on a copy whose banned rows are switched off,
+    and the matrix is as it was afterwards."""
+    import random
+
+    import numpy as np
+    from scipy.sparse.csgraph import dijkstra
+
+    from slam_demo.search import EXACT_HOPS, OFF, TrustedGraph
+
+    g = load("w100.graph")
+    graph = TrustedGraph(g.keys, [(e.i, e.j) for e in g.edges])
+    rng = random.Random(1)
+    for e in g.edges:  # odometry and a few closures trusted: paths of tens of hops
+        if e.kind == ODOMETRY or rng.random() < 0.03:
+            graph.switch(e.i, e.j, True)
+    before = graph._matrix.data.copy()
+    longer = 0
+    for _ in range(100):
+        a, b = rng.sample(g.keys, 2)
+        banned = frozenset(rng.sample(g.keys, 1)) - {a, b}
+        found = graph._dijkstra(a, b, 200, banned)
+        matrix = graph._matrix.copy()
+        for k in banned:
+            matrix.data[matrix.indptr[graph._index[k]] : matrix.indptr[graph._index[k] + 1]] = OFF
+        s, t = graph._index[a], graph._index[b]
+        dist, pred = dijkstra(matrix, directed=True, indices=s, limit=200.0, return_predecessors=True)
+        if not dist[t] <= 200:
+            assert found is None
+            continue
+        out = [t]
+        while out[-1] != s:
+            out.append(int(pred[out[-1]]))
+        assert found == [graph.keys[n] for n in reversed(out)]
+        longer += len(found) - 1 > EXACT_HOPS
+    assert longer > 5 and np.array_equal(graph._matrix.data, before)  # banned poses are switched back on
