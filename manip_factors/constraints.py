@@ -2,13 +2,15 @@
 
 Jacobians are analytic, w.r.t. each variable's tangent in GTSAM's convention (Pose3: [ω, v],
 right perturbation; q: additive). Pose algebra uses gtsam's own Jacobian-returning methods.
-Inequalities go through the core's `hinge`: zero residual and zero Jacobian when satisfied.
+Inequalities have the core's `hinge` semantics: zero residual and zero Jacobian when satisfied.
 Kin and Equal are plain identities between two Pose3s: they are `gtsam.BetweenFactorPose3`
 in `manip_factors.factors` and have no Python math here.
 """
 
 from __future__ import annotations
 
+import functools
+import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -30,7 +32,7 @@ from manip_factors.geometry import (
 from manip_factors.robot import Robot
 
 Result = tuple[np.ndarray, list[np.ndarray]]
-E_X, E_Z = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
+Row = tuple[float, ...]
 GRASP_TOLERANCE = (0.02, 0.01)  # |centre| bound along the finger pads (TCP x) and the opening axis (TCP y)
 GRASP_BITE = (0.008, 0.03)  # how deep the TCP sits inside the grasped face, min and max
 PLACEMENT_INSET = 0.1  # the object's centre stays within (1 - inset) of the support's half extents
@@ -38,82 +40,110 @@ COLLISION_MARGIN = 0.01  # signed distance every pair of bodies must keep
 # A pair whose lower bound on its distance is below margin + BROAD_PHASE_SLACK gets its exact distance: the
 # slack covers the exact solver's own tolerance, so a pair the broad phase drops has no active hinge.
 BROAD_PHASE_SLACK = 1e-6
-
-
-def _skew(a: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+_ZERO_ROW: Row = (0.0,) * 6
 
 
 def _between_log(X: gtsam.Pose3, P: gtsam.Pose3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """e = Logmap(X⁻¹ P) and its Jacobians w.r.t. X and P: the 'X equals P' residual of PoseDiff."""
-    H_X, H_P, H_log = np.zeros((6, 6)), np.zeros((6, 6)), np.zeros((6, 6))
-    e = gtsam.Pose3.Logmap(X.between(P, H_X, H_P), H_log)
-    return e, H_log @ H_X, H_log @ H_P
+    """e = Logmap(X⁻¹ P) and its Jacobians w.r.t. X and P: the 'X equals P' residual of PoseDiff.
+
+    d(X⁻¹ P)/dP is the identity, so the Jacobian w.r.t. P is Logmap's own.
+    """
+    H_X, H_log = np.zeros((6, 6)), np.zeros((6, 6))
+    e = gtsam.Pose3.Logmap(X.between(P, H_X), H_log)
+    return e, H_log @ H_X, H_log
 
 
-def _compose(A: gtsam.Pose3, B: gtsam.Pose3) -> tuple[gtsam.Pose3, np.ndarray, np.ndarray]:
-    H_A, H_B = np.zeros((6, 6)), np.zeros((6, 6))
-    return A.compose(B, H_A, H_B), H_A, H_B
+def _compose(A: gtsam.Pose3, B: gtsam.Pose3) -> tuple[gtsam.Pose3, np.ndarray]:
+    """A ∘ B and its Jacobian w.r.t. A; the one w.r.t. B is the identity."""
+    H_A = np.zeros((6, 6))
+    return A.compose(B, H_A), H_A
 
 
 def pose_diff_fixed(X: gtsam.Pose3, x: gtsam.Pose3, parent: gtsam.Pose3) -> Result:
     """PoseDiff with a fixed parent T (a table): X = T ∘ x; 6 rows over (X, x)."""
-    P, _, H_x = _compose(parent, x)
-    e, J_X, J_P = _between_log(X, P)
-    return e, [J_X, J_P @ H_x]
+    e, J_X, J_P = _between_log(X, parent.compose(x))
+    return e, [J_X, J_P]
 
 
 def pose_diff_object(X: gtsam.Pose3, X_parent: gtsam.Pose3, x: gtsam.Pose3) -> Result:
     """PoseDiff with an object parent: X = X_parent ∘ x; 6 rows over (X, X_parent, x)."""
-    P, H_parent, H_x = _compose(X_parent, x)
+    P, H_parent = _compose(X_parent, x)
     e, J_X, J_P = _between_log(X, P)
-    return e, [J_X, J_P @ H_parent, J_P @ H_x]
+    return e, [J_X, J_P @ H_parent, J_P]
 
 
 def pose_diff_gripper(X: gtsam.Pose3, q: np.ndarray, x: gtsam.Pose3, robot: Robot) -> Result:
     """PoseDiff with a gripper parent: X = base ∘ FK(q) ∘ x; 6 rows over (X, q, x)."""
     G, J_G = robot.arm.gripper_pose_and_jacobian(q)
-    P, H_G, H_x = _compose(robot.base.compose(G), x)  # d(base ∘ G)/dG is the identity
+    P, H_G = _compose(robot.base.compose(G), x)  # d(base ∘ G)/dG is the identity
     e, J_X, J_P = _between_log(X, P)
-    return e, [J_X, J_P @ H_G @ J_G, J_P @ H_x]
+    return e, [J_X, J_P @ H_G @ J_G, J_P]
 
 
-def _axis(R: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The rotated axis R a and its 3x6 Jacobian w.r.t. the pose (rotation part only)."""
-    J = np.zeros((3, 6))
-    J[:, :3] = -R @ _skew(a)
-    return R @ a, J
+# Grasp and Pos run on every LM evaluation on 3-vectors: their math is plain Python floats from one
+# `Pose3.matrix()`, with one array built per output, as numpy's per-call cost dwarfs arrays this small.
 
 
-def _inside(p: np.ndarray, H_p: np.ndarray, half: Sequence[float]) -> Result:
-    """Hinge rows max(|p_i| - half_i, 0) for the first len(half) coordinates of p (a box region)."""
-    n = len(half)
-    g = np.abs(p[:n]) - np.asarray(half, dtype=np.float64)
-    e, (J,) = hinge(g, [np.sign(p[:n])[:, None] * H_p[:n]])
-    return e, [J]
+def _frame(x: gtsam.Pose3) -> tuple[list[float], list[list[float]]]:
+    """x's translation p and rotation rows R as floats; d p/dx (right perturbation) is [0 | R]."""
+    M = x.matrix().tolist()
+    return [M[0][3], M[1][3], M[2][3]], [M[0][:3], M[1][:3], M[2][:3]]
 
 
-def _position_and_frame(x: gtsam.Pose3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    H_p = np.zeros((3, 6))
-    p = x.translation(H_p)
-    return p, H_p, x.rotation().matrix()
+def _stack(rows: Sequence[Row]) -> np.ndarray:
+    """Jacobian rows of 6 floats as one (len(rows), 6) array, filled straight from the floats."""
+    n = len(rows)
+    return np.fromiter(itertools.chain.from_iterable(rows), np.float64, 6 * n).reshape(n, 6)
 
 
-def _pairwise_products(v: np.ndarray, J: np.ndarray) -> Result:
-    """Rows v_x v_y, v_y v_z, v_z v_x (all zero iff the unit vector v is a principal axis) and their Jacobian."""
-    rows, jacs = [], []
-    for i, j in ((0, 1), (1, 2), (2, 0)):
-        rows.append(v[i] * v[j])
-        jacs.append(v[j] * J[i] + v[i] * J[j])
-    return np.array(rows), [np.vstack(jacs)]
+def _hinged(g: float, row: Row) -> tuple[float, Row]:
+    """`hinge` on one row: (g, row) where g > 0, else a zero row (g * 0.0, as `hinge`'s mask gives)."""
+    return (g, row) if g > 0.0 else (g * 0.0, _ZERO_ROW)
 
 
-def _tcp_axis_in_object(R: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A TCP axis expressed in the object's frame, R^T a, and its 3x6 Jacobian w.r.t. x (right perturbation)."""
-    v = R.T @ a
-    J = np.zeros((3, 6))
-    J[:, :3] = _skew(v)
-    return v, J
+def _inside(p: list[float], R: list[list[float]], half: Sequence[float]) -> list[tuple[float, Row]]:
+    """Hinge rows max(|p_i| - half_i, 0) for the first len(half) coordinates of p (a box region).
+
+    Row i's Jacobian is sign(p_i) d p_i/dx = ±[0 | R_i]; it is only kept where p_i is outside, so p_i ≠ 0.
+    """
+    rows = []
+    for p_i, R_i, h_i in zip(p, R, half):
+        side = R_i if p_i > 0.0 else [-r for r in R_i]
+        rows.append(_hinged(abs(p_i) - h_i, (0.0, 0.0, 0.0, *side)))
+    return rows
+
+
+def _pairwise_products(v: list[float]) -> tuple[list[float], list[Row]]:
+    """Rows v_x v_y, v_y v_z, v_z v_x (all zero iff the unit vector v is a principal axis) and their Jacobian.
+
+    v is a TCP axis seen from the object, so dv/dx = [[v]× | 0]; d(v_i v_j) = v_j dv_i + v_i dv_j.
+    """
+    v0, v1, v2 = v
+    rows = [
+        (v0 * v2, -(v1 * v2), v1 * v1 - v0 * v0, 0.0, 0.0, 0.0),
+        (v2 * v2 - v1 * v1, v1 * v0, -(v2 * v0), 0.0, 0.0, 0.0),
+        (-(v0 * v1), v0 * v0 - v2 * v2, v2 * v1, 0.0, 0.0, 0.0),
+    ]
+    return [v0 * v1, v1 * v2, v2 * v0], rows
+
+
+def _approach_and_bite(
+    p: list[float], R: list[list[float]], a: list[float], size: Sequence[float], bite: Sequence[float]
+) -> list[tuple[float, Row]]:
+    """The approach and bite hinges of `grasp`: a_z <= 1/2 and bite_min <= h_a - p_z <= bite_max (3 rows).
+
+    h_a = ½ Σ a_i² s_i; with da/dx = [[a]× | 0], dh_a/dx = [(a ∘ s) × a | 0].
+    """
+    a0, a1, a2 = a
+    c0, c1, c2 = a0 * size[0], a1 * size[1], a2 * size[2]
+    h = 0.5 * (a0 * a0 * size[0] + a1 * a1 * size[1] + a2 * a2 * size[2])
+    J_h = (c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0)
+    R2 = R[2]
+    return [
+        _hinged(a2 - 0.5, (-a1, a0, 0.0, 0.0, 0.0, 0.0)),
+        _hinged(p[2] - (h - bite[0]), (-J_h[0], -J_h[1], -J_h[2], *R2)),
+        _hinged((h - bite[1]) - p[2], (*J_h, -R2[0], -R2[1], -R2[2])),
+    ]
 
 
 def grasp(
@@ -132,19 +162,13 @@ def grasp(
     approach (2 hinges on p_z against the half extent h_a = ½ Σ a_i² s_i along the approach a).
     A block held from the top can thus be taken from a side in a handover, and placed upright.
     """
-    p, H_p, R = _position_and_frame(x)
-    a, J_a = _tcp_axis_in_object(R, E_Z)
-    b, J_b = _tcp_axis_in_object(R, np.array([0.0, 1.0, 0.0]))
-    e_a, (J_ea,) = _pairwise_products(a, J_a)
-    e_b, (J_eb,) = _pairwise_products(b, J_b)
-    size = np.asarray(object_size, dtype=np.float64)
-    h = 0.5 * float(np.sum(a * a * size))
-    J_h = (a * size) @ J_a
-    g = np.array([a[2] - 0.5, p[2] - (h - bite[0]), (h - bite[1]) - p[2]])
-    J_g = np.vstack([J_a[2], H_p[2] - J_h, J_h - H_p[2]])
-    e_g, (J_g,) = hinge(g, [J_g])
-    e_box, (J_box,) = _inside(p, H_p, tolerance)
-    return np.concatenate([e_a, e_b, e_g, e_box]), [np.vstack([J_ea, J_eb, J_g, J_box])]
+    p, R = _frame(x)
+    a, b = R[2], R[1]  # the TCP's z and y axes in the block's frame: R^T e_z, R^T e_y
+    e_a, J_a = _pairwise_products(a)
+    e_b, J_b = _pairwise_products(b)
+    hinges = _approach_and_bite(p, R, a, object_size, bite) + _inside(p, R, tolerance)
+    errors, rows = zip(*hinges)
+    return np.array(e_a + e_b + list(errors)), [_stack(J_a + J_b + list(rows))]
 
 
 def placement(
@@ -155,18 +179,38 @@ def placement(
     Rows: p_z = (h_support + h_object)/2; hinges |p_x|, |p_y| <= (1 - inset) half extents;
     object z = support z (3 rows). Yaw is free.
     """
-    p, H_p, R = _position_and_frame(x)
-    half = (1.0 - inset) * 0.5 * np.asarray(support_size[:2], dtype=np.float64)
-    e_box, (J_box,) = _inside(p, H_p, half)
-    z, J_z = _axis(R, E_Z)
+    p, R = _frame(x)
+    scale = (1.0 - inset) * 0.5
+    (e_x, J_x), (e_y, J_y) = _inside(p, R, (scale * support_size[0], scale * support_size[1]))
     height = 0.5 * (support_size[2] + object_size[2])
-    return np.concatenate([[p[2] - height], e_box, z - E_Z]), [np.vstack([H_p[2:3], J_box, J_z])]
+    (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = R
+    # the object's z axis R e_z, against the support's: d(R e_z)/dx = [-R [e_z]× | 0]
+    errors = [p[2] - height, e_x, e_y, R02, R12, R22 - 1.0]
+    rows = [
+        (0.0, 0.0, 0.0, R20, R21, R22),
+        J_x,
+        J_y,
+        (-R01, R00, 0.0, 0.0, 0.0, 0.0),
+        (-R11, R10, 0.0, 0.0, 0.0, 0.0),
+        (-R21, R20, 0.0, 0.0, 0.0, 0.0),
+    ]
+    return np.array(errors), [_stack(rows)]
+
+
+@functools.cache
+def _limit_jacobian(n: int) -> np.ndarray:
+    """[-I; I], the Jacobian of [lower - q; q - upper] for n joints (shared, read-only)."""
+    eye = np.eye(n)
+    J = np.vstack([-eye, eye])
+    J.setflags(write=False)
+    return J
 
 
 def joint_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Result:
     """Hinges lower <= q <= upper: 2n rows [max(lower - q, 0); max(q - upper, 0)]."""
-    eye = np.eye(q.shape[0])
-    return hinge(np.concatenate([lower - q, q - upper]), [np.vstack([-eye, eye])])
+    g = np.concatenate((lower - q, q - upper))
+    active = g > 0.0
+    return g * active, [_limit_jacobian(q.shape[0]) * active[:, None]]
 
 
 @dataclass(frozen=True)
