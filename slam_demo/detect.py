@@ -9,6 +9,10 @@ among the trusted edges, so the cycle is simple, and a simple cycle that fails i
 conflict as it stands (drop any variable and what is left is a tree, which fits exactly); the
 core's deletion filter is run only when the subgraph is not a simple cycle.
 
+A consistent cycle usually costs one error evaluation: its poses' initial values already pass, so
+LM stops before its first iteration (a closed-form first-order test in their place saves no time).
+The solves that cost are the inconsistent cycles', which LM runs until it stalls.
+
 A consistent cycle makes the closure trusted, which shortens and stiffens the cycles of the
 closures after it. An inconsistent one is a conflict; the closure then gets another,
 pose-disjoint cycle, and only a closure whose three cycles all fail is distrusted. The tests
