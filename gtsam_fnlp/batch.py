@@ -17,7 +17,7 @@ stacked terms' own (to rounding), so LM solves the same problem.
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import gtsam
@@ -67,8 +67,9 @@ class TermBatch:
         self.width = int(sum(self.dims))
         self._columns = np.cumsum((0, *self.dims)).tolist()
         c = self._columns
-        self._blocks = tuple(  # each term's rows and, per variable, its columns in the stacked Jacobian
-            (a, b, tuple((c[s], c[s + 1]) for s in slots)) for (a, b), slots in zip(self.spans, self._slots)
+        self._cells = tuple(  # each term's rows and, per variable, its block of the stacked Jacobian
+            (slice(a, b), tuple((slice(a, b), slice(c[s], c[s + 1])) for s in slots))
+            for (a, b), slots in zip(self.spans, self._slots)
         )
         # A factor of more rows than width + 1 is packed to width + 1 rows of unit noise.
         self.packed = self.rows > self.width + 1
@@ -96,24 +97,25 @@ class TermBatch:
             return self._last[1], self._last[2]
         error = np.zeros(self.rows)
         jacobian = np.zeros((self.rows, self.width))
-
-        def place(i: int, result: Result | None) -> None:
-            if result is None:  # all rows zero, as they are already
-                return
-            a, b, columns = self._blocks[i]
-            e, Js = self.terms[i].checked(result)
-            error[a:b] = e
-            for (c0, c1), J in zip(columns, Js):
-                jacobian[a:b, c0:c1] = J
-
-        for i in self._alone:
-            place(i, self.terms[i].residual(*(args[s] for s in self._slots[i])))
+        terms, slots = self.terms, self._slots
+        alone = ((i, terms[i].residual(*[args[s] for s in slots[i]])) for i in self._alone)  # lazy: checked in turn
+        self._place(error, jacobian, alone)
         for kernel, members in self._kernels:
-            results = kernel([self.terms[i] for i in members], [[args[s] for s in self._slots[i]] for i in members])
-            for i, result in zip(members, results):
-                place(i, result)
+            results = kernel([terms[i] for i in members], [[args[s] for s in slots[i]] for i in members])
+            self._place(error, jacobian, zip(members, results))
         self._last = (key, error, jacobian)
         return error, jacobian
+
+    def _place(self, error: np.ndarray, jacobian: np.ndarray, results: Iterable[tuple[int, Result | None]]) -> None:
+        """Each term's checked rows into the stacked error and Jacobian; None leaves its rows zero, as they are."""
+        terms, cells = self.terms, self._cells
+        for i, result in results:
+            if result is not None:
+                e, Js = terms[i].checked(result)
+                rows, blocks = cells[i]
+                error[rows] = e
+                for block, J in zip(blocks, Js):
+                    jacobian[block] = J
 
     def errors(self, values: gtsam.Values) -> list[np.ndarray]:
         """Each term's unwhitened error at `values`, in the batch's order."""

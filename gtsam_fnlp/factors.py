@@ -42,13 +42,6 @@ def read_vector(values: gtsam.Values, key: int) -> np.ndarray:
     return values.atVector(key)
 
 
-def _bytes(value: Any) -> bytes:
-    """The exact bytes of a variable's value (a numpy vector or a gtsam manifold object)."""
-    if isinstance(value, np.ndarray):
-        return value.tobytes()
-    return np.asarray(value.matrix()).tobytes()
-
-
 def hinge(g: np.ndarray, jacobians: Sequence[np.ndarray]) -> tuple[np.ndarray, list[np.ndarray]]:
     """Residual of the inequality g <= 0: max(g, 0), with zero Jacobian rows where satisfied."""
     g = np.asarray(g, dtype=np.float64)
@@ -69,14 +62,23 @@ def check_residual(name: str, error: np.ndarray, jacobians: Sequence[np.ndarray]
             raise JacobianShapeError(f"{name}: Jacobian {i} has shape {shape}, expected {(error.shape[0], d)}")
 
 
+def _shapes(arrays: Sequence[Any]) -> tuple[tuple[int, ...], ...]:
+    """`np.shape` of each array, read straight off `.shape` when every one has it (the hot path)."""
+    try:
+        return tuple([a.shape for a in arrays])
+    except AttributeError:
+        return tuple(map(np.shape, arrays))
+
+
 def read_values(readers: Sequence[Reader], keys: Sequence[int], values: gtsam.Values) -> list[Any]:
     """Each key's value, read with its reader."""
     return [read(values, k) for read, k in zip(readers, keys)]
 
 
 def stamp(args: Sequence[Any]) -> bytes:
-    """The exact bytes of a list of variable values: the key of a one-evaluation memo."""
-    return b"".join(_bytes(a) for a in args)
+    """The exact bytes of a list of variable values (numpy vectors, or gtsam manifold objects by their
+    `matrix()`): the key of a one-evaluation memo, built in one pass without a call per value."""
+    return b"".join([a.tobytes() if isinstance(a, np.ndarray) else np.asarray(a.matrix()).tobytes() for a in args])
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,7 +121,7 @@ class Term:
         error = np.asarray(error, dtype=np.float64)
         expected_error, expected_jacobians = self._expected  # type: ignore[attr-defined]
         # The hot path: one tuple comparison; the full diagnosis only on a mismatch.
-        if error.shape != expected_error or tuple(map(np.shape, jacobians)) != expected_jacobians:
+        if error.shape != expected_error or _shapes(jacobians) != expected_jacobians:
             check_residual(self.name, error, jacobians, self.dims)
             raise JacobianShapeError(f"{self.name}: error has {error.shape[0]} rows, noise model has {self.rows}")
         return error, jacobians

@@ -72,8 +72,11 @@ def _pair(term: Term) -> _Pair:
     raise TypeError(f"{term.name}: not a collision term")
 
 
-def _frame(pose: gtsam.Pose3) -> tuple[np.ndarray, np.ndarray]:
-    return pose.rotation().matrix(), pose.translation()
+def _frames(poses: Sequence[gtsam.Pose3]) -> tuple[np.ndarray, np.ndarray]:
+    """Rotations (k, 3, 3) and translations (k, 3) of `poses`, the same numbers as `rotation()`, `translation()`,
+    read from one `matrix()` each (one call per pose instead of three)."""
+    homogeneous = np.array([pose.matrix() for pose in poses]).reshape(-1, 4, 4)
+    return homogeneous[:, :3, :3], homogeneous[:, :3, 3]
 
 
 class _Boxes:
@@ -90,15 +93,14 @@ class _Boxes:
         self.rotations = np.zeros((len(pairs), 3, 3))
         self.translations = np.zeros((len(pairs), 3))
         self.moving = [k for k, p in enumerate(pairs) if p.fixed is None]  # read from the term's second variable
-        for k, p in enumerate(pairs):
-            if p.fixed is not None:
-                self.rotations[k], self.translations[k] = _frame(p.fixed)
+        fixed = [k for k, p in enumerate(pairs) if p.fixed is not None]
+        self.rotations[fixed], self.translations[fixed] = _frames([pairs[k].fixed for k in fixed])
 
     def frames(self, poses: Sequence[gtsam.Pose3]) -> tuple[np.ndarray, np.ndarray]:
         """All boxes' rotations and centres, the moving ones at `poses` (in `moving` order)."""
         R, t = self.rotations.copy(), self.translations.copy()
-        for k, pose in zip(self.moving, poses):
-            R[k], t[k] = _frame(pose)
+        if self.moving:
+            R[self.moving], t[self.moving] = _frames(poses)
         return R, t
 
 
@@ -180,8 +182,7 @@ class _Layout:
 
     def near_boxes(self, args: Sequence[Sequence[Any]]) -> np.ndarray:
         """The box-side terms (indices) some lower bound puts within margin of their other box."""
-        frames = [_frame(args[i][0]) for i in self.box_side]
-        Ra, ta = np.array([f[0] for f in frames]), np.array([f[1] for f in frames])
+        Ra, ta = _frames([args[i][0] for i in self.box_side])
         others = self.others
         Rb, tb = others.frames([args[self.box_side[k]][1] for k in others.moving])
         offset = ta - tb  # ball k against ball k
