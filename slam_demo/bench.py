@@ -53,6 +53,7 @@ class Case:
     mode: str
     seed: int
     group_size: int = 5
+    per_axis: bool = False  # the noise calibrated per whitened axis too (`slam_demo.axes`)
 
     def inject(self) -> dict:
         """`prepare`'s outlier arguments for this case's mode."""
@@ -62,10 +63,15 @@ class Case:
 
 
 def cases(
-    graphs: Iterable[str], rates: Iterable[float], modes: Iterable[str], seeds: int, group_size: int = 5
+    graphs: Iterable[str],
+    rates: Iterable[float],
+    modes: Iterable[str],
+    seeds: int,
+    group_size: int = 5,
+    per_axis: bool = False,
 ) -> list[Case]:
     """The plan: graphs × rates × modes × seeds 0..seeds-1, small graphs first."""
-    return [Case(g, r, m, s, group_size) for g in graphs for r in rates for m in modes for s in range(seeds)]
+    return [Case(g, r, m, s, group_size, per_axis) for g in graphs for r in rates for m in modes for s in range(seeds)]
 
 
 def bench_one(case: Case, confidence: float, gnc_limit: float | None) -> dict:
@@ -73,7 +79,7 @@ def bench_one(case: Case, confidence: float, gnc_limit: float | None) -> dict:
     base = load(case.graph)
     k = max(1, round(case.rate * len(base.loop_closures)))
     start = time.perf_counter()
-    graph, planted = prepare(case.graph, k, case.seed, **case.inject())
+    graph, planted = prepare(case.graph, k, case.seed, per_axis=case.per_axis, **case.inject())
     prepared = time.perf_counter() - start  # planting and noise calibration: shared input, timed for neither
     ours = detect(graph, confidence)
     p, r = precision_recall(ours.flagged, planted or ())
@@ -264,6 +270,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--group-size", type=int, default=5, help="wrong closures per group in mode 'grouped'")
     parser.add_argument("--gnc-limit", type=float, default=120.0, help="seconds GNC may run per case")
     parser.add_argument("--no-gnc", action="store_true", help="run ours only")
+    parser.add_argument(
+        "--per-axis", action="store_true", help="calibrate each whitened axis's noise too (slam_demo.axes)"
+    )
     parser.add_argument("--confidence", type=float, default=0.99, help="chi-square confidence of both methods")
     parser.add_argument("--out", default="out/slam_bench", help="directory for slam_bench.json and slam_bench.png")
     parser.add_argument(
@@ -279,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
             setattr(args, key, value)
     os.makedirs(args.out, exist_ok=True)
     gnc_limit = None if args.no_gnc else args.gnc_limit
-    plan = cases(args.graphs, args.rates, args.modes, args.seeds, args.group_size)
+    plan = cases(args.graphs, args.rates, args.modes, args.seeds, args.group_size, args.per_axis)
     rows: list[dict] = []
     path = os.path.join(args.out, "slam_bench.json")
     for n, case in enumerate(plan, 1):
@@ -301,7 +310,8 @@ def main(argv: list[str] | None = None) -> int:
 def _write(path: str, args: argparse.Namespace, rows: list[dict]) -> list[dict]:
     """Write every run so far and their means to `path`; return the means."""
     summary = summarise(rows)
-    settings = {k: getattr(args, k) for k in ("graphs", "rates", "modes", "seeds", "group_size", "confidence")}
+    keys = ("graphs", "rates", "modes", "seeds", "group_size", "confidence", "per_axis")
+    settings = {k: getattr(args, k) for k in keys}
     with open(path, "w", encoding="utf-8") as f:
         json.dump(
             {

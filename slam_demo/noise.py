@@ -24,7 +24,8 @@ leaves far outside, solves the rest by least squares and sets σ so that Σχ² 
 One scale for all axes and kinds: per-axis medians of fitted residuals are not a stable
 estimator (an axis that is tightened is fitted better, and the iteration ran away: sphere2500's
 z translation went to 1e-5); a scale from short odometry cycles measures the odometry's noise
-only (w100: 0.026, a third of the closures' χ²). So a file's anisotropy is left as it is.
+only (w100: 0.026, a third of the closures' χ²). So one scale leaves a file's anisotropy as it is;
+`calibrated(per_axis=True)` then estimates it, each axis against its own redundancy (`slam_demo.axes`).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import gtsam
 import numpy as np
 from scipy.stats import chi2
 
+from slam_demo.axes import axis_factors, axis_scaled
 from slam_demo.io import LOOP_CLOSURE, PoseGraph
 from slam_demo.outliers import optimised
 
@@ -66,6 +68,11 @@ def noise_scale(graph: PoseGraph, passes: int = 8, tolerance: float = 0.02) -> f
 
     A graph with more than WINDOW_POSES poses is calibrated on `window(graph)` instead.
     """
+    return fit_scale(graph, passes, tolerance)[0]
+
+
+def fit_scale(graph: PoseGraph, passes: int = 8, tolerance: float = 0.02) -> tuple[float, gtsam.Values]:
+    """`noise_scale` and the least-squares fit it ends on (of the window's poses, outliers left out)."""
     if len(graph.keys) > WINDOW_POSES:
         graph = window(graph)
     dim = 6 if graph.is3d else 3
@@ -96,8 +103,8 @@ def _reweight(graph: PoseGraph, values: gtsam.Values, closure: np.ndarray, targe
     return scale, np.where(closure, 1.0 / (1.0 + stated / scale**2 / KERNEL_WIDTH**2), 1.0)
 
 
-def _refit(graph: PoseGraph, scale: float, values: gtsam.Values) -> float:
-    """Drop the closures far outside the robust fit, solve the rest, and scale by Σχ²/dof."""
+def _refit(graph: PoseGraph, scale: float, values: gtsam.Values) -> tuple[float, gtsam.Values]:
+    """Drop the closures far outside the robust fit, solve the rest, and scale by Σχ²/dof; with that fit."""
     dim = 6 if graph.is3d else 3
     scaled = _apply(graph, scale)
     limit = chi2.ppf(0.9999, dim)
@@ -105,13 +112,21 @@ def _refit(graph: PoseGraph, scale: float, values: gtsam.Values) -> float:
     fitted = optimised(replace(scaled, initial=values, edges=kept))
     total = sum(2.0 * e.factor().error(fitted) for e in kept)
     dof = dim * max(len(kept) - len(graph.keys) + 1, 1)
-    return float(min(1e3, max(scale * math.sqrt(total / dof), 1e-6)))
+    return float(min(1e3, max(scale * math.sqrt(total / dof), 1e-6))), fitted
 
 
-def calibrated(graph: PoseGraph, scale: float | None = None) -> PoseGraph:
-    """`graph` with every edge's σ multiplied by `scale` (estimated by `noise_scale` when None)."""
-    s = noise_scale(graph) if scale is None else scale
-    return replace(_apply(graph, s), meta={**graph.meta, "noise_scale": s})
+def calibrated(graph: PoseGraph, scale: float | None = None, per_axis: bool = False) -> PoseGraph:
+    """`graph` with every edge's σ multiplied by `scale` (estimated by `noise_scale` when None), then with
+    `per_axis` each whitened axis by its variance component (`slam_demo.axes`), estimated on the same window."""
+    s, fit = fit_scale(graph) if scale is None else (scale, None)
+    out = _apply(graph, s)
+    meta = {**graph.meta, "noise_scale": s}
+    if per_axis:
+        sample = window(out) if len(out.keys) > WINDOW_POSES else out
+        factors = axis_factors(sample, fit if fit is not None else optimised(sample))
+        out = axis_scaled(out, factors)
+        meta["axis_scales"] = factors.tolist()
+    return replace(out, meta=meta)
 
 
 def _apply(graph: PoseGraph, s: float) -> PoseGraph:

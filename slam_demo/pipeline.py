@@ -26,15 +26,22 @@ class Run:
 
 
 def prepare(
-    source: str, outliers: int = 0, seed: int = 0, mode: str = "random", group_size: int = 1, spread: float = 0.3
+    source: str,
+    outliers: int = 0,
+    seed: int = 0,
+    mode: str = "random",
+    group_size: int = 1,
+    spread: float = 0.3,
+    per_axis: bool = False,
 ) -> tuple[PoseGraph, tuple[int, ...] | None]:
-    """Load `source`, plant `outliers` wrong closures (None when 0) and calibrate the noise."""
+    """Load `source`, plant `outliers` wrong closures (None when 0) and calibrate the noise (`per_axis`: see
+    `slam_demo.axes`)."""
     graph = load(source)
     planted = None
     if outliers:
         injection = inject_outliers(graph, outliers, seed, mode=mode, group_size=group_size, spread=spread)
         graph, planted = injection.graph, injection.outliers
-    return calibrated(graph), planted
+    return calibrated(graph, per_axis=per_axis), planted
 
 
 def run(source: str, outliers: int = 0, seed: int = 0, confidence: float = 0.99, **inject: object) -> Run:

@@ -1,0 +1,41 @@
+"""Per-axis noise calibration: the leverage estimate against the exact hat matrix, and its fixed point on a real graph."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slam_demo.axes import PROBES, _components, axis_factors, axis_scaled
+from slam_demo.io import load
+from slam_demo.noise import calibrated, window
+from slam_demo.outliers import optimised
+
+
+def test_probed_leverage_matches_the_exact_hat_matrix() -> None:
+    """On w100, each axis's Σ(1 − h_ii) from the Rademacher probes is within 3 % of the exact one, so the step
+    `_components` takes equals √(Σ r² / redundancy) computed from the dense hat matrix."""
+    import gtsam
+
+    graph = calibrated(load("w100.graph"))
+    values = optimised(graph)
+    factors = graph.factor_graph()
+    first = graph.keys[0]
+    factors.push_back(gtsam.PriorFactorPose2(first, values.atPose2(first), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
+    A, b = factors.linearize(values).jacobian()
+    H = A @ np.linalg.solve(A.T @ A, A.T)
+    m = len(graph.edges) * 3
+    redundancy = len(graph.edges) - np.diag(H)[:m].reshape(-1, 3).sum(axis=0)
+    exact = np.sqrt((b[:m] ** 2).reshape(-1, 3).sum(axis=0) / redundancy)
+    probed = _components(graph, values, np.random.default_rng(0))
+    assert PROBES >= 32
+    np.testing.assert_allclose(probed, exact, rtol=0.03)
+
+
+def test_axis_factors_reach_their_fixed_point_on_a_cut_of_sphere2500() -> None:
+    """After calibration each whitened axis's Σ r² equals its redundancy (the next step is 1 within 2 %), and
+    the factors are far from 1: the file's stated anisotropy does not match its residuals."""
+    graph = calibrated(window(load("sphere2500.txt"), 500))
+    factors = axis_factors(graph, optimised(graph))
+    scaled = axis_scaled(graph, factors)
+    step = _components(scaled, optimised(scaled), np.random.default_rng(1))
+    np.testing.assert_allclose(step, 1.0, atol=0.02)
+    assert factors.max() / factors.min() > 3.0
