@@ -39,7 +39,7 @@ import itertools
 import time
 from dataclasses import dataclass, field
 
-from gtsam_fnlp import Conflict, ConflictStats, FactoredNLP, FeasibilityOracle
+from gtsam_fnlp import ChiSquareCriterion, Conflict, ConflictStats, FactoredNLP, FeasibilityOracle
 from gtsam_fnlp.extract import deletion_filter
 from slam_demo.hitting import HittingSet, minimum_hitting_set
 from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraph
@@ -66,7 +66,7 @@ class Detection:
         return [(graph.edges[n].i, graph.edges[n].j) for n in self.flagged]
 
 
-class _State:
+class DetectorState:
     """The trusted graph, the conflicts found so far and the oracle every solve goes through."""
 
     def __init__(self, graph: PoseGraph, nlp: FactoredNLP) -> None:
@@ -133,6 +133,19 @@ class _State:
         self.conflicts.append(variables)
         self.costs.append(ConflictStats(now.solves - before.solves, now.seconds - before.seconds))
 
+    def significant(self, failed: list[frozenset[int]], cycles: int) -> bool:
+        """Fewer than `cycles` failed cycles distrust only as surely as `cycles` failures at the test's confidence c:
+        one of them fails at c' = 1 − (1 − c)^(cycles / failures). At a calibrated 99 % test a lone cycle fails by
+        chance 1 time in 100, and a last pass that distrusts on that would flag 1 in 100 of its inliers."""
+        criterion = self.nlp.config.criterion
+        assert isinstance(criterion, ChiSquareCriterion)  # `slam_demo.nlp.solver_config`'s
+        strict = ChiSquareCriterion(1.0 - (1.0 - criterion.confidence) ** (cycles / len(failed)), criterion.gauge_dim)
+        for conflict in failed:
+            factors = self.nlp.induced_constraints(conflict)
+            if 2.0 * self.nlp.solve(conflict).error >= strict.threshold(self.nlp, factors):
+                return True
+        return False
+
     def is_simple_cycle(self, variables: frozenset[int]) -> bool:
         """Every variable in exactly two binary factors of G[variables]: one cycle (given it is connected).
 
@@ -178,7 +191,7 @@ def detect(
     """
     start = time.perf_counter()
     nlp = build_nlp(graph, confidence)
-    state = _State(graph, nlp)
+    state = DetectorState(graph, nlp)
     closures = sorted(graph.loop_closures, key=lambda n: (abs(graph.edges[n].i - graph.edges[n].j), n))
     trusted, distrusted, pending = _passes(state, closures, max_hops, longest, cycles)
     _retest(state, trusted, distrusted, cycles, stiff_hops)
@@ -208,14 +221,15 @@ def detect(
 
 
 def _passes(
-    state: _State, closures: list[int], max_hops: int, longest: int, cycles: int
+    state: DetectorState, closures: list[int], max_hops: int, longest: int, cycles: int
 ) -> tuple[dict[int, int], set[int], list[int]]:
     """(trusted closure -> hops, distrusted closures, undecided closures) after passes over `closures`.
 
     Later passes retry the closures that lacked a cycle; trust only grows. A pass that decides
     under 1/STALL of what it tried doubles the hop limit (cheap short cycles first, long ones only
     for the closures that still need them); at `longest`, a pass that decides nothing is followed
-    by a last one in which a single failed cycle distrusts.
+    by a last one in which fewer failed cycles distrust when they are as significant together
+    (`DetectorState.significant`); a closure whose failures are not is left unflagged.
     """
     trusted: dict[int, int] = {}
     distrusted: set[int] = set()
@@ -223,13 +237,13 @@ def _passes(
     while pending:
         waiting = []
         for n in pending:
-            hops, failures = _judge(state, n, limit, cycles)
+            hops, failed = _judge(state, n, limit, cycles)
             if hops:
                 trusted[n] = hops
                 state.trust(n)
-            elif failures >= cycles or (failures and last_pass):
+            elif len(failed) >= cycles or (failed and last_pass and state.significant(failed, cycles)):
                 distrusted.add(n)
-            else:
+            elif not (failed and last_pass):  # a last-pass failure below `significant` clears the closure
                 waiting.append(n)
         decided = len(pending) - len(waiting)
         if limit < longest and decided * STALL < len(pending):
@@ -242,14 +256,14 @@ def _passes(
     return trusted, distrusted, pending
 
 
-def _retest(state: _State, trusted: dict[int, int], distrusted: set[int], cycles: int, stiff_hops: int) -> None:
+def _retest(state: DetectorState, trusted: dict[int, int], distrusted: set[int], cycles: int, stiff_hops: int) -> None:
     """Closures trusted on a long, weak cycle are tested again on a shorter one, now that trust is dense."""
     for n, hops in sorted(trusted.items(), key=lambda item: -item[1]):
         if hops <= stiff_hops:
             continue
         state.untrust(n)
-        new_hops, failures = _judge(state, n, hops - 1, cycles)
-        if failures >= cycles:
+        new_hops, failed = _judge(state, n, hops - 1, cycles)
+        if len(failed) >= cycles:
             del trusted[n]
             distrusted.add(n)
         else:
@@ -257,12 +271,13 @@ def _retest(state: _State, trusted: dict[int, int], distrusted: set[int], cycles
             trusted[n] = new_hops or hops
 
 
-def _judge(state: _State, n: int, max_hops: int, cycles: int) -> tuple[int, int]:
-    """(hops of a consistent cycle through closure n or 0, failed pose-disjoint cycles before it)."""
+def _judge(state: DetectorState, n: int, max_hops: int, cycles: int) -> tuple[int, list[frozenset[int]]]:
+    """(hops of a consistent cycle through closure n or 0, the conflicts of the failed pose-disjoint cycles
+    before it that hold n)."""
     e = state.graph.edges[n]
     a = closure_key(n)
     banned: set[int] = set()
-    failed = 0
+    failed: list[frozenset[int]] = []
     for _ in range(cycles):
         found = state.cycle(n, max_hops, banned)
         if found is None:
@@ -272,7 +287,7 @@ def _judge(state: _State, n: int, max_hops: int, cycles: int) -> tuple[int, int]
         if conflict is None:
             return len(path), failed
         if a in conflict:
-            failed += 1
+            failed.append(conflict)
         banned |= set(path) - {e.i, e.j}
     return 0, failed
 

@@ -39,3 +39,16 @@ def test_axis_factors_reach_their_fixed_point_on_a_cut_of_sphere2500() -> None:
     step = _components(scaled, optimised(scaled), np.random.default_rng(1))
     np.testing.assert_allclose(step, 1.0, atol=0.02)
     assert factors.max() / factors.min() > 3.0
+
+
+def test_lone_failures_distrust_only_when_as_significant_as_three() -> None:
+    """w10000's first 1000 poses, 1 % wrong closures, noise calibrated per axis: five neighbouring inlier
+    closures each fail their one cycle at 1.1-1.3 times the 99 % threshold. A last pass that distrusts on any
+    failure flags them (precision 0.84); held to the confidence of three failures, it flags only the planted."""
+    from slam_demo.detect import detect
+    from slam_demo.outliers import inject_outliers, precision_recall
+
+    injection = inject_outliers(window(load("w10000.graph"), 1000), 27, seed=0)
+    result = detect(calibrated(injection.graph, per_axis=True))
+    assert precision_recall(result.flagged, injection.outliers) == (1.0, 1.0)
+    assert not result.untested and result.consistent_after
