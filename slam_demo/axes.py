@@ -24,7 +24,7 @@ from scipy.sparse.linalg import splu
 from scipy.stats import chi2
 
 from slam_demo.io import LOOP_CLOSURE, PoseGraph
-from slam_demo.outliers import optimised
+from slam_demo.outliers import anchored, optimised
 
 PASSES = 20  # at most this many re-estimates; each multiplies the factors by its own
 TOLERANCE = 0.005  # done when no axis moves by more than this (relative)
@@ -70,16 +70,11 @@ def axis_factors(graph: PoseGraph, values: gtsam.Values, seed: int = 0) -> np.nd
 def _components(graph: PoseGraph, values: gtsam.Values, rng: np.random.Generator) -> np.ndarray:
     """One variance-component step per axis at `values`: √(Σ r² / Σ (1 − h_ii)) over the axis's rows."""
     dim = 6 if graph.is3d else 3
-    factors = graph.factor_graph()
-    prior = gtsam.PriorFactorPose3 if graph.is3d else gtsam.PriorFactorPose2
-    at = values.atPose3 if graph.is3d else values.atPose2
-    first = graph.keys[0]
-    factors.push_back(prior(first, at(first), gtsam.noiseModel.Isotropic.Sigma(dim, 1e-6)))  # the gauge
-    rows, cols, entries = factors.linearize(values).sparseJacobian_()
+    rows, cols, entries = anchored(graph, values).linearize(values).sparseJacobian_()
     rows, cols = rows.astype(np.int64) - 1, cols.astype(np.int64) - 1
     width = int(cols.max())  # the last column is b
     is_b = cols == width
-    m = len(graph.edges) * dim  # the edges' rows; the prior's follow
+    m = len(graph.edges) * dim  # the edges' rows; the prior's (`anchored`) follow
     A = coo_matrix((entries[~is_b], (rows[~is_b], cols[~is_b])), shape=(m + dim, width)).tocsr()
     b = np.zeros(m + dim)
     b[rows[is_b]] = entries[is_b]

@@ -66,7 +66,7 @@ class Detection:
         return [(graph.edges[n].i, graph.edges[n].j) for n in self.flagged]
 
 
-class DetectorState:
+class _State:
     """The trusted graph, the conflicts found so far and the oracle every solve goes through."""
 
     def __init__(self, graph: PoseGraph, nlp: FactoredNLP) -> None:
@@ -79,6 +79,8 @@ class DetectorState:
         self.by_key: dict[int, list[int]] = {}
         self.costs: list[ConflictStats] = []
         self.odometry: set[tuple[int, int]] = set()  # pose pairs joined by odometry (always trusted)
+        self._conflict_chi2: dict[frozenset[int], float] = {}  # a failed cycle's χ², for `significant`
+        self.extra_solves = 0  # solves outside the oracle (`_chi2`), counted in the detection's solves
         for n, e in enumerate(graph.edges):
             if e.kind == ODOMETRY:
                 self.odometry.add(self._pair(e.i, e.j))
@@ -140,11 +142,15 @@ class DetectorState:
         criterion = self.nlp.config.criterion
         assert isinstance(criterion, ChiSquareCriterion)  # `slam_demo.nlp.solver_config`'s
         strict = ChiSquareCriterion(1.0 - (1.0 - criterion.confidence) ** (cycles / len(failed)), criterion.gauge_dim)
-        for conflict in failed:
-            factors = self.nlp.induced_constraints(conflict)
-            if 2.0 * self.nlp.solve(conflict).error >= strict.threshold(self.nlp, factors):
-                return True
-        return False
+        return any(self._chi2(c) >= strict.threshold(self.nlp, self.nlp.induced_constraints(c)) for c in failed)
+
+    def _chi2(self, conflict: frozenset[int]) -> float:
+        """2·error of a conflict at its LM solution, solved once per conflict and counted in `extra_solves`."""
+        found = self._conflict_chi2.get(conflict)
+        if found is None:
+            found = self._conflict_chi2[conflict] = 2.0 * self.nlp.solve(conflict).error
+            self.extra_solves += 1
+        return found
 
     def is_simple_cycle(self, variables: frozenset[int]) -> bool:
         """Every variable in exactly two binary factors of G[variables]: one cycle (given it is connected).
@@ -191,7 +197,7 @@ def detect(
     """
     start = time.perf_counter()
     nlp = build_nlp(graph, confidence)
-    state = DetectorState(graph, nlp)
+    state = _State(graph, nlp)
     closures = sorted(graph.loop_closures, key=lambda n: (abs(graph.edges[n].i - graph.edges[n].j), n))
     trusted, distrusted, pending = _passes(state, closures, max_hops, longest, cycles)
     _retest(state, trusted, distrusted, cycles, stiff_hops)
@@ -211,7 +217,7 @@ def detect(
     return Detection(
         flagged,
         conflicts,
-        state.oracle.solves + 1,
+        state.oracle.solves + state.extra_solves + 1,
         time.perf_counter() - start,
         consistent,
         hitting,
@@ -221,7 +227,7 @@ def detect(
 
 
 def _passes(
-    state: DetectorState, closures: list[int], max_hops: int, longest: int, cycles: int
+    state: _State, closures: list[int], max_hops: int, longest: int, cycles: int
 ) -> tuple[dict[int, int], set[int], list[int]]:
     """(trusted closure -> hops, distrusted closures, undecided closures) after passes over `closures`.
 
@@ -229,7 +235,7 @@ def _passes(
     under 1/STALL of what it tried doubles the hop limit (cheap short cycles first, long ones only
     for the closures that still need them); at `longest`, a pass that decides nothing is followed
     by a last one in which fewer failed cycles distrust when they are as significant together
-    (`DetectorState.significant`); a closure whose failures are not is left unflagged.
+    (`_State.significant`); a closure whose failures are not is left unflagged.
     """
     trusted: dict[int, int] = {}
     distrusted: set[int] = set()
@@ -241,9 +247,12 @@ def _passes(
             if hops:
                 trusted[n] = hops
                 state.trust(n)
-            elif len(failed) >= cycles or (failed and last_pass and state.significant(failed, cycles)):
+            elif len(failed) >= cycles:
                 distrusted.add(n)
-            elif not (failed and last_pass):  # a last-pass failure below `significant` clears the closure
+            elif failed and last_pass:  # distrusted if significant, else left unflagged
+                if state.significant(failed, cycles):
+                    distrusted.add(n)
+            else:
                 waiting.append(n)
         decided = len(pending) - len(waiting)
         if limit < longest and decided * STALL < len(pending):
@@ -256,7 +265,7 @@ def _passes(
     return trusted, distrusted, pending
 
 
-def _retest(state: DetectorState, trusted: dict[int, int], distrusted: set[int], cycles: int, stiff_hops: int) -> None:
+def _retest(state: _State, trusted: dict[int, int], distrusted: set[int], cycles: int, stiff_hops: int) -> None:
     """Closures trusted on a long, weak cycle are tested again on a shorter one, now that trust is dense."""
     for n, hops in sorted(trusted.items(), key=lambda item: -item[1]):
         if hops <= stiff_hops:
@@ -271,7 +280,7 @@ def _retest(state: DetectorState, trusted: dict[int, int], distrusted: set[int],
             trusted[n] = new_hops or hops
 
 
-def _judge(state: DetectorState, n: int, max_hops: int, cycles: int) -> tuple[int, list[frozenset[int]]]:
+def _judge(state: _State, n: int, max_hops: int, cycles: int) -> tuple[int, list[frozenset[int]]]:
     """(hops of a consistent cycle through closure n or 0, the conflicts of the failed pose-disjoint cycles
     before it that hold n)."""
     e = state.graph.edges[n]

@@ -36,14 +36,20 @@ class Injection:
     outliers: tuple[int, ...]
 
 
-def optimised(graph: PoseGraph, max_iterations: int = 100, relative_tol: float = 1e-5) -> gtsam.Values:
-    """The least-squares estimate of `graph` (first pose fixed): the reference the outliers must miss."""
+def anchored(graph: PoseGraph, values: gtsam.Values) -> gtsam.NonlinearFactorGraph:
+    """The edges' factors and a tight prior holding the first pose at its value in `values` (the gauge)."""
     factors = graph.factor_graph()
     first = graph.keys[0]
     dim = 6 if graph.is3d else 3
     prior = gtsam.PriorFactorPose3 if graph.is3d else gtsam.PriorFactorPose2
-    at = graph.initial.atPose3 if graph.is3d else graph.initial.atPose2
+    at = values.atPose3 if graph.is3d else values.atPose2
     factors.push_back(prior(first, at(first), gtsam.noiseModel.Isotropic.Sigma(dim, 1e-6)))
+    return factors
+
+
+def optimised(graph: PoseGraph, max_iterations: int = 100, relative_tol: float = 1e-5) -> gtsam.Values:
+    """The least-squares estimate of `graph` (first pose fixed): the reference the outliers must miss."""
+    factors = anchored(graph, graph.initial)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(max_iterations)
     params.setRelativeErrorTol(relative_tol)

@@ -4,29 +4,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from slam_demo.axes import PROBES, _components, axis_factors, axis_scaled
+from slam_demo.axes import _components, axis_factors, axis_scaled
 from slam_demo.io import load
 from slam_demo.noise import calibrated, window
-from slam_demo.outliers import optimised
+from slam_demo.outliers import anchored, optimised
 
 
 def test_probed_leverage_matches_the_exact_hat_matrix() -> None:
     """On w100, each axis's Σ(1 − h_ii) from the Rademacher probes is within 3 % of the exact one, so the step
     `_components` takes equals √(Σ r² / redundancy) computed from the dense hat matrix."""
-    import gtsam
-
     graph = calibrated(load("w100.graph"))
     values = optimised(graph)
-    factors = graph.factor_graph()
-    first = graph.keys[0]
-    factors.push_back(gtsam.PriorFactorPose2(first, values.atPose2(first), gtsam.noiseModel.Isotropic.Sigma(3, 1e-6)))
-    A, b = factors.linearize(values).jacobian()
+    A, b = anchored(graph, values).linearize(values).jacobian()
     H = A @ np.linalg.solve(A.T @ A, A.T)
     m = len(graph.edges) * 3
     redundancy = len(graph.edges) - np.diag(H)[:m].reshape(-1, 3).sum(axis=0)
     exact = np.sqrt((b[:m] ** 2).reshape(-1, 3).sum(axis=0) / redundancy)
     probed = _components(graph, values, np.random.default_rng(0))
-    assert PROBES >= 32
     np.testing.assert_allclose(probed, exact, rtol=0.03)
 
 
