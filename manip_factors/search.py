@@ -3,11 +3,13 @@
 LM on a whole plan from the warm start can stall where the plan, grown one keyframe at a time, solves. Prefix
 0..t starts from the solution of 0..t-1 with keyframe t's new variables at the plan's warm start; where one run
 from there fails, from the previous keyframe's configurations (the robots stay where they were), then with the
-blocks held at t turned to their other grasp faces, the discrete choice a Gaussian restart almost never makes,
-then from `REDRAWS` Gaussian redraws of keyframe t's variables alone (the earlier keyframes kept as solved).
-A prefix that no start solves ends the search, the set as undecided as it was, or with backtracking sends it back
-to the keyframe before, to that keyframe's next start (`backtracking_search`).
-"""
+blocks held at t turned to their other grasp faces, then with each hold that reaches t turned back to its pick
+(a grasp chosen steps earlier is first tested where the block is placed or handed over), all discrete choices a
+Gaussian restart almost never makes; then from `REDRAWS` Gaussian redraws of keyframe t's variables alone (the
+earlier keyframes kept as solved), and from `ARM_DRAWS` configurations of the robots acting at t drawn within
+their joint limits (other IK branches). A prefix that no start solves ends the search, the set as undecided as it
+was, or with backtracking sends it back to the keyframe before, to that keyframe's next start
+(`backtracking_search`)."""
 
 from __future__ import annotations
 
@@ -21,7 +23,9 @@ from gtsam_fnlp.solver import SearchSolve as Solve
 from gtsam_fnlp.solver import keys_digest
 from gtsam_fnlp.values import perturbed
 from manip_factors.restarts import QUARTER_TURNS, held, quarter_turned
+from manip_factors.robot import panda_arm
 
+ARM_DRAWS = 6  # configurations of keyframe t's acting robots drawn within their joint limits: other IK branches
 REDRAWS = 6  # Gaussian redraws of a keyframe's variables, std cycling through 1, 2, 3 x the config's perturbation
 
 
@@ -98,18 +102,75 @@ def _starts(
             robots += 1
     if robots:
         yield moved
+    bases = (start, moved) if robots else (start,)
     grasps = [k for k in new if nlp.variables[k].kind == "object_rel" and held(nlp, k)]
-    for base in (start, moved) if robots else (start,):
-        for quarters in QUARTER_TURNS if grasps else ():
-            turned = gtsam.Values(base)
-            for k in grasps:
-                turned.update(k, quarter_turned(turned.atPose3(k), quarters))
-            yield turned
+    for base in bases:
+        yield from _turned(base, grasps)
+    for hold in _holds(nlp, prefix, steps, steps[new[0]]):
+        if hold != grasps:
+            for base in bases:
+                yield from _turned(base, hold)
     if not thorough:
         return
     rng = np.random.default_rng([nlp.config.seed, keys_digest(prefix)])
     for r in range(REDRAWS):
         yield perturbed(start, new, nlp.config.restarts.perturbation * (1 + r % 3), rng)
+    arms = _acting(nlp, new)
+    if not arms:
+        return
+    arm = panda_arm()
+    for _ in range(ARM_DRAWS):
+        drawn = gtsam.Values(start)
+        for k in arms:
+            drawn.update(k, rng.uniform(arm.lower, arm.upper))
+        yield drawn
+
+
+def _turned(base: gtsam.Values, grasps: list[int]) -> Iterator[gtsam.Values]:
+    """`base` with the relative poses `grasps` turned to each other grasp face, all alike."""
+    for quarters in QUARTER_TURNS if grasps else ():
+        turned = gtsam.Values(base)
+        for k in grasps:
+            turned.update(k, quarter_turned(turned.atPose3(k), quarters))
+        yield turned
+
+
+def _holds(nlp: FactoredNLP, prefix: list[int], steps: dict[int, int], t: int) -> list[list[int]]:
+    """The holds of the blocks held at keyframe t or t-1, each its grasps up to t, then (with more) all of them.
+
+    A hold's relative poses are equal from its pick on (`Equal`), so its grasp face is one choice, made at the pick
+    and first tested where the block is placed or handed over, maybe steps later: turned over the whole hold.
+    """
+    at: dict[tuple[str, int], int] = {}  # (entity, step) -> the object's relative pose there
+    for k in prefix:
+        if nlp.variables[k].kind == "object_rel":
+            at[str(nlp.variables[k].meta.get("entity")), steps[k]] = k
+    holds: list[list[int]] = []
+    seen: set[int] = set()
+    for (entity, last), key in sorted(at.items(), key=lambda item: -item[0][1]):
+        if last < t - 1 or key in seen or not held(nlp, key):
+            continue
+        hold = [key]
+        while (before := at.get((entity, last - len(hold)))) is not None and _equal(nlp, hold[-1], before):
+            hold.append(before)
+        seen.update(hold)
+        holds.append(sorted(hold))
+    return holds + [sorted(seen)] if len(holds) > 1 else holds
+
+
+def _equal(nlp: FactoredNLP, a: int, b: int) -> bool:
+    """An `Equal` constraint ties the relative poses `a` and `b`: one hold, or one placement, across keyframes."""
+    return any(nlp.constraints[i].kind == "Equal" and b in nlp.constraints[i].keys for i in nlp.constraints_of(a))
+
+
+def _acting(nlp: FactoredNLP, new: list[int]) -> list[int]:
+    """Keyframe t's robots that hold, take or give up a block there: a gripper's PoseDiff or Kin reads them."""
+    return [
+        k
+        for k in new
+        if nlp.variables[k].kind == "robot_q"
+        and any(nlp.constraints[i].kind in ("PoseDiffGripper", "KinGripper") for i in nlp.constraints_of(k))
+    ]
 
 
 def grown_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:

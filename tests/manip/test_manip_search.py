@@ -58,12 +58,14 @@ def test_backtracking_returns_to_the_keyframe_whose_first_solution_blocks_the_ne
     nlp = build_nlp(*random_problem(*UNSETTLED))
     steps = {k: int(v.meta["step"]) for k, v in nlp.variables.items()}
     last = max(steps.values())
-    before = sorted(k for k in nlp.keys if steps[k] == last - 1)
+    # keyframe last-1's configurations: the search's own starts for the last keyframe turn held grasps over the whole
+    # hold, keyframe last-1's included, but only a backtrack moves these
+    before = sorted(k for k in nlp.keys if steps[k] == last - 1 and nlp.variables[k].kind == "robot_q")
     first: list[gtsam.Values] = []
     tried: list[int] = []
 
     def solve(subset, start: gtsam.Values, fresh: bool = False):
-        """Every prefix solves from any start, except the whole plan on top of keyframe last-1's first solution."""
+        """Every prefix solves from any start, except the whole plan on top of keyframe last-1's first configurations."""
         t = max(steps[k] for k in subset)
         tried.append(t)
         if t == last - 1 and not first:
@@ -121,14 +123,15 @@ def test_verification_starts_run_as_long_as_a_first_run() -> None:
     assert not oracle.is_feasible(keys) and not oracle.verify(keys)  # the oracle's verification runs them long
 
 
-def test_backtracking_settles_a_plan_that_the_greedy_search_leaves_unsettled() -> None:
+def test_the_search_turns_a_handover_grasp_over_its_whole_hold() -> None:
     from gtsam_fnlp import FeasibilityOracle
 
-    nlp = build_nlp(*random_problem("actions", 9600003))  # 9 steps, two handovers, 120 variables
+    # 9 steps, two handovers, 120 variables: keyframe 4's placement fails on the grasp of keyframe 3's handover. Turning
+    # only the new keyframe's grasps, the greedy search left it unsettled and only a backtrack solved it.
+    nlp = build_nlp(*random_problem("actions", 9600003))
     oracle = FeasibilityOracle(nlp)
     assert not oracle.is_feasible(nlp.keys)
-    assert not oracle.search(nlp.keys, keyframe_search)  # keyframe 4's placement fails on keyframe 3's handover
-    assert oracle.search(nlp.keys, backtracking_search)  # the same oracle, whose record holds the greedy choices
+    assert oracle.search(nlp.keys, keyframe_search)
     verdict = nlp.config.criterion.judge(nlp, list(range(len(nlp.constraints))), oracle.witness(nlp.keys))
     assert verdict.feasible  # a certificate for the whole plan
 
