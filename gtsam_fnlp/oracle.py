@@ -125,6 +125,8 @@ class FeasibilityOracle:
         self._provisional = _SubsetIndex()  # infeasible by the first run alone
         self._stuck: dict[frozenset[int], SolveResult] = {}  # best failed result per set (local restarts only)
         self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
+        # sets answered infeasible, then solved by their confirmation or verification: LM's warm start fails there
+        self._refuted: list[frozenset[int]] = []
         # A failed search per set: the smallest set it tried and never solved (None: it tried none).
         self._stalls: dict[tuple[frozenset[int], Search], frozenset[int] | None] = {}
 
@@ -201,7 +203,7 @@ class FeasibilityOracle:
         for c in components:
             if self.known(c) is not True and not self._solve(c, full=True):
                 return True
-        self.record(s, True)
+        self._refuted_now(s)
         return False
 
     def verify(self, variables: Iterable[int]) -> bool:
@@ -235,7 +237,7 @@ class FeasibilityOracle:
                 if not starts or not self._run(c, starts, start_cap=cap):  # none solved it: the answer stands
                     self._verified.add(s)
                     return True
-            self.record(s, True)
+            self._refuted_now(s)
             return False
         finally:
             self.verify_seconds += self.seconds - before
@@ -267,7 +269,7 @@ class FeasibilityOracle:
                 return self._run(component, range(1, 1 + self.config.restarts.count))
             return self._run(component, None)
         if not full:
-            return self._run(component, (0,))
+            return self._run(component, (0, *self._refuted_start(component)), provisional=True)
         members = sorted(component)
         witnesses = [self.witness(component - {v}) for v in members]
         for v in _spread(members, self.config.verify.confirm_subsets):
@@ -286,6 +288,43 @@ class FeasibilityOracle:
         )
         runs = [*starts, *range(first, 1 + self.config.verify.confirm_restarts)]
         return bool(runs) and self._run(component, runs)  # no run left: the full answer is all there is
+
+    def _refuted_now(self, s: frozenset[int]) -> None:
+        """S, answered infeasible, is solved after all: record it, and drop the screening answers on its supersets.
+
+        Those came from the run LM failed on S from, so they say nothing of the rest of each superset; asked again,
+        a superset gets a start that holds S at its solution (`_refuted_start`).
+        """
+        self._refuted.append(s)
+        self.record(s, True)
+        for p in [p for p in self._provisional if s < p]:
+            self._provisional.discard(p)
+
+    def _refuted_start(self, s: frozenset[int]) -> list[gtsam.Values]:
+        """A second start for G[S] where S holds a refuted set: that set at its certified solution, the rest of S from
+        the solutions of other solved sets, largest overlap first, and the initial values where none reaches.
+
+        LM from the initial values failed on the refuted set itself, so on S it most likely fails there again, and a
+        reduction inside a plan that is truly infeasible elsewhere then narrows onto the refuted set once more.
+        """
+        inside = [r for r in self._refuted if r < s]
+        if not inside:
+            return []
+        start = gtsam.Values(self.nlp.values)
+        refuted = max(inside, key=len)
+        for c in self.nlp.connected_components(refuted):
+            witness = self.witness(c)
+            if witness is None:
+                return []
+            start.update(witness.extract(sorted(c)))
+        left = set(s - refuted)
+        for solved, witness in sorted(self._witnesses.items(), key=lambda item: -len(item[0] & left)):
+            taken = sorted(solved & left)
+            if not taken:
+                break
+            start.update(witness.extract(taken))
+            left.difference_update(taken)
+        return [start]
 
     def _spend(self) -> None:
         """Raise `SolveBudgetError` if one more solve would exceed `max_solves`."""
@@ -381,9 +420,10 @@ class FeasibilityOracle:
 
     def stalled(self, variables: Iterable[int]) -> frozenset[int] | None:
         """Where a failed search got stuck inside S: the smallest subset of S (S itself included) that a search of S or
-        of a superset tried from every start it had and never solved. Where a conflict of S most likely lies."""
+        of a superset tried from every start it had and never solved, and that no later solve showed feasible. Where a
+        conflict of S most likely lies."""
         s = frozenset(variables)
-        inside = [t for t in self._stalls.values() if t is not None and t <= s]
+        inside = [t for t in self._stalls.values() if t is not None and t <= s and self.known(t) is not True]
         return min(inside, key=len) if inside else None
 
     def search_whole(self) -> bool:
@@ -418,11 +458,15 @@ class FeasibilityOracle:
         return result
 
     def _run(
-        self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None, start_cap: int | None = None
+        self,
+        component: frozenset[int],
+        runs: Sequence[int | gtsam.Values] | None,
+        start_cap: int | None = None,
+        provisional: bool = False,
     ) -> bool:
         """One solve: LM `runs` (see `solve_component`, as its `start_cap`) on G[component], counted and remembered.
 
-        An infeasible result is a full answer unless it came from run 0 alone while screening.
+        An infeasible result is a full answer unless it is `provisional` (a screening's run 0, with its refuted start).
         """
         self._spend()
         clock = time.perf_counter()
@@ -431,7 +475,7 @@ class FeasibilityOracle:
         )
         if not result.feasible and self.config.restarts.hops is not None:
             self._stuck[component] = result
-        if result.feasible or runs != (0,):
+        if result.feasible or not provisional:
             self.record(component, result.feasible)
         else:
             self._provisional.add(component)

@@ -243,6 +243,10 @@ class ExtractionPolicy:
     # the labeller skipped as unsettled it solved 4, which are then labelled feasible; on 12 labelled ones it
     # changed no conflict and cost 3 solves (bench/bench_label_speed.py's variant "no_retry" turns it off).
     retry_from_refuted: bool = True
+    # Reductions of the set where the search stalled (`FeasibilityOracle.stalled`) before a set is called unsettled.
+    # Each refuted one steers the next: its solution is certified, and the screening answers on its supersets,
+    # which LM gave from the start that failed on it, are dropped.
+    stalled_attempts: int = 3
 
 
 _CONCERNS = {"lm": LMConfig, "restarts": RestartConfig, "verify": VerifyConfig, "policy": ExtractionPolicy}

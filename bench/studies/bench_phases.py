@@ -73,9 +73,9 @@ def timed_solves(log: list[tuple[str, bool, float, int]]) -> Iterator[None]:
     run, solve_if_feasible = FeasibilityOracle._run, FeasibilityOracle._solve_if_feasible
 
     def timing(solve: Callable[..., Any], feasible_of: Callable[[Any], bool]) -> Callable[..., Any]:
-        def timed(self: FeasibilityOracle, component: frozenset[int], runs: Any) -> Any:
+        def timed(self: FeasibilityOracle, component: frozenset[int], runs: Any, **options: Any) -> Any:
             phase, before, start = phase_of_caller(), self.solves, time.perf_counter()
-            result = solve(self, component, runs)
+            result = solve(self, component, runs, **options)
             log.append((phase, feasible_of(result), time.perf_counter() - start, self.solves - before))
             return result
 

@@ -79,13 +79,13 @@ def reduce_confirmed(
             return None  # the refuted conflict's solution led LM to one of the whole set
         if oracle.search_whole():
             return None  # the domain's search solved the whole problem, these candidates with it
-    if not oracle.confirm(candidates):
-        return None
     if oracle.search(candidates):  # the domain's search found a solution: feasible, with a certificate
         return None
     conflict = _reduce_stalled(oracle, reduce, candidates)
-    if conflict is not None:
+    if conflict is not None:  # inside the candidates: they are infeasible too, with no need to confirm it
         return conflict
+    if not oracle.confirm(candidates):
+        return None
     if last_resort_strict > strict:
         return reduce_strictly(oracle, reduce, candidates, last_resort_strict)
     raise UnsettledConflictError(unsettled_message(oracle, len(candidates), total))
@@ -100,12 +100,15 @@ def _reduce_stalled(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequ
     that no start solves. Where it stalled at the last step the stalled set is the whole one, and this is one more
     reduction of it, steered away from the refuted conflicts by their certified solutions.
     """
-    stalled = oracle.stalled(candidates)
-    if stalled is None or oracle.is_feasible(stalled):
-        return None
-    conflict = reduce(oracle, sorted(stalled))
-    if conflict is not None and oracle.confirm(conflict) and oracle.verify(conflict):
-        return conflict
+    for _ in range(oracle.config.policy.stalled_attempts):
+        stalled = oracle.stalled(candidates)
+        if stalled is None or oracle.is_feasible(stalled):
+            return None
+        conflict = reduce(oracle, sorted(stalled))
+        if conflict is None:
+            return None
+        if oracle.confirm(conflict) and oracle.verify(conflict):
+            return conflict
     return None
 
 
