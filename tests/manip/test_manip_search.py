@@ -153,3 +153,25 @@ def test_a_plan_whose_search_stalls_gets_a_verified_conflict_from_where_it_stall
     monkeypatch.setattr(confirmed, "_reduce_stalled", lambda *args: None)
     with pytest.raises(UnsettledConflictError):
         label_nlp(build_nlp(*random_problem(*STALLED), LABEL_SOLVER), 1, max_solves=100)
+
+
+# 7 steps, 96 variables: LM fails the whole plan; the labeller's reduction goes for r1 placing b2 on b1 at step 3,
+# which another grasp solves; the whole plan's search stalls at that step, and the reductions of that prefix crept
+# around the refuted set one variable at a time, each refuted in turn, while their screening answers came from the
+# very start that had failed on it.
+REFUTED = ("train", 8400052)
+
+
+def test_a_refuted_conflict_steers_the_next_reduction_to_a_verified_conflict(monkeypatch) -> None:
+    from gtsam_fnlp import FeasibilityOracle
+
+    nlp = build_nlp(*random_problem(*REFUTED), LABEL_SOLVER)
+    (found,), oracle = label_nlp(nlp, 1, max_solves=300)
+    conflict = found[0]
+    assert verify_conflict(nlp, conflict, witnesses=oracle).ok  # infeasible; each one-smaller subset solved
+    assert oracle._refuted and not any(r >= conflict for r in oracle._refuted)
+
+    # a refutation that only records the certified answer leaves the plan unsettled
+    monkeypatch.setattr(FeasibilityOracle, "_refuted_now", lambda self, s: self.record(s, True))
+    with pytest.raises(UnsettledConflictError):
+        label_nlp(build_nlp(*random_problem(*REFUTED), LABEL_SOLVER), 1, max_solves=300)
