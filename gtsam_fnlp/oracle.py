@@ -389,12 +389,16 @@ class FeasibilityOracle:
         self.record(s, True)
         return True
 
-    def search(self, variables: Iterable[int], search: Search | None = None, first: bool = True) -> bool:
+    def search(
+        self, variables: Iterable[int], search: Search | None = None, first: bool = True, afresh: bool = False
+    ) -> bool:
         """True iff the domain's search (`search`, default `SolverConfig.policy.search`) solves G[S]: S is then feasible,
         with a witness.
 
         Its solves are counted like any other, each with the first run's iteration cap (`first`) or a restart's;
-        False when no search is configured.
+        False when no search is configured. `afresh`: every set the search asks for is solved from the search's own
+        start, none answered from the record, whose solutions of those sets came from other starts (the warm start, a
+        reduction's) and can stall a search that grows from them where its own chain of solutions does not.
         """
         search = search or self.config.policy.search
         if search is None:
@@ -407,7 +411,7 @@ class FeasibilityOracle:
         solved: dict[frozenset[int], bool] = {}
 
         def solve(subset: Sequence[int], start: gtsam.Values, fresh: bool = False) -> gtsam.Values | None:
-            ok = self.solve_start(subset, start, first=first, fresh=fresh)
+            ok = self.solve_start(subset, start, first=first, fresh=fresh or afresh)
             key = frozenset(subset)
             solved[key] = solved.get(key, False) or ok
             return self.witness(subset) if ok else None
@@ -434,7 +438,7 @@ class FeasibilityOracle:
         """
         if not self.config.policy.search_on_refutation:
             return self.known(self.nlp.keys) is True
-        return self.search(self.nlp.keys)
+        return self.search(self.nlp.keys, afresh=True)
 
     def _solve_if_feasible(
         self, component: frozenset[int], runs: Sequence[int | gtsam.Values] | None, warm: gtsam.Values | None = None

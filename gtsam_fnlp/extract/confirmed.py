@@ -79,7 +79,7 @@ def reduce_confirmed(
             return None  # the refuted conflict's solution led LM to one of the whole set
         if oracle.search_whole():
             return None  # the domain's search solved the whole problem, these candidates with it
-    if oracle.search(candidates):  # the domain's search found a solution: feasible, with a certificate
+    if oracle.search(candidates, afresh=True):  # the domain's search found a solution: feasible, with a certificate
         return None
     conflict = _reduce_stalled(oracle, reduce, candidates)
     if conflict is not None:  # inside the candidates: they are infeasible too, with no need to confirm it
