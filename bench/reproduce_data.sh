@@ -14,7 +14,7 @@ TRAIN_N=${TRAIN_N:-160}
 TRAIN_MORE_N=${TRAIN_MORE_N:-1040}  # Train NLPs TRAIN_N.. (seeds continue the first set's), read with it by training
 TRAIN_MORE2_N=${TRAIN_MORE2_N:-800}  # then seeds TRAIN_N+TRAIN_MORE_N..; only with train_more
 TRAIN_MORE3_N=${TRAIN_MORE3_N:-2800}  # then the seeds up to the paper's 4800 Train NLPs (2000..4799); only with train_more2
-MAX_SOLVES=${MAX_SOLVES:-300}  # a per-NLP labelling budget (fnlp generate --max-solves), past the most a plan needs on fresh sets (174; docs/verification.md); 0: none
+MAX_SOLVES=${MAX_SOLVES:-300}  # a per-NLP labelling budget (fnlp generate --max-solves), past the most a plan needs on fresh sets (175; docs/verification.md); 0: none
 # EXTEND=10 then extends every folder to up to 10 conflicts per NLP (the paper's labels: a variable is infeasible
 # when it lies in any minimal conflict), into $ROOT/NAME_mc10, with `fnlp generate --extend`: the held-out sets
 # without a budget, the Train folders with EXTEND_SOLVES new solves per NLP (75: past it the held-out Train set

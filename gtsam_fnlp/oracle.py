@@ -127,8 +127,8 @@ class FeasibilityOracle:
         self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
         # sets answered infeasible, then solved by their confirmation or verification: LM's warm start fails there
         self._refuted: list[frozenset[int]] = []
-        # A failed search per set: the smallest set it tried and never solved (None: it tried none).
-        self._stalls: dict[tuple[frozenset[int], Search], frozenset[int] | None] = {}
+        # A failed search per set (and whether it ran afresh): the smallest set it tried and never solved (None: none).
+        self._stalls: dict[tuple[frozenset[int], Search, bool], frozenset[int] | None] = {}
 
     def known(self, variables: Iterable[int]) -> bool | None:
         """The answer if it follows from earlier solves, else None.
@@ -406,7 +406,7 @@ class FeasibilityOracle:
         s = frozenset(variables)
         if self.known(s) is True:
             return True
-        if (s, search) in self._stalls:  # it failed on S before: it would retry the starts that failed
+        if (s, search, afresh) in self._stalls:  # it failed on S before: it would retry the starts that failed
             return False
         solved: dict[frozenset[int], bool] = {}
 
@@ -419,7 +419,7 @@ class FeasibilityOracle:
         if search(self.nlp, sorted(s), solve) and self.known(s) is True:
             return True
         never = [t for t, ok in solved.items() if not ok]
-        self._stalls[s, search] = min(never, key=len) if never else None
+        self._stalls[s, search, afresh] = min(never, key=len) if never else None
         return False
 
     def stalled(self, variables: Iterable[int]) -> frozenset[int] | None:

@@ -175,3 +175,25 @@ def test_a_refuted_conflict_steers_the_next_reduction_to_a_verified_conflict(mon
     monkeypatch.setattr(FeasibilityOracle, "_refuted_now", lambda self, s: self.record(s, True))
     with pytest.raises(UnsettledConflictError):
         label_nlp(build_nlp(*random_problem(*REFUTED), LABEL_SOLVER), 1, max_solves=300)
+
+
+# 10 steps, 132 variables, two handovers: LM fails the whole plan and the labeller's reduction is refuted; grown from
+# the reduction's prefix solutions the search stalls at the last step, grown from its own it solves the plan.
+AFRESH = ("actions", 8300080)
+
+
+def test_the_whole_plan_search_grows_from_its_own_solutions_not_the_record() -> None:
+    from gtsam_fnlp import FeasibilityOracle
+    from manip_factors.expert import expert_reducer
+
+    nlp = build_nlp(*random_problem(*AFRESH), LABEL_SOLVER)
+    oracle = FeasibilityOracle(nlp, screen=True)
+    conflict = expert_reducer(nlp)(oracle, nlp.keys)
+    assert conflict is not None and not oracle.confirm(conflict)  # the reduction's conflict, refuted
+    assert not oracle.search(nlp.keys, keyframe_search)  # prefixes answered from the record
+    assert oracle.search(nlp.keys, keyframe_search, afresh=True)
+    verdict = nlp.config.criterion.judge(nlp, list(range(len(nlp.constraints))), oracle.witness(nlp.keys))
+    assert verdict.feasible  # a certificate for the whole plan
+
+    found, _ = label_nlp(build_nlp(*random_problem(*AFRESH), LABEL_SOLVER), 1, max_solves=300)
+    assert found == []  # the labeller's whole-plan search runs afresh: labelled feasible
