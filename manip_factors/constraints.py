@@ -208,9 +208,7 @@ def _limit_jacobian(n: int) -> np.ndarray:
 
 def joint_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Result:
     """Hinges lower <= q <= upper: 2n rows [max(lower - q, 0); max(q - upper, 0)]."""
-    g = np.concatenate((lower - q, q - upper))
-    active = g > 0.0
-    return g * active, [_limit_jacobian(q.shape[0]) * active[:, None]]
+    return hinge(np.concatenate((lower - q, q - upper)), [_limit_jacobian(q.shape[0])])
 
 
 @dataclass(frozen=True)

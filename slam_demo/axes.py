@@ -51,7 +51,7 @@ def axis_factors(graph: PoseGraph, values: gtsam.Values, seed: int = 0) -> np.nd
     out the closures beyond KEEP under the noise so far, so planted wrong closures do not count, and the
     passes end when the factors and the closures kept have both settled.
     """
-    dim = 6 if graph.is3d else 3
+    dim = graph.dim
     factors = np.ones(dim)
     rng = np.random.default_rng(seed)
     limit = chi2.ppf(KEEP, dim)
@@ -69,7 +69,7 @@ def axis_factors(graph: PoseGraph, values: gtsam.Values, seed: int = 0) -> np.nd
 
 def _components(graph: PoseGraph, values: gtsam.Values, rng: np.random.Generator) -> np.ndarray:
     """One variance-component step per axis at `values`: √(Σ r² / Σ (1 − h_ii)) over the axis's rows."""
-    dim = 6 if graph.is3d else 3
+    dim = graph.dim
     rows, cols, entries = anchored(graph, values).linearize(values).sparseJacobian_()
     rows, cols = rows.astype(np.int64) - 1, cols.astype(np.int64) - 1
     width = int(cols.max())  # the last column is b

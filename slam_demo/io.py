@@ -74,6 +74,11 @@ class PoseGraph:
     meta: dict = field(default_factory=dict)
 
     @property
+    def dim(self) -> int:
+        """A pose's tangent dimension, so each edge's rows: 6 in 3-D, 3 in 2-D."""
+        return 6 if self.is3d else 3
+
+    @property
     def keys(self) -> list[int]:
         return sorted(int(k) for k in self.initial.keys())
 

@@ -56,7 +56,7 @@ def solver_config(confidence: float, gauge_dim: int, seed: int = 0) -> SolverCon
 
 def build_nlp(graph: PoseGraph, confidence: float = 0.99) -> FactoredNLP:
     """FactoredNLP of `graph` with a closure variable per loop closure (layout in the module docstring)."""
-    dim = 6 if graph.is3d else 3
+    dim = graph.dim
     between = gtsam.BetweenFactorPose3 if graph.is3d else gtsam.BetweenFactorPose2
     prior = gtsam.PriorFactorPose3 if graph.is3d else gtsam.PriorFactorPose2
     at = graph.initial.atPose3 if graph.is3d else graph.initial.atPose2
@@ -99,7 +99,7 @@ def build_nlp(graph: PoseGraph, confidence: float = 0.99) -> FactoredNLP:
 
 def plain_nlp(graph: PoseGraph, confidence: float = 0.99) -> FactoredNLP:
     """FactoredNLP of `graph` as it is: factor n is edge n, then the prior; no closure variables."""
-    dim = 6 if graph.is3d else 3
+    dim = graph.dim
     prior = gtsam.PriorFactorPose3 if graph.is3d else gtsam.PriorFactorPose2
     at = graph.initial.atPose3 if graph.is3d else graph.initial.atPose2
     factors = graph.factor_graph()

@@ -63,6 +63,11 @@ def window(graph: PoseGraph, poses: int = WINDOW_POSES) -> PoseGraph:
     return replace(graph, initial=initial, edges=edges)
 
 
+def calibration_sample(graph: PoseGraph) -> PoseGraph:
+    """What the noise is calibrated on: `window(graph)` for a graph of more than WINDOW_POSES poses, else itself."""
+    return window(graph) if len(graph.keys) > WINDOW_POSES else graph
+
+
 def noise_scale(graph: PoseGraph, passes: int = 8, tolerance: float = 0.02) -> float:
     """Factor s such that σ·s matches the residuals of the robustly solved graph.
 
@@ -73,9 +78,8 @@ def noise_scale(graph: PoseGraph, passes: int = 8, tolerance: float = 0.02) -> f
 
 def fit_scale(graph: PoseGraph, passes: int = 8, tolerance: float = 0.02) -> tuple[float, gtsam.Values]:
     """`noise_scale` and the least-squares fit it ends on (of the window's poses, outliers left out)."""
-    if len(graph.keys) > WINDOW_POSES:
-        graph = window(graph)
-    dim = 6 if graph.is3d else 3
+    graph = calibration_sample(graph)
+    dim = graph.dim
     redundancy = max(len(graph.edges) - len(graph.keys) + 1, 1) / len(graph.edges)
     target = chi2.ppf(0.5, dim) * redundancy
     closure = np.array([e.kind == LOOP_CLOSURE for e in graph.edges])
@@ -105,7 +109,7 @@ def _reweight(graph: PoseGraph, values: gtsam.Values, closure: np.ndarray, targe
 
 def _refit(graph: PoseGraph, scale: float, values: gtsam.Values) -> tuple[float, gtsam.Values]:
     """Drop the closures far outside the robust fit, solve the rest, and scale by Σχ²/dof; with that fit."""
-    dim = 6 if graph.is3d else 3
+    dim = graph.dim
     scaled = _apply(graph, scale)
     limit = chi2.ppf(0.9999, dim)
     kept = tuple(e for e in scaled.edges if e.kind != LOOP_CLOSURE or 2.0 * e.factor().error(values) <= limit)
@@ -122,8 +126,8 @@ def calibrated(graph: PoseGraph, scale: float | None = None, per_axis: bool = Fa
     out = _apply(graph, s)
     meta = {**graph.meta, "noise_scale": s}
     if per_axis:
-        sample = window(out) if len(out.keys) > WINDOW_POSES else out
-        factors = axis_factors(sample, fit if fit is not None else optimised(sample))
+        part = calibration_sample(out)
+        factors = axis_factors(part, fit if fit is not None else optimised(part))
         out = axis_scaled(out, factors)
         meta["axis_scales"] = factors.tolist()
     return replace(out, meta=meta)

@@ -40,7 +40,7 @@ def anchored(graph: PoseGraph, values: gtsam.Values) -> gtsam.NonlinearFactorGra
     """The edges' factors and a tight prior holding the first pose at its value in `values` (the gauge)."""
     factors = graph.factor_graph()
     first = graph.keys[0]
-    dim = 6 if graph.is3d else 3
+    dim = graph.dim
     prior = gtsam.PriorFactorPose3 if graph.is3d else gtsam.PriorFactorPose2
     at = values.atPose3 if graph.is3d else values.atPose2
     factors.push_back(prior(first, at(first), gtsam.noiseModel.Isotropic.Sigma(dim, 1e-6)))

@@ -3,7 +3,7 @@
     python bench/tools/compare_labels.py DATA_DIR/train_test DATA_DIR/train_test_mc10 [--partial] [--json]
 
 Matches records by seed. Per labelling: records, conflicts, infeasible variables and labelling
-seconds on the shared seeds; then the NLPs whose per-variable labels differ, and whether each of
+seconds on the shared seeds; B's extra solves per NLP, feasible and infeasible apart; then the NLPs whose per-variable labels differ, and whether each of
 A's conflicts is among B's (a labelling with more conflicts should keep the first one it finds).
 """
 
@@ -64,8 +64,21 @@ def compare(a: str | Path, b: str | Path, partial: bool = False) -> dict[str, An
         "only_b": sorted(set(rb) - set(ra)),
         "a_stats": side([ra[s] for s in shared]),
         "b_stats": side([rb[s] for s in shared]),
+        "extra_solves": extra_solves([(ra[s], rb[s]) for s in shared]),
+        "b_solves": sorted(
+            int(r.meta["solves"]) for r in rb.values()
+        ),  # every B record's, shared or not: the budget it needs
         "changed": changed,
     }
+
+
+def extra_solves(pairs: list[tuple[GraphRecord, GraphRecord]]) -> dict[str, float | None]:
+    """B's solves minus A's per shared NLP, on average over the NLPs A labels feasible and those it labels infeasible."""
+    out: dict[str, float | None] = {}
+    for verdict, feasible in (("feasible", True), ("infeasible", False)):
+        deltas = [b.meta["solves"] - a.meta["solves"] for a, b in pairs if bool(a.meta["feasible"]) == feasible]
+        out[verdict] = float(np.mean(deltas)) if deltas else None
+    return out
 
 
 def main() -> None:
@@ -87,6 +100,14 @@ def main() -> None:
             f"{s['infeasible_variables']} infeasible variables, {s['solves_per_record']:.1f} solves and "
             f"{s['seconds_per_record']:.1f} s per NLP"
         )
+    extra = {k: "-" if v is None else f"{v:+.1f}" for k, v in doc["extra_solves"].items()}
+    print(
+        f"B's solves minus A's per NLP: {extra['feasible']} where A is feasible, {extra['infeasible']} where infeasible"
+    )
+    most = doc["b_solves"][-1] if doc["b_solves"] else 0
+    print(
+        f"B's most solves for one NLP: {most}; {sum(n > 100 for n in doc['b_solves'])} of its NLPs need more than 100"
+    )
     for c in doc["changed"]:
         print(
             f"  seed {c['seed']}: conflicts {c['conflicts'][0]} -> {c['conflicts'][1]}, infeasible variables "
