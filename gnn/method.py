@@ -29,6 +29,7 @@ from gtsam_fnlp.extract.guided import (
     DELTA_RATE,
     DELTA_START,
     LAST_RESORT_STRICT,
+    SEARCH_SHARE,
     guided_conflicts,
 )
 from gtsam_fnlp.extract.sized import LARGE_CANDIDATE, by_size
@@ -87,6 +88,7 @@ def gnn_method(
     narrow: bool = True,
     smaller_tries: int = 3,
     check_narrowed: bool = False,
+    search_share: float | None = SEARCH_SHARE,
     calibrated: bool = False,
     delta: float | None = None,
     delta_rate: float = DELTA_RATE,
@@ -119,6 +121,8 @@ def gnn_method(
     - `large_candidate`: with the deletion filter, a candidate of more than this many variables is reduced by
       QuickXplain (`gtsam_fnlp.extract.sized`): the filter's solves grow with the candidate, QuickXplain's with
       the conflict; None: the deletion filter on every candidate, as in the paper's Alg. 1.
+    - `search_share`: a set to reduce holding more than this share of the NLP's variables is first given to the
+      domain's search, which settles a plan LM alone calls infeasible (`guided_conflicts`); None: never.
 
     The defaults keep Alg. 1 within about 1.1x the Oracle's seconds on every held-out set (docs/results.md).
     """
@@ -158,6 +162,7 @@ def gnn_method(
         candidates_by=candidates_by,
         smaller_tries=smaller_tries,
         check_narrowed=check_narrowed,
+        search_share=search_share,
         **options,
     )
 

@@ -30,6 +30,8 @@ CANDIDATE_ORDERS = ("score", "size")  # the candidate of one δ solved first: lo
 # Strict reductions (`reduce_strictly`) on the whole graph once it is the candidate and unsettled, whatever the
 # NLP's config says: nothing else is left, and otherwise the search ends in an `UnsettledConflictError`.
 LAST_RESORT_STRICT = 2
+# A set to reduce that holds more than this share of the problem's variables is first given to the domain's search.
+SEARCH_SHARE = 0.5
 
 
 def guided_conflicts(
@@ -46,6 +48,7 @@ def guided_conflicts(
     candidates_by: str = "score",
     smaller_tries: int = 0,
     check_narrowed: bool = True,
+    search_share: float | None = SEARCH_SHARE,
 ) -> list[tuple[frozenset[int], ConflictStats]]:
     """Alg. 1: minimal conflicts of `nlp` found from score-thresholded candidates.
 
@@ -60,6 +63,10 @@ def guided_conflicts(
     `smaller_tries` > 0 looks for a smaller conflict among all of δ's candidates before a large one is checked
     (`preferring_smaller`). `check_narrowed=False` gives the narrowed set's conflict the full check that the
     narrowed set itself gets by default (`reduce_confirmed(check_candidates=False)`).
+    A set to reduce of more than `search_share` of the problem's variables first goes to the domain's search
+    (`FeasibilityOracle.search`; None: never): the model found no small infeasible part, LM's "infeasible" on most of
+    a problem is its least reliable answer, and reducing most of a problem costs about one solve of most of it per
+    variable, where a search that knows the problem's structure may solve it whole in a few.
     """
     if delta_rate <= 1.0:
         raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
@@ -94,6 +101,8 @@ def guided_conflicts(
             if smaller_tries:
                 reducer = preferring_smaller(nlp, reduce, pool, scores, order, smaller_tries, [c for c, _ in found])
             for h in dict.fromkeys(tries):  # the narrowed set first, then (if it differs) the whole candidate
+                if search_share is not None and len(h) > search_share * len(nlp.keys) and oracle.search(h, afresh=True):
+                    continue  # G[h] is feasible, with a certificate
                 last_resort = last_resort_strict if everything and h == g else 0  # the whole graph: nothing else left
                 try:
                     conflict = reduce_confirmed(

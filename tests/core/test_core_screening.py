@@ -477,7 +477,8 @@ def test_the_first_refuted_conflict_sends_the_whole_problem_to_the_domain_search
         config = nlp.config.replace(policy={"search": counting, "search_on_refutation": on_refutation})
         oracle = FeasibilityOracle(nlp, config=config)
         oracle.record([1, 2, 3], False)
-        found = guided_conflicts(nlp, oracle, {1: 0.1, 2: 0.1, 3: 0.9}, quickxplain)  # {1, 2} is the first candidate
+        # {1, 2} is the first candidate; reduced as it is, though it holds most of the problem
+        found = guided_conflicts(nlp, oracle, {1: 0.1, 2: 0.1, 3: 0.9}, quickxplain, search_share=None)
         return found, calls, oracle
 
     found, calls, oracle = run(True)
@@ -490,6 +491,26 @@ def test_the_first_refuted_conflict_sends_the_whole_problem_to_the_domain_search
     early = oracle.solves
     found, calls, late = run(False)
     assert found == [] and calls == [(1, 2, 3)] and late.solves > early  # without it: after more reductions (7 vs 14)
+
+
+def test_a_set_holding_most_of_the_problem_goes_to_the_domain_search_before_its_reduction() -> None:
+
+    from gtsam_fnlp.extract import quickxplain
+    from gtsam_fnlp.extract.guided import guided_conflicts
+
+    nlp, _ = _unsettled_setup()
+    calls: list[tuple[int, ...]] = []
+
+    def counting(nlp: FactoredNLP, keys: list[int], solve) -> bool:
+        calls.append(tuple(keys))
+        return _root_search(nlp, keys, solve)
+
+    oracle = FeasibilityOracle(nlp, config=nlp.config.replace(policy={"search": counting}))
+    oracle.record([1, 2, 3], False)
+    assert guided_conflicts(nlp, oracle, {1: 0.1, 2: 0.1, 3: 0.9}, quickxplain) == []
+    assert calls[0] == (1, 2)  # the first candidate, 2 of 3 variables, searched before any reduction
+    witness = oracle.witness([1, 2])
+    assert witness is not None and nlp.config.criterion.judge(nlp, nlp.induced_constraints([1, 2]), witness).feasible
 
 
 def test_a_conflict_the_domain_search_solves_fails_its_verification() -> None:

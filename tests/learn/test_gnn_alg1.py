@@ -55,3 +55,21 @@ def test_the_calibrated_threshold_starts_at_the_even_odds_score() -> None:
         assert len(found) == 1 and verify_conflict(infeasible, found[0].variables).ok, reduce
     with pytest.raises(TypeError, match="calibrated"):
         find_conflicts(infeasible, method="gnn", model=model, calibrated=True, delta=0.3)
+
+
+def test_a_plan_lm_calls_infeasible_is_answered_feasible_by_the_search_before_reducing_most_of_it() -> None:
+    """+Actions 9900007 (132 variables): LM fails from the warm start, the shipped model finds no small infeasible part,
+    and the set left to reduce holds most of the plan. The search settles it within 90 solves in all; reducing the
+    set as it is took 328 solves for the same answer (bench/bench_search_share.py)."""
+    from gtsam_fnlp.registry import default_oracle
+    from manip_factors.generate import random_problem
+
+    nlp = build_nlp(*random_problem("actions", 9900007))
+    assert not nlp.solve().feasible
+    oracle = default_oracle(nlp)
+    result = find_conflicts(nlp, method="gnn", oracle=oracle)
+    assert result.feasible
+    witness = oracle.witness(nlp.keys)
+    assert witness is not None
+    assert nlp.config.criterion.judge(nlp, list(range(len(nlp.constraints))), witness).feasible
+    assert oracle.solves < 150  # reduced as it is: 328
