@@ -5,7 +5,7 @@ Each plan has 4 robots, 6 blocks, 4 tables and 12-14 steps (`LARGE`, drawn by `r
 slow plan does not hold up the rest. Reports per plan its size, the build's seconds, the answer (feasible, a
 verified conflict of k variables, unsettled, or out of time) and the extraction's seconds and solves.
 
-    python bench/bench_large.py [--n 10] [--seed 1] [--method gnn] [--reduce quickxplain] [--limit 60] [--json]
+    python bench/bench_large.py [--n 10] [--seed 1] [--method gnn[key=value,...]] [--reduce quickxplain] [--limit 60] [--json]
 """
 
 from __future__ import annotations
@@ -80,13 +80,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=10)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--method", default="gnn")
+    ap.add_argument("--method", default="gnn", help="a method, or NAME[key=value,...] with its options")
     ap.add_argument("--reduce", help="the method's reducer, where it takes one (e.g. quickxplain, deletion)")
     ap.add_argument("--limit", type=float, default=60.0, help="seconds each plan may take, build included")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    options = {"reduce": args.reduce} if args.reduce else {}
-    rows = run(args.n, args.seed, args.method, options, args.limit)
+    from gtsam_fnlp.registry import parse_method
+
+    method, options = parse_method(args.method)
+    if args.reduce:
+        options["reduce"] = args.reduce
+    rows = run(args.n, args.seed, method, options, args.limit)
     answered = [r for r in rows if r.get("seconds") is not None]
     summary = {
         "method": args.method,

@@ -231,6 +231,9 @@ class ExtractionPolicy:
     # A domain's search for a solution (`Search`), tried on a set before it is called unsettled: LM calls it
     # infeasible, yet no minimal conflict inside survives its checks. A solution found is a certificate.
     search: Search | None = None
+    # A cheaper search for a set that an extractor would otherwise reduce as it is though it holds most of the problem
+    # (`guided_conflicts`' `search_share`): there a search that fails costs more than anywhere else (None: `search`).
+    probe: Search | None = None
     # The search also runs once on the whole problem when a reduced conflict is first refuted: a refutation says
     # LM's infeasible answers on this problem are unreliable, and a solution of the whole settles every set in it.
     search_on_refutation: bool = True

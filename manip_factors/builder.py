@@ -43,7 +43,7 @@ from manip_factors.reach import counted_reach_errors
 from manip_factors.restarts import grasp_turns
 from manip_factors.robot import Robot
 from manip_factors.scene import Scene
-from manip_factors.search import backtracking_search, keyframe_search
+from manip_factors.search import backtracking_search, grown_search, keyframe_search
 from manip_factors.warmstart import home_config, plan_start
 
 BUILDER_NAME = "manip"
@@ -139,12 +139,15 @@ class _NLPWriter:
 # before its restarts (`SolverConfig.verify.search`): grown keyframe by keyframe, a conflict that restarts and
 # grasp turns let through is solved (docs/verification.md). The search of a whole plan or an unsettled set backtracks
 # (`search.backtracking_search`): an earlier keyframe's choice, a handover's grasp say, can make a later step
-# impossible; the verification's search of a small conflict does not.
+# impossible; the verification's search of a small conflict does not. A set of most of a plan that Alg. 1 would
+# reduce as it is gets the cheapest of them first (`policy.probe`, `search.grown_search`: no redraws, no
+# backtracking): it settles the plans LM alone calls infeasible there, and where it fails it costs the least
+# (docs/verification.md, "Most of a plan goes to the search before it is reduced").
 SOLVER = SolverConfig(
     lm=LMConfig(stall_window=5, stall_decrease=0.02, adaptive_lambda=True),
     restarts=RestartConfig(hops=1),
     verify=VerifyConfig(confirm_restarts=3, restarts=12, restarts_large=40, starts=grasp_turns, search=keyframe_search),
-    policy=ExtractionPolicy(strict_attempts=0, search=backtracking_search),
+    policy=ExtractionPolicy(strict_attempts=0, search=backtracking_search, probe=grown_search),
 )
 
 # Labelling (`fnlp generate`) gives a plan up after one refuted screened reduction, not three

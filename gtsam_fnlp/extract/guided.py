@@ -64,9 +64,10 @@ def guided_conflicts(
     (`preferring_smaller`). `check_narrowed=False` gives the narrowed set's conflict the full check that the
     narrowed set itself gets by default (`reduce_confirmed(check_candidates=False)`).
     A set to reduce of more than `search_share` of the problem's variables first goes to the domain's search
-    (`FeasibilityOracle.search`; None: never): the model found no small infeasible part, LM's "infeasible" on most of
+    (`SolverConfig.policy.probe`, else its `search`; None: never): the model found no small infeasible part, LM's "infeasible" on most of
     a problem is its least reliable answer, and reducing most of a problem costs about one solve of most of it per
-    variable, where a search that knows the problem's structure may solve it whole in a few.
+    variable, where a search that knows the problem's structure may solve it whole in a few. Where the search fails,
+    the reducer gets the smaller set it stalled in, if LM calls that infeasible too.
     """
     if delta_rate <= 1.0:
         raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
@@ -100,9 +101,12 @@ def guided_conflicts(
             reducer = reduce
             if smaller_tries:
                 reducer = preferring_smaller(nlp, reduce, pool, scores, order, smaller_tries, [c for c, _ in found])
-            for h in dict.fromkeys(tries):  # the narrowed set first, then (if it differs) the whole candidate
-                if search_share is not None and len(h) > search_share * len(nlp.keys) and oracle.search(h, afresh=True):
-                    continue  # G[h] is feasible, with a certificate
+            for tried in dict.fromkeys(tries):  # the narrowed set first, then (if it differs) the whole candidate
+                h = tried
+                if search_share is not None and len(h) > search_share * len(nlp.keys):
+                    if _probed(oracle, h):
+                        continue  # G[h] is feasible, with a certificate
+                    h = _stalled_within(oracle, h)
                 last_resort = last_resort_strict if everything and h == g else 0  # the whole graph: nothing else left
                 try:
                     conflict = reduce_confirmed(
@@ -129,6 +133,20 @@ def guided_conflicts(
                 break
         delta *= delta_rate
     return found
+
+
+def _probed(oracle: FeasibilityOracle, variables: frozenset[int]) -> bool:
+    """True iff the config's probe (else its search) solves G[variables], each set it asks for solved afresh."""
+    return oracle.search(variables, search=oracle.config.policy.probe, afresh=True)
+
+
+def _stalled_within(oracle: FeasibilityOracle, variables: frozenset[int]) -> frozenset[int]:
+    """The smaller set inside where a failed search of G[variables] got stuck, if LM calls it infeasible too, else
+    the set itself: a plan grown step by step that no start carries past one step breaks there."""
+    stalled = oracle.stalled(variables)
+    if stalled is None or len(stalled) == len(variables) or oracle.is_feasible(stalled):
+        return variables
+    return stalled
 
 
 def _ordered(nlp: FactoredNLP, g: frozenset[int], scores: Mapping[int, float], order: str) -> list[int]:

@@ -513,6 +513,29 @@ def test_a_set_holding_most_of_the_problem_goes_to_the_domain_search_before_its_
     assert witness is not None and nlp.config.criterion.judge(nlp, nlp.induced_constraints([1, 2]), witness).feasible
 
 
+def test_a_failed_search_of_most_of_the_problem_hands_the_reducer_the_set_where_it_stalled() -> None:
+
+    from gtsam_fnlp.extract import deletion_filter
+    from gtsam_fnlp.extract.guided import guided_conflicts
+
+    nlp = _nlp(_never(1), _loose_link(1, 2), _loose_link(2, 3), _loose_link(3, 4))
+
+    def first_two(nlp: FactoredNLP, keys: list[int], solve) -> bool:
+        """A search that grows the set from its first two variables and fails there."""
+        return solve(keys[:2], nlp.values) is not None and solve(keys, nlp.values) is not None
+
+    reduced: list[frozenset[int]] = []
+
+    def recording(oracle: FeasibilityOracle, candidates) -> frozenset[int] | None:
+        reduced.append(frozenset(candidates))
+        return deletion_filter(oracle, candidates)
+
+    oracle = FeasibilityOracle(nlp, config=nlp.config.replace(policy={"probe": first_two}))
+    found = guided_conflicts(nlp, oracle, {1: 0.1, 2: 0.1, 3: 0.1, 4: 0.9}, recording, narrow=False)
+    assert [c for c, _ in found] == [frozenset({1})]
+    assert reduced[0] == frozenset({1, 2})  # not the candidate {1, 2, 3}: 3 of the 4 variables
+
+
 def test_a_conflict_the_domain_search_solves_fails_its_verification() -> None:
 
     nlp = _nlp(*(_stuck_at_start(k) for k in (1, 2)), _loose_link(1, 2))
