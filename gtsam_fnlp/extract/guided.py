@@ -30,7 +30,7 @@ CANDIDATE_ORDERS = ("score", "size")  # the candidate of one δ solved first: lo
 # Strict reductions (`reduce_strictly`) on the whole graph once it is the candidate and unsettled, whatever the
 # NLP's config says: nothing else is left, and otherwise the search ends in an `UnsettledConflictError`.
 LAST_RESORT_STRICT = 2
-# A set to reduce that holds more than this share of the problem's variables is first given to the domain's search.
+# A set to reduce that holds more than this share of the problem's variables is first given to the domain's probe.
 SEARCH_SHARE = 0.5
 
 
@@ -64,10 +64,10 @@ def guided_conflicts(
     (`preferring_smaller`). `check_narrowed=False` gives the narrowed set's conflict the full check that the
     narrowed set itself gets by default (`reduce_confirmed(check_candidates=False)`).
     A set to reduce of more than `search_share` of the problem's variables first goes to the domain's search
-    (`SolverConfig.policy.probe`, else its `search`; None: never): the model found no small infeasible part, LM's "infeasible" on most of
-    a problem is its least reliable answer, and reducing most of a problem costs about one solve of most of it per
-    variable, where a search that knows the problem's structure may solve it whole in a few. Where the search fails,
-    the reducer gets the smaller set it stalled in, if LM calls that infeasible too.
+    (`SolverConfig.policy.probe`, else its `search`; None: never): the model found no small infeasible part, LM's
+    "infeasible" on most of a problem is its least reliable answer, and reducing most of a problem costs about one
+    solve of most of it per variable, where a search that knows the problem's structure may solve it whole in a few.
+    Where the search fails, the reducer gets the smaller set it stalled in, if LM calls that infeasible too.
     """
     if delta_rate <= 1.0:
         raise ValueError(f"delta_rate must exceed 1, got {delta_rate}")
@@ -142,7 +142,7 @@ def _probed(oracle: FeasibilityOracle, variables: frozenset[int]) -> bool:
 
 def _stalled_within(oracle: FeasibilityOracle, variables: frozenset[int]) -> frozenset[int]:
     """The smaller set inside where a failed search of G[variables] got stuck, if LM calls it infeasible too, else
-    the set itself: a plan grown step by step that no start carries past one step breaks there."""
+    the set itself: a search that grows the set part by part and no start carries past one part found where it breaks."""
     stalled = oracle.stalled(variables)
     if stalled is None or len(stalled) == len(variables) or oracle.is_feasible(stalled):
         return variables
