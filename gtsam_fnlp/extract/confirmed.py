@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass
 
@@ -101,8 +101,8 @@ def _reduce_stalled(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequ
     reduction of it, steered away from the refuted conflicts by their certified solutions.
     """
     for _ in range(oracle.config.policy.stalled_attempts):
-        stalled = oracle.stalled(candidates)
-        if stalled is None or oracle.is_feasible(stalled):
+        stalled = infeasible_stall(oracle, candidates)
+        if stalled is None:
             return None
         conflict = reduce(oracle, sorted(stalled))
         if conflict is None:
@@ -110,6 +110,13 @@ def _reduce_stalled(oracle: FeasibilityOracle, reduce: Reducer, candidates: Sequ
         if oracle.confirm(conflict) and oracle.verify(conflict):
             return conflict
     return None
+
+
+def infeasible_stall(oracle: FeasibilityOracle, candidates: Iterable[int]) -> frozenset[int] | None:
+    """Where a failed search of the candidates got stuck (`FeasibilityOracle.stalled`), if LM calls it infeasible
+    too, else None: the set a reduction should go for."""
+    stalled = oracle.stalled(candidates)
+    return None if stalled is None or oracle.is_feasible(stalled) else stalled
 
 
 def unsettled_message(oracle: FeasibilityOracle, size: int, attempts: int) -> str:

@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 
 from gtsam_fnlp.conflicts import ConflictStats
 from gtsam_fnlp.errors import UnsettledConflictError
-from gtsam_fnlp.extract.confirmed import Reducer, SelfChecking, reduce_confirmed
+from gtsam_fnlp.extract.confirmed import Reducer, SelfChecking, infeasible_stall, reduce_confirmed
 from gtsam_fnlp.nlp import FactoredNLP
 from gtsam_fnlp.oracle import FeasibilityOracle
 from gtsam_fnlp.solver import verification_count
@@ -143,10 +143,8 @@ def _probed(oracle: FeasibilityOracle, variables: frozenset[int]) -> bool:
 def _stalled_within(oracle: FeasibilityOracle, variables: frozenset[int]) -> frozenset[int]:
     """The smaller set inside where a failed search of G[variables] got stuck, if LM calls it infeasible too, else
     the set itself: a search that grows the set part by part and no start carries past one part found where it breaks."""
-    stalled = oracle.stalled(variables)
-    if stalled is None or len(stalled) == len(variables) or oracle.is_feasible(stalled):
-        return variables
-    return stalled
+    stalled = infeasible_stall(oracle, variables)
+    return variables if stalled is None else stalled
 
 
 def _ordered(nlp: FactoredNLP, g: frozenset[int], scores: Mapping[int, float], order: str) -> list[int]:
