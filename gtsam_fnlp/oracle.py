@@ -127,8 +127,9 @@ class FeasibilityOracle:
         self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
         # sets answered infeasible, then solved by their confirmation or verification: LM's warm start fails there
         self._refuted: list[frozenset[int]] = []
-        # A failed search per set (and whether it ran afresh): the smallest set it tried and never solved (None: none).
-        self._stalls: dict[tuple[frozenset[int], Search, bool], frozenset[int] | None] = {}
+        # A failed search per set (and whether it ran afresh): the smallest set it tried and never solved (None: none),
+        # and how many sets had been refuted when it failed (a later refuted set is a start it did not have).
+        self._stalls: dict[tuple[frozenset[int], Search, bool], tuple[frozenset[int] | None, int]] = {}
 
     def known(self, variables: Iterable[int]) -> bool | None:
         """The answer if it follows from earlier solves, else None.
@@ -399,6 +400,8 @@ class FeasibilityOracle:
         False when no search is configured. `afresh`: every set the search asks for is solved from the search's own
         start, none answered from the record, whose solutions of those sets came from other starts (the warm start, a
         reduction's) and can stall a search that grows from them where its own chain of solutions does not.
+        A solve of the search that fails runs again with a refuted set at its solution (`_searched_refuted`). A failed
+        search is not run again on S until a set is refuted inside where it stalled.
         """
         search = search or self.config.policy.search
         if search is None:
@@ -406,28 +409,69 @@ class FeasibilityOracle:
         s = frozenset(variables)
         if self.known(s) is True:
             return True
-        if (s, search, afresh) in self._stalls:  # it failed on S before: it would retry the starts that failed
+        if self._stalled_before(s, search, afresh):  # it would retry the starts that failed
             return False
         solved: dict[frozenset[int], bool] = {}
+        tried: set[tuple[frozenset[int], frozenset[int]]] = set()  # (subset, refuted set) starts already run
 
         def solve(subset: Sequence[int], start: gtsam.Values, fresh: bool = False) -> gtsam.Values | None:
-            ok = self.solve_start(subset, start, first=first, fresh=fresh or afresh)
             key = frozenset(subset)
+            ok = self.solve_start(subset, start, first=first, fresh=fresh or afresh)
+            if not ok:
+                grown = [t for t, done in solved.items() if done]
+                for refuted_start in self._searched_refuted(key, start, grown, tried):
+                    if self.solve_start(subset, refuted_start, first=first, fresh=fresh or afresh):
+                        ok = True
+                        break
             solved[key] = solved.get(key, False) or ok
             return self.witness(subset) if ok else None
 
         if search(self.nlp, sorted(s), solve) and self.known(s) is True:
             return True
         never = [t for t, ok in solved.items() if not ok]
-        self._stalls[s, search, afresh] = min(never, key=len) if never else None
+        self._stalls[s, search, afresh] = (min(never, key=len) if never else None), len(self._refuted)
         return False
+
+    def _stalled_before(self, s: frozenset[int], search: Search, afresh: bool) -> bool:
+        """The search failed on S before, and no set refuted since lies inside where it stalled (S itself when it
+        stalled nowhere): run again, it would only retry the starts that failed."""
+        if (s, search, afresh) not in self._stalls:
+            return False
+        stalled, refuted = self._stalls[s, search, afresh]
+        return not any(r <= (stalled or s) for r in self._refuted[refuted:])
+
+    def _searched_refuted(
+        self,
+        s: frozenset[int],
+        start: gtsam.Values,
+        grown: Sequence[frozenset[int]],
+        tried: set[tuple[frozenset[int], frozenset[int]]],
+    ) -> Iterator[gtsam.Values]:
+        """Further starts for a search's failed solve of G[S]: `start` with a refuted set inside S at its certified
+        solution, newest first, each once per S, for the refuted sets that reach beyond what the search has `grown`.
+
+        A refuted set is one LM failed on from the initial values and another start solved: the search's own start,
+        built on the same initial values, most likely fails there again (a block placed steps earlier where a later
+        pick cannot reach it), and the refuted set's solution holds a choice that works.
+        """
+        for refuted in reversed(self._refuted):
+            if not refuted <= s or (s, refuted) in tried or any(refuted <= g for g in grown):
+                continue
+            tried.add((s, refuted))
+            moved = gtsam.Values(start)
+            for c in self.nlp.connected_components(refuted):
+                witness = self.witness(c)
+                if witness is not None:
+                    moved.update(witness.extract(sorted(c)))
+            yield moved
 
     def stalled(self, variables: Iterable[int]) -> frozenset[int] | None:
         """Where a failed search got stuck inside S: the smallest subset of S (S itself included) that a search of S or
         of a superset tried from every start it had and never solved, and that no later solve showed feasible. Where a
         conflict of S most likely lies."""
         s = frozenset(variables)
-        inside = [t for t in self._stalls.values() if t is not None and t <= s and self.known(t) is not True]
+        stalls = [t for t, _ in self._stalls.values()]
+        inside = [t for t in stalls if t is not None and t <= s and self.known(t) is not True]
         return min(inside, key=len) if inside else None
 
     def search_whole(self) -> bool:

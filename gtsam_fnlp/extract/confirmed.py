@@ -49,7 +49,8 @@ def reduce_confirmed(
     search on the whole problem (`FeasibilityOracle.search_whole`): None if it solves it.
     If no attempt survives, G[candidates] is confirmed itself: None when it is feasible after
     all, or when the domain's search solves it; else one more reduction, of the set where the search stalled
-    (`_reduce_stalled`); else, with more `last_resort_strict` than the config's strict attempts, that many strict
+    (`_reduce_stalled`), and the search again if those reductions refuted a set where it stalled (a start it did not
+    have); else, with more `last_resort_strict` than the config's strict attempts, that many strict
     reductions follow (`reduce_strictly`), and then `UnsettledConflictError`. (The whole set is not
     verified: 12 global restarts of a whole Train plan solved none of three such plans.) A
     `SelfChecking` reducer replaces the first full check: None from it means G[candidates] is feasible.
@@ -84,6 +85,8 @@ def reduce_confirmed(
     conflict = _reduce_stalled(oracle, reduce, candidates)
     if conflict is not None:  # inside the candidates: they are infeasible too, with no need to confirm it
         return conflict
+    if oracle.search(candidates, afresh=True):  # again, where the reductions since refuted a set where it stalled
+        return None
     if not oracle.confirm(candidates):
         return None
     if last_resort_strict > strict:

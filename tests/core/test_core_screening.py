@@ -546,3 +546,26 @@ def test_a_conflict_the_domain_search_solves_fails_its_verification() -> None:
         oracle.record([1, 2], False)  # LM's answer
         assert oracle.verify([1, 2]) is verified
         assert oracle.known([1, 2]) is (not verified)  # refuted: feasible, with the search's witness
+
+
+def _plain_search(nlp: FactoredNLP, keys: list[int], solve) -> bool:
+    """A domain search with nothing of its own to try: the set from the initial values."""
+    return solve(keys, nlp.values) is not None
+
+
+def test_a_failed_search_solve_is_tried_again_with_a_refuted_set_at_its_solution() -> None:
+    """x1 = x2 with x1 stuck at its start: from the initial values no run moves. Once {x1} is refuted (a restart
+    solves it), the search's solve of the pair runs again from its start with x1 at that solution, and LM pulls x2
+    along; without a refuted set the same search fails, and is not run again until a set is refuted inside it."""
+    nlp = _nlp(_stuck_at_start(1), _equal(1, 2))
+    nlp.config = SolverConfig(restarts=RestartConfig(count=0))
+
+    oracle = FeasibilityOracle(nlp, screen=True)
+    assert not oracle.search([1, 2], _plain_search)
+    solves = oracle.solves
+    assert not oracle.search([1, 2], _plain_search) and oracle.solves == solves  # nothing new to start from
+
+    assert not oracle.is_feasible([1]) and not oracle.confirm([1])  # provisional, then refuted by a restart
+    assert oracle.search([1, 2], _plain_search)  # run again: a set was refuted inside where it stalled
+    witness = oracle.witness([1, 2])
+    assert witness is not None and nlp.config.criterion.judge(nlp, [0, 1], witness).feasible

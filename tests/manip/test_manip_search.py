@@ -197,3 +197,17 @@ def test_the_whole_plan_search_grows_from_its_own_solutions_not_the_record() -> 
 
     found, _ = label_nlp(build_nlp(*random_problem(*AFRESH), LABEL_SOLVER), 1, max_solves=300)
     assert found == []  # the labeller's whole-plan search runs afresh: labelled feasible
+
+
+# 7 steps, 104 variables, three robots: LM fails the whole plan; the labeller's reduction, r3's pick of b1 from b3 at
+# step 5, is refuted by a restart that places b1 elsewhere on b3. Grown from the warm start's placement, the search
+# stalls at step 5; with the refuted set at its solution, that prefix solves and so does the plan.
+REFUTED_PLACEMENT = ("robots", 8200086)
+
+
+def test_the_search_takes_up_a_refuted_sets_solution_where_its_own_starts_fail() -> None:
+    nlp = build_nlp(*random_problem(*REFUTED_PLACEMENT), LABEL_SOLVER)
+    found, oracle = label_nlp(nlp, 1, max_solves=300)
+    assert found == [] and oracle._refuted
+    verdict = nlp.config.criterion.judge(nlp, list(range(len(nlp.constraints))), oracle.witness(nlp.keys))
+    assert verdict.feasible  # a certificate for the whole plan
