@@ -21,6 +21,7 @@ import json
 import os
 import shutil
 import sys
+import time
 from collections.abc import Callable
 from importlib.metadata import EntryPoint
 from pathlib import Path
@@ -107,14 +108,35 @@ def progress(message: str) -> None:
         log(message)
 
 
+def solve_progress(
+    name: str, every: float = 5.0, say: Callable[[str], None] = log, clock: Callable[[], float] = time.monotonic
+) -> Callable[[Any, int], None]:
+    """A `FeasibilityOracle.on_solve` that says, at most every `every` seconds, how many NLPs are solved so far and the
+    largest of them: a long extraction is seen to work."""
+    last, largest = clock(), 0
+
+    def report(oracle: Any, size: int) -> None:
+        nonlocal last, largest
+        largest = max(largest, size)
+        now = clock()
+        if now - last >= every:
+            last = now
+            say(f"{name}: {oracle.solves} NLPs solved in {oracle.seconds:.1f} s, the largest of {largest} variables")
+
+    return report
+
+
 def _cmd_find(args: argparse.Namespace) -> int:
     from gtsam_fnlp.io import load_nlp
-    from gtsam_fnlp.registry import find_conflicts, parse_method
+    from gtsam_fnlp.registry import default_oracle, find_conflicts, parse_method
 
     nlp = load_nlp(args.nlp)
     progress(f"fnlp find: {nlp}: up to {args.max_conflicts} conflict(s) with {args.method} ...")
     method, options = parse_method(args.method)
-    conflicts = find_conflicts(nlp, method=method, max_conflicts=args.max_conflicts, **options)
+    oracle = default_oracle(nlp)
+    if sys.stderr.isatty():
+        oracle.on_solve = solve_progress("fnlp find")
+    conflicts = find_conflicts(nlp, method=method, max_conflicts=args.max_conflicts, oracle=oracle, **options)
     doc = {
         "feasible": conflicts.feasible,
         "method": args.method,

@@ -8,7 +8,7 @@ oracle answers such questions from what it already solved and counts only real s
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
@@ -119,6 +119,8 @@ class FeasibilityOracle:
         self.seconds = 0.0
         # of `seconds`, spent in `verify`: what each returned conflict costs once, however found
         self.verify_seconds = 0.0
+        # called after each counted solve with the oracle and the size of the set solved: a long extraction's progress
+        self.on_solve: Callable[[FeasibilityOracle, int], None] | None = None
         self._known: dict[frozenset[int], bool] = {}  # full (non-provisional) answers
         self._feasible: list[frozenset[int]] = []
         self._infeasible = _SubsetIndex()  # confirmed by the full solve
@@ -327,6 +329,13 @@ class FeasibilityOracle:
             left.difference_update(taken)
         return [start]
 
+    def _count(self, component: frozenset[int], clock: float) -> None:
+        """One NLP solved, begun at `clock` (`time.perf_counter`): counted, timed, and reported to `on_solve`."""
+        self.seconds += time.perf_counter() - clock
+        self.solves += 1
+        if self.on_solve is not None:
+            self.on_solve(self, len(component))
+
     def _spend(self) -> None:
         """Raise `SolveBudgetError` if one more solve would exceed `max_solves`."""
         if self.max_solves is not None and self.solves >= self.max_solves:
@@ -497,8 +506,7 @@ class FeasibilityOracle:
         result = solve_component(self.nlp, sorted(component), self.config, warm=warm, runs=runs)
         if result.runs == 0:
             return result
-        self.seconds += time.perf_counter() - clock
-        self.solves += 1
+        self._count(component, clock)
         if not result.feasible:
             return None
         self.record(component, True)
@@ -529,8 +537,7 @@ class FeasibilityOracle:
             self._provisional.add(component)
         if result.runs == 0:  # nothing to solve: solve_component found no constraint in G[S]
             return True
-        self.seconds += time.perf_counter() - clock
-        self.solves += 1
+        self._count(component, clock)
         if result.feasible:
             self._witnesses[component] = result.values
             if self._start is not None:

@@ -62,3 +62,35 @@ def test_demo_json(tmp_path) -> None:
     assert "unavailable" not in gnn, gnn
     assert gnn["solves"] > 0 and doc["model_load_seconds"] > 0  # loaded before the clocks, reported apart
     assert doc["recording"] == str(rrd) and "/factor_graph" in recording_summary(rrd)
+
+
+def test_find_says_how_far_a_long_extraction_has_got_on_a_terminal(tmp_path, capsys, monkeypatch) -> None:
+    import itertools
+
+    from gtsam_fnlp import FeasibilityOracle, find_conflicts
+    from gtsam_fnlp import cli as cli_module
+
+    nlp, _ = two_disjoint_conflicts()
+    seen: list[int] = []
+    oracle = FeasibilityOracle(nlp, screen=True)
+    oracle.on_solve = lambda o, size: seen.append(o.solves)
+    find_conflicts(nlp, method="deletion", max_conflicts=5, oracle=oracle)
+    assert seen == list(range(1, oracle.solves + 1))  # once per counted solve
+
+    lines: list[str] = []
+    ticks = itertools.count(0.0, 2.0)  # a clock 2 s on at every reading
+    report = cli_module.solve_progress("fnlp find", every=5.0, say=lines.append, clock=lambda: next(ticks))
+    for size in (3, 9, 4, 2, 5, 1):
+        report(oracle, size)
+    assert len(lines) == 2 and "the largest of 9 variables" in lines[0]  # at 6 s and at 12 s, not every solve
+    assert f"{oracle.solves} NLPs solved" in lines[0]
+
+    path = tmp_path / "nlp.json"
+    save_nlp(nlp, path)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    monkeypatch.setattr(
+        cli_module, "solve_progress", lambda name: lambda o, size: print(f"{name}: {o.solves}", file=sys.stderr)
+    )
+    assert main(["find", str(path), "--method", "deletion", "--json"]) == 0
+    err = capsys.readouterr().err
+    assert "fnlp find: 1" in err  # the reporter is attached to the oracle find uses
