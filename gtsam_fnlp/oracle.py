@@ -460,8 +460,8 @@ class FeasibilityOracle:
         solution, newest first, each once per S, for the refuted sets that reach beyond what the search has `grown`.
 
         A refuted set is one LM failed on from the initial values and another start solved: the search's own start,
-        built on the same initial values, most likely fails there again (a block placed steps earlier where a later
-        pick cannot reach it), and the refuted set's solution holds a choice that works.
+        built on the same initial values, most likely fails there again (an earlier choice that blocks a later part
+        of the set), and the refuted set's solution holds a choice that works.
         """
         for refuted in reversed(self._refuted):
             if not refuted <= s or (s, refuted) in tried or any(refuted <= g for g in grown):
