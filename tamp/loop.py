@@ -140,7 +140,7 @@ def plan_with_conflicts(
         if search.status == "time":
             return result("limit", f"time limit of {time_limit:g} s reached in the symbolic search")
         if search.actions is None:
-            return result("no_plan", NO_PLAN[search.status] + f" ({len(lifted)} lifted)")
+            return result("no_plan", NO_PLAN[search.status] + _excluded_by(lifted))
         actions = search.actions
         n = len(refuted) + 1
         clock = time.perf_counter()
@@ -172,6 +172,12 @@ def plan_with_conflicts(
             f"plan {n} ({len(actions)} actions): infeasible — {texts[0]['headline']} "
             f"[extraction {comps['extraction'].solves} NLPs, {comps['extraction'].seconds:.1f} s so far]"
         )
+
+
+def _excluded_by(lifted: list[LiftedConflict]) -> str:
+    """Why no plan is left, in named terms: the lifted conflicts that together exclude every plan."""
+    texts = list(dict.fromkeys(lc.text for lc in lifted if lc.text))
+    return f" ({len(lifted)} lifted)" + (": " + "; ".join(texts) if texts else "")
 
 
 def _feasible(nlp: FactoredNLP, comp: Component, search: bool = False) -> gtsam.Values | None:

@@ -148,6 +148,8 @@ def test_lifting_excludes_only_plans_with_the_conflict(unreachable_conflict) -> 
 def test_loop_proves_an_unreachable_goal_has_no_plan() -> None:
     result = plan_with_conflicts(SCENE, parse_goal("on b3 t3", SCENE), method="expert", max_plans=6)
     assert result.status == "no_plan" and "no plan of any length" in result.reason
+    why = result.reason.split("lifted):", 1)[1]  # the conflicts that exclude every plan, in named terms
+    assert "robot r1" in why and "robot r2" in why and "t3" in why
     assert {r.actions[-1].robot for r in result.refuted} == {"r1", "r2"}  # one conflict per robot, handovers included
 
 
