@@ -313,13 +313,10 @@ class FeasibilityOracle:
         inside = [r for r in self._refuted if r < s]
         if not inside:
             return []
-        start = gtsam.Values(self.nlp.values)
         refuted = max(inside, key=len)
-        for c in self.nlp.connected_components(refuted):
-            witness = self.witness(c)
-            if witness is None:
-                return []
-            start.update(witness.extract(sorted(c)))
+        start, whole = self._at_solution(self.nlp.values, refuted)
+        if not whole:
+            return []
         left = set(s - refuted)
         for solved, witness in sorted(self._witnesses.items(), key=lambda item: -len(item[0] & left)):
             taken = sorted(solved & left)
@@ -328,6 +325,19 @@ class FeasibilityOracle:
             start.update(witness.extract(taken))
             left.difference_update(taken)
         return [start]
+
+    def _at_solution(self, start: gtsam.Values, s: frozenset[int]) -> tuple[gtsam.Values, bool]:
+        """A copy of `start` with each connected part of G[S] at its certified solution, and whether every part has one
+        (a part without keeps `start`'s values)."""
+        moved = gtsam.Values(start)
+        whole = True
+        for c in self.nlp.connected_components(s):
+            witness = self.witness(c)
+            if witness is None:
+                whole = False
+            else:
+                moved.update(witness.extract(sorted(c)))
+        return moved, whole
 
     def _count(self, component: frozenset[int], clock: float) -> None:
         """One NLP solved, begun at `clock` (`time.perf_counter`): counted, timed, and reported to `on_solve`."""
@@ -425,13 +435,10 @@ class FeasibilityOracle:
 
         def solve(subset: Sequence[int], start: gtsam.Values, fresh: bool = False) -> gtsam.Values | None:
             key = frozenset(subset)
-            ok = self.solve_start(subset, start, first=first, fresh=fresh or afresh)
-            if not ok:
-                grown = [t for t, done in solved.items() if done]
-                for refuted_start in self._searched_refuted(key, start, grown, tried):
-                    if self.solve_start(subset, refuted_start, first=first, fresh=fresh or afresh):
-                        ok = True
-                        break
+            ok = self.solve_start(subset, start, first=first, fresh=fresh or afresh) or any(
+                self.solve_start(subset, moved, first=first, fresh=fresh or afresh)
+                for moved in self._searched_refuted(key, start, solved, tried)
+            )
             solved[key] = solved.get(key, False) or ok
             return self.witness(subset) if ok else None
 
@@ -442,8 +449,8 @@ class FeasibilityOracle:
         return False
 
     def _stalled_before(self, s: frozenset[int], search: Search, afresh: bool) -> bool:
-        """The search failed on S before, and no set refuted since lies inside where it stalled (S itself when it
-        stalled nowhere): run again, it would only retry the starts that failed."""
+        """True iff the search failed on S before and no set refuted since lies inside where it stalled (S itself when
+        it stalled nowhere): run again, it would only retry the starts that failed."""
         if (s, search, afresh) not in self._stalls:
             return False
         stalled, refuted = self._stalls[s, search, afresh]
@@ -453,26 +460,22 @@ class FeasibilityOracle:
         self,
         s: frozenset[int],
         start: gtsam.Values,
-        grown: Sequence[frozenset[int]],
+        solved: dict[frozenset[int], bool],
         tried: set[tuple[frozenset[int], frozenset[int]]],
     ) -> Iterator[gtsam.Values]:
         """Further starts for a search's failed solve of G[S]: `start` with a refuted set inside S at its certified
-        solution, newest first, each once per S, for the refuted sets that reach beyond what the search has `grown`.
+        solution, newest first, each once per S, for the refuted sets that reach beyond every set the search has
+        `solved` so far (the sets it asked for, and whether it solved each).
 
         A refuted set is one LM failed on from the initial values and another start solved: the search's own start,
         built on the same initial values, most likely fails there again (an earlier choice that blocks a later part
         of the set), and the refuted set's solution holds a choice that works.
         """
         for refuted in reversed(self._refuted):
-            if not refuted <= s or (s, refuted) in tried or any(refuted <= g for g in grown):
+            if not refuted <= s or (s, refuted) in tried or any(ok and refuted <= t for t, ok in solved.items()):
                 continue
             tried.add((s, refuted))
-            moved = gtsam.Values(start)
-            for c in self.nlp.connected_components(refuted):
-                witness = self.witness(c)
-                if witness is not None:
-                    moved.update(witness.extract(sorted(c)))
-            yield moved
+            yield self._at_solution(start, refuted)[0]
 
     def stalled(self, variables: Iterable[int]) -> frozenset[int] | None:
         """Where a failed search got stuck inside S: the smallest subset of S (S itself included) that a search of S or
