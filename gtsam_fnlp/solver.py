@@ -179,6 +179,11 @@ class LMConfig:
     verify_iterations: int | None = None
     stall_window: int = 10  # a run stops when its error fell by less than stall_decrease
     stall_decrease: float = 1e-3  # (relative) over the last stall_window iterations
+    # Stop the first run (from the warm start) when its error, falling at its last step's rate until the iteration cap,
+    # would still be above the criterion's sufficient level: it ends infeasible unless LM speeds up. Pose-graph LM from
+    # its odometry start slows as it converges; from a far start, or on a manipulation plan, it may speed up after a
+    # plateau, so restarts never stop this way and it is off by default (docs/slam.md, "Runs out of reach").
+    stop_out_of_reach: bool = False
     lambda_initial: float = 1e-3
     lambda_upper_bound: float = 1e7
     # GTSAM's default damping is a fixed factor 10 on lambda and lambda * I. With `adaptive_lambda` lambda follows
@@ -324,12 +329,14 @@ def _run_lm(
     params: gtsam.LevenbergMarquardtParams,
     config: SolverConfig,
     cap: int,
+    out_of_reach: bool = False,
 ) -> tuple[gtsam.Values, int]:
     """LM step by step under our stopping rule; returns the values and the iterations used.
 
     Stops when the error reaches the criterion's sufficient level, when LM's own rule stops
-    it (a rejected step at the largest damping), at the iteration cap, or when the error fell
-    by less than `stall_decrease` (relative) over the last `stall_window` iterations.
+    it (a rejected step at the largest damping), at the iteration cap, when the error fell
+    by less than `stall_decrease` (relative) over the last `stall_window` iterations, or, with
+    `out_of_reach`, when the last step's rate kept up to the cap would not reach that level.
     """
     optimizer = gtsam.LevenbergMarquardtOptimizer(graph, start, params)
     threshold = params.getErrorTol()
@@ -340,11 +347,19 @@ def _run_lm(
         if error >= history[-1] and optimizer.lambda_() >= config.lm.lambda_upper_bound:
             break
         history.append(error)
+        if out_of_reach and _out_of_reach(history, cap, threshold):
+            break
         if len(history) > config.lm.stall_window:
             before = history[-1 - config.lm.stall_window]
             if before - error < config.lm.stall_decrease * before:
                 break
     return optimizer.values(), optimizer.iterations()
+
+
+def _out_of_reach(history: Sequence[float], cap: int, level: float) -> bool:
+    """Whether the errors so far, falling on at the last step's rate for the iterations left to `cap`, stay above `level`."""
+    error, before = history[-1], history[-2]
+    return 0.0 < error < before and error * (error / before) ** (cap + 1 - len(history)) > level
 
 
 def restart_scale(config: SolverConfig, run: int) -> float:
@@ -496,7 +511,10 @@ def solve_component(
             start_values = perturbed(initial, keys, restart_scale(config, run), rng)
         else:
             start_values, cap = first, config.lm.max_iterations
-        result, used = _run_lm(graph, start_values, params, config, cap)
+        out_of_reach = (
+            config.lm.stop_out_of_reach and isinstance(run, int) and run == 0
+        )  # a far start may speed up late
+        result, used = _run_lm(graph, start_values, params, config, cap, out_of_reach)
         iterations += used
         used_runs += 1
         verdict = config.criterion.judge(nlp, factors, result)

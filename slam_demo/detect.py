@@ -38,6 +38,7 @@ from __future__ import annotations
 import itertools
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 from gtsam_fnlp import ChiSquareCriterion, Conflict, ConflictStats, FactoredNLP, FeasibilityOracle
 from gtsam_fnlp.extract import deletion_filter
@@ -79,8 +80,10 @@ class _State:
         self.by_key: dict[int, list[int]] = {}
         self.costs: list[ConflictStats] = []
         self.odometry: set[tuple[int, int]] = set()  # pose pairs joined by odometry (always trusted)
-        self._conflict_chi2: dict[frozenset[int], float] = {}  # a failed cycle's χ², for `significant`
-        self.extra_solves = 0  # solves outside the oracle (`_chi2`), counted in the detection's solves
+        self._strict_answers: dict[
+            tuple[frozenset[int], float], bool
+        ] = {}  # (cycle, confidence) -> passes, for `significant`
+        self.extra_solves = 0  # solves outside the oracle (`_consistent_at`), counted in the detection's solves
         for n, e in enumerate(graph.edges):
             if e.kind == ODOMETRY:
                 self.odometry.add(self._pair(e.i, e.j))
@@ -142,13 +145,15 @@ class _State:
         criterion = self.nlp.config.criterion
         assert isinstance(criterion, ChiSquareCriterion)  # `slam_demo.nlp.solver_config`'s
         strict = ChiSquareCriterion(1.0 - (1.0 - criterion.confidence) ** (cycles / len(failed)), criterion.gauge_dim)
-        return any(self._chi2(c) >= strict.threshold(self.nlp, self.nlp.induced_constraints(c)) for c in failed)
+        return any(not self._consistent_at(c, strict) for c in failed)
 
-    def _chi2(self, conflict: frozenset[int]) -> float:
-        """2·error of a conflict at its LM solution, solved once per conflict and counted in `extra_solves`."""
-        found = self._conflict_chi2.get(conflict)
+    def _consistent_at(self, conflict: frozenset[int], strict: ChiSquareCriterion) -> bool:
+        """Whether a failed cycle passes the test at a stricter confidence: solved once per cycle and confidence,
+        counted in `extra_solves`."""
+        found = self._strict_answers.get((conflict, strict.confidence))
         if found is None:
-            found = self._conflict_chi2[conflict] = 2.0 * self.nlp.solve(conflict).error
+            config = self.nlp.config.replace(criterion=strict)
+            found = self._strict_answers[(conflict, strict.confidence)] = self.nlp.solve(conflict, config).feasible
             self.extra_solves += 1
         return found
 
@@ -190,13 +195,17 @@ def detect(
     cycles: int = 3,
     stiff_hops: int = 3,
     longest: int = 800,
+    solver: dict[str, Any] | None = None,
 ) -> Detection:
     """Flag the loop closures of `graph` that no consistent cycle supports; see the module docstring.
 
     Cycles start at `max_hops` edges and the limit doubles, up to `longest`, whenever a pass stalls.
+    `solver` changes the cycle solves' settings (`SolverConfig.replace`'s arguments), for benchmarks.
     """
     start = time.perf_counter()
     nlp = build_nlp(graph, confidence)
+    if solver:
+        nlp.config = nlp.config.replace(**solver)
     state = _State(graph, nlp)
     closures = sorted(graph.loop_closures, key=lambda n: (abs(graph.edges[n].i - graph.edges[n].j), n))
     trusted, distrusted, pending = _passes(state, closures, max_hops, longest, cycles)

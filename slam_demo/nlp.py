@@ -47,11 +47,12 @@ def solver_config(confidence: float, gauge_dim: int, seed: int = 0) -> SolverCon
     Pose-graph LM converges in a few Gauss-Newton-like steps, so a run whose error fell by less
     than 0.1 % over 4 iterations has converged, and restarts from perturbed values bought nothing
     here but time (an inconsistent cycle took 33 iterations with the core's defaults, 3–5 ms).
+    It slows as it converges, so a run that its last step's rate would not bring to the
+    consistency level by the cap stops there (`LMConfig.stop_out_of_reach`, docs/slam.md).
     """
     criterion = ChiSquareCriterion(confidence, gauge_dim)
-    return SolverConfig(
-        criterion=criterion, seed=seed, lm=LMConfig(max_iterations=50, stall_window=4), restarts=RestartConfig(count=0)
-    )
+    lm = LMConfig(max_iterations=50, stall_window=4, stop_out_of_reach=True)
+    return SolverConfig(criterion=criterion, seed=seed, lm=lm, restarts=RestartConfig(count=0))
 
 
 def build_nlp(graph: PoseGraph, confidence: float = 0.99) -> FactoredNLP:

@@ -11,6 +11,7 @@ import sys
 import pytest
 
 from gtsam_fnlp import FeasibilityOracle, verify_conflict
+from slam_demo.detect import detect
 from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraphFormatError, load
 from slam_demo.nlp import LINK, closure_key
 from slam_demo.pipeline import Run, run
@@ -225,3 +226,11 @@ def test_dijkstra_switches_off_every_edge_of_a_banned_pose_and_back_on() -> None
         assert found == [graph.keys[n] for n in reversed(out)]
         longer += len(found) - 1 > EXACT_HOPS
     assert longer > 5 and np.array_equal(graph._matrix.data, before)  # banned poses are switched back on
+
+
+def test_out_of_reach_stop_flags_the_same_closures(w100_heavy: Run) -> None:
+    """The cycle solves' out-of-reach stop (`LMConfig.stop_out_of_reach`, on in `slam_demo.nlp`) only ends
+    inconsistent cycles sooner: run to convergence instead, every solve gives the same verdict."""
+    converged = detect(w100_heavy.graph, solver={"lm": {"stop_out_of_reach": False}})
+    assert converged.flagged == w100_heavy.detection.flagged
+    assert converged.solves == w100_heavy.detection.solves
