@@ -104,7 +104,8 @@ class FactoredNLP:
         self._validate()
         self._order = {k: i for i, k in enumerate(self._keys)}
         self.dims: dict[int, int] = {int(k): int(d) for k, d in self.values.dims().items()}
-        self.rows: list[int] = [self.graph.at(c.index).dim() for c in self.constraints]
+        self._factors = [self.graph.at(i) for i in range(self.graph.size())]  # one wrapper each, not one per `at`
+        self.rows: list[int] = [self._factors[c.index].dim() for c in self.constraints]
         self._constraints_of: dict[int, list[int]] = {k: [] for k in self.variables}
         for c in self.constraints:
             for k in c.keys:
@@ -219,6 +220,10 @@ class FactoredNLP:
     def __repr__(self) -> str:
         return f"FactoredNLP({len(self.variables)} variables, {len(self.constraints)} constraints)"
 
+    def factor(self, index: int) -> gtsam.NonlinearFactor:
+        """Factor `index` of the graph (held once: gtsam's `at` makes a new wrapper on every call)."""
+        return self._factors[index]
+
     def constraints_of(self, key: int) -> list[int]:
         """Indices of the constraints that read variable `key`."""
         return self._constraints_of[key]
@@ -240,13 +245,14 @@ class FactoredNLP:
             return [c.index for c in self.constraints]
         chosen = variables if isinstance(variables, (set, frozenset)) else set(variables)
         owned, constraints = self._owned, self.constraints
-        out = [ci for k in chosen for ci in owned.get(k, ()) if all(kk in chosen for kk in constraints[ci].keys)]
+        out = [ci for k in chosen for ci in owned.get(k, ()) if chosen.issuperset(constraints[ci].keys)]
         out.sort()
         return out
 
     def connected_components(self, variables: Iterable[int] | None = None) -> list[frozenset[int]]:
         """Connected components of G[X'], each a set of variable keys, ordered by first key."""
         chosen: Sequence[int]
+        wanted: set[int] | None = None
         if variables is None:
             chosen = self.keys
         else:
@@ -256,7 +262,7 @@ class FactoredNLP:
                 if len(wanted) * 8 > len(self.keys)
                 else sorted(wanted, key=self._order.__getitem__)
             )
-        edges = (self.constraints[ci].keys for ci in self.induced_constraints(chosen))
+        edges = (self.constraints[ci].keys for ci in self.induced_constraints(wanted))
         return [frozenset(g) for g in components(chosen, edges)]
 
     def describe(self, variables: Iterable[int]) -> str:
@@ -290,19 +296,21 @@ class FactoredNLP:
         single, groups = self._grouped(factors)
         graph = gtsam.NonlinearFactorGraph()
         for i in single:
-            graph.push_back(self.graph.at(i))
+            graph.push_back(self._factors[i])
         for members in groups:
-            graph.push_back(self._batch(members)[1] if len(members) > 1 else self.graph.at(members[0]))
+            graph.push_back(self._batch(members)[1] if len(members) > 1 else self._factors[members[0]])
         return graph
 
     def unwhitened_errors(self, factors: Sequence[int], values: gtsam.Values) -> list[np.ndarray]:
         """Each constraint's unwhitened residual at `values`, in `factors`' order (a batch evaluates once)."""
         single, groups = self._grouped(factors)
-        graph = self.graph  # a noise-model factor each (checked when the NLP is built); the stubs say NonlinearFactor
-        out: dict[int, np.ndarray] = {i: np.asarray(graph.at(i).unwhitenedError(values)) for i in single}  # type: ignore[attr-defined]
+        factor = (
+            self._factors
+        )  # a noise-model factor each (checked when the NLP is built); the stubs say NonlinearFactor
+        out: dict[int, np.ndarray] = {i: np.asarray(factor[i].unwhitenedError(values)) for i in single}  # type: ignore[attr-defined]
         for members in groups:
             if len(members) == 1:
-                out[members[0]] = np.asarray(graph.at(members[0]).unwhitenedError(values))  # type: ignore[attr-defined]
+                out[members[0]] = np.asarray(factor[members[0]].unwhitenedError(values))  # type: ignore[attr-defined]
             else:
                 out.update(zip(members, self._batch(members)[0].errors(values)))
         return [out[i] for i in factors]

@@ -19,6 +19,7 @@ damping, or at the iteration cap. Restarts get a smaller cap; verification start
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
 import zlib
@@ -118,14 +119,15 @@ class ChiSquareCriterion:
         check("ChiSquareCriterion gauge_dim", self.gauge_dim, NON_NEGATIVE_INT)
 
     def threshold(self, nlp: FactoredNLP, factors: Sequence[int]) -> float:
-        keys = {k for i in factors for k in nlp.constraints[i].keys}
-        dof = sum(nlp.rows[i] for i in factors) - sum(nlp.dims[k] for k in keys)
-        if self.gauge_dim and not any(nlp.constraints[i].is_unary for i in factors):
+        read = [nlp.constraints[i].keys for i in factors]
+        keys = set(itertools.chain.from_iterable(read))
+        dof = sum(map(nlp.rows.__getitem__, factors)) - sum(map(nlp.dims.__getitem__, keys))
+        if self.gauge_dim and not any(len(r) == 1 for r in read):
             dof += self.gauge_dim
         return chi2_quantile(self.confidence, max(dof, 1))
 
     def judge(self, nlp: FactoredNLP, factors: Sequence[int], values: gtsam.Values) -> Verdict:
-        errors = [2.0 * nlp.graph.at(i).error(values) for i in factors]
+        errors = [2.0 * nlp.factor(i).error(values) for i in factors]
         if not errors:
             return Verdict(True, None, 0.0)
         score = sum(errors) / self.threshold(nlp, factors)
@@ -304,7 +306,7 @@ def _max_sigma(nlp: FactoredNLP, index: int) -> float | None:
     cache = nlp.__dict__.setdefault("_max_sigma_cache", {})
     if index not in cache:
         try:
-            cache[index] = float(np.max(nlp.graph.at(index).noiseModel().sigmas()))  # type: ignore[attr-defined]
+            cache[index] = float(np.max(nlp.factor(index).noiseModel().sigmas()))  # type: ignore[attr-defined]
         except (AttributeError, RuntimeError, TypeError):
             cache[index] = None
     return cache[index]
