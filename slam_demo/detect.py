@@ -15,10 +15,13 @@ The solves that cost are the inconsistent cycles', which LM runs until it stalls
 
 A consistent cycle makes the closure trusted, which shortens and stiffens the cycles of the
 closures after it. An inconsistent one is a conflict; the closure then gets another,
-pose-disjoint cycle, and only a closure whose three cycles all fail is distrusted. The tests
-are not independent: every cycle holds the closure's own measurement, so an inlier far out
+pose-disjoint cycle, and a closure is distrusted when three cycles fail, or fewer that are as
+significant together: one failure at c' = 1 − (1 − c)^(3 / failures) (`_State.significant`). The
+tests are not independent: every cycle holds the closure's own measurement, so an inlier far out
 in its own noise fails them together (on w10000 with 1 % outliers, 42 of 54 000 inliers failed
-two cycles, where independent 99 % tests would give 5; a third cycle left 5).
+two cycles, where independent 99 % tests would give 5; a third cycle left 5). A wrong closure
+usually fails its first cycle far beyond c', and is distrusted without the long searches and
+solves of two more (docs/slam.md, "One significant failure").
 
 Cycles start at `max_hops` edges and the limit doubles, up to `longest`, when a pass stalls. A
 fixed 100-hop limit left 9 465 of w10000's closures untested (340 of its 543 planted outliers,
@@ -84,6 +87,7 @@ class _State:
             tuple[frozenset[int], float], bool
         ] = {}  # (cycle, confidence) -> passes, for `significant`
         self.extra_solves = 0  # solves outside the oracle (`_consistent_at`), counted in the detection's solves
+        self.singled: set[int] = set()  # closures distrusted by fewer than `cycles` failures, as significant together
         for n, e in enumerate(graph.edges):
             if e.kind == ODOMETRY:
                 self.odometry.add(self._pair(e.i, e.j))
@@ -141,7 +145,7 @@ class _State:
     def significant(self, failed: list[frozenset[int]], cycles: int) -> bool:
         """Fewer than `cycles` failed cycles distrust only as surely as `cycles` failures at the test's confidence c:
         one of them fails at c' = 1 − (1 − c)^(cycles / failures). At a calibrated 99 % test a lone cycle fails by
-        chance 1 time in 100, and a last pass that distrusts on that would flag 1 in 100 of its inliers."""
+        chance 1 time in 100: distrusting on that would flag 1 in 100 of the inliers that fail a cycle."""
         criterion = self.nlp.config.criterion
         assert isinstance(criterion, ChiSquareCriterion)  # `slam_demo.nlp.solver_config`'s
         strict = ChiSquareCriterion(1.0 - (1.0 - criterion.confidence) ** (cycles / len(failed)), criterion.gauge_dim)
@@ -214,7 +218,10 @@ def detect(
     sets = [frozenset(key_of[k] for k in v if k in key_of) for v in state.conflicts]
     # A conflict whose closures all passed some other cycle is a false alarm at this confidence;
     # the others are hit through their distrusted closures (a trusted one is a hub that passed).
+    # A closure distrusted on fewer cycles has no other conflict of its own to be hit through:
+    # it is blamed for its failures, as the closure their significance was tested on.
     confirmed = [s & distrusted for s in sets if s & distrusted]
+    confirmed += [frozenset((n,)) for n in sorted(state.singled & distrusted)]
     hitting = minimum_hitting_set(confirmed)
     flagged = sorted(hitting.chosen)
     consistent = _consistent_without(graph, flagged, confidence)
@@ -243,8 +250,7 @@ def _passes(
     Later passes retry the closures that lacked a cycle; trust only grows. A pass that decides
     under 1/STALL of what it tried doubles the hop limit (cheap short cycles first, long ones only
     for the closures that still need them); at `longest`, a pass that decides nothing is followed
-    by a last one in which fewer failed cycles distrust when they are as significant together
-    (`_State.significant`); a closure whose failures are not is left unflagged.
+    by a last one, in which a closure whose failures do not distrust it (`_judge`) is left unflagged.
     """
     trusted: dict[int, int] = {}
     distrusted: set[int] = set()
@@ -252,16 +258,13 @@ def _passes(
     while pending:
         waiting = []
         for n in pending:
-            hops, failed = _judge(state, n, limit, cycles)
+            hops, failed, distrust = _judge(state, n, limit, cycles)
             if hops:
                 trusted[n] = hops
                 state.trust(n)
-            elif len(failed) >= cycles:
+            elif distrust:
                 distrusted.add(n)
-            elif failed and last_pass:  # distrusted if significant, else left unflagged
-                if state.significant(failed, cycles):
-                    distrusted.add(n)
-            else:
+            elif not (failed and last_pass):  # a closure whose failures are not significant is left unflagged
                 waiting.append(n)
         decided = len(pending) - len(waiting)
         if limit < longest and decided * STALL < len(pending):
@@ -280,8 +283,8 @@ def _retest(state: _State, trusted: dict[int, int], distrusted: set[int], cycles
         if hops <= stiff_hops:
             continue
         state.untrust(n)
-        new_hops, failed = _judge(state, n, hops - 1, cycles)
-        if len(failed) >= cycles:
+        new_hops, _, distrust = _judge(state, n, hops - 1, cycles)
+        if distrust:
             del trusted[n]
             distrusted.add(n)
         else:
@@ -289,9 +292,9 @@ def _retest(state: _State, trusted: dict[int, int], distrusted: set[int], cycles
             trusted[n] = new_hops or hops
 
 
-def _judge(state: _State, n: int, max_hops: int, cycles: int) -> tuple[int, list[frozenset[int]]]:
+def _judge(state: _State, n: int, max_hops: int, cycles: int) -> tuple[int, list[frozenset[int]], bool]:
     """(hops of a consistent cycle through closure n or 0, the conflicts of the failed pose-disjoint cycles
-    before it that hold n)."""
+    before it that hold n, whether they distrust n: `cycles` of them, or fewer as significant together)."""
     e = state.graph.edges[n]
     a = closure_key(n)
     banned: set[int] = set()
@@ -303,11 +306,16 @@ def _judge(state: _State, n: int, max_hops: int, cycles: int) -> tuple[int, list
         path, variables = found
         conflict = state.test(n, variables)
         if conflict is None:
-            return len(path), failed
+            return len(path), failed, False
         if a in conflict:
             failed.append(conflict)
+            if len(failed) >= cycles:
+                return 0, failed, True
+            if state.significant(failed, cycles):
+                state.singled.add(n)
+                return 0, failed, True
         banned |= set(path) - {e.i, e.j}
-    return 0, failed
+    return 0, failed, False
 
 
 def _consistent_without(graph: PoseGraph, flagged: list[int], confidence: float) -> bool:

@@ -11,10 +11,10 @@ import sys
 import pytest
 
 from gtsam_fnlp import FeasibilityOracle, verify_conflict
-from slam_demo.detect import detect
+from slam_demo.detect import _judge, _State, detect
 from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraphFormatError, load
-from slam_demo.nlp import LINK, closure_key
-from slam_demo.pipeline import Run, run
+from slam_demo.nlp import LINK, build_nlp, closure_key
+from slam_demo.pipeline import Run, prepare, run
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -234,3 +234,21 @@ def test_out_of_reach_stop_flags_the_same_closures(w100_heavy: Run) -> None:
     converged = detect(w100_heavy.graph, solver={"lm": {"stop_out_of_reach": False}})
     assert converged.flagged == w100_heavy.detection.flagged
     assert converged.solves == w100_heavy.detection.solves
+
+
+def test_one_significant_failure_distrusts_and_blames_a_wrong_closure() -> None:
+    """A wrong closure whose first cycle fails far beyond the stricter confidence is distrusted on that cycle
+    alone, and blamed for it; an inlier's cycle passes."""
+    graph, planted = prepare("w100.graph", outliers=1, seed=0)
+    assert planted is not None
+    (wrong,) = planted
+    state = _State(graph, build_nlp(graph))
+    for n in graph.loop_closures:
+        if n != wrong:
+            state.trust(n)
+    hops, failed, distrust = _judge(state, wrong, 100, 3)
+    assert (hops, len(failed), distrust) == (0, 1, True)
+    assert state.singled == {wrong}
+    inlier = next(n for n in graph.loop_closures if n != wrong)
+    state.untrust(inlier)
+    assert _judge(state, inlier, 100, 3)[0] > 0
