@@ -104,6 +104,7 @@ class FeasibilityOracle:
         warm_start: bool = False,
         screen: bool = False,
         max_solves: int | None = None,
+        keep_failed: bool = False,
     ) -> None:
         self.nlp = nlp
         self.max_solves = max_solves  # a budget: the solve after the last one allowed raises SolveBudgetError
@@ -126,6 +127,9 @@ class FeasibilityOracle:
         self._infeasible = _SubsetIndex()  # confirmed by the full solve
         self._provisional = _SubsetIndex()  # infeasible by the first run alone
         self._stuck: dict[frozenset[int], SolveResult] = {}  # best failed result per set (local restarts only)
+        # With `keep_failed`, where each set's last failed solve ended (`failed_values`): a start for a question about
+        # that set at another level, which LM need not climb down to again
+        self._failed_at: dict[frozenset[int], gtsam.Values] | None = {} if keep_failed else None
         self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
         # sets answered infeasible, then solved by their confirmation or verification: LM's warm start fails there
         self._refuted: list[frozenset[int]] = []
@@ -534,6 +538,8 @@ class FeasibilityOracle:
         )
         if not result.feasible and self.config.restarts.hops is not None:
             self._stuck[component] = result
+        if not result.feasible and self._failed_at is not None:
+            self._failed_at[component] = result.values
         if result.feasible or not provisional:
             self.record(component, result.feasible)
         else:
@@ -546,6 +552,10 @@ class FeasibilityOracle:
             if self._start is not None:
                 self._start.update(result.values)
         return result.feasible
+
+    def failed_values(self, variables: Iterable[int]) -> gtsam.Values | None:
+        """Where the last failed solve of exactly this set ended (None: none, or not kept: `keep_failed`)."""
+        return None if self._failed_at is None else self._failed_at.get(frozenset(variables))
 
     def feasible_supersets(self, variables: Iterable[int]) -> list[frozenset[int]]:
         """Sets solved feasible that contain `variables`: each one's solution, restricted, is a witness."""

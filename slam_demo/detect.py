@@ -45,6 +45,7 @@ from typing import Any
 
 from gtsam_fnlp import ChiSquareCriterion, Conflict, ConflictStats, FactoredNLP, FeasibilityOracle
 from gtsam_fnlp.extract import deletion_filter
+from gtsam_fnlp.solver import solve_component
 from slam_demo.hitting import HittingSet, minimum_hitting_set
 from slam_demo.io import LOOP_CLOSURE, ODOMETRY, PoseGraph
 from slam_demo.nlp import build_nlp, closure_key, plain_nlp
@@ -75,7 +76,8 @@ class _State:
 
     def __init__(self, graph: PoseGraph, nlp: FactoredNLP) -> None:
         self.graph, self.nlp = graph, nlp
-        self.oracle = FeasibilityOracle(nlp, infer=False)  # inference scans every answer: O(n) per call
+        # inference scans every answer: O(n) per call; a failed cycle's values start its significance solve
+        self.oracle = FeasibilityOracle(nlp, infer=False, keep_failed=True)
         self.search = TrustedGraph(graph.keys, [(e.i, e.j) for e in graph.edges])
         self.trusted = self.search.adjacency  # pose -> poses it shares a trusted edge with
         self.via: dict[tuple[int, int], list[int]] = {}  # pose pair -> trusted edges joining it
@@ -152,12 +154,13 @@ class _State:
         return any(not self._consistent_at(c, strict) for c in failed)
 
     def _consistent_at(self, conflict: frozenset[int], strict: ChiSquareCriterion) -> bool:
-        """Whether a failed cycle passes the test at a stricter confidence: solved once per cycle and confidence,
-        counted in `extra_solves`."""
+        """Whether a failed cycle passes the test at a stricter confidence: solved once per cycle and confidence from
+        where its failed solve ended (LM need not descend again), counted in `extra_solves`."""
         found = self._strict_answers.get((conflict, strict.confidence))
         if found is None:
             config = self.nlp.config.replace(criterion=strict)
-            found = self._strict_answers[(conflict, strict.confidence)] = self.nlp.solve(conflict, config).feasible
+            result = solve_component(self.nlp, sorted(conflict), config, warm=self.oracle.failed_values(conflict))
+            found = self._strict_answers[(conflict, strict.confidence)] = result.feasible
             self.extra_solves += 1
         return found
 

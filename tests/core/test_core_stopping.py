@@ -7,7 +7,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from gtsam_fnlp import ChiSquareCriterion, FactoredNLP, LMConfig, RestartConfig, SolverConfig
+from gtsam_fnlp import ChiSquareCriterion, FactoredNLP, FeasibilityOracle, LMConfig, RestartConfig, SolverConfig
 from gtsam_fnlp.solver import solve_component
 
 
@@ -51,3 +51,17 @@ def test_restarts_are_never_stopped_out_of_reach() -> None:
     plain = solve_component(nlp, list(nlp.keys), _config(False, restarts=1), runs=[1])
     ruled = solve_component(nlp, list(nlp.keys), _config(True, restarts=1), runs=[1])
     assert ruled.iterations == plain.iterations
+
+
+def test_the_oracle_keeps_where_a_failed_solve_ended_when_asked() -> None:
+    nlp = _ring(12, 2.0)
+    nlp.config = _config(True)
+    kept = FeasibilityOracle(nlp, infer=False, keep_failed=True)
+    assert not kept.is_feasible(nlp.keys)
+    ended = kept.failed_values(nlp.keys)
+    assert ended is not None and set(ended.keys()) == set(nlp.keys)
+    assert nlp.subgraph(nlp.induced_constraints()).error(ended) < nlp.subgraph(nlp.induced_constraints()).error(
+        nlp.values
+    )
+    assert FeasibilityOracle(nlp, infer=False).failed_values(nlp.keys) is None
+    assert kept.failed_values(nlp.keys[:3]) is None  # a set never solved
