@@ -53,7 +53,7 @@ class Case:
     mode: str
     seed: int
     group_size: int = 5
-    per_axis: bool = False  # the noise calibrated per whitened axis too (`slam_demo.axes`)
+    per_axis: bool | None = None  # the noise calibrated per whitened axis too (`slam_demo.axes`; None: where it can)
 
     def inject(self) -> dict:
         """`prepare`'s outlier arguments for this case's mode."""
@@ -68,7 +68,7 @@ def cases(
     modes: Iterable[str],
     seeds: int,
     group_size: int = 5,
-    per_axis: bool = False,
+    per_axis: bool | None = None,
 ) -> list[Case]:
     """The plan: graphs × rates × modes × seeds 0..seeds-1, small graphs first."""
     return [Case(g, r, m, s, group_size, per_axis) for g in graphs for r in rates for m in modes for s in range(seeds)]
@@ -270,8 +270,16 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--group-size", type=int, default=5, help="wrong closures per group in mode 'grouped'")
     parser.add_argument("--gnc-limit", type=float, default=120.0, help="seconds GNC may run per case")
     parser.add_argument("--no-gnc", action="store_true", help="run ours only")
-    parser.add_argument(
-        "--per-axis", action="store_true", help="calibrate each whitened axis's noise too (slam_demo.axes)"
+    axes = parser.add_mutually_exclusive_group()
+    axes.add_argument(
+        "--per-axis",
+        dest="per_axis",
+        action="store_const",
+        const=True,
+        help="calibrate each whitened axis's noise too, on every graph (default: where the graph has the redundancy)",
+    )
+    axes.add_argument(
+        "--one-scale", dest="per_axis", action="store_const", const=False, help="one noise scale for every axis"
     )
     parser.add_argument("--confidence", type=float, default=0.99, help="chi-square confidence of both methods")
     parser.add_argument("--out", default="out/slam_bench", help="directory for slam_bench.json and slam_bench.png")

@@ -25,7 +25,9 @@ One scale for all axes and kinds: per-axis medians of fitted residuals are not a
 estimator (an axis that is tightened is fitted better, and the iteration ran away: sphere2500's
 z translation went to 1e-5); a scale from short odometry cycles measures the odometry's noise
 only (w100: 0.026, a third of the closures' χ²). So one scale leaves a file's anisotropy as it is;
-`calibrated(per_axis=True)` then estimates it, each axis against its own redundancy (`slam_demo.axes`).
+`calibrated` then estimates it, each axis against its own redundancy (`slam_demo.axes`), wherever the
+sample has the redundancy for it (`per_axis_by_default`): sphere2500's stated anisotropy is wrong, and
+under one scale the detector flags its polar inliers (docs/slam.md).
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ from slam_demo.outliers import optimised
 KERNEL_WIDTH = 3.0  # Cauchy width, in (scaled) sigmas
 PASS_ITERATIONS = 30  # LM cap of one reweighted pass (the next starts where it ended)
 WINDOW_POSES = 3000  # graphs with more poses are calibrated on their first WINDOW_POSES poses
+# Per-axis calibration by default from this many redundant edges (E − V + 1) of the calibration sample on: w100 has
+# 201 and reads P = R = 1.00 with it, the 4-pose toy graph has 2, and its per-axis factors flag an inlier per outlier
+AXIS_MIN_REDUNDANCY = 100
 
 
 def window(graph: PoseGraph, poses: int = WINDOW_POSES) -> PoseGraph:
@@ -119,9 +124,19 @@ def _refit(graph: PoseGraph, scale: float, values: gtsam.Values) -> tuple[float,
     return float(min(1e3, max(scale * math.sqrt(total / dof), 1e-6))), fitted
 
 
-def calibrated(graph: PoseGraph, scale: float | None = None, per_axis: bool = False) -> PoseGraph:
+def per_axis_by_default(graph: PoseGraph) -> bool:
+    """Whether `calibrated` estimates each axis too when not told: where the calibration sample has at least
+    AXIS_MIN_REDUNDANCY redundant edges, so that every axis's variance component rests on enough of them."""
+    sample = calibration_sample(graph)
+    return len(sample.edges) - len(sample.keys) + 1 >= AXIS_MIN_REDUNDANCY
+
+
+def calibrated(graph: PoseGraph, scale: float | None = None, per_axis: bool | None = None) -> PoseGraph:
     """`graph` with every edge's σ multiplied by `scale` (estimated by `noise_scale` when None), then with
-    `per_axis` each whitened axis by its variance component (`slam_demo.axes`), estimated on the same window."""
+    `per_axis` each whitened axis by its variance component (`slam_demo.axes`), estimated on the same window
+    (None: `per_axis_by_default`)."""
+    if per_axis is None:
+        per_axis = per_axis_by_default(graph)
     s, fit = fit_scale(graph) if scale is None else (scale, None)
     out = _apply(graph, s)
     meta = {**graph.meta, "noise_scale": s}

@@ -32,7 +32,7 @@ def prepare(
     mode: str = "random",
     group_size: int = 1,
     spread: float = 0.3,
-    per_axis: bool = False,
+    per_axis: bool | None = None,
 ) -> tuple[PoseGraph, tuple[int, ...] | None]:
     """Load `source`, plant `outliers` wrong closures (None when 0) and calibrate the noise (`per_axis`: see
     `slam_demo.axes`)."""

@@ -13,7 +13,7 @@ from slam_demo.outliers import anchored, optimised
 def test_probed_leverage_matches_the_exact_hat_matrix() -> None:
     """On w100, each axis's Σ(1 − h_ii) from the Rademacher probes is within 3 % of the exact one, so the step
     `_components` takes equals √(Σ r² / redundancy) computed from the dense hat matrix."""
-    graph = calibrated(load("w100.graph"))
+    graph = calibrated(load("w100.graph"), per_axis=False)
     values = optimised(graph)
     A, b = anchored(graph, values).linearize(values).jacobian()
     H = A @ np.linalg.solve(A.T @ A, A.T)
@@ -27,7 +27,7 @@ def test_probed_leverage_matches_the_exact_hat_matrix() -> None:
 def test_axis_factors_reach_their_fixed_point_on_a_cut_of_sphere2500() -> None:
     """After calibration each whitened axis's Σ r² equals its redundancy (the next step is 1 within 2 %), and
     the factors are far from 1: the file's stated anisotropy does not match its residuals."""
-    graph = calibrated(window(load("sphere2500.txt"), 500))
+    graph = calibrated(window(load("sphere2500.txt"), 500), per_axis=False)
     factors = axis_factors(graph, optimised(graph))
     scaled = axis_scaled(graph, factors)
     step = _components(scaled, optimised(scaled), np.random.default_rng(1))
@@ -46,3 +46,12 @@ def test_lone_failures_distrust_only_when_as_significant_as_three() -> None:
     result = detect(calibrated(injection.graph, per_axis=True))
     assert precision_recall(result.flagged, injection.outliers) == (1.0, 1.0)
     assert not result.untested and result.consistent_after
+
+
+def test_per_axis_is_the_default_where_the_graph_has_the_redundancy() -> None:
+    from slam_demo.noise import per_axis_by_default
+
+    assert per_axis_by_default(load("w100.graph"))  # 201 redundant edges
+    assert not per_axis_by_default(load("noisyToyGraph.txt"))  # 2
+    assert "axis_scales" in calibrated(load("w100.graph")).meta
+    assert "axis_scales" not in calibrated(load("noisyToyGraph.txt")).meta
