@@ -19,7 +19,7 @@ from gtsam_fnlp import FileFormatError
 
 ODOMETRY = "odometry"
 LOOP_CLOSURE = "loop_closure"
-DATASETS = ("w100.graph", "w10000.graph", "noisyToyGraph.txt", "sphere2500.txt", "pose3example.txt")
+DATASETS = ("w100.graph", "w10000.graph", "w20000.txt", "noisyToyGraph.txt", "sphere2500.txt", "pose3example.txt")
 
 # record tag -> (2D or 3D, number of numeric fields after the tag, is a vertex)
 _RECORDS: dict[str, tuple[int, int, bool]] = {
@@ -40,6 +40,10 @@ _INFO_DIAGONAL = {
     "EDGE_SE3:QUAT": (0, 6, 11, 15, 18, 20),
     "EDGE3": (0, 6, 11, 15, 18, 20),
 }
+# EDGE2 files come in both orders: w10000.graph's matrices are in TORO's, w20000.txt's in g2o's. A file whose every
+# EDGE2 line has a positive diagonal in TORO's order is read in it, else in g2o's if that holds; either way as gtsam's
+# load2D reads EDGE2 by default, the entries as a covariance (its NoiseFormatGRAPH; NoiseFormatCOV for g2o's order).
+_G2O_ORDER = (0, 3, 5)
 
 
 class PoseGraphFormatError(FileFormatError):
@@ -122,9 +126,12 @@ def resolve(name_or_path: str) -> str:
         ) from exc
 
 
-def validate(path: str) -> tuple[int, list[str]]:
-    """Check every line of a pose-graph file; return its dimension (2 or 3) and record tags seen."""
+def validate(path: str) -> tuple[int, list[str], bool]:
+    """Check every line of a pose-graph file; return its dimension (2 or 3), the record tags seen, and whether
+    its EDGE2 matrices are in g2o's order (`_G2O_ORDER`)."""
     dim: int | None = None
+    toro_bad: str | None = None  # the first EDGE2 line whose diagonal is not positive in TORO's order
+    g2o_bad: str | None = None  # ... in g2o's
     vertices: set[int] = set()
     edges: list[tuple[int, int, int]] = []
     tags: list[str] = []
@@ -169,26 +176,36 @@ def validate(path: str) -> tuple[int, list[str]]:
                 if i == j:
                     raise PoseGraphFormatError(f"{where}: edge {i}-{j} connects a pose to itself")
                 info = numbers[-21:] if rdim == 3 else numbers[-6:]
-                if any(info[d] <= 0.0 for d in _INFO_DIAGONAL[tag]):
-                    raise PoseGraphFormatError(f"{where}: information matrix of edge {i}-{j} is not positive definite")
+                bad = f"{where}: information matrix of edge {i}-{j} is not positive definite"
+                if tag != "EDGE2" and any(info[d] <= 0.0 for d in _INFO_DIAGONAL[tag]):
+                    raise PoseGraphFormatError(bad)
+                if tag == "EDGE2" and toro_bad is None and any(info[d] <= 0.0 for d in _INFO_DIAGONAL[tag]):
+                    toro_bad = bad
+                if tag == "EDGE2" and g2o_bad is None and any(info[d] <= 0.0 for d in _G2O_ORDER):
+                    g2o_bad = bad
                 edges.append((lineno, i, j))
             tags.append(tag)
     if dim is None or not edges:
         raise PoseGraphFormatError(f"{path}: no pose-graph edges found")
+    if toro_bad is not None and g2o_bad is not None:
+        raise PoseGraphFormatError(f"EDGE2 matrices fit neither order: in TORO's, {toro_bad}; in g2o's, {g2o_bad}")
     if vertices:
         for lineno, i, j in edges:
             missing = [k for k in (i, j) if k not in vertices]
             if missing:
                 raise PoseGraphFormatError(f"{path}:{lineno}: edge {i}-{j} uses undefined vertex {missing[0]}")
-    return dim, sorted(set(tags))
+    return dim, sorted(set(tags)), toro_bad is not None
 
 
 def load(name_or_path: str) -> PoseGraph:
     """Validate, then parse with gtsam (load2D / readG2o / load3D); compose missing initial poses."""
     path = resolve(name_or_path)
-    dim, tags = validate(path)
-    if dim == 2:
-        graph, values = gtsam.readG2o(path, False) if "EDGE_SE2" in tags else gtsam.load2D(path)
+    dim, tags, g2o_order = validate(path)
+    if dim == 2 and "EDGE_SE2" in tags:
+        graph, values = gtsam.readG2o(path, False)
+    elif dim == 2:
+        noise = gtsam.NoiseFormat.NoiseFormatCOV if g2o_order else gtsam.NoiseFormat.NoiseFormatAUTO
+        graph, values = gtsam.load2D(path, None, 0, False, True, noise)
     else:
         graph, values = gtsam.readG2o(path, True) if "EDGE_SE3:QUAT" in tags else gtsam.load3D(path)
     edges = []

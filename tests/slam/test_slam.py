@@ -252,3 +252,19 @@ def test_one_significant_failure_distrusts_and_blames_a_wrong_closure() -> None:
     inlier = next(n for n in graph.loop_closures if n != wrong)
     state.untrust(inlier)
     assert _judge(state, inlier, 100, 3)[0] > 0
+
+
+def test_edge2_information_in_either_order(tmp_path) -> None:
+    """EDGE2 files store their matrix in TORO's order (w10000.graph) or in g2o's (w20000.txt); the order in which
+    every diagonal is positive is the file's, read as gtsam reads EDGE2 (a covariance), and a line positive in
+    neither is named."""
+    path = tmp_path / "g2o_order.txt"
+    path.write_text("EDGE2 0 1 1 0 0 4 0 0 4 0 100\nEDGE2 1 2 1 0 0 4 0 0 4 0 100\n", encoding="utf-8")
+    graph = load(str(path))
+    assert [list(e.noise.sigmas()) for e in graph.edges] == [[2.0, 2.0, 10.0]] * 2
+    path.write_text("EDGE2 0 1 1 0 0 4 0 4 100 0 0\n", encoding="utf-8")  # TORO: xx xy yy tt xt yt
+    assert list(load(str(path)).edges[0].noise.sigmas()) == [2.0, 2.0, 10.0]
+    path.write_text("EDGE2 0 1 1 0 0 4 0 4 100 0 0\nEDGE2 1 2 1 0 0 4 0 0 4 0 100\nEDGE2 2 3 1 0 0 0 0 0 1 0 1\n")
+    with pytest.raises(PoseGraphFormatError, match=r"neither order: in TORO's, .*:2: .* edge 1-2 .*; in g2o's, .*:1:"):
+        load(str(path))
+    assert len(load("w20000.txt").loop_closures) == 6771
