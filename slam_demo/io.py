@@ -19,7 +19,7 @@ from gtsam_fnlp import FileFormatError
 
 ODOMETRY = "odometry"
 LOOP_CLOSURE = "loop_closure"
-DATASETS = ("w100.graph", "w10000.graph", "w20000.txt", "noisyToyGraph.txt", "sphere2500.txt", "pose3example.txt")
+DATASETS = ("w100.graph", "w10000.graph", "noisyToyGraph.txt", "sphere2500.txt", "pose3example.txt")
 
 # record tag -> (2D or 3D, number of numeric fields after the tag, is a vertex)
 _RECORDS: dict[str, tuple[int, int, bool]] = {
