@@ -16,20 +16,11 @@ import json
 import time
 from typing import Any
 
+from gtsam_fnlp.registry import option_value
 from slam_demo.detect import detect
 from slam_demo.io import load
 from slam_demo.noise import calibrated, window
 from slam_demo.outliers import inject_outliers, precision_recall
-
-
-def _value(text: str) -> Any:
-    lowered = text.lower()
-    if lowered in ("true", "false"):
-        return lowered == "true"
-    try:
-        return int(text)
-    except ValueError:
-        return float(text)
 
 
 def parse_change(items: list[str]) -> dict[str, Any]:
@@ -39,7 +30,7 @@ def parse_change(items: list[str]) -> dict[str, Any]:
         name, _, value = item.partition("=")
         if not value:
             raise SystemExit(f"--change wants NAME=VALUE, got {item!r}")
-        out[name] = _value(value)
+        out[name] = option_value(value)
     return out
 
 

@@ -304,9 +304,8 @@ class FactoredNLP:
     def unwhitened_errors(self, factors: Sequence[int], values: gtsam.Values) -> list[np.ndarray]:
         """Each constraint's unwhitened residual at `values`, in `factors`' order (a batch evaluates once)."""
         single, groups = self._grouped(factors)
-        factor = (
-            self._factors
-        )  # a noise-model factor each (checked when the NLP is built); the stubs say NonlinearFactor
+        # a noise-model factor each (checked when the NLP is built); the stubs say NonlinearFactor
+        factor = self._factors
         out: dict[int, np.ndarray] = {i: np.asarray(factor[i].unwhitenedError(values)) for i in single}  # type: ignore[attr-defined]
         for members in groups:
             if len(members) == 1:

@@ -126,10 +126,10 @@ class FeasibilityOracle:
         self._feasible: list[frozenset[int]] = []
         self._infeasible = _SubsetIndex()  # confirmed by the full solve
         self._provisional = _SubsetIndex()  # infeasible by the first run alone
-        self._stuck: dict[frozenset[int], SolveResult] = {}  # best failed result per set (local restarts only)
-        # With `keep_failed`, where each set's last failed solve ended (`failed_values`): a start for a question about
-        # that set at another level, which LM need not climb down to again
-        self._failed_at: dict[frozenset[int], gtsam.Values] | None = {} if keep_failed else None
+        # The best failed result per set: the base of local restarts, and with `keep_failed` where a set's failed solve
+        # ended (`failed_values`), a start for a question about that set at another level that LM need not descend to
+        self._keep_failed = keep_failed
+        self._stuck: dict[frozenset[int], SolveResult] = {}
         self._verified: set[frozenset[int]] = set()  # conflicts that failed their verification restarts too
         # sets answered infeasible, then solved by their confirmation or verification: LM's warm start fails there
         self._refuted: list[frozenset[int]] = []
@@ -536,10 +536,8 @@ class FeasibilityOracle:
         result = solve_component(
             self.nlp, sorted(component), self.config, self._start, runs, self._stuck.get(component), start_cap
         )
-        if not result.feasible and self.config.restarts.hops is not None:
+        if not result.feasible and (self._keep_failed or self.config.restarts.hops is not None):
             self._stuck[component] = result
-        if not result.feasible and self._failed_at is not None:
-            self._failed_at[component] = result.values
         if result.feasible or not provisional:
             self.record(component, result.feasible)
         else:
@@ -554,8 +552,9 @@ class FeasibilityOracle:
         return result.feasible
 
     def failed_values(self, variables: Iterable[int]) -> gtsam.Values | None:
-        """Where the last failed solve of exactly this set ended (None: none, or not kept: `keep_failed`)."""
-        return None if self._failed_at is None else self._failed_at.get(frozenset(variables))
+        """Where the best failed solve of exactly this set ended (None: none, or not kept: `keep_failed`)."""
+        stuck = self._stuck.get(frozenset(variables))
+        return None if stuck is None else stuck.values
 
     def feasible_supersets(self, variables: Iterable[int]) -> list[frozenset[int]]:
         """Sets solved feasible that contain `variables`: each one's solution, restricted, is a witness."""

@@ -496,7 +496,8 @@ def solve_component(
         best = (Verdict(False, stuck.worst_constraint, stuck.worst_score), stuck.error, stuck.values.extract(keys))
     iterations = used_runs = 0
     for run in range(1 + config.restarts.count) if runs is None else runs:
-        cap = config.lm.restart_iterations
+        # restarts and starts of their own begin far away, where LM may speed up late: never stopped out of reach
+        cap, out_of_reach = config.lm.restart_iterations, False
         if isinstance(run, gtsam.Values):
             start_values = run.extract(keys)
             cap = cap if start_cap is None else start_cap
@@ -512,10 +513,7 @@ def solve_component(
             rng = _seed_for(config, keys, run)
             start_values = perturbed(initial, keys, restart_scale(config, run), rng)
         else:
-            start_values, cap = first, config.lm.max_iterations
-        out_of_reach = (
-            config.lm.stop_out_of_reach and isinstance(run, int) and run == 0
-        )  # a far start may speed up late
+            start_values, cap, out_of_reach = first, config.lm.max_iterations, config.lm.stop_out_of_reach
         result, used = _run_lm(graph, start_values, params, config, cap, out_of_reach)
         iterations += used
         used_runs += 1

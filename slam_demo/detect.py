@@ -85,9 +85,8 @@ class _State:
         self.by_key: dict[int, list[int]] = {}
         self.costs: list[ConflictStats] = []
         self.odometry: set[tuple[int, int]] = set()  # pose pairs joined by odometry (always trusted)
-        self._strict_answers: dict[
-            tuple[frozenset[int], float], bool
-        ] = {}  # (cycle, confidence) -> passes, for `significant`
+        # (cycle, confidence) -> whether it passes there, for `significant`
+        self._strict_answers: dict[tuple[frozenset[int], float], bool] = {}
         self.extra_solves = 0  # solves outside the oracle (`_consistent_at`), counted in the detection's solves
         self.singled: set[int] = set()  # closures distrusted by fewer than `cycles` failures, as significant together
         for n, e in enumerate(graph.edges):
@@ -224,7 +223,7 @@ def detect(
     # A closure distrusted on fewer cycles has no other conflict of its own to be hit through:
     # it is blamed for its failures, as the closure their significance was tested on.
     confirmed = [s & distrusted for s in sets if s & distrusted]
-    confirmed += [frozenset((n,)) for n in sorted(state.singled & distrusted)]
+    confirmed += [frozenset((n,)) for n in sorted(state.singled)]  # each of them is distrusted
     hitting = minimum_hitting_set(confirmed)
     flagged = sorted(hitting.chosen)
     consistent = _consistent_without(graph, flagged, confidence)

@@ -177,12 +177,12 @@ def validate(path: str) -> tuple[int, list[str], bool]:
                     raise PoseGraphFormatError(f"{where}: edge {i}-{j} connects a pose to itself")
                 info = numbers[-21:] if rdim == 3 else numbers[-6:]
                 bad = f"{where}: information matrix of edge {i}-{j} is not positive definite"
-                if tag != "EDGE2" and any(info[d] <= 0.0 for d in _INFO_DIAGONAL[tag]):
+                positive = all(info[d] > 0.0 for d in _INFO_DIAGONAL[tag])
+                if tag != "EDGE2" and not positive:
                     raise PoseGraphFormatError(bad)
-                if tag == "EDGE2" and toro_bad is None and any(info[d] <= 0.0 for d in _INFO_DIAGONAL[tag]):
-                    toro_bad = bad
-                if tag == "EDGE2" and g2o_bad is None and any(info[d] <= 0.0 for d in _G2O_ORDER):
-                    g2o_bad = bad
+                if tag == "EDGE2":  # either order may be the file's: the first line each one fails is kept
+                    toro_bad = toro_bad or (None if positive else bad)
+                    g2o_bad = g2o_bad or (None if all(info[d] > 0.0 for d in _G2O_ORDER) else bad)
                 edges.append((lineno, i, j))
             tags.append(tag)
     if dim is None or not edges:
