@@ -324,8 +324,8 @@ class FeasibilityOracle:
         left = set(s - refuted)
         for solved, witness in sorted(self._witnesses.items(), key=lambda item: -len(item[0] & left)):
             taken = sorted(solved & left)
-            if not taken:
-                break
+            if not taken:  # all it would give is taken already; a later, smaller set may still give the rest
+                continue
             start.update(witness.extract(taken))
             left.difference_update(taken)
         return [start]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
+import pytest
 
 from gtsam_fnlp import (
     FactoredNLP,
@@ -569,3 +570,25 @@ def test_a_failed_search_solve_is_tried_again_with_a_refuted_set_at_its_solution
     assert oracle.search([1, 2], _plain_search)  # run again: a set was refuted inside where it stalled
     witness = oracle.witness([1, 2])
     assert witness is not None and nlp.config.criterion.judge(nlp, [0, 1], witness).feasible
+
+
+def _at(key: int, target: float) -> gtsam.CustomFactor:
+    """x = target."""
+    return custom_factor(
+        "At", [key], [read_vector], [1], lambda x: (np.array([x[0] - target]), [np.array([[1.0]])]), iso(1)
+    )
+
+
+def test_a_refuted_start_takes_the_rest_from_every_solved_set_that_still_gives_some() -> None:
+    """{1} refuted inside {1..5}; solved sets {2,3,4}, {3,4,6} and {5}, in that order of overlap with {2..5}. After
+    {2,3,4}, {3,4,6} gives nothing new, and x5 must still come from {5}'s solution (2.0), not stay at its initial 1.0."""
+    nlp = _nlp(_stuck_at_start(1), _equal(2, 3), _equal(3, 4), _equal(4, 6), _at(5, 2.0))
+    nlp.config = SolverConfig(restarts=RestartConfig(count=0))
+    oracle = FeasibilityOracle(nlp, screen=True)
+    assert not oracle.is_feasible([1]) and not oracle.confirm([1])  # refuted by a verification restart
+    for solved in ([2, 3, 4], [3, 4, 6], [5]):
+        assert oracle.is_feasible(solved)
+
+    (start,) = oracle._refuted_start(frozenset({1, 2, 3, 4, 5}))
+    assert start.atVector(5)[0] == pytest.approx(2.0, abs=1e-6)
+    assert start.atVector(1)[0] == pytest.approx(oracle.witness([1]).atVector(1)[0])
