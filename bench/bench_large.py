@@ -25,14 +25,19 @@ from manip_factors.generate import Setting, random_scene, random_sequence
 LARGE = Setting("large", blocks=6, robots=4, tables=4, min_length=12, max_length=14)
 
 
+def large_plan(seed: int) -> tuple[Any, list[Any]]:
+    """The scene and plan of large plan `seed`."""
+    rng = np.random.default_rng([seed, sum(map(ord, LARGE.name))])
+    scene = random_scene(LARGE, rng, seed=seed)
+    return scene, random_sequence(scene, int(rng.integers(LARGE.min_length, LARGE.max_length + 1)), rng)
+
+
 def _plan(seed: int, method: str, options: dict[str, Any], out: Any) -> None:
     from gtsam_fnlp import FeasibilityOracle, find_conflicts
     from gtsam_fnlp.errors import FnlpError
     from manip_factors.builder import build_nlp
 
-    rng = np.random.default_rng([seed, sum(map(ord, LARGE.name))])
-    scene = random_scene(LARGE, rng, seed=seed)
-    actions = random_sequence(scene, int(rng.integers(LARGE.min_length, LARGE.max_length + 1)), rng)
+    scene, actions = large_plan(seed)
     start = time.perf_counter()
     nlp = build_nlp(scene, actions)
     row: dict[str, Any] = {

@@ -14,6 +14,7 @@ was, or with backtracking sends it back to the keyframe before, to that keyframe
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
+from itertools import islice
 
 import gtsam
 import numpy as np
@@ -27,15 +28,25 @@ from manip_factors.robot import panda_arm
 
 ARM_DRAWS = 6  # configurations of keyframe t's acting robots drawn within their joint limits: other IK branches
 REDRAWS = 6  # Gaussian redraws of a keyframe's variables, std cycling through 1, 2, 3 x the config's perturbation
+# Starts a keyframe gets in `grown_search`, the probe. Its list grows by six per hold (three turns from each of two
+# bases), and each start is a solve of the whole prefix: on 44 plans the probe's keyframes that solve did so by their
+# fifth start, while one that none solved tried 26 (python bench/studies/bench_probe_starts.py, docs/verification.md).
+PROBE_STARTS = 8
 
 
 def keyframe_search(
-    nlp: FactoredNLP, keys: Sequence[int], solve: Solve, thorough: bool = True, backtracks: int = 0
+    nlp: FactoredNLP,
+    keys: Sequence[int],
+    solve: Solve,
+    thorough: bool = True,
+    backtracks: int = 0,
+    starts_per_keyframe: int | None = None,
 ) -> bool:
     """True iff G[keys] is solved prefix by prefix of its keyframes (`Search`, the module's doc).
 
     Not `thorough` (`grown_search`), a prefix gets no Gaussian redraws: only the solved keyframes with the new one at
-    the warm start, with the robots where they were, and with the held blocks turned. With `backtracks` > 0, a
+    the warm start, with the robots where they were, and with the held blocks turned. `starts_per_keyframe` caps the
+    starts each prefix gets, in their order (None: all of them). With `backtracks` > 0, a
     keyframe that no start solves sends the search back to the keyframe before it, which goes on to its next start
     (an earlier choice, a grasp face say, can make a later step impossible), that many times in all.
     """
@@ -53,7 +64,7 @@ def keyframe_search(
             return True
         prefix = sorted(k for k in keys if steps[k] <= frames[i])
         new = [k for k in prefix if steps[k] == frames[i]]
-        for start in _starts(nlp, prefix, new, solution, steps, thorough):
+        for start in islice(_starts(nlp, prefix, new, solution, steps, thorough), starts_per_keyframe):
             found = solve(prefix, start, fresh)
             if found is None:
                 continue
@@ -174,9 +185,10 @@ def _acting(nlp: FactoredNLP, new: list[int]) -> list[int]:
 
 
 def grown_search(nlp: FactoredNLP, keys: Sequence[int], solve: Solve) -> bool:
-    """The keyframe search without its Gaussian redraws: a lighter `SolverConfig.verify.search`.
+    """The keyframe search without its Gaussian redraws, at most `PROBE_STARTS` starts a keyframe: the probe
+    (`SolverConfig.policy.probe`), a search of most of a plan that must stay cheap where the plan is infeasible.
 
     A conflict's earlier keyframes are feasible without its last, so growing it from their solution costs a few
     short solves. It lets through fakes that the thorough search solves by a redraw (docs/verification.md).
     """
-    return keyframe_search(nlp, keys, solve, thorough=False)
+    return keyframe_search(nlp, keys, solve, thorough=False, starts_per_keyframe=PROBE_STARTS)
