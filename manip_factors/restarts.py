@@ -15,7 +15,9 @@ import gtsam
 import numpy as np
 
 from gtsam_fnlp import FactoredNLP
+from manip_factors.constraints import pose_diff_gripper
 from manip_factors.robot import panda_arm
+from manip_factors.warmstart import ik
 
 
 def restart_sampler(nlp: FactoredNLP, keys: Sequence[int], rng: np.random.Generator) -> gtsam.Values:
@@ -43,12 +45,14 @@ QUARTER_TURNS = (1, 2, 3)  # the other grasp faces about a block's vertical axis
 def grasp_turns(nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]:
     """Verification starts (`SolverConfig.verify.starts`): the initial values with the grasps of the blocks held in
     G[keys] turned by a quarter, a half and three quarters about the block's z, all blocks alike, then (with more
-    than one block) each block alone; the arms stay at their warm start, for LM to follow the grasp.
+    than one block) each block alone; the arms stay at their warm start, for LM to follow the grasp. Then the same
+    turns with each arm that holds a turned block aimed at it (`arms_aimed`), where G[keys] poses a block in a gripper.
 
     Why: the warm start aims each gripper at one grasp face, and a Gaussian restart almost never turns a grasp by
     90°. An obstacle beside that face made LM call picks infeasible that another face solves: of the labelled
     conflicts of the held-out every-conflict sets labelled without them, these starts solved 6 of 91 (Train), 16 of 76
     (+Blocks), 8 of 62 (+Robots) and 10 of 101 (+Actions) (`bench/tools/verify_labels.py --relabel`, docs/results.md).
+    Where the other face needs the arm in another configuration, LM from the old one follows neither.
     """
     blocks: dict[str, list[int]] = {}  # each held block's relative poses in G[keys]
     for k in sorted(keys):
@@ -65,7 +69,36 @@ def grasp_turns(nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]:
             for k in group:
                 start.update(k, quarter_turned(start.atPose3(k), quarters))
             starts.append(start)
-    return starts
+    aimed = [arms_aimed(nlp, keys, start, group) for start, group in zip(starts, _each_thrice(groups))]
+    return starts + [start for start in aimed if start is not None]
+
+
+def _each_thrice(groups: list[list[int]]) -> list[list[int]]:
+    """Each group once per quarter turn: the group each start of `grasp_turns` turned, in its order."""
+    return [group for group in groups for _ in QUARTER_TURNS]
+
+
+def arms_aimed(
+    nlp: FactoredNLP, keys: Sequence[int], start: gtsam.Values, turned: Sequence[int]
+) -> gtsam.Values | None:
+    """`start` with each arm configuration that poses a block through a `turned` grasp in G[keys] (a PoseDiff or
+    Kin with a gripper parent, X = base ∘ FK(q) ∘ x) solved by IK for that block at that grasp, from where it was;
+    None when G[keys] has no such constraint. An arm posing two turned blocks is aimed at the first."""
+    turned_keys, chosen = set(turned), set(keys)
+    aimed = gtsam.Values(start)
+    moved: set[int] = set()
+    for i in nlp.induced_constraints(chosen):
+        term = nlp.terms.get(i)
+        residual = getattr(term, "residual", None)
+        if getattr(residual, "func", None) is not pose_diff_gripper:
+            continue
+        X, q, x = nlp.constraints[i].keys
+        if x not in turned_keys or q in moved:
+            continue
+        target = start.atPose3(X).compose(start.atPose3(x).inverse())  # the gripper where the turned grasp has it
+        aimed.update(q, ik(residual.keywords["robot"], target, start.atVector(q))[0])
+        moved.add(q)
+    return aimed if moved else None
 
 
 def quarter_turned(grasp: gtsam.Pose3, quarters: int) -> gtsam.Pose3:

@@ -54,7 +54,8 @@ def test_grasp_turns_turn_each_held_block_to_its_other_faces_and_nothing_else() 
     }
     entities = {nlp.variables[k].meta["entity"] for k in held}
     starts = grasp_turns(nlp, keys)
-    assert len(starts) == 3 * (1 + (len(entities) if len(entities) > 1 else 0))
+    turned = 3 * (1 + (len(entities) if len(entities) > 1 else 0))
+    assert len(starts) == 2 * turned  # each turn as it is, then with the arms aimed at it (every hold is in a gripper)
     for n, start in enumerate(starts[:3], start=1):  # every held block alike, a quarter turn more each time
         for k in keys:
             if k in held:
@@ -86,3 +87,63 @@ def test_a_pick_that_another_grasp_face_solves_is_no_conflict() -> None:
     oracle = FeasibilityOracle(nlp, config=LABEL_SOLVER)
     assert not oracle.is_feasible(pick)
     assert oracle.verify(pick) is False and oracle.witness(pick) is not None
+
+
+def test_an_arm_aimed_at_a_turned_grasp_poses_the_block_where_it_was() -> None:
+    """After a turn, each arm that holds a turned block is solved by IK for it: its gripper pose composed with the
+    turned grasp gives the block's pose, which the turned start alone misses by the turn; nothing else moves."""
+    from gtsam_fnlp.factors import Term
+    from manip_factors.constraints import pose_diff_gripper
+    from manip_factors.restarts import arms_aimed, grasp_turns
+
+    nlp = build_nlp(two_arm_scene(), next(iter(FEASIBLE_PLANS.values())))
+    keys = nlp.keys
+    starts = grasp_turns(nlp, keys)
+    plain, aimed = starts[: len(starts) // 2], starts[len(starts) // 2 :]
+    poses = [i for i, term in nlp.terms.items() if isinstance(term, Term) and term.residual.func is pose_diff_gripper]
+    assert poses
+    for turned, start in zip(plain, aimed):
+        moved = [
+            k
+            for k in keys
+            if nlp.variables[k].kind == "robot_q" and not np.array_equal(start.atVector(k), turned.atVector(k))
+        ]
+        assert moved  # some arm was aimed
+        for k in keys:
+            if k not in moved:
+                assert nlp.variables[k].kind == "robot_q" or start.atPose3(k).equals(turned.atPose3(k), 0.0)
+        for i in poses:
+            if nlp.constraints[i].keys[1] in moved:
+                term = nlp.terms[i]
+                before = np.linalg.norm(
+                    term.residual(*(read(turned, k) for read, k in zip(term.readers, term.keys)))[0]
+                )
+                after = np.linalg.norm(term.residual(*(read(start, k) for read, k in zip(term.readers, term.keys)))[0])
+                assert after < 0.1 * before
+    assert arms_aimed(nlp, keys, nlp.values, []) is None  # nothing turned: no arm to aim
+
+
+def test_a_conflict_that_a_turned_grasp_solves_only_with_the_arm_turned_too_is_refuted() -> None:
+    """Train NLP 5400057: its r2 picks b2 beside obstacle o1, and the labeller kept the pick as a 7-variable conflict:
+    LM failed from the warm start, every verification restart and the grasp's other faces with the arm where it was.
+    A quarter turn of the grasp with the arm solved by IK for it is solved, so verification now refutes it."""
+    from gtsam_fnlp import FeasibilityOracle
+    from manip_factors.builder import LABEL_SOLVER
+    from manip_factors.generate import random_problem
+    from manip_factors.restarts import grasp_turns
+
+    nlp = build_nlp(*random_problem("train", 5400057))
+    names = {nlp.variables[k].name: k for k in nlp.keys}
+    pick = [names[n] for n in ("x[b2]@0", "x[o1]@0", "q[r2]@1", "X[b2]@1", "x[b2]@1", "X[o1]@1", "x[o1]@1")]
+
+    def turned_only(nlp, keys):  # the verification starts before arms were aimed: the first half
+        starts = grasp_turns(nlp, keys)
+        return starts[: len(starts) // 2]
+
+    before = FeasibilityOracle(nlp, config=LABEL_SOLVER.replace(verify={"starts": turned_only}))
+    assert not before.is_feasible(pick) and before.verify(pick)  # the old verification let it through
+    oracle = FeasibilityOracle(nlp, config=LABEL_SOLVER)
+    assert not oracle.is_feasible(pick)
+    assert oracle.verify(pick) is False
+    witness = oracle.witness(pick)
+    assert witness is not None and nlp.config.criterion.judge(nlp, nlp.induced_constraints(pick), witness).feasible
