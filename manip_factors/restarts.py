@@ -17,7 +17,7 @@ import numpy as np
 from gtsam_fnlp import FactoredNLP
 from manip_factors.constraints import pose_diff_gripper
 from manip_factors.robot import panda_arm
-from manip_factors.warmstart import ik
+from manip_factors.warmstart import ik, ik_seeds
 
 
 def restart_sampler(nlp: FactoredNLP, keys: Sequence[int], rng: np.random.Generator) -> gtsam.Values:
@@ -42,17 +42,19 @@ def restart_sampler(nlp: FactoredNLP, keys: Sequence[int], rng: np.random.Genera
 QUARTER_TURNS = (1, 2, 3)  # the other grasp faces about a block's vertical axis
 
 
-def grasp_turns(nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]:
+def grasp_turns(nlp: FactoredNLP, keys: Sequence[int], aim: bool = True) -> list[gtsam.Values]:
     """Verification starts (`SolverConfig.verify.starts`): the initial values with the grasps of the blocks held in
     G[keys] turned by a quarter, a half and three quarters about the block's z, all blocks alike, then (with more
-    than one block) each block alone; the arms stay at their warm start, for LM to follow the grasp. Then the same
-    turns with each arm that holds a turned block aimed at it (`arms_aimed`), where G[keys] poses a block in a gripper.
+    than one block) each block alone; the arms stay at their warm start, for LM to follow the grasp. Then, with
+    `aim`, the same turns with each arm that poses a turned block in G[keys] aimed at it by IK (`arms_aimed`), from
+    each of `AIM_SEEDS`.
 
     Why: the warm start aims each gripper at one grasp face, and a Gaussian restart almost never turns a grasp by
     90°. An obstacle beside that face made LM call picks infeasible that another face solves: of the labelled
     conflicts of the held-out every-conflict sets labelled without them, these starts solved 6 of 91 (Train), 16 of 76
     (+Blocks), 8 of 62 (+Robots) and 10 of 101 (+Actions) (`bench/tools/verify_labels.py --relabel`, docs/results.md).
-    Where the other face needs the arm in another configuration, LM from the old one follows neither.
+    Where the other face needs the arm in another configuration, LM from the old one follows neither: two labelled
+    conflicts that the attack proves feasible are solved from a turn with the arm aimed (docs/verification.md).
     """
     blocks: dict[str, list[int]] = {}  # each held block's relative poses in G[keys]
     for k in sorted(keys):
@@ -62,28 +64,33 @@ def grasp_turns(nlp: FactoredNLP, keys: Sequence[int]) -> list[gtsam.Values]:
         return []
     groups = [sorted(k for ks in blocks.values() for k in ks)] + (list(blocks.values()) if len(blocks) > 1 else [])
     initial = nlp.values.extract(sorted(keys))
-    starts = []
+    turns: list[tuple[gtsam.Values, list[int]]] = []  # each start and the keys it turned
     for group in groups:
         for quarters in QUARTER_TURNS:
             start = gtsam.Values(initial)
             for k in group:
                 start.update(k, quarter_turned(start.atPose3(k), quarters))
-            starts.append(start)
-    aimed = [arms_aimed(nlp, keys, start, group) for start, group in zip(starts, _each_thrice(groups))]
-    return starts + [start for start in aimed if start is not None]
+            turns.append((start, group))
+    starts = [start for start, _ in turns]
+    if aim:
+        for seed in AIM_SEEDS:
+            aimed = (arms_aimed(nlp, keys, start, group, seed) for start, group in turns)
+            starts += [start for start in aimed if start is not None]
+    return starts
 
 
-def _each_thrice(groups: list[list[int]]) -> list[list[int]]:
-    """Each group once per quarter turn: the group each start of `grasp_turns` turned, in its order."""
-    return [group for group in groups for _ in QUARTER_TURNS]
+# Where `arms_aimed`'s IK starts: the arm's configuration in the start, and its neutral pose with the base joint
+# turned toward the gripper (`warmstart.ik_seeds`'s second), which can end on another IK branch. Each aimed start
+# costs verification an LM run: on 27 labelled conflicts verification took 1.12x the seconds (docs/verification.md).
+AIM_SEEDS = ("start", "toward")
 
 
 def arms_aimed(
-    nlp: FactoredNLP, keys: Sequence[int], start: gtsam.Values, turned: Sequence[int]
+    nlp: FactoredNLP, keys: Sequence[int], start: gtsam.Values, turned: Sequence[int], seed: str = "start"
 ) -> gtsam.Values | None:
     """`start` with each arm configuration that poses a block through a `turned` grasp in G[keys] (a PoseDiff or
-    Kin with a gripper parent, X = base ∘ FK(q) ∘ x) solved by IK for that block at that grasp, from where it was;
-    None when G[keys] has no such constraint. An arm posing two turned blocks is aimed at the first."""
+    Kin with a gripper parent, X = base ∘ FK(q) ∘ x) solved by IK for that block at that grasp, from `seed` (one of
+    `AIM_SEEDS`); None when G[keys] has no such constraint. An arm posing two turned blocks is aimed at the first."""
     turned_keys, chosen = set(turned), set(keys)
     aimed = gtsam.Values(start)
     moved: set[int] = set()
@@ -95,8 +102,10 @@ def arms_aimed(
         X, q, x = nlp.constraints[i].keys
         if x not in turned_keys or q in moved:
             continue
+        robot = residual.keywords["robot"]
         target = start.atPose3(X).compose(start.atPose3(x).inverse())  # the gripper where the turned grasp has it
-        aimed.update(q, ik(residual.keywords["robot"], target, start.atVector(q))[0])
+        first = start.atVector(q) if seed == "start" else ik_seeds(robot, target, robot.arm.neutral)[1]
+        aimed.update(q, ik(robot, target, first)[0])
         moved.add(q)
     return aimed if moved else None
 

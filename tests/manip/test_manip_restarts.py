@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from manip_factors.builder import build_nlp
 from manip_factors.restarts import restart_sampler
@@ -42,7 +43,7 @@ def test_only_the_given_keys_change() -> None:
 
 
 def test_grasp_turns_turn_each_held_block_to_its_other_faces_and_nothing_else() -> None:
-    from manip_factors.restarts import grasp_turns
+    from manip_factors.restarts import AIM_SEEDS, grasp_turns
 
     nlp = build_nlp(two_arm_scene(), next(iter(FEASIBLE_PLANS.values())))
     keys = nlp.keys
@@ -55,7 +56,8 @@ def test_grasp_turns_turn_each_held_block_to_its_other_faces_and_nothing_else() 
     entities = {nlp.variables[k].meta["entity"] for k in held}
     starts = grasp_turns(nlp, keys)
     turned = 3 * (1 + (len(entities) if len(entities) > 1 else 0))
-    assert len(starts) == 2 * turned  # each turn as it is, then with the arms aimed at it (every hold is in a gripper)
+    # each turn as it is, then with the arms aimed at it from each IK seed (every hold here is in a gripper)
+    assert len(starts) == turned * (1 + len(AIM_SEEDS)) and len(grasp_turns(nlp, keys, aim=False)) == turned
     for n, start in enumerate(starts[:3], start=1):  # every held block alike, a quarter turn more each time
         for k in keys:
             if k in held:
@@ -90,55 +92,65 @@ def test_a_pick_that_another_grasp_face_solves_is_no_conflict() -> None:
 
 
 def test_an_arm_aimed_at_a_turned_grasp_poses_the_block_where_it_was() -> None:
-    """After a turn, each arm that holds a turned block is solved by IK for it: its gripper pose composed with the
-    turned grasp gives the block's pose, which the turned start alone misses by the turn; nothing else moves."""
+    """After a turn, each arm that holds a turned block is solved by IK for it, from each seed: its gripper pose
+    composed with the turned grasp gives the block's pose, which the turned start alone misses by the turn; nothing
+    else moves."""
     from gtsam_fnlp.factors import Term
     from manip_factors.constraints import pose_diff_gripper
-    from manip_factors.restarts import arms_aimed, grasp_turns
+    from manip_factors.restarts import AIM_SEEDS, arms_aimed, grasp_turns, held
 
     nlp = build_nlp(two_arm_scene(), next(iter(FEASIBLE_PLANS.values())))
     keys = nlp.keys
-    starts = grasp_turns(nlp, keys)
-    plain, aimed = starts[: len(starts) // 2], starts[len(starts) // 2 :]
+    turned_keys = [k for k in keys if nlp.variables[k].kind == "object_rel" and held(nlp, k)]
     poses = [i for i, term in nlp.terms.items() if isinstance(term, Term) and term.residual.func is pose_diff_gripper]
     assert poses
-    for turned, start in zip(plain, aimed):
+
+    def residual(i: int, values) -> float:
+        term = nlp.terms[i]
+        return float(np.linalg.norm(term.residual(*(read(values, k) for read, k in zip(term.readers, term.keys)))[0]))
+
+    turned = grasp_turns(nlp, keys, aim=False)[0]  # every held block a quarter turn on
+    for seed in AIM_SEEDS:
+        aimed = arms_aimed(nlp, keys, turned, turned_keys, seed)
+        assert aimed is not None
         moved = [
             k
             for k in keys
-            if nlp.variables[k].kind == "robot_q" and not np.array_equal(start.atVector(k), turned.atVector(k))
+            if nlp.variables[k].kind == "robot_q" and not np.array_equal(aimed.atVector(k), turned.atVector(k))
         ]
         assert moved  # some arm was aimed
-        for k in keys:
-            if k not in moved:
-                assert nlp.variables[k].kind == "robot_q" or start.atPose3(k).equals(turned.atPose3(k), 0.0)
+        assert all(aimed.atPose3(k).equals(turned.atPose3(k), 0.0) for k in keys if nlp.variables[k].kind != "robot_q")
         for i in poses:
             if nlp.constraints[i].keys[1] in moved:
-                term = nlp.terms[i]
-                before = np.linalg.norm(
-                    term.residual(*(read(turned, k) for read, k in zip(term.readers, term.keys)))[0]
-                )
-                after = np.linalg.norm(term.residual(*(read(start, k) for read, k in zip(term.readers, term.keys)))[0])
-                assert after < 0.1 * before
+                assert residual(i, aimed) < 0.1 * residual(i, turned)
     assert arms_aimed(nlp, keys, nlp.values, []) is None  # nothing turned: no arm to aim
 
 
-def test_a_conflict_that_a_turned_grasp_solves_only_with_the_arm_turned_too_is_refuted() -> None:
-    """Train NLP 5400057: its r2 picks b2 beside obstacle o1, and the labeller kept the pick as a 7-variable conflict:
-    LM failed from the warm start, every verification restart and the grasp's other faces with the arm where it was.
-    A quarter turn of the grasp with the arm solved by IK for it is solved, so verification now refutes it."""
+@pytest.mark.parametrize(
+    ("setting", "seed", "conflict"),
+    [
+        ("train", 5400057, ("x[b2]@0", "x[o1]@0", "q[r2]@1", "X[b2]@1", "x[b2]@1", "X[o1]@1", "x[o1]@1")),
+        ("robots", 5200060, ("X[b3]@1", "X[o2]@1", "q[r2]@1", "x[b3]@0", "x[o2]@0", "x[b3]@1", "x[o2]@1")),
+    ],
+)
+def test_a_conflict_that_a_turned_grasp_solves_only_with_the_arm_turned_too_is_refuted(
+    setting: str, seed: int, conflict: tuple[str, ...]
+) -> None:
+    """Train NLP 5400057 (r2 picks b2 beside obstacle o1) and +Robots NLP 5200060 (r2 picks b3 beside o2): the
+    labeller kept each pick as a 7-variable conflict, as LM failed from the warm start, every verification restart
+    and the grasp's other faces with the arm where it was. A turn of the grasp with the arm solved by IK for it
+    (from where it was, or from its neutral pose turned toward the block) is solved, so verification now refutes it."""
     from gtsam_fnlp import FeasibilityOracle
     from manip_factors.builder import LABEL_SOLVER
     from manip_factors.generate import random_problem
     from manip_factors.restarts import grasp_turns
 
-    nlp = build_nlp(*random_problem("train", 5400057))
+    nlp = build_nlp(*random_problem(setting, seed))
     names = {nlp.variables[k].name: k for k in nlp.keys}
-    pick = [names[n] for n in ("x[b2]@0", "x[o1]@0", "q[r2]@1", "X[b2]@1", "x[b2]@1", "X[o1]@1", "x[o1]@1")]
+    pick = [names[n] for n in conflict]
 
-    def turned_only(nlp, keys):  # the verification starts before arms were aimed: the first half
-        starts = grasp_turns(nlp, keys)
-        return starts[: len(starts) // 2]
+    def turned_only(nlp, keys):  # the verification starts before arms were aimed
+        return grasp_turns(nlp, keys, aim=False)
 
     before = FeasibilityOracle(nlp, config=LABEL_SOLVER.replace(verify={"starts": turned_only}))
     assert not before.is_feasible(pick) and before.verify(pick)  # the old verification let it through
