@@ -81,8 +81,11 @@ def grasp_turns(nlp: FactoredNLP, keys: Sequence[int], aim: bool = True) -> list
 
 # Where `arms_aimed`'s IK starts: the arm's configuration in the start, and its neutral pose with the base joint
 # turned toward the gripper (`warmstart.ik_seeds`'s second), which can end on another IK branch. Each aimed start
-# costs verification an LM run: on 27 labelled conflicts verification took 1.12x the seconds (docs/verification.md).
+# costs verification an LM run: on 27 labelled conflicts verification took 1.075x the seconds (docs/verification.md).
 AIM_SEEDS = ("start", "toward")
+# An aim counts where IK reaches the gripper pose: its error (0.5 Σ (r/σ)²) at most the level at which every row is
+# within one σ, the constraints' tolerance. Reached aims end near 1e-17, unreached ones above 1e3 (ad hoc).
+REACHED = 0.5
 
 
 def arms_aimed(
@@ -90,7 +93,9 @@ def arms_aimed(
 ) -> gtsam.Values | None:
     """`start` with each arm configuration that poses a block through a `turned` grasp in G[keys] (a PoseDiff or
     Kin with a gripper parent, X = base ∘ FK(q) ∘ x) solved by IK for that block at that grasp, from `seed` (one of
-    `AIM_SEEDS`); None when G[keys] has no such constraint. An arm posing two turned blocks is aimed at the first."""
+    `AIM_SEEDS`), where the IK reaches it; None when no arm is aimed. An arm posing two turned blocks is aimed at the
+    first. An arm that cannot reach the block at that grasp is left where it was: an LM run from there costs
+    verification as much as one from the plain turn, and a plan beyond an arm's reach (the demo's) gains nothing."""
     turned_keys, chosen = set(turned), set(keys)
     aimed = gtsam.Values(start)
     moved: set[int] = set()
@@ -105,8 +110,10 @@ def arms_aimed(
         robot = residual.keywords["robot"]
         target = start.atPose3(X).compose(start.atPose3(x).inverse())  # the gripper where the turned grasp has it
         first = start.atVector(q) if seed == "start" else ik_seeds(robot, target, robot.arm.neutral)[1]
-        aimed.update(q, ik(robot, target, first)[0])
-        moved.add(q)
+        configuration, error = ik(robot, target, first)
+        if error <= REACHED:
+            aimed.update(q, configuration)
+            moved.add(q)
     return aimed if moved else None
 
 

@@ -159,3 +159,16 @@ def test_a_conflict_that_a_turned_grasp_solves_only_with_the_arm_turned_too_is_r
     assert oracle.verify(pick) is False
     witness = oracle.witness(pick)
     assert witness is not None and nlp.config.criterion.judge(nlp, nlp.induced_constraints(pick), witness).feasible
+
+
+def test_an_arm_that_cannot_reach_the_turned_grasp_is_not_aimed() -> None:
+    """The demo's conflict places b3 on t3, beyond r2's reach: no IK reaches the block at any turned grasp, so the
+    verification gets the plain turns alone, not three more LM runs from the same arm configuration."""
+    from manip_factors.demo import demo_scene
+    from manip_factors.restarts import grasp_turns
+
+    nlp = build_nlp(*demo_scene())
+    names = {nlp.variables[k].name: k for k in nlp.keys}
+    conflict = [names[n] for n in ("X[b3]@4", "q[r2]@4", "x[b3]@3", "x[b3]@4")]
+    turns = grasp_turns(nlp, conflict, aim=False)
+    assert len(turns) == 3 and len(grasp_turns(nlp, conflict)) == len(turns)
