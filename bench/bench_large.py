@@ -20,12 +20,14 @@ from typing import Any
 
 import numpy as np
 
+from manip_factors.actions import Action
 from manip_factors.generate import Setting, random_scene, random_sequence
+from manip_factors.scene import Scene
 
 LARGE = Setting("large", blocks=6, robots=4, tables=4, min_length=12, max_length=14)
 
 
-def large_plan(seed: int) -> tuple[Any, list[Any]]:
+def large_plan(seed: int) -> tuple[Scene, list[Action]]:
     """The scene and plan of large plan `seed`."""
     rng = np.random.default_rng([seed, sum(map(ord, LARGE.name))])
     scene = random_scene(LARGE, rng, seed=seed)

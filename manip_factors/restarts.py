@@ -16,7 +16,7 @@ import numpy as np
 
 from gtsam_fnlp import FactoredNLP
 from manip_factors.constraints import pose_diff_gripper
-from manip_factors.robot import panda_arm
+from manip_factors.robot import Robot, panda_arm
 from manip_factors.warmstart import ik, ik_seeds
 
 
@@ -72,10 +72,10 @@ def grasp_turns(nlp: FactoredNLP, keys: Sequence[int], aim: bool = True) -> list
                 start.update(k, quarter_turned(start.atPose3(k), quarters))
             turns.append((start, group))
     starts = [start for start, _ in turns]
-    if aim:
-        for seed in AIM_SEEDS:
-            aimed = (arms_aimed(nlp, keys, start, group, seed) for start, group in turns)
-            starts += [start for start in aimed if start is not None]
+    poses = gripper_poses(nlp, keys) if aim else []
+    for seed in AIM_SEEDS if poses else ():
+        aimed = (_aimed(poses, start, group, seed) for start, group in turns)
+        starts += [start for start in aimed if start is not None]
     return starts
 
 
@@ -88,26 +88,42 @@ AIM_SEEDS = ("start", "toward")
 REACHED = 0.5
 
 
+# A block posed in a gripper: (X, q, x, robot) of a PoseDiff or Kin with a gripper parent, X = base ∘ FK(q) ∘ x.
+GripperPose = tuple[int, int, int, Robot]
+
+
+def gripper_poses(nlp: FactoredNLP, keys: Sequence[int]) -> list[GripperPose]:
+    """The constraints of G[keys] that pose a block in a gripper (their pure function is `pose_diff_gripper`)."""
+    out = []
+    for i in nlp.induced_constraints(set(keys)):
+        residual = getattr(nlp.terms.get(i), "residual", None)
+        if getattr(residual, "func", None) is pose_diff_gripper:
+            X, q, x = nlp.constraints[i].keys
+            out.append((X, q, x, residual.keywords["robot"]))
+    return out
+
+
 def arms_aimed(
     nlp: FactoredNLP, keys: Sequence[int], start: gtsam.Values, turned: Sequence[int], seed: str = "start"
 ) -> gtsam.Values | None:
-    """`start` with each arm configuration that poses a block through a `turned` grasp in G[keys] (a PoseDiff or
-    Kin with a gripper parent, X = base ∘ FK(q) ∘ x) solved by IK for that block at that grasp, from `seed` (one of
-    `AIM_SEEDS`), where the IK reaches it; None when no arm is aimed. An arm posing two turned blocks is aimed at the
-    first. An arm that cannot reach the block at that grasp is left where it was: an LM run from there costs
-    verification as much as one from the plain turn, and a plan beyond an arm's reach (the demo's) gains nothing."""
-    turned_keys, chosen = set(turned), set(keys)
+    """`start` with each arm configuration that poses a block through a `turned` grasp in G[keys]
+    (`gripper_poses`) solved by IK for that block at that grasp, from `seed` (one of `AIM_SEEDS`), where the IK
+    reaches it; None when no arm is aimed. An arm posing two turned blocks is aimed at the first. An arm that cannot
+    reach the block at that grasp is left where it was: an LM run from there costs verification as much as one from
+    the plain turn, and a plan beyond an arm's reach (the demo's) gains nothing."""
+    if seed not in AIM_SEEDS:
+        raise ValueError(f"unknown IK seed {seed!r}; known: {', '.join(AIM_SEEDS)}")
+    return _aimed(gripper_poses(nlp, keys), start, turned, seed)
+
+
+def _aimed(poses: Sequence[GripperPose], start: gtsam.Values, turned: Sequence[int], seed: str) -> gtsam.Values | None:
+    """`arms_aimed` over the gripper poses of G[keys], found once for all of a conflict's turns and seeds."""
+    turned_keys = set(turned)
     aimed = gtsam.Values(start)
     moved: set[int] = set()
-    for i in nlp.induced_constraints(chosen):
-        term = nlp.terms.get(i)
-        residual = getattr(term, "residual", None)
-        if getattr(residual, "func", None) is not pose_diff_gripper:
-            continue
-        X, q, x = nlp.constraints[i].keys
+    for X, q, x, robot in poses:
         if x not in turned_keys or q in moved:
             continue
-        robot = residual.keywords["robot"]
         target = start.atPose3(X).compose(start.atPose3(x).inverse())  # the gripper where the turned grasp has it
         first = start.atVector(q) if seed == "start" else ik_seeds(robot, target, robot.arm.neutral)[1]
         configuration, error = ik(robot, target, first)

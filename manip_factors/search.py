@@ -29,7 +29,7 @@ from manip_factors.robot import panda_arm
 ARM_DRAWS = 6  # configurations of keyframe t's acting robots drawn within their joint limits: other IK branches
 REDRAWS = 6  # Gaussian redraws of a keyframe's variables, std cycling through 1, 2, 3 x the config's perturbation
 # Starts a keyframe gets in `grown_search`, the probe. Its list grows by six per hold (three turns from each of two
-# bases), and each start is a solve of the whole prefix: on 44 plans the probe's keyframes that solve did so by their
+# bases), and each start is a solve of the whole prefix: on 46 plans the probe's keyframes that solve did so by their
 # fifth start, while one that none solved tried 26 (python bench/studies/bench_probe_starts.py, docs/verification.md).
 PROBE_STARTS = 8
 

@@ -39,16 +39,17 @@ class RecordingProbe:
         self.keyframes: list[tuple[int, bool]] = []
 
     def __call__(self, nlp: FactoredNLP, keys: Any, solve: SearchSolve) -> bool:
-        last: list[int | None] = [None]
+        last: int | None = None  # the size of the prefix solved last: the probe grows its prefixes one by one
 
         def recorded(subset: Any, start: Any, fresh: bool = False) -> Any:
+            nonlocal last
             found = solve(subset, start, fresh)
-            if last[0] == len(subset):  # one more start of the same prefix
+            if last == len(subset):  # one more start of the same prefix
                 tried, _ = self.keyframes[-1]
                 self.keyframes[-1] = (tried + 1, found is not None)
             else:
                 self.keyframes.append((1, found is not None))
-            last[0] = len(subset)
+            last = len(subset)
             return found
 
         return keyframe_search(nlp, keys, recorded, thorough=False)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -149,9 +151,7 @@ def test_a_conflict_that_a_turned_grasp_solves_only_with_the_arm_turned_too_is_r
     names = {nlp.variables[k].name: k for k in nlp.keys}
     pick = [names[n] for n in conflict]
 
-    def turned_only(nlp, keys):  # the verification starts before arms were aimed
-        return grasp_turns(nlp, keys, aim=False)
-
+    turned_only = functools.partial(grasp_turns, aim=False)  # the verification starts before arms were aimed
     before = FeasibilityOracle(nlp, config=LABEL_SOLVER.replace(verify={"starts": turned_only}))
     assert not before.is_feasible(pick) and before.verify(pick)  # the old verification let it through
     oracle = FeasibilityOracle(nlp, config=LABEL_SOLVER)
